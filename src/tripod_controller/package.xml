@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tripod_controller</name>
+  <version>0.1.0</version>
+  <description>Reference trajectory, constrained inverse dynamics and the DHSMC, ISMC and ID control laws.</description>
+  <maintainer email="maintainers@tripod-stack.invalid">tripod stack maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>tripod_description</exec_depend>
+  <exec_depend>tripod_msgs_py</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- from PyPI (no rosdep key): mujoco; see requirements.txt for the pinned versions -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,25 @@
+from setuptools import setup
+
+package_name = 'tripod_description'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    package_data={'tripod_description': ['*.xml']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='tripod stack maintainers',
+    maintainer_email='maintainers@tripod-stack.invalid',
+    description="The tripod's MuJoCo description (MJCF) and RobotModel: kinematics, dynamics, contact Jacobians, support margin.",
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+
+        ],
+    },
+)

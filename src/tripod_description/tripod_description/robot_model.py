@@ -1,0 +1,232 @@
+"""The tripod's kinematics and rigid-body dynamics, shared by simulator, estimator and controller.
+
+`RobotModel` is immutable and holds only the compiled `mujoco.MjModel`; every caller owns its
+scratch `mujoco.MjData` (``robot.make_data()``), as Pinocchio separates model and data.
+
+Conventions (DESIGN.md section 2): q is the paper's 18 generalized coordinates, base first;
+angles in radians, lengths in metres, the world z axis up, the ground the plane z = 0.
+
+References
+----------
+.. [GEA] Ghoreishi, Ehyaei, Rahmani: Double hyperbolic sliding mode control based on unscented
+   Kalman filter for three-legged mobile manipulator.
+.. [MR] Mistry, Righetti: Operational space control of constrained and underactuated systems
+   (RSS 2011), the contact-consistent projection used by the controllers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from tripod_description.geometry import LegGeometry, rpy_matrix
+
+MJCF_FILE = "tripod.xml"
+
+BASE_COORDINATES = ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "base_yaw")
+LEGS = ("leg1", "leg2", "leg3")
+LEG_JOINT_SUFFIXES = ("hip_yaw", "hip_pitch", "knee")
+LEG_JOINTS = tuple(f"{leg}_{j}" for leg in LEGS for j in LEG_JOINT_SUFFIXES)
+ARM_JOINTS = ("arm_joint1", "arm_joint2", "arm_joint3")
+ACTUATED_JOINTS = LEG_JOINTS + ARM_JOINTS
+COORDINATES = BASE_COORDINATES + ACTUATED_JOINTS
+NQ = len(COORDINATES)  # 18
+NU = len(ACTUATED_JOINTS)  # 12
+N_CONTACT = 3 * len(LEGS)  # 9 foot-force components
+
+# Index ranges in q (DESIGN.md section 2); slices, so q[BASE] is a view.
+BASE = slice(0, 6)
+LEG_SLICES = tuple(slice(6 + 3 * i, 9 + 3 * i) for i in range(3))
+ARM = slice(15, 18)
+ACTUATED = slice(6, 18)
+
+STANCE_KEY = "stance"
+_MASS_SCALE_MUST_BE_POSITIVE = "mass_scale must be a finite number > 0, got {!r}"
+
+
+def _check_vector(name: str, a, n: int) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    return a
+
+
+@dataclass(frozen=True)
+class RigidBodyTerms:
+    """Dynamics terms at one state (q, q̇); shapes in brackets.
+
+    M [18x18] inertia matrix; h [18] = C(q, q̇) q̇ + G(q) minus passive joint forces, so that
+    M q̈ + h is the generalized force that produces q̈ (eq. 1 of [GEA] without contacts);
+    J_c [9x18] stacked Jacobian of the three foot contact points; Jdot_qdot [9] = J̇_c q̇;
+    contact_points [3x3] (one row a foot); com [3] centre of mass.
+    """
+
+    M: np.ndarray
+    h: np.ndarray
+    J_c: np.ndarray
+    Jdot_qdot: np.ndarray
+    contact_points: np.ndarray
+    com: np.ndarray
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The compiled MJCF plus analytic leg kinematics read from it.
+
+    Build with `RobotModel.load()`; ``mass_scale`` scales every body's mass and inertia, which
+    gives the nominal-versus-plant mismatch of DESIGN.md section 3.
+    """
+
+    mj: mujoco.MjModel
+    legs: tuple[LegGeometry, LegGeometry, LegGeometry]
+    mass_scale: float = 1.0
+
+    @classmethod
+    def load(cls, *, mass_scale: float = 1.0) -> "RobotModel":
+        if not (np.isfinite(mass_scale) and mass_scale > 0):
+            raise ValueError(_MASS_SCALE_MUST_BE_POSITIVE.format(mass_scale))
+        xml = resources.files("tripod_description").joinpath(MJCF_FILE).read_text()
+        mj = mujoco.MjModel.from_xml_string(xml)
+        if mass_scale != 1.0:
+            mj.body_mass[:] *= mass_scale
+            mj.body_inertia[:] *= mass_scale
+        names = tuple(mj.joint(j).name for j in range(mj.njnt))
+        if names != COORDINATES:
+            raise RuntimeError(f"{MJCF_FILE}: joints {names} differ from {COORDINATES}")
+        legs = tuple(LegGeometry.from_mjmodel(mj, leg) for leg in LEGS)
+        return cls(mj=mj, legs=legs, mass_scale=float(mass_scale))
+
+    # --- names and limits -------------------------------------------------------------
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return COORDINATES
+
+    @property
+    def actuated_names(self) -> tuple[str, ...]:
+        return ACTUATED_JOINTS
+
+    @property
+    def torque_limits(self) -> np.ndarray:
+        """[12] symmetric motor limits (N m), in ACTUATED_JOINTS order."""
+        return self.mj.actuator_ctrlrange[:, 1].copy()
+
+    @property
+    def joint_ranges(self) -> np.ndarray:
+        """[18x2] lower and upper limits; base coordinates are unlimited (±inf)."""
+        r = self.mj.jnt_range.copy()
+        r[~self.mj.jnt_limited.astype(bool)] = (-np.inf, np.inf)
+        return r
+
+    @property
+    def foot_radius(self) -> float:
+        return float(self.mj.geom("leg1_foot").size[0])
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.mj.body_mass.sum())
+
+    def stance_q(self) -> np.ndarray:
+        """[18] the stance keyframe: base at 0.11 m, feet on a 0.30 m circle."""
+        return self.mj.key(STANCE_KEY).qpos.copy()
+
+    def make_data(self) -> mujoco.MjData:
+        return mujoco.MjData(self.mj)
+
+    # --- dynamics ---------------------------------------------------------------------
+    def set_state(self, data: mujoco.MjData, q, qd) -> None:
+        """Write (q, q̇) into ``data`` and run the position and velocity stages."""
+        data.qpos[:] = _check_vector("q", q, NQ)
+        data.qvel[:] = _check_vector("qd", qd, NQ)
+        mujoco.mj_fwdPosition(self.mj, data)
+        mujoco.mj_fwdVelocity(self.mj, data)
+
+    def terms(self, data: mujoco.MjData, q, qd) -> RigidBodyTerms:
+        """M, h, J_c, J̇_c q̇, contact points and centre of mass at (q, q̇)."""
+        self.set_state(data, q, qd)
+        M = np.zeros((NQ, NQ))
+        mujoco.mj_fullM(self.mj, data, M)
+        h = data.qfrc_bias - data.qfrc_passive
+        J_c, Jdot_qdot = self.contact_jacobian(data, with_dot=True)
+        return RigidBodyTerms(M=M, h=h, J_c=J_c, Jdot_qdot=Jdot_qdot,
+                              contact_points=self.contact_points(data), com=self.com(data))
+
+    def contact_jacobian(self, data: mujoco.MjData, *, with_dot: bool = False):
+        r"""[9x18] Jacobian of the rolling feet's contact points (and J̇_c q̇ [9]).
+
+        The contact point of a sphere of radius r touching the ground below its centre moves,
+        as a material point of the shank, with :math:`v = v_c + \omega \times (-r\hat z)
+        = v_c + r\,\hat z \times \omega`, so :math:`J_c = J_p + r [\hat z]_\times J_r`
+        (issue 2). With ẑ fixed in the world, :math:`\dot J_c \dot q = \dot J_p \dot q +
+        r\,\hat z \times \dot J_r \dot q`. Needs `set_state` (kinematics and velocities).
+        """
+        r = self.foot_radius
+        zx = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [ẑ]×
+        J = np.zeros((N_CONTACT, NQ))
+        Jd_qd = np.zeros(N_CONTACT)
+        jacp, jacr = np.zeros((3, NQ)), np.zeros((3, NQ))
+        for i, leg in enumerate(LEGS):
+            site = self.mj.site(f"{leg}_foot")
+            centre = data.site_xpos[site.id]
+            body = int(site.bodyid[0])
+            mujoco.mj_jac(self.mj, data, jacp, jacr, centre, body)
+            J[3 * i:3 * i + 3] = jacp + r * zx @ jacr
+            if with_dot:
+                mujoco.mj_jacDot(self.mj, data, jacp, jacr, centre, body)
+                Jd_qd[3 * i:3 * i + 3] = (jacp + r * zx @ jacr) @ data.qvel
+        return (J, Jd_qd) if with_dot else J
+
+    # --- kinematics -------------------------------------------------------------------
+    def foot_centres(self, data: mujoco.MjData) -> np.ndarray:
+        """[3x3] world positions of the foot sphere centres (after `set_state`)."""
+        return np.array([data.site_xpos[self.mj.site(f"{leg}_foot").id] for leg in LEGS])
+
+    def contact_points(self, data: mujoco.MjData) -> np.ndarray:
+        """[3x3] the points of the feet that touch flat ground: the centres moved down by r."""
+        return self.foot_centres(data) - np.array([0.0, 0.0, self.foot_radius])
+
+    def com(self, data: mujoco.MjData) -> np.ndarray:
+        """[3] whole-body centre of mass (after `set_state`)."""
+        return data.subtree_com[self.mj.body("base").id].copy()
+
+    def feet_fk(self, q) -> np.ndarray:
+        """[3x3] analytic world positions of the foot centres at q (no MjData needed)."""
+        q = _check_vector("q", q, NQ)
+        R = rpy_matrix(q[3:6])
+        return np.array([q[0:3] + R @ g.fk(q[s]) for g, s in zip(self.legs, LEG_SLICES)])
+
+    def feet_ik(self, base_pose, foot_centres) -> np.ndarray:
+        """[9] leg joint angles placing the foot centres [3x3, world] for a base pose [6].
+
+        Raises ValueError naming the leg when a target is out of reach or needs a joint
+        outside its limits.
+        """
+        base_pose = _check_vector("base_pose", base_pose, 6)
+        foot_centres = np.asarray(foot_centres, dtype=np.float64).reshape(3, 3)
+        R = rpy_matrix(base_pose[3:6])
+        local = (foot_centres - base_pose[0:3]) @ R  # rows: Rᵀ (p - p_b)
+        return np.concatenate([g.ik(p) for g, p in zip(self.legs, local)])
+
+
+def support_margin(com, contact_points) -> float:
+    """Signed distance of the CoM's ground projection to the support triangle's nearest edge.
+
+    Positive inside (there it is exactly the distance to the nearest edge), negative outside
+    (the signed distance to the most violated edge's line). com [3] or [2]; contact_points [3x3]
+    or [3x2]; only x and y are used.
+    """
+    p = np.asarray(com, dtype=np.float64)[:2]
+    v = np.asarray(contact_points, dtype=np.float64)[:, :2]
+    if v.shape != (3, 2):
+        raise ValueError(f"contact_points: expected 3 feet, got shape {v.shape}")
+    area2 = np.cross(v[1] - v[0], v[2] - v[0])
+    if abs(area2) < 1e-12:
+        raise ValueError("contact_points: the feet are collinear, no support triangle")
+    if area2 < 0:  # make the triangle counter-clockwise so inward normals point left
+        v = v[::-1]
+    d = []
+    for a, b in zip(v, np.roll(v, -1, axis=0)):
+        edge = b - a
+        d.append(np.cross(edge, p - a) / np.linalg.norm(edge))
+    return float(min(d))

@@ -1,0 +1,101 @@
+"""The MuJoCo plant: the true robot, stepped at the physics rate under a zero-order-hold torque.
+
+The plant is the ground truth of DESIGN.md section 5. Controllers and estimators never read
+it; they see only the sensors (tripod_sim.sensors) and may use a nominal RobotModel with a
+different mass scale.
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from tripod_description import LEGS, NQ, NU, RobotModel
+
+_PERIOD_NOT_MULTIPLE = ("control_period_s ({}) must be a positive multiple of the physics "
+                        "timestep ({} s)")
+
+
+class Plant:
+    """Steps a `RobotModel` (the plant's own, possibly mass-scaled) under torques and disturbances.
+
+    ``step(tau, disturbance)`` holds the 12 joint torques and the 18 generalized disturbance
+    forces constant for one control period (``control_period_s``, a multiple of the MJCF's
+    1 ms physics timestep).
+    """
+
+    def __init__(self, robot: RobotModel, *, control_period_s: float = 0.002, q0=None):
+        self.robot = robot
+        dt = float(robot.mj.opt.timestep)
+        n = round(control_period_s / dt)
+        if n < 1 or abs(n * dt - control_period_s) > 1e-12:
+            raise ValueError(_PERIOD_NOT_MULTIPLE.format(control_period_s, dt))
+        self.substeps = n
+        self.control_period_s = n * dt
+        self.data = robot.make_data()
+        self._foot_geoms = [robot.mj.geom(f"{leg}_foot").id for leg in LEGS]
+        self._floor = robot.mj.geom("floor").id
+        self.reset(q0)
+
+    def reset(self, q0=None, qd0=None) -> None:
+        mujoco.mj_resetDataKeyframe(self.robot.mj, self.data, self.robot.mj.key("stance").id)
+        if q0 is not None:
+            self.data.qpos[:] = q0
+        if qd0 is not None:
+            self.data.qvel[:] = qd0
+        mujoco.mj_forward(self.robot.mj, self.data)
+
+    @property
+    def t_s(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos.copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.data.qvel.copy()
+
+    @property
+    def qdd(self) -> np.ndarray:
+        return self.data.qacc.copy()
+
+    def step(self, tau, disturbance=None) -> str:
+        """Advance one control period; tau [12] is saturated by the motors' ctrlrange.
+
+        Returns "" while the state stays finite, else the name of the quantity that diverged
+        (the caller stops stepping: a diverged MuJoCo state does not recover).
+        """
+        tau = np.asarray(tau, dtype=np.float64)
+        if tau.shape != (NU,):
+            raise ValueError(f"tau: expected shape ({NU},), got {tau.shape}")
+        self.data.ctrl[:] = tau
+        if disturbance is None:
+            self.data.qfrc_applied[:] = 0.0
+        else:
+            self.data.qfrc_applied[:] = np.asarray(disturbance, dtype=np.float64).reshape(NQ)
+        for _ in range(self.substeps):
+            mujoco.mj_step(self.robot.mj, self.data)
+        return self.diverged_quantity()
+
+    def diverged_quantity(self) -> str:
+        """"" if qpos, qvel and qacc are finite and MuJoCo raised no bad-qacc warning."""
+        for name, v in (("qpos", self.data.qpos), ("qvel", self.data.qvel),
+                        ("qacc", self.data.qacc)):
+            if not np.isfinite(v).all():
+                return name
+        if self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
+            return "qacc (MuJoCo reset the state after a bad acceleration)"
+        return ""
+
+    def feet_in_contact(self) -> tuple[bool, bool, bool]:
+        touching = [False, False, False]
+        for c in self.data.contact[: self.data.ncon]:
+            for i, g in enumerate(self._foot_geoms):
+                if {int(c.geom1), int(c.geom2)} == {g, self._floor}:
+                    touching[i] = True
+        return tuple(touching)
+
+    def applied_torque(self) -> np.ndarray:
+        """[12] the torque the motors actually apply (after ctrlrange saturation)."""
+        return self.data.actuator_force.copy()
