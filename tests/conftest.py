@@ -8,13 +8,14 @@ from tripod_description import RobotModel
 
 # Tests never touch the network interface; each test that starts rclpy gets its own domain.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-_BASE_DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", "61")) % 100
-_domains = itertools.count()
+# Valid Linux domain ids are 0..101; start from the pid so that two pytest runs side by side
+# are unlikely to share a domain.
+_domains = itertools.count(os.getpid() % 90)
 
 
 def next_domain_id() -> int:
-    """A domain id unused by earlier tests of this session (0..100 cycles, skipping ours)."""
-    return 101 + (_BASE_DOMAIN + next(_domains)) % 100
+    """A domain id in 5..94, a new one for each call of this session (cycling)."""
+    return 5 + next(_domains) % 90
 
 
 @pytest.fixture(scope="session")
