@@ -209,6 +209,11 @@ class RobotModel:
         return np.concatenate([g.ik(p) for g, p in zip(self.legs, local)])
 
 
+def _cross2(a, b) -> float:
+    """z component of the cross product of two planar vectors."""
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
 def support_margin(com, contact_points) -> float:
     """Signed distance of the CoM's ground projection to the support triangle's nearest edge.
 
@@ -220,7 +225,7 @@ def support_margin(com, contact_points) -> float:
     v = np.asarray(contact_points, dtype=np.float64)[:, :2]
     if v.shape != (3, 2):
         raise ValueError(f"contact_points: expected 3 feet, got shape {v.shape}")
-    area2 = np.cross(v[1] - v[0], v[2] - v[0])
+    area2 = _cross2(v[1] - v[0], v[2] - v[0])
     if abs(area2) < 1e-12:
         raise ValueError("contact_points: the feet are collinear, no support triangle")
     if area2 < 0:  # make the triangle counter-clockwise so inward normals point left
@@ -228,5 +233,5 @@ def support_margin(com, contact_points) -> float:
     d = []
     for a, b in zip(v, np.roll(v, -1, axis=0)):
         edge = b - a
-        d.append(np.cross(edge, p - a) / np.linalg.norm(edge))
+        d.append(_cross2(edge, p - a) / np.linalg.norm(edge))
     return float(min(d))

@@ -1,0 +1,240 @@
+"""The MJCF and RobotModel (issue 2): structure, standing, IK/FK, dynamics, Jacobians, margin."""
+import mujoco
+import numpy as np
+import pytest
+
+from tripod_description import (
+    ACTUATED_JOINTS, COORDINATES, LEG_SLICES, NQ, NU, RobotModel, UnreachableError,
+    support_margin)
+from tripod_sim.plant import Plant
+
+SQUARE_HALF_SIDE_M = 0.045  # the paper's 9 cm square, centred on the stance point
+MARGIN_M = 0.010            # reach this much beyond the square
+
+
+def random_state(robot, rng, *, spread=0.3):
+    """A state inside the joint limits, near the stance, with random velocities."""
+    q = robot.stance_q()
+    q[:6] += rng.uniform(-0.05, 0.05, 6)
+    lo, hi = robot.joint_ranges[6:].T
+    q[6:] = np.clip(q[6:] + rng.uniform(-spread, spread, NU), lo + 0.05, hi - 0.05)
+    return q, rng.normal(0.0, 1.0, NQ)
+
+
+def test_model_structure(robot):
+    m = robot.mj
+    assert (m.nq, m.nv, m.nu) == (18, 18, 12)
+    assert robot.coordinate_names == COORDINATES
+    actuated = {m.joint(int(j)).name for j in m.actuator_trnid[:, 0]}
+    assert actuated == set(ACTUATED_JOINTS)
+    assert not actuated & set(COORDINATES[:6]), "base coordinates must be unactuated"
+    assert m.jnt_type[:3].tolist() == [mujoco.mjtJoint.mjJNT_SLIDE] * 3
+    assert m.jnt_type[3:].tolist() == [mujoco.mjtJoint.mjJNT_HINGE] * 15
+    assert 7.5 < robot.total_mass < 8.5
+    for name in ("imu", "leg1_foot", "leg2_foot", "leg3_foot"):
+        m.site(name)  # raises KeyError if missing
+    assert np.all(robot.torque_limits > 0)
+
+
+def test_stance_keyframe_is_the_ik_of_the_stance(robot):
+    q = robot.stance_q()
+    angles = np.deg2rad([0.0, 120.0, -120.0])
+    contacts = np.stack([0.30 * np.cos(angles), 0.30 * np.sin(angles), np.zeros(3)], axis=1)
+    centres = contacts + [0.0, 0.0, robot.foot_radius]
+    # 1e-9 rad: the keyframe is written to 10 decimals.
+    np.testing.assert_allclose(robot.feet_ik(q[:6], centres), q[6:15], atol=1e-9)
+    assert q[2] == pytest.approx(0.11)
+
+
+def test_analytic_fk_matches_mujoco(robot):
+    rng = np.random.default_rng(1)
+    data = robot.make_data()
+    for _ in range(20):
+        q, qd = random_state(robot, rng)
+        robot.set_state(data, q, qd)
+        # Both are exact; only rounding separates them.
+        np.testing.assert_allclose(robot.feet_fk(q), robot.foot_centres(data), atol=1e-12)
+
+
+def test_robot_stands_five_seconds_under_joint_pd(robot):
+    plant = Plant(robot)
+    q0 = robot.stance_q()
+    kp, kd = 300.0, 5.0  # stiff enough that the gravity sag settles within 0.5 s
+
+    def hold():
+        return plant.step(kp * (q0[6:] - plant.q[6:]) - kd * plant.qd[6:])
+
+    for _ in range(250):  # settle into the contacts for 0.5 s
+        hold()
+    z0, c0 = plant.q[2], robot.contact_points(plant.data).copy()
+    z, slip = [], 0.0
+    for _ in range(2500):  # 5 s at 500 Hz
+        assert hold() == ""
+        z.append(plant.q[2] - z0)
+        c = robot.contact_points(plant.data)
+        slip = max(slip, np.linalg.norm((c - c0)[:, :2], axis=1).max())
+        assert all(plant.feet_in_contact())
+    assert np.max(np.abs(z)) < 2e-3
+    assert slip < 0.5e-3
+
+
+def square_base_poses(robot, n_per_side=200):
+    """Base poses along the 9 cm square plus margin, and along the way in from the centre."""
+    a = SQUARE_HALF_SIDE_M + MARGIN_M
+    corners = np.array([[0, 0], [a, -a], [a, a], [-a, a], [-a, -a], [a, -a]])
+    s = np.linspace(0.0, 1.0, n_per_side)[:, None]
+    xy = np.concatenate([p + s * (q - p) for p, q in zip(corners[:-1], corners[1:])])
+    poses = np.tile(robot.stance_q()[:6], (len(xy), 1))
+    poses[:, :2] = xy
+    return poses
+
+
+def test_leg_ik_stays_inside_limits_along_the_square(robot):
+    q0 = robot.stance_q()
+    centres = robot.feet_fk(q0)
+    lo, hi = robot.joint_ranges[6:15].T
+    worst_margin, min_knee = np.inf, np.inf
+    for pose in square_base_poses(robot):
+        legs = robot.feet_ik(pose, centres)
+        worst_margin = min(worst_margin, np.min(legs - lo), np.min(hi - legs))
+        min_knee = min(min_knee, legs[2::3].min())
+    assert worst_margin > 0.1  # rad: at least ~6 degrees from every limit
+    assert min_knee > 0.5      # rad: the knee stays well away from straight (0)
+
+
+def test_ik_then_fk_returns_the_target(robot):
+    rng = np.random.default_rng(2)
+    n = 0
+    for _ in range(500):
+        q, _ = random_state(robot, rng, spread=0.6)
+        target = robot.feet_fk(q)
+        legs = robot.feet_ik(q[:6], target)
+        q2 = q.copy()
+        q2[6:15] = legs
+        # Closed-form IK: only floating-point rounding remains.
+        np.testing.assert_allclose(robot.feet_fk(q2), target, atol=1e-9)
+        n += 1
+    assert n == 500
+
+
+@pytest.mark.parametrize("target, match", [
+    ([0.60, 0.0, 0.015], "reach is"),     # far beyond l1 + l2
+    ([0.13, 0.0, 0.05], "leg1_knee"),     # 5 cm from the pitch axis: knee beyond 150 deg
+    ([-0.10, 0.0, 0.015], "leg1_hip_yaw"),  # behind the hip: yaw limit
+])
+def test_unreachable_targets_raise(robot, target, match):
+    centres = robot.feet_fk(robot.stance_q())
+    centres[0] = target
+    with pytest.raises(UnreachableError, match=match):
+        robot.feet_ik(robot.stance_q()[:6], centres)
+
+
+def test_mass_matrix_and_bias_match_mujoco_inverse_dynamics():
+    robot = RobotModel.load()
+    # Without contacts, M q̈ + h is the whole generalized force (no constraint force).
+    robot.mj.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    # mj_inverse adds the implicit-damping term dt·D·q̈ under implicit integrators; compare
+    # the continuous-time model of eq. (1) [GEA] under the Euler integrator.
+    robot.mj.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    rng = np.random.default_rng(3)
+    data, inv = robot.make_data(), robot.make_data()
+    for _ in range(30):
+        q, qd = random_state(robot, rng)
+        qdd = rng.normal(0.0, 5.0, NQ)
+        t = robot.terms(data, q, qd)
+        np.testing.assert_allclose(t.M, t.M.T, atol=1e-14)
+        assert np.linalg.eigvalsh(t.M).min() > 0
+        inv.qpos[:], inv.qvel[:], inv.qacc[:] = q, qd, qdd
+        mujoco.mj_inverse(robot.mj, inv)
+        # Forces are O(10 N); both sides are exact rigid-body algorithms: 1e-8 is rounding.
+        np.testing.assert_allclose(t.M @ qdd + t.h, inv.qfrc_inverse, atol=1e-8)
+
+
+def material_contact_points(robot, data, q, bodies_and_points):
+    robot.set_state(data, q, np.zeros(NQ))
+    out = []
+    for body, local in bodies_and_points:
+        out.append(data.xpos[body] + data.xmat[body].reshape(3, 3) @ local)
+    return np.concatenate(out)
+
+
+def test_contact_jacobian_is_the_rolling_contact_point_velocity(robot):
+    """J_c q̇ is the velocity of the shank's material point that touches the ground."""
+    rng = np.random.default_rng(4)
+    data = robot.make_data()
+    eps = 1e-6
+    for _ in range(10):
+        q, qd = random_state(robot, rng)
+        robot.set_state(data, q, qd)
+        J = robot.contact_jacobian(data)
+        contacts = robot.contact_points(data)
+        frames = []
+        for i, leg in enumerate(("leg1", "leg2", "leg3")):
+            body = int(robot.mj.site(f"{leg}_foot").bodyid[0])
+            R = data.xmat[body].reshape(3, 3)
+            frames.append((body, R.T @ (contacts[i] - data.xpos[body])))
+        plus = material_contact_points(robot, data, q + eps * qd, frames)
+        minus = material_contact_points(robot, data, q - eps * qd, frames)
+        # Central difference: truncation O(eps²·|q̇|²) ~ 1e-12, rounding ~ 1e-16/eps = 1e-10.
+        np.testing.assert_allclose(J @ qd, (plus - minus) / (2 * eps), atol=1e-7)
+
+
+def test_contact_jacobian_derivative_matches_finite_differences(robot):
+    rng = np.random.default_rng(5)
+    data = robot.make_data()
+    eps = 1e-6
+    for _ in range(10):
+        q, qd = random_state(robot, rng)
+        robot.set_state(data, q, qd)
+        _, jd_qd = robot.contact_jacobian(data, with_dot=True)
+        robot.set_state(data, q + eps * qd, qd)
+        Jp = robot.contact_jacobian(data)
+        robot.set_state(data, q - eps * qd, qd)
+        Jm = robot.contact_jacobian(data)
+        # J̇ q̇ = (∂J/∂q · q̇) q̇; same error budget as the Jacobian check above.
+        np.testing.assert_allclose(jd_qd, (Jp - Jm) @ qd / (2 * eps), atol=1e-6)
+
+
+def test_contact_points_lie_on_the_ground_at_stance(robot):
+    data = robot.make_data()
+    robot.set_state(data, robot.stance_q(), np.zeros(NQ))
+    np.testing.assert_allclose(robot.contact_points(data)[:, 2], 0.0, atol=1e-9)
+
+
+def test_support_margin_of_a_hand_built_triangle():
+    # Right triangle (0,0), (4,0), (0,3): the incircle has radius (3+4-5)/2 = 1 at (1, 1).
+    tri = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    assert support_margin([1.0, 1.0, 0.7], tri) == pytest.approx(1.0)
+    assert support_margin([1.0, 0.25], tri) == pytest.approx(0.25)  # nearest edge y = 0
+    assert support_margin([1.0, 0.25], tri[::-1]) == pytest.approx(0.25)  # either winding
+    assert support_margin([2.0, -0.5], tri) == pytest.approx(-0.5)  # outside, below y = 0
+    with pytest.raises(ValueError, match="collinear"):
+        support_margin([0, 0], np.array([[0, 0, 0], [1, 1, 0], [2, 2, 0]], dtype=float))
+
+
+def test_support_margin_at_stance_and_with_the_com_pushed_out(robot):
+    data = robot.make_data()
+    robot.set_state(data, robot.stance_q(), np.zeros(NQ))
+    feet, com = robot.contact_points(data), robot.com(data)
+    # Feet on a 0.30 m circle: the equilateral triangle's inradius is 0.15 m, and the stance
+    # CoM sits on the centre (the model is symmetric in y and balanced in x to < 1 mm).
+    assert support_margin(com, feet) == pytest.approx(0.15, abs=1e-3)
+    # The back edge is the line x = -0.15 m: a CoM at x = -0.20 m is 0.05 m outside.
+    assert support_margin(com + [-0.20, 0.0, 0.0], feet) == pytest.approx(-0.05, abs=1e-3)
+
+
+def test_mass_scale_scales_masses_only():
+    scaled = RobotModel.load(mass_scale=1.2)
+    assert scaled.total_mass == pytest.approx(1.2 * RobotModel.load().total_mass)
+    with pytest.raises(ValueError, match="mass_scale"):
+        RobotModel.load(mass_scale=0.0)
+
+
+def test_state_vectors_are_checked(robot):
+    with pytest.raises(ValueError, match=r"q: expected shape \(18,\)"):
+        robot.set_state(robot.make_data(), np.zeros(17), np.zeros(18))
+
+
+def test_leg_slices_follow_the_canonical_names():
+    for i, s in enumerate(LEG_SLICES):
+        assert all(n.startswith(f"leg{i + 1}_") for n in COORDINATES[s])

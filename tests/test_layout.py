@@ -1,0 +1,35 @@
+"""Repository layout (DESIGN.md section 1, STYLE.md convention 1)."""
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("tripod_description", "tripod_msgs_py", "tripod_sim", "tripod_estimator",
+            "tripod_controller", "tripod_bringup")
+# Shell modules: the nodes, and the bringup tools that drive nodes. rclpy.qos is plain data
+# (profiles), so the contract may use it; nothing else in a core may touch rclpy.
+ROS_SHELLS = re.compile(r"(_node|launch|ros_runtime)\.py$")
+ALLOWED_CORE_RCLPY = {("tripod_msgs_py", "qos.py"), ("tripod_msgs_py", "serialization.py")}
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_each_package_is_an_ament_python_package(pkg):
+    d = ROOT / "src" / pkg
+    for f in ("package.xml", "setup.py", "setup.cfg", f"resource/{pkg}", f"{pkg}/__init__.py"):
+        assert (d / f).exists(), f"{pkg}: missing {f}"
+    xml = ET.parse(d / "package.xml").getroot()
+    assert xml.get("format") == "3"
+    assert xml.findtext("name") == pkg
+    assert xml.find("export/build_type").text == "ament_python"
+    assert f"lib/{pkg}" in (d / "setup.cfg").read_text()
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_core_is_ros_free(pkg):
+    for f in (ROOT / "src" / pkg / pkg).rglob("*.py"):
+        if ROS_SHELLS.search(f.name) or (pkg, f.name) in ALLOWED_CORE_RCLPY:
+            continue
+        bad = re.search(r"^\s*(import|from) rclpy", f.read_text(), re.M)
+        assert bad is None, f"{f.relative_to(ROOT)} imports rclpy in a core module"
