@@ -16,6 +16,8 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>tripod_description</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

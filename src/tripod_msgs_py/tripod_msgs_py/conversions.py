@@ -1,0 +1,481 @@
+"""Pure conversions between numpy vectors and the contract's messages (DESIGN.md sections 6, 8).
+
+Time crosses the boundary as float seconds (``t_s``); where a stamp must be echoed exactly (a
+command answering an estimate, DESIGN.md section 5) pass the incoming
+``builtin_interfaces/Time`` itself: every ``stamp`` argument takes either.
+
+Quaternions are **wxyz** (scalar first, MuJoCo's ``xquat`` order) on the numpy side; the
+messages carry x, y, z, w fields. Covariances are (3, 3) or (6, 6) arrays, row-major in the
+message.
+
+``*_from_msg`` validate and raise `MessageError` (reason codes in `errors.REASONS`); names in
+any order are permuted to the canonical order, every returned array is a fresh float64 copy.
+``*_to_msg`` refuse NaN/Inf (reason ``nonfinite``), so a node can never publish one.
+"""
+from __future__ import annotations
+
+import array
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+
+from tripod_msgs_py.errors import MessageError
+from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES, canonical_permutation
+
+NS_PER_S = 1_000_000_000
+QUAT_NORM_TOL = 1e-3  # |‖q‖ − 1| accepted on input; float32 IMUs round to ~1e-7, so ample
+WORLD_FRAME = "world"
+BASE_FRAME = "base_link"
+IMU_FRAME = "imu_link"
+_JOINT_FIELDS = ("position", "velocity", "effort")
+
+# Diagnostic levels (diagnostic_msgs/DiagnosticStatus), as ints so callers need no msg import.
+DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
+
+StampLike = float | int | Time
+
+
+# --- time ---------------------------------------------------------------------------------
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a stamp; `MessageError` ("stamp") if malformed or negative."""
+    sec, nanosec = int(stamp.sec), int(stamp.nanosec)
+    if sec < 0 or not 0 <= nanosec < NS_PER_S:
+        raise MessageError("stamp", f"stamp sec={sec} nanosec={nanosec}: need sec >= 0 and "
+                           f"0 <= nanosec < 1e9", field="header.stamp")
+    return sec * NS_PER_S + nanosec
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """builtin_interfaces/Time of integer nanoseconds >= 0 (exact)."""
+    ns = int(ns)
+    if ns < 0:
+        raise MessageError("stamp", f"time must be >= 0 ns, got {ns}", field="header.stamp")
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def stamp_to_s(stamp: Time) -> float:
+    """Float seconds of a stamp (validated as in `stamp_to_ns`)."""
+    stamp_to_ns(stamp)
+    return int(stamp.sec) + 1e-9 * int(stamp.nanosec)
+
+
+def s_to_stamp(t_s: float) -> Time:
+    """Stamp of ``t_s`` seconds, rounded to the nearest nanosecond; t_s finite and >= 0."""
+    t_s = float(t_s)
+    if not math.isfinite(t_s) or t_s < 0.0:
+        raise MessageError("stamp", f"time must be finite and >= 0 s, got {t_s}",
+                           field="header.stamp")
+    sec = math.floor(t_s)
+    nanosec = round((t_s - sec) * NS_PER_S)
+    if nanosec >= NS_PER_S:
+        sec, nanosec = sec + 1, nanosec - NS_PER_S
+    return Time(sec=int(sec), nanosec=int(nanosec))
+
+
+def _stamp(stamp: StampLike) -> Time:
+    if isinstance(stamp, Time):
+        return Time(sec=stamp.sec, nanosec=stamp.nanosec)
+    return s_to_stamp(stamp)
+
+
+def check_stamp(t_s: float, now_s: float, *, max_age_s: float, max_future_s: float) -> float:
+    """Age ``now_s − t_s`` of a stamp, if ``−max_future_s <= age <= max_age_s``.
+
+    Raises `MessageError` ("stamp") for a stamp older than ``max_age_s`` or more than
+    ``max_future_s`` ahead of the reference time ``now_s`` (both thresholds >= 0, seconds).
+    """
+    if not (max_age_s >= 0.0 and max_future_s >= 0.0):
+        raise ValueError(f"max_age_s and max_future_s must be >= 0, got {max_age_s}, "
+                         f"{max_future_s}")
+    age_s = float(now_s) - float(t_s)
+    if not math.isfinite(age_s):
+        raise MessageError("stamp", f"stamp {t_s} or reference {now_s} is not finite")
+    if age_s > max_age_s:
+        raise MessageError("stamp", f"stamp {t_s:.9f} s is {age_s:.6f} s older than "
+                           f"{now_s:.9f} s (limit {max_age_s} s)", field="header.stamp")
+    if -age_s > max_future_s:
+        raise MessageError("stamp", f"stamp {t_s:.9f} s is {-age_s:.6f} s ahead of "
+                           f"{now_s:.9f} s (limit {max_future_s} s)", field="header.stamp")
+    return age_s
+
+
+# --- array helpers --------------------------------------------------------------------------
+
+def _out_array(field: str, a, shape: tuple[int, ...]) -> np.ndarray:
+    """Outgoing float64 array of ``shape``; MessageError on wrong shape or NaN/Inf."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.shape != shape:
+        raise MessageError("length", f"{field}: expected shape {shape}, got {a.shape}",
+                           field=field)
+    if not np.all(np.isfinite(a)):
+        raise MessageError("nonfinite", f"{field}: refusing to publish NaN/Inf at indices "
+                           f"{np.flatnonzero(~np.isfinite(a.ravel())).tolist()}", field=field)
+    return a
+
+
+def _in_array(field: str, values, n: int | None = None) -> np.ndarray:
+    """Incoming field as a fresh float64 array; MessageError on wrong length or NaN/Inf."""
+    a = np.array(values, dtype=np.float64)
+    if n is not None and a.shape != (n,):
+        raise MessageError("length", f"{field}: expected {n} values, got {a.size}", field=field)
+    if not np.all(np.isfinite(a)):
+        raise MessageError("nonfinite", f"{field}: NaN/Inf at indices "
+                           f"{np.flatnonzero(~np.isfinite(a.ravel())).tolist()}", field=field)
+    return a
+
+
+def _to_doubles(a: np.ndarray) -> array.array:
+    out = array.array("d")
+    out.frombytes(a.tobytes())
+    return out
+
+
+def _check_frame(field: str, frame_id: str) -> str:
+    if not isinstance(frame_id, str):
+        raise MessageError("value", f"{field} must be a str, got {type(frame_id).__name__}",
+                           field=field)
+    return frame_id
+
+
+# --- JointState ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class JointArrays:
+    """A JointState in canonical order: t_s, and position/velocity/effort [n] or None if absent."""
+
+    t_s: float
+    position: np.ndarray | None
+    velocity: np.ndarray | None
+    effort: np.ndarray | None
+
+
+def joint_state_to_msg(stamp: StampLike, names: Sequence[str], *, position=None, velocity=None,
+                       effort=None, frame_id: str = "") -> JointState:
+    """JointState with ``names`` and the given fields, each [len(names)] (None -> empty)."""
+    n = len(names)
+    msg = JointState()
+    msg.header.stamp = _stamp(stamp)
+    msg.header.frame_id = _check_frame("frame_id", frame_id)
+    msg.name = list(names)
+    for field, values in zip(_JOINT_FIELDS, (position, velocity, effort)):
+        if values is not None:
+            setattr(msg, field, _to_doubles(_out_array(field, values, (n,))))
+    return msg
+
+
+def joint_state_from_msg(msg: JointState, names: Sequence[str], *,
+                         require: Sequence[str] = ("position",)) -> JointArrays:
+    """Validate a JointState against the canonical ``names`` and permute it to their order.
+
+    Fields in ``require`` must have len(names) values; the others may be empty (-> None).
+    Reasons: duplicate/unknown/missing_name, length, nonfinite, stamp.
+    """
+    for field in require:
+        if field not in _JOINT_FIELDS:
+            raise ValueError(f"require: unknown JointState field {field!r}; use {_JOINT_FIELDS}")
+    t_s = stamp_to_s(msg.header.stamp)
+    n = len(names)
+    p = canonical_permutation(msg.name, names)  # names first: a clearer reason than a length
+    out = {}
+    for field in _JOINT_FIELDS:
+        values = getattr(msg, field)
+        if len(values) == 0 and field not in require:
+            out[field] = None
+            continue
+        out[field] = _in_array(field, values, n)[p]
+    return JointArrays(t_s=t_s, **out)
+
+
+def encoders_to_msg(stamp: StampLike, position, velocity, effort) -> JointState:
+    """/joint_states: the 12 actuated joints, position, velocity [12] and applied effort [12]."""
+    return joint_state_to_msg(stamp, ACTUATED_JOINTS, position=position, velocity=velocity,
+                              effort=effort)
+
+
+def encoders_from_msg(msg: JointState) -> JointArrays:
+    """/joint_states -> JointArrays [12], all three fields required."""
+    return joint_state_from_msg(msg, ACTUATED_JOINTS, require=_JOINT_FIELDS)
+
+
+def effort_command_to_msg(stamp: StampLike, effort) -> JointState:
+    """/controller/effort_commands: effort [12]; pass the estimate's stamp to echo it exactly."""
+    return joint_state_to_msg(stamp, ACTUATED_JOINTS, effort=effort)
+
+
+def effort_command_from_msg(msg: JointState) -> tuple[float, np.ndarray]:
+    """/controller/effort_commands -> (t_s, effort [12])."""
+    arrays = joint_state_from_msg(msg, ACTUATED_JOINTS, require=("effort",))
+    return arrays.t_s, arrays.effort
+
+
+def coordinates_to_msg(stamp: StampLike, position=None, velocity=None, effort=None) -> JointState:
+    """A JointState over all 18 coordinates (fields [18] or None).
+
+    /ground_truth/state and /estimator/state: position = q, velocity = q̇;
+    /controller/reference: q_d, q̇_d; /controller/sliding_surface: s in position;
+    /disturbance: the generalized disturbance d in effort.
+    """
+    return joint_state_to_msg(stamp, COORDINATES, position=position, velocity=velocity,
+                              effort=effort)
+
+
+def coordinates_from_msg(msg: JointState, *,
+                         require: Sequence[str] = ("position", "velocity")) -> JointArrays:
+    """An 18-coordinate JointState -> JointArrays [18] in COORDINATES order."""
+    return joint_state_from_msg(msg, COORDINATES, require=require)
+
+
+# --- orientation and covariance helpers -----------------------------------------------------------
+
+def _set_quat(q_msg, quat_wxyz: np.ndarray) -> None:
+    q_msg.w, q_msg.x, q_msg.y, q_msg.z = (float(v) for v in quat_wxyz)
+
+
+def _out_quat(field: str, quat_wxyz) -> np.ndarray:
+    q = _out_array(field, quat_wxyz, (4,))
+    if abs(np.linalg.norm(q) - 1.0) > QUAT_NORM_TOL:
+        raise MessageError("quaternion", f"{field}: norm {np.linalg.norm(q):.6g} is not 1",
+                           field=field)
+    return q
+
+
+def _in_quat(field: str, q_msg) -> np.ndarray:
+    q = _in_array(field, (q_msg.w, q_msg.x, q_msg.y, q_msg.z))
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUAT_NORM_TOL:
+        raise MessageError("quaternion", f"{field}: norm {norm:.6g} differs from 1 by more "
+                           f"than {QUAT_NORM_TOL}", field=field)
+    return q
+
+
+def _vec3(v) -> np.ndarray:
+    return np.array((v.x, v.y, v.z), dtype=np.float64)
+
+
+def _set_vec3(v_msg, a: np.ndarray) -> None:
+    v_msg.x, v_msg.y, v_msg.z = (float(x) for x in a)
+
+
+# --- Imu ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ImuSample:
+    """t_s; quat_wxyz [4]; angular_velocity [3] rad/s; linear_acceleration [3] m/s^2;
+    the three covariances (3, 3) (element [0, 0] = −1 means "no estimate", sensor_msgs/Imu)."""
+
+    t_s: float
+    quat_wxyz: np.ndarray
+    angular_velocity: np.ndarray
+    linear_acceleration: np.ndarray
+    orientation_cov: np.ndarray
+    angular_velocity_cov: np.ndarray
+    linear_acceleration_cov: np.ndarray
+
+
+def imu_to_msg(stamp: StampLike, quat_wxyz, angular_velocity, linear_acceleration, *,
+               orientation_cov, angular_velocity_cov, linear_acceleration_cov,
+               frame_id: str = IMU_FRAME) -> Imu:
+    """/imu from quat_wxyz [4] (unit), angular_velocity [3], linear_acceleration [3] and
+    covariances (3, 3) each."""
+    msg = Imu()
+    msg.header.stamp = _stamp(stamp)
+    msg.header.frame_id = _check_frame("frame_id", frame_id)
+    _set_quat(msg.orientation, _out_quat("orientation", quat_wxyz))
+    _set_vec3(msg.angular_velocity, _out_array("angular_velocity", angular_velocity, (3,)))
+    _set_vec3(msg.linear_acceleration,
+              _out_array("linear_acceleration", linear_acceleration, (3,)))
+    msg.orientation_covariance = _out_array("orientation_cov", orientation_cov, (3, 3)).ravel()
+    msg.angular_velocity_covariance = _out_array(
+        "angular_velocity_cov", angular_velocity_cov, (3, 3)).ravel()
+    msg.linear_acceleration_covariance = _out_array(
+        "linear_acceleration_cov", linear_acceleration_cov, (3, 3)).ravel()
+    return msg
+
+
+def imu_from_msg(msg: Imu) -> ImuSample:
+    """/imu -> ImuSample; reasons: stamp, nonfinite, quaternion."""
+    return ImuSample(
+        t_s=stamp_to_s(msg.header.stamp),
+        quat_wxyz=_in_quat("orientation", msg.orientation),
+        angular_velocity=_in_array("angular_velocity", _vec3(msg.angular_velocity)),
+        linear_acceleration=_in_array("linear_acceleration", _vec3(msg.linear_acceleration)),
+        orientation_cov=_in_array("orientation_covariance", msg.orientation_covariance,
+                                  9).reshape(3, 3),
+        angular_velocity_cov=_in_array("angular_velocity_covariance",
+                                       msg.angular_velocity_covariance, 9).reshape(3, 3),
+        linear_acceleration_cov=_in_array("linear_acceleration_covariance",
+                                          msg.linear_acceleration_covariance, 9).reshape(3, 3),
+    )
+
+
+# --- PoseWithCovarianceStamped ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PoseSample:
+    """t_s; position [3] m; quat_wxyz [4]; cov (6, 6) over (x, y, z, rot x, rot y, rot z)."""
+
+    t_s: float
+    position: np.ndarray
+    quat_wxyz: np.ndarray
+    cov: np.ndarray
+
+
+def _fill_pose(pose_msg, position, quat_wxyz, cov) -> None:
+    _set_vec3(pose_msg.pose.position, _out_array("position", position, (3,)))
+    _set_quat(pose_msg.pose.orientation, _out_quat("orientation", quat_wxyz))
+    pose_msg.covariance = _out_array("pose_cov", cov, (6, 6)).ravel()
+
+
+def _read_pose(pose_msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (_in_array("position", _vec3(pose_msg.pose.position)),
+            _in_quat("orientation", pose_msg.pose.orientation),
+            _in_array("pose_covariance", pose_msg.covariance, 36).reshape(6, 6))
+
+
+def pose_to_msg(stamp: StampLike, position, quat_wxyz, cov, *,
+                frame_id: str = WORLD_FRAME) -> PoseWithCovarianceStamped:
+    """/base_pose from position [3], quat_wxyz [4] (unit) and cov (6, 6)."""
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp = _stamp(stamp)
+    msg.header.frame_id = _check_frame("frame_id", frame_id)
+    _fill_pose(msg.pose, position, quat_wxyz, cov)
+    return msg
+
+
+def pose_from_msg(msg: PoseWithCovarianceStamped) -> PoseSample:
+    """/base_pose -> PoseSample; reasons: stamp, nonfinite, quaternion."""
+    t_s = stamp_to_s(msg.header.stamp)
+    position, quat, cov = _read_pose(msg.pose)
+    return PoseSample(t_s=t_s, position=position, quat_wxyz=quat, cov=cov)
+
+
+# --- Odometry -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class OdomSample:
+    """t_s; position [3]; quat_wxyz [4]; linear_velocity [3] and angular_velocity [3] in the
+    child (base) frame, as nav_msgs/Odometry defines the twist; pose_cov, twist_cov (6, 6)."""
+
+    t_s: float
+    position: np.ndarray
+    quat_wxyz: np.ndarray
+    linear_velocity: np.ndarray
+    angular_velocity: np.ndarray
+    pose_cov: np.ndarray
+    twist_cov: np.ndarray
+
+
+def odom_to_msg(stamp: StampLike, position, quat_wxyz, linear_velocity, angular_velocity, *,
+                pose_cov, twist_cov, frame_id: str = WORLD_FRAME,
+                child_frame_id: str = BASE_FRAME) -> Odometry:
+    """/estimator/odom from the base pose, twist [3] + [3] (child frame) and covariances (6, 6)."""
+    msg = Odometry()
+    msg.header.stamp = _stamp(stamp)
+    msg.header.frame_id = _check_frame("frame_id", frame_id)
+    msg.child_frame_id = _check_frame("child_frame_id", child_frame_id)
+    _fill_pose(msg.pose, position, quat_wxyz, pose_cov)
+    _set_vec3(msg.twist.twist.linear, _out_array("linear_velocity", linear_velocity, (3,)))
+    _set_vec3(msg.twist.twist.angular, _out_array("angular_velocity", angular_velocity, (3,)))
+    msg.twist.covariance = _out_array("twist_cov", twist_cov, (6, 6)).ravel()
+    return msg
+
+
+def odom_from_msg(msg: Odometry) -> OdomSample:
+    """/estimator/odom -> OdomSample; reasons: stamp, nonfinite, quaternion."""
+    t_s = stamp_to_s(msg.header.stamp)
+    position, quat, pose_cov = _read_pose(msg.pose)
+    return OdomSample(
+        t_s=t_s, position=position, quat_wxyz=quat,
+        linear_velocity=_in_array("linear_velocity", _vec3(msg.twist.twist.linear)),
+        angular_velocity=_in_array("angular_velocity", _vec3(msg.twist.twist.angular)),
+        pose_cov=pose_cov,
+        twist_cov=_in_array("twist_covariance", msg.twist.covariance, 36).reshape(6, 6))
+
+
+# --- Clock --------------------------------------------------------------------------------------
+
+def clock_to_msg(stamp: StampLike) -> Clock:
+    """/clock at ``stamp`` (float seconds or a Time; use `ns_to_stamp` for exact sim time)."""
+    return Clock(clock=_stamp(stamp))
+
+
+def clock_from_msg(msg: Clock) -> float:
+    """/clock -> seconds; reason: stamp."""
+    return stamp_to_s(msg.clock)
+
+
+# --- Diagnostics --------------------------------------------------------------------------------
+
+def _diag_value(key: str, value) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value):
+            raise MessageError("nonfinite", f"diagnostic {key!r}: refusing to publish {value}",
+                               field=key)
+        return repr(float(value))
+    if isinstance(value, str):
+        return value
+    raise MessageError("value", f"diagnostic {key!r}: expected int, float, bool or str, got "
+                       f"{type(value).__name__}", field=key)
+
+
+def diagnostic_status(name: str, counters: Mapping[str, object], *, level: int = DIAG_OK,
+                      message: str = "", hardware_id: str = "") -> DiagnosticStatus:
+    """One DiagnosticStatus with a KeyValue per counter (ints, finite floats, bools, strs)."""
+    if level not in (DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE):
+        raise MessageError("value", f"diagnostic level must be 0..3, got {level!r}",
+                           field="level")
+    return DiagnosticStatus(
+        level=bytes([level]), name=name, message=message, hardware_id=hardware_id,
+        values=[KeyValue(key=str(k), value=_diag_value(str(k), v)) for k, v in counters.items()])
+
+
+def diagnostics_to_msg(stamp: StampLike, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
+    """/diagnostics: a DiagnosticArray of ``statuses`` (build them with `diagnostic_status`)."""
+    msg = DiagnosticArray()
+    msg.header.stamp = _stamp(stamp)
+    msg.status = list(statuses)
+    return msg
+
+
+def counters_to_msg(stamp: StampLike, name: str, counters: Mapping[str, object], *,
+                    level: int = DIAG_OK, message: str = "",
+                    hardware_id: str = "") -> DiagnosticArray:
+    """/diagnostics with the one status ``name`` holding ``counters`` (issue 7)."""
+    return diagnostics_to_msg(stamp, [diagnostic_status(
+        name, counters, level=level, message=message, hardware_id=hardware_id)])
+
+
+def counters_from_msg(msg: DiagnosticArray) -> dict[str, dict[str, int | float | str]]:
+    """/diagnostics -> {status name: {key: value}}; integer and float texts are parsed."""
+    out: dict[str, dict[str, int | float | str]] = {}
+    for status in msg.status:
+        values: dict[str, int | float | str] = {}
+        for kv in status.values:
+            values[kv.key] = _parse_diag_value(kv.value)
+        out[status.name] = values
+    return out
+
+
+def _parse_diag_value(text: str) -> int | float | str:
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return value if math.isfinite(value) else text
