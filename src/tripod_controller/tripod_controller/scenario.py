@@ -1,0 +1,131 @@
+"""The paper's scenario as one validated config: trajectory timing, disturbance, model mismatch.
+
+Read from the ROS 2 parameter file ``config/scenario.yaml`` (top-level ``/**:`` →
+``ros__parameters:``) so that the sim, estimator and controller nodes share it
+(DESIGN.md section 3, issue 3).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import yaml
+
+PROFILES = ("min_jerk", "step")
+
+
+def ros_parameters(source, *, node: str | None = None) -> dict:
+    """The ``ros__parameters`` mapping of a ROS 2 params file (path, YAML text or dict).
+
+    Accepts the whole document (``{node_or_/**: {ros__parameters: {...}}}``) or an already flat
+    mapping. With ``node`` the first of ``node``, ``/**`` that is present is used.
+    """
+    if isinstance(source, (str, Path)) and Path(source).exists():
+        doc = yaml.safe_load(Path(source).read_text())
+    elif isinstance(source, str):
+        raise ValueError(f"parameter file {source!r} does not exist")
+    else:
+        doc = source
+    if not isinstance(doc, dict):
+        raise ValueError(f"parameters: expected a mapping, got {type(doc).__name__}")
+    for key in ([node] if node else []) + ["/**"] + [k for k in doc if k not in (node, "/**")]:
+        entry = doc.get(key)
+        if isinstance(entry, dict) and "ros__parameters" in entry:
+            params = entry["ros__parameters"]
+            if not isinstance(params, dict):
+                raise ValueError(f"{key}.ros__parameters: expected a mapping")
+            return dict(params)
+    return dict(doc)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Timing of the 9 cm square and the arm motion, disturbance magnitudes, mass scales.
+
+    The base starts at rest at the stance keyframe; the square is centred on the stance point.
+    The base goes centre → corner 1 (+x, +y) → corner 2 (−x, +y) → corner 3 (−x, −y) →
+    corner 4 (+x, −y) → corner 1 → centre, one minimum-jerk segment per leg of the path.
+    Base z, roll, pitch and yaw are held at the stance. Arm joints 1 and 3 go from 0 to
+    ``arm_target_rad`` in one minimum-jerk segment.
+    """
+
+    control_period_s: float = 0.002
+    profile: str = "min_jerk"          # "min_jerk" (smooth) or "step" (jumps at segment ends)
+    square_side_m: float = 0.09        # the paper's 9 cm square
+    start_hold_s: float = 0.2          # rest at the stance before moving
+    to_corner_s: float = 0.8           # centre → first corner
+    side_s: float = 1.25               # each of the four sides
+    back_s: float = 0.8                # first corner → centre
+    end_hold_s: float = 0.5            # rest at the centre at the end
+    arm_start_s: float = 0.5
+    arm_duration_s: float = 2.5
+    arm_target_rad: float = math.pi / 2
+    # disturbance of the paper on the first joint of the front leg (tripod_sim.disturbance)
+    disturbance_joint: str = "leg1_hip_yaw"
+    shock_start_s: float = 1.0
+    shock_end_s: float = 1.25
+    shock_torque_nm: float = 3.0
+    load_start_s: float = 1.5
+    load_torque_nm: float = 1.5
+    # model mismatch (DESIGN.md section 3): the controller's RobotModel vs the plant's
+    nominal_mass_scale: float = 1.0
+    plant_mass_scale: float = 1.0
+
+    def __post_init__(self):
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile must be one of {PROFILES}, got {self.profile!r}")
+        for name in ("control_period_s", "square_side_m", "to_corner_s", "side_s", "back_s",
+                     "arm_duration_s", "nominal_mass_scale", "plant_mass_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        for name in ("start_hold_s", "end_hold_s", "arm_start_s", "shock_start_s",
+                     "load_start_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        for name in ("arm_target_rad", "shock_torque_nm", "load_torque_nm"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        if self.shock_end_s <= self.shock_start_s:
+            raise ValueError(f"shock_end_s must be > shock_start_s ({self.shock_start_s}), "
+                             f"got {self.shock_end_s}")
+        if not isinstance(self.disturbance_joint, str) or not self.disturbance_joint:
+            raise ValueError(f"disturbance_joint must be a joint name, got "
+                             f"{self.disturbance_joint!r}")
+
+    @property
+    def segment_durations_s(self) -> tuple[float, ...]:
+        """Durations of the six base segments: to corner, four sides, back to centre."""
+        return (self.to_corner_s,) + (self.side_s,) * 4 + (self.back_s,)
+
+    @property
+    def duration_s(self) -> float:
+        """Whole scenario: start hold, the six segments, end hold."""
+        return self.start_hold_s + sum(self.segment_durations_s) + self.end_hold_s
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps covering ``duration_s``."""
+        return int(round(self.duration_s / self.control_period_s))
+
+
+_FIELD_NAMES = tuple(f.name for f in fields(ScenarioConfig))
+
+
+def load_scenario(source="config/scenario.yaml", *, ignore_unknown: bool = False
+                  ) -> ScenarioConfig:
+    """ScenarioConfig from a ROS 2 params file (path) or its dict.
+
+    Unknown keys raise ValueError (a typo must not silently fall back to a default) unless
+    ``ignore_unknown`` (a node that shares ``/**`` with parameters of its own).
+    """
+    params = ros_parameters(source)
+    unknown = sorted(set(params) - set(_FIELD_NAMES))
+    if ignore_unknown:
+        params = {k: v for k, v in params.items() if k in _FIELD_NAMES}
+    elif unknown:
+        raise ValueError(f"scenario: unknown parameter(s) {unknown}; known: {list(_FIELD_NAMES)}")
+    return ScenarioConfig(**params)
