@@ -1,0 +1,116 @@
+"""Constrained inverse dynamics (DESIGN.md section 3, issue 3 build item 2)."""
+import mujoco
+import numpy as np
+import pytest
+
+from tripod_controller.controller import make_controller
+from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics, _selector
+from tripod_controller.scenario import ScenarioConfig
+from tripod_sim.plant import Plant
+
+S = _selector()
+
+
+@pytest.fixture(scope="module")
+def standing(robot):
+    """A plant settled for 0.2 s on its soft contacts under ID at the stance."""
+    plant = Plant(robot)
+    ctrl = make_controller("id", robot, ScenarioConfig(start_hold_s=5.0, to_corner_s=0.1,
+                                                       side_s=0.1, back_s=0.1))
+    for _ in range(100):
+        plant.step(ctrl.compute(0.0, plant.q, plant.qd).tau)
+    return plant
+
+
+def _rigid_contact_acceleration(terms, tau):
+    """q̈ of M q̈ + h = Sᵀτ + J_cᵀλ, J_c q̈ = −J̇_c q̇ (hard contacts, KKT system)."""
+    M, J = terms.M, terms.J_c
+    K = np.block([[M, -J.T], [J, np.zeros((9, 9))]])
+    sol = np.linalg.solve(K, np.concatenate([S.T @ tau - terms.h, -terms.Jdot_qdot]))
+    return sol[:18], sol[18:]
+
+
+def test_P_St_has_rank_9_of_12(robot, standing):
+    J = robot.terms(robot.make_data(), standing.q, standing.qd).J_c
+    P = np.eye(18) - np.linalg.pinv(J) @ J
+    sv = np.linalg.svd(P @ S.T, compute_uv=False)
+    assert np.sum(sv > 1e-8 * sv[0]) == 9
+    assert sv[8] > 0.1 and sv[9] < 1e-10       # a clean gap, so rcond 1e-8 is safe
+
+
+def test_torques_produce_the_constraint_consistent_acceleration(robot, standing):
+    """With the rigid-contact dynamics of the same model, τ yields exactly q̈*_c (and the
+    reported forces are the contact forces); round-off only, so 1e-8 relative."""
+    idm = ConstrainedInverseDynamics(robot)
+    rng = np.random.default_rng(3)
+    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+    for _ in range(5):
+        r = idm.compute(terms, rng.normal(0.0, 2.0, 18), standing.qd)
+        assert not r.saturated
+        qdd, lam = _rigid_contact_acceleration(terms, r.tau)
+        np.testing.assert_allclose(qdd, r.qdd_c, atol=1e-8 * np.abs(r.qdd_c).max())
+        np.testing.assert_allclose(lam.reshape(3, 3), r.foot_forces, atol=1e-8 * 30)
+
+
+def test_reported_forces_match_mujoco_contact_forces(robot, standing):
+    """On the soft-contact plant, the forces MuJoCo computes for τ agree with the reported
+    ones. Measured within 0.04 N of 26 N normal loads (the soft contacts give a little along
+    the normal); 0.3 N is about 1 % of a foot's load."""
+    idm = ConstrainedInverseDynamics(robot)
+    rng = np.random.default_rng(4)
+    d = standing.data
+    feet = [robot.mj.geom(f"leg{i}_foot").id for i in (1, 2, 3)]
+    for _ in range(3):
+        terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+        r = idm.compute(terms, rng.normal(0.0, 1.0, 18), standing.qd)
+        d.ctrl[:] = r.tau
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_forward(robot.mj, d)
+        F = np.zeros((3, 3))
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            mujoco.mj_contactForce(robot.mj, d, i, f6)
+            leg = feet.index(c.geom2 if c.geom2 in feet else c.geom1)
+            F[leg] += c.frame.reshape(3, 3).T @ f6[:3]   # force on the foot, world frame
+        np.testing.assert_allclose(F, r.foot_forces, atol=0.3)
+        assert r.in_friction_cone
+
+
+def test_internal_forces_are_spent_on_the_tangential_forces(robot, standing):
+    """Both torques give the same P Sᵀτ (the same motion), but the minimum-norm one splays
+    the feet; with the null space used the feet carry almost no tangential force at rest."""
+    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+    qdd0 = np.zeros(18)
+    tangential = ConstrainedInverseDynamics(robot).compute(terms, qdd0, standing.qd)
+    plain = ConstrainedInverseDynamics(robot, minimise_tangential=False).compute(
+        terms, qdd0, standing.qd)
+    J = terms.J_c
+    P = np.eye(18) - np.linalg.pinv(J) @ J
+    np.testing.assert_allclose(P @ S.T @ tangential.tau, P @ S.T @ plain.tau, atol=1e-9)
+    assert tangential.friction_ratio_max < 0.02
+    assert plain.friction_ratio_max > 5 * tangential.friction_ratio_max
+
+
+def test_friction_cone_and_saturation_are_reported(robot, standing):
+    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+    idm = ConstrainedInverseDynamics(robot)
+    # 30 m/s² of the base along x needs ~240 N of friction against ~80 N of weight. The leg
+    # accelerations must come with it (J_c q̈ = 0), else P projects most of the push away.
+    push = np.zeros(18)
+    push[0] = 30.0
+    J = terms.J_c
+    push[6:15] = -np.linalg.solve(J[:, 6:15], J @ push)
+    r = idm.compute(terms, push, standing.qd)
+    assert not r.in_friction_cone
+    assert r.saturated
+    assert np.all(np.abs(r.tau) <= robot.torque_limits)
+    assert np.any(np.abs(r.tau_unsaturated) > robot.torque_limits)
+
+
+def test_bad_input_is_rejected(robot, standing):
+    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+    with pytest.raises(ValueError, match="qdd_star"):
+        ConstrainedInverseDynamics(robot).compute(terms, np.zeros(12), standing.qd)
+    with pytest.raises(ValueError, match="rcond"):
+        ConstrainedInverseDynamics(robot, rcond=0.0)
