@@ -131,3 +131,16 @@ def test_unknown_scenario_key_is_rejected():
     with pytest.raises(ValueError, match="side_length"):
         load_scenario({"/**": {"ros__parameters": {"side_length": 0.1}}})
     assert load_scenario({"side_length": 0.1}, ignore_unknown=True) == ScenarioConfig()
+
+
+def test_mass_scale_keeps_the_centre_of_mass():
+    """Regression (found in issue 3): scaling masses without mj_setConst left the subtree
+    masses stale and scaled the reported CoM by the mass scale."""
+    from tripod_description import RobotModel
+    coms = []
+    for scale in (1.0, 1.2):
+        robot = RobotModel.load(mass_scale=scale)
+        data = robot.make_data()
+        robot.set_state(data, robot.stance_q(), np.zeros(18))
+        coms.append(robot.com(data))
+    np.testing.assert_allclose(coms[1], coms[0], atol=1e-12)

@@ -92,6 +92,9 @@ class RobotModel:
         if mass_scale != 1.0:
             mj.body_mass[:] *= mass_scale
             mj.body_inertia[:] *= mass_scale
+            # recompute the compile-time constants that depend on the masses (subtree masses,
+            # used by the centre of mass, and the inverse weights of the constraint solver)
+            mujoco.mj_setConst(mj, mujoco.MjData(mj))
         names = tuple(mj.joint(j).name for j in range(mj.njnt))
         if names != COORDINATES:
             raise RuntimeError(f"{MJCF_FILE}: joints {names} differ from {COORDINATES}")
