@@ -1,0 +1,43 @@
+"""/estimator/odom from the 18-coordinate estimate (nav_msgs/Odometry conventions)."""
+from __future__ import annotations
+
+import numpy as np
+
+from tripod_description import rpy_matrix
+from tripod_estimator.rotations import body_rate_matrix
+from tripod_msgs_py import conversions as conv
+
+_UNKNOWN = 1e6  # m², rad²: the covariance reported when there is none (raw pass-through)
+
+
+def quat_from_rpy(rpy) -> np.ndarray:
+    """[4] w, x, y, z of R = Rx(roll) Ry(pitch) Rz(yaw)."""
+    r, p, y = 0.5 * np.asarray(rpy, dtype=np.float64)
+    qx = np.array([np.cos(r), np.sin(r), 0.0, 0.0])
+    qy = np.array([np.cos(p), 0.0, np.sin(p), 0.0])
+    qz = np.array([np.cos(y), 0.0, 0.0, np.sin(y)])
+    return _mul(_mul(qx, qy), qz)
+
+
+def _mul(a, b) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def base_odometry(t_s: float, q, qd, P=None):
+    """Odometry: pose = base position and orientation; twist in the base frame (linear
+    v_b = Rᵀ v_world, angular ω_b = E_b(rpy) d(rpy)/dt), covariances mapped the same way from
+    P [36x36] (pose: the (x, y, z, roll, pitch, yaw) block, as Odometry defines it)."""
+    R = rpy_matrix(q[3:6])
+    E = body_rate_matrix(q[3:6])
+    pose_cov = np.eye(6) * _UNKNOWN
+    twist_cov = np.eye(6) * _UNKNOWN
+    if P is not None:
+        pose_cov = P[0:6, 0:6]
+        J = np.zeros((6, 6))
+        J[:3, :3], J[3:, 3:] = R.T, E
+        twist_cov = J @ P[18:24, 18:24] @ J.T
+    return conv.odom_to_msg(t_s, q[0:3], quat_from_rpy(q[3:6]), R.T @ qd[0:3], E @ qd[3:6],
+                            pose_cov=pose_cov, twist_cov=twist_cov)

@@ -1,0 +1,144 @@
+"""filterpy's UKF, extended for a batched process model, exact linear updates and gating.
+
+- `RobustSigmaPoints`: `MerweScaledSigmaPoints` [VdM] with the 2n+1 points built in one numpy
+  expression and the matrix square root taken by `robust.robust_cholesky` (never raises).
+- `BatchedUKF`: `UnscentedKalmanFilter` whose ``fx_batch(sigmas [2n+1 x n]) -> [2n+1 x n]``
+  propagates every sigma point in one call, with two measurement updates:
+  ``update_linear`` (z = x[idx] + v: the Kalman update, exact for such a model, no sigma
+  points) and ``update_sigma`` (the unscented update for a nonlinear, vectorized h).
+
+Both updates return the squared Mahalanobis distance d² = yᵀ S⁻¹ y of the innovation y and
+skip the correction when d² exceeds ``gate_d2``.
+
+References
+----------
+.. [VdM] R. van der Merwe, Sigma-point Kalman filters for probabilistic inference in dynamic
+   state-space models, PhD thesis, OGI 2004 (scaled sigma points, eq. 3.170-3.176).
+.. [SIM] D. Simon, Optimal State Estimation, Wiley 2006: Joseph form, eq. (5.19).
+"""
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from scipy.linalg import cho_factor, cho_solve
+
+from tripod_estimator.robust import CholeskyPath, robust_cholesky, symmetrize
+
+
+class CovarianceFailure(RuntimeError):
+    """P was not finite; the owner resets it."""
+
+
+class RobustSigmaPoints(MerweScaledSigmaPoints):
+    """Scaled sigma points: χ₀ = x, χ_{1..n} = x + U_k, χ_{n+1..2n} = x − U_k, UᵀU = (n+λ)P."""
+
+    def __init__(self, n: int, alpha: float, beta: float, kappa: float, *,
+                 jitter: float = 1e-12, min_eigenvalue: float = 1e-14):
+        self._jitter, self._min_eig = jitter, min_eigenvalue
+        self.last_path = CholeskyPath.PLAIN
+        super().__init__(n, alpha, beta, kappa, sqrt_method=self._upper_sqrt)
+
+    def _upper_sqrt(self, A: np.ndarray) -> np.ndarray:
+        L, self.last_path = robust_cholesky(A, jitter=self._jitter, min_eigenvalue=self._min_eig)
+        if L is None:
+            raise CovarianceFailure("covariance is not finite")
+        return L.T  # rows of U = Lᵀ are the columns of L
+
+    def sigma_points(self, x, P) -> np.ndarray:
+        """[2n+1 x n] for x [n], P [n x n]."""
+        n = self.n
+        lambda_ = self.alpha ** 2 * (n + self.kappa) - n
+        U = self.sqrt((lambda_ + n) * np.asarray(P))
+        x = np.asarray(x, dtype=np.float64)
+        return np.vstack([x, x + U, x - U])
+
+
+def unscented_transform(sigmas, Wm, Wc, noise_cov=None):
+    """sigmas [2n+1 x m] -> mean [m], covariance [m x m] (+ noise_cov)."""
+    mean = Wm @ sigmas
+    d = sigmas - mean
+    cov = (d.T * Wc) @ d
+    return mean, symmetrize(cov if noise_cov is None else cov + noise_cov)
+
+
+def _solve_spd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """S⁻¹ B for a symmetric positive definite S (Cholesky; eigen-clipped if needed)."""
+    try:
+        return cho_solve(cho_factor(S, lower=True, check_finite=False), B, check_finite=False)
+    except np.linalg.LinAlgError:
+        L, _ = robust_cholesky(S)
+        return cho_solve((L, True), B, check_finite=False)
+
+
+class BatchedUKF(UnscentedKalmanFilter):
+    """`UnscentedKalmanFilter` with a batched process model ``fx_batch(sigmas, **fx_args)``."""
+
+    def __init__(self, dim_x: int, dt: float, points: RobustSigmaPoints, fx_batch):
+        super().__init__(dim_x=dim_x, dim_z=1, dt=dt, hx=None, fx=None, points=points)
+        self.fx_batch = fx_batch
+
+    def compute_process_sigmas(self, dt=None, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self.fx_batch(sigmas, **fx_args)
+        return sigmas
+
+    def predict(self, dt=None, UT=None, fx=None, **fx_args):
+        """(1) sigma points of (x, P); (2) propagate all; (3) x⁻, P⁻ = UT(sigmas_f) + Q.
+
+        Unlike filterpy 2.0 it does not redraw sigma points after the prediction: both updates
+        below draw their own (or need none).
+        """
+        self.compute_process_sigmas(**fx_args)
+        self.x, self.P = unscented_transform(self.sigmas_f, self.Wm, self.Wc, self.Q)
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+
+    def update_linear(self, z, idx, R, *, gate_d2=np.inf, wrap=None) -> tuple[bool, float]:
+        """Kalman update for z = x[idx] + v, v ~ N(0, R); returns (applied, d²).
+
+        (1) y = z − x[idx] (angles in ``wrap``, a bool mask over z, wrapped to [−π, π));
+        (2) S = P[idx, idx] + R; (3) d² = yᵀS⁻¹y, gate; (4) K = P[:, idx] S⁻¹;
+        (5) x += K y; (6) P = (I − KH) P (I − KH)ᵀ + K R Kᵀ (Joseph form [SIM]).
+        """
+        y = z - self.x[idx]
+        if wrap is not None:
+            y[wrap] = (y[wrap] + np.pi) % (2.0 * np.pi) - np.pi
+        PHt = self.P[:, idx]
+        S = symmetrize(PHt[idx] + R)
+        SinvY_and_HP = _solve_spd(S, np.column_stack([y, PHt.T]))
+        d2 = float(y @ SinvY_and_HP[:, 0])
+        if not d2 <= gate_d2:  # also catches NaN
+            return False, d2
+        K = SinvY_and_HP[:, 1:].T  # P Hᵀ S⁻¹ (S symmetric)
+        self.x = self.x + K @ y
+        A = np.eye(self.P.shape[0])
+        A[:, idx] -= K
+        self.P = symmetrize(A @ self.P @ A.T + K @ R @ K.T)
+        self.y, self.K, self.S = y, K, S
+        return True, d2
+
+    def update_sigma(self, z, hx_batch, R, *, gate_d2=np.inf, wrap=None) -> tuple[bool, float]:
+        """Unscented update for z = h(x) + v; ``hx_batch(sigmas [2n+1 x n]) -> [2n+1 x m]``.
+
+        (1) sigma points of (x, P); (2) Z = h(χ); (3) ẑ, S = UT(Z) + R (residuals wrapped on
+        ``wrap``); (4) P_xz = Σ W_c (χ − x)(Z − ẑ)ᵀ; (5) d², gate; (6) K = P_xz S⁻¹;
+        x += K y; P −= K S Kᵀ.
+        """
+        sig = self.points_fn.sigma_points(self.x, self.P)
+        Z = hx_batch(sig)
+        zp = self.Wm @ Z
+        dZ = Z - zp
+        y = z - zp
+        if wrap is not None:
+            dZ[:, wrap] = (dZ[:, wrap] + np.pi) % (2.0 * np.pi) - np.pi
+            y[wrap] = (y[wrap] + np.pi) % (2.0 * np.pi) - np.pi
+        S = symmetrize((dZ.T * self.Wc) @ dZ + R)
+        Pxz = ((sig - self.x).T * self.Wc) @ dZ
+        sol = _solve_spd(S, np.column_stack([y, Pxz.T]))
+        d2 = float(y @ sol[:, 0])
+        if not d2 <= gate_d2:
+            return False, d2
+        K = sol[:, 1:].T
+        self.x = self.x + K @ y
+        self.P = symmetrize(self.P - K @ S @ K.T)
+        self.y, self.K, self.S = y, K, S
+        return True, d2
