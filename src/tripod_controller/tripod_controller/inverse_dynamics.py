@@ -81,7 +81,8 @@ class ConstrainedInverseDynamics:
         self._S = _selector()
 
     def compute(self, terms: RigidBodyTerms, qdd_star, qd) -> IdResult:
-        """terms at the current (q, q̇) of the nominal model; qdd_star [18]; qd [18]."""
+        """terms at the current (q, q̇) of the nominal model; qdd_star [18]; qd [18] (unused:
+        J̇_c q̇ comes with ``terms``; kept so callers pass the state explicitly)."""
         qdd_star = np.asarray(qdd_star, dtype=np.float64)
         if qdd_star.shape != (NQ,):
             raise ValueError(f"qdd_star: expected shape ({NQ},), got {qdd_star.shape}")
