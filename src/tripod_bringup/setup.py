@@ -18,7 +18,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'recorder_node = tripod_bringup.recorder_node:main',
+            'player_node = tripod_bringup.player_node:main',
+            'tripod-record = tripod_bringup.recorder_node:cli_main',
+            'tripod-play = tripod_bringup.player_node:cli_main',
+            'tripod-analyze = tripod_bringup.report:cli_main',
         ],
     },
 )

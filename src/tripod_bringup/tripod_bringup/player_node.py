@@ -1,0 +1,98 @@
+"""player_node / tripod-play: republishes a recording in recorded time (issue 6).
+
+Publishes the CDR bytes as recorded (no re-serialization) on the recorded topics (or their
+remapped names), each with the contract's QoS, at the recorded log-time offsets divided by
+``rate``; the recorded /clock too unless ``clock`` is false. Ends (shuts its context down,
+exit code 0) after the last message.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from functools import partial
+
+from rclpy.node import Node
+
+from tripod_bringup.player import PlayerConfig, due, parse_remaps, playback
+from tripod_bringup.recording import RecordingError, open_recording
+from tripod_msgs_py import qos, topics
+from tripod_msgs_py.params import ParameterError
+from tripod_msgs_py.ros_runtime import declare_config, node_options, run
+
+TICK_S = 0.001  # timer period of the pacing loop
+
+
+class PlayerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("player_node", **node_options(), **kwargs)
+        self.cfg: PlayerConfig = declare_config(self, {"": PlayerConfig})[""]
+        try:
+            rec = open_recording(self.cfg.file)
+            self.outgoing = playback(rec, topics=self.cfg.topics, clock=self.cfg.clock,
+                                     remap=parse_remaps(self.cfg.remap))
+        except (RecordingError, ValueError) as exc:
+            raise ParameterError(f"player_node: {exc}") from exc
+        self._pubs = {}
+        for out in self.outgoing:
+            src = out.message.topic
+            if out.topic not in self._pubs:
+                if src not in topics.TOPIC_TYPES:
+                    raise ParameterError(f"player_node: recorded topic {src!r} is not in the "
+                                         f"contract; select others with 'topics'")
+                self._pubs[out.topic] = self.create_publisher(
+                    topics.topic_type(src), out.topic, qos.TOPIC_QOS[src])
+        self.sent = 0
+        self.exit_code = 0
+        self._start = None
+        self._t_created = time.monotonic()
+        self._timer = self.create_timer(TICK_S, self._tick)
+        self.get_logger().info(f"playing {len(self.outgoing)} messages of {self.cfg.file} at "
+                               f"rate {self.cfg.rate:g} on {sorted(self._pubs)}")
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        if self._start is None:
+            if now - self._t_created < self.cfg.start_delay_s:
+                return
+            self._start = now
+        end = due(self.outgoing, self.sent, now - self._start, self.cfg.rate)
+        for out in self.outgoing[self.sent:end]:
+            self._pubs[out.topic].publish(out.message.data)
+        self.sent = end
+        if self.sent >= len(self.outgoing):
+            self._timer.cancel()
+            self.get_logger().info(f"played {self.sent} messages in {now - self._start:.2f} s")
+            self.context.try_shutdown()  # the end of the recording ends the node
+
+
+def main(args=None):
+    raise SystemExit(run(PlayerNode, args))
+
+
+def cli_main(argv=None):
+    """``tripod-play FILE.mcap [--rate R] [--topics T ...] [--remap /a:=/b ...] [--no-clock]
+    [--ros-args ...]``."""
+    import argparse
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    own = argv[:len(argv) - len(ros_args)]
+    p = argparse.ArgumentParser(prog="tripod-play", description=__doc__.split("\n")[0])
+    p.add_argument("file", help="MCAP recording")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor, 0: as fast as possible")
+    p.add_argument("--topics", nargs="+", default=[], help="recorded topics to replay")
+    p.add_argument("--remap", nargs="+", default=[], metavar="/FROM:=/TO")
+    p.add_argument("--no-clock", action="store_true", help="do not replay /clock")
+    p.add_argument("--start-delay", type=float, default=0.5, metavar="S")
+    a = p.parse_args(own)
+    params = [f"file:={a.file}", f"rate:={a.rate!r}", f"clock:={str(not a.no_clock).lower()}",
+              f"start_delay_s:={a.start_delay!r}"]
+    if a.topics:
+        params.append(f"topics:=[{','.join(a.topics)}]")
+    if a.remap:
+        params.append("remap:=[" + ",".join(f"'{x}'" for x in a.remap) + "]")
+    args = ["tripod-play", "--ros-args"] + [x for q in params for x in ("-p", q)]
+    raise SystemExit(run(partial(PlayerNode), args + ros_args[1:]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""recorder_node: records the contract's topics into a rosbag2-compatible MCAP (issue 6).
+
+Subscribes with ``raw=True`` (the CDR bytes as they arrived, nothing re-serialized) to every
+topic of the ``topics`` parameter, each with the contract's reliability and durability and a
+deep queue, and hands the bytes to `McapRecordingWriter`. Log time: the middleware's receive
+time (system clock, ns); publish time: the stamp the message starts with. The file is finished
+on SIGINT, SIGTERM or shutdown (`destroy_node`); a timer keeps the flush policy going when no
+messages arrive.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from functools import partial
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from tripod_bringup.recorder import (
+    ChannelSpec, McapRecordingWriter, RecorderConfig, cdr_leading_stamp_ns, parse_run_info)
+from tripod_msgs_py import qos, topics
+from tripod_msgs_py.mcap_schema import ros2msg_schema
+from tripod_msgs_py.ros_runtime import Rejections, declare_config, node_options, run
+
+RECORDER_DEPTH = 1000  # the recorder must not lose a message while it writes a chunk
+
+
+def _recorder_qos(topic: str) -> QoSProfile:
+    offered = qos.TOPIC_QOS[topic]
+    return QoSProfile(history=offered.history, depth=RECORDER_DEPTH,
+                      reliability=offered.reliability, durability=offered.durability)
+
+
+class RecorderNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("recorder_node", **node_options(), **kwargs)
+        self.cfg: RecorderConfig = declare_config(self, {"": RecorderConfig})[""]
+        self.rejections = Rejections(self)
+        specs = []
+        for topic in self.cfg.topics:
+            schema = ros2msg_schema(topics.topic_type(topic))
+            specs.append(ChannelSpec(topic=topic, schema_name=schema.name,
+                                     schema_data=schema.data,
+                                     offered_qos_yaml=qos.topic_offered_qos_yaml(topic)))
+        run_info = {**parse_run_info(self.cfg.run_info), "started_wall_ns": str(time.time_ns()),
+                    "recorder_topics": " ".join(self.cfg.topics)}
+        self.writer = McapRecordingWriter(
+            self.cfg.output, specs, run_info=run_info, flush_period_s=self.cfg.flush_period_s,
+            chunk_size_bytes=self.cfg.chunk_size_bytes, compression=self.cfg.compression)
+        for topic in self.cfg.topics:
+            self.create_subscription(topics.topic_type(topic), topic,
+                                     partial(self._on_message, topic), _recorder_qos(topic),
+                                     raw=True)
+        self.create_timer(self.cfg.flush_period_s / 2, self.writer.flush_if_due)
+        self.get_logger().info(f"recording {len(self.cfg.topics)} topics to {self.cfg.output}")
+
+    def _on_message(self, topic: str, data: bytes, info) -> None:
+        received_ns = int(info.get("received_timestamp", 0)) or time.time_ns()
+        try:
+            stamp_ns = cdr_leading_stamp_ns(data)
+        except ValueError as exc:  # recorded anyway, stamped with its receive time
+            self.rejections.reject(topic, exc)
+            stamp_ns = received_ns
+        self.writer.write(topic, data, log_time_ns=received_ns, publish_time_ns=stamp_ns,
+                          sequence=int(info.get("publication_sequence_number", 0)) & 0xFFFFFFFF)
+
+    def destroy_node(self):
+        if not self.writer.closed:
+            summary = self.writer.close()
+            text = f"wrote {summary.message_count} messages to {summary.path}"
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after SIGINT/SIGTERM /rosout is gone; the console still is not
+                print(f"[recorder_node] {text}", file=sys.stderr, flush=True)
+        return super().destroy_node()
+
+
+def main(args=None):
+    raise SystemExit(run(RecorderNode, args))
+
+
+def cli_main(argv=None):
+    """``tripod-record OUT.mcap [--topics T ...] [--run-info k=v ...] [--ros-args ...]`` or
+    ``tripod-record --recover CUT.mcap FIXED.mcap``."""
+    import argparse
+    import sys
+
+    from tripod_bringup.recorder import recover
+    from tripod_bringup.recording import RecordingError
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    own = argv[:len(argv) - len(ros_args)]
+    p = argparse.ArgumentParser(prog="tripod-record", description=__doc__.split("\n")[0])
+    p.add_argument("output", nargs="?", help="MCAP file to write")
+    p.add_argument("--topics", nargs="+", help="topics to record (default: all of the contract)")
+    p.add_argument("--run-info", nargs="+", default=[], metavar="KEY=VALUE")
+    p.add_argument("--recover", nargs=2, metavar=("CUT", "FIXED"),
+                   help="rewrite the readable part of a cut-off recording as a complete file")
+    a = p.parse_args(own)
+    if a.recover:
+        try:
+            s = recover(*a.recover)
+        except RecordingError as exc:
+            print(f"tripod-record: {exc}", file=sys.stderr)
+            raise SystemExit(1)
+        print(f"recovered {s.message_count} messages into {s.path}")
+        raise SystemExit(0)
+    if not a.output:
+        p.error("give the output file (or --recover CUT FIXED)")
+    params = [f"output:={a.output}"]
+    if a.topics:
+        params.append(f"topics:=[{','.join(a.topics)}]")
+    if a.run_info:
+        params.append("run_info:=[" + ",".join(f"'{x}'" for x in a.run_info) + "]")
+    args = ["tripod-record", "--ros-args"] + [x for q in params for x in ("-p", q)]
+    raise SystemExit(run(RecorderNode, args + ros_args[1:]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,190 @@
+"""Reading a tripod recording: one rosbag2-compatible MCAP file (DESIGN.md section 7, issue 6).
+
+Pure (no rclpy): the player and the analysis read files only through `open_recording`, which
+checks that the file is an MCAP of the ``ros2`` profile, collects schemas, channels, metadata
+records and messages in one sequential pass, and raises `RecordingError` with a sentence a
+user can act on for anything else (a foreign file, a truncated one, an unknown encoding).
+
+A recording cut off by SIGKILL has no summary and no footer; ``allow_truncated=True`` returns
+every message of the chunks written before the cut (the recorder closes a chunk at least every
+``flush_period_s``) and sets ``Recording.truncated``; `recover` rewrites them as a complete file.
+
+Metadata records the recorder writes (the keys are documented in `RUN_INFO_KEYS`):
+
+- ``rosbag2``: key ``serialized_metadata``, the YAML of rosbag2's BagMetadata, version 9, as
+  rosbag2_storage_mcap writes it at close (``ros2 bag info`` reads it).
+- ``tripod_run``: run information written at start, so it survives a SIGKILL.
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator, Mapping
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+PROFILE = "ros2"
+ROSBAG2_METADATA = "rosbag2"
+ROSBAG2_METADATA_KEY = "serialized_metadata"
+RUN_INFO_METADATA = "tripod_run"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+# Keys of the ``tripod_run`` metadata record (all values are strings, as MCAP requires).
+# The analysis needs controller and estimator; the scenario timing falls back to the defaults
+# of tripod_controller.scenario.ScenarioConfig when absent (and says so in metrics.json).
+RUN_INFO_KEYS: Mapping[str, str] = {
+    "controller": "control law: dhsmc | ismc | id",
+    "estimator": "state source of the controller: ukf | off (the controller saw the truth)",
+    "seed": "seed of the simulator's noise generator (integer)",
+    "scenario": "free-form scenario name, e.g. paper",
+    "lock_step": "true | false: the sim waited for each command",
+    "shock_start_s": "start of the shock disturbance (sim time, s)",
+    "shock_end_s": "end of the shock disturbance (sim time, s)",
+    "load_start_s": "start of the constant load disturbance (sim time, s), lasting to the end",
+    "square_side_m": "side of the base's square path (m)",
+    "started_wall_ns": "wall-clock start of the recording (ns since the epoch), set by the "
+                       "recorder",
+    "recorder_topics": "space-separated topics the recorder subscribed to, set by the recorder",
+}
+
+
+class RecordingError(RuntimeError):
+    """A file that is not a readable tripod recording; the message says what and why."""
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One message: topic, its type ``pkg/msg/Name``, log (receive) and publish (stamp) times
+    in integer ns, the CDR bytes, and the channel id in the file."""
+
+    topic: str
+    schema_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    channel_id: int
+    sequence: int = 0
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Everything of one file: schemas and channels by id, metadata records by name (the last
+    one of each name wins), messages sorted by log time, and whether the file was cut off."""
+
+    path: Path
+    schemas: Mapping[int, Schema]
+    channels: Mapping[int, Channel]
+    metadata: Mapping[str, Mapping[str, str]]
+    messages: tuple[RecordedMessage, ...]
+    truncated: bool
+    truncation_reason: str = ""
+    library: str = ""
+
+    @property
+    def run_info(self) -> dict[str, str]:
+        """The ``tripod_run`` record ({} if the recorder was not given any)."""
+        return dict(self.metadata.get(RUN_INFO_METADATA, {}))
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """{topic: ``pkg/msg/Name``} of every channel."""
+        return {c.topic: self.schemas[c.schema_id].name for c in self.channels.values()}
+
+    def counts(self) -> dict[str, int]:
+        """Messages per topic."""
+        out = {t: 0 for t in self.topics}
+        for m in self.messages:
+            out[m.topic] += 1
+        return out
+
+    def select(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """Messages of ``topics`` (None: all) in log-time order."""
+        wanted = None if topics is None else set(topics)
+        return (m for m in self.messages if wanted is None or m.topic in wanted)
+
+
+_READ_ERRORS = (McapError, struct.error, EOFError, ValueError, IndexError, UnicodeDecodeError)
+
+
+def open_recording(path: str | Path, *, allow_truncated: bool = False) -> Recording:
+    """Read ``path`` completely -> Recording.
+
+    Raises RecordingError if the file does not exist, is not MCAP, is not of the ``ros2``
+    profile, uses a schema or message encoding other than ros2msg/cdr, or (unless
+    ``allow_truncated``) ends before its footer.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    with path.open("rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+        if head != MCAP_MAGIC:
+            raise RecordingError(f"{path}: not an MCAP file (it does not start with the MCAP "
+                                 f"magic bytes); expected a recording made by tripod-record")
+        f.seek(0)
+        return _read(path, f, allow_truncated)
+
+
+def _read(path: Path, f, allow_truncated: bool) -> Recording:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    messages: list[RecordedMessage] = []
+    library, footer, reason = "", False, ""
+    try:
+        for record in StreamReader(f, validate_crcs=True).records:
+            if isinstance(record, Header):
+                if record.profile != PROFILE:
+                    raise RecordingError(
+                        f"{path}: MCAP profile is {record.profile!r}, not {PROFILE!r}: this is "
+                        f"not a ROS 2 recording")
+                library = record.library
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = _checked_channel(path, record, schemas)
+            elif isinstance(record, Message):
+                ch = channels.get(record.channel_id)
+                if ch is None:
+                    raise RecordingError(f"{path}: a message on unknown channel "
+                                         f"{record.channel_id}; the file is corrupt")
+                messages.append(RecordedMessage(
+                    topic=ch.topic, schema_name=schemas[ch.schema_id].name,
+                    log_time_ns=record.log_time, publish_time_ns=record.publish_time,
+                    data=bytes(record.data), channel_id=record.channel_id,
+                    sequence=record.sequence))
+            elif isinstance(record, Metadata):
+                metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Footer):
+                footer = True
+    except RecordingError:
+        raise
+    except _READ_ERRORS as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+    if not footer:
+        reason = reason or "the file ends before its footer"
+        if not allow_truncated:
+            raise RecordingError(
+                f"{path}: the recording is truncated ({reason}); it was probably cut off "
+                f"(SIGKILL, full disk). `tripod-record --recover {path} FIXED.mcap` rewrites "
+                f"the {len(messages)} messages that could be read as a complete file")
+    messages.sort(key=lambda m: m.log_time_ns)  # stable: file order within equal times
+    return Recording(path=path, schemas=schemas, channels=channels, metadata=metadata,
+                     messages=tuple(messages), truncated=not footer, truncation_reason=reason,
+                     library=library)
+
+
+def _checked_channel(path: Path, ch: Channel, schemas: Mapping[int, Schema]) -> Channel:
+    schema = schemas.get(ch.schema_id)
+    if schema is None:
+        raise RecordingError(f"{path}: channel {ch.topic!r} refers to schema {ch.schema_id}, "
+                             f"which the file does not define")
+    if ch.message_encoding != "cdr" or schema.encoding != "ros2msg":
+        raise RecordingError(
+            f"{path}: channel {ch.topic!r} has message encoding {ch.message_encoding!r} and "
+            f"schema encoding {schema.encoding!r}; a ROS 2 recording uses 'cdr' and 'ros2msg'")
+    return ch
+

@@ -1,0 +1,105 @@
+"""``tripod-analyze FILE.mcap [FILE.mcap ...] --out DIR``: metrics.json, report.md, PNG plots.
+
+Pure (no rclpy). Any unreadable input (missing, truncated, foreign, not a tripod run) ends the
+program with one line ``tripod-analyze: error: ...`` on stderr and exit status 1.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from tripod_bringup import analysis as an
+from tripod_bringup.recording import RecordingError
+
+TABLE_COLUMNS = (
+    ("recording", "recording", "{}"), ("controller", "controller", "{}"),
+    ("estimator", "estimator", "{}"), ("base_xy_rmse_mm", "base RMSE (mm)", "{:.2f}"),
+    ("base_xy_max_err_mm", "base max (mm)", "{:.2f}"),
+    ("shock_peak_err_mm", "shock peak (mm)", "{:.2f}"),
+    ("load_mean_err_mm", "load mean (mm)", "{:.2f}"), ("arm_rmse_deg", "arm RMSE (°)", "{:.2f}"),
+    ("settling_time_s", "settling (s)", "{:.2f}"), ("torque_tv_per_s", "τ TV (N m/s)", "{:.0f}"),
+    ("torque_rms_nm", "τ RMS (N m)", "{:.2f}"), ("com_margin_min_mm", "CoM margin (mm)", "{:.1f}"),
+    ("foot_slip_max_mm", "slip max (mm)", "{:.2f}"), ("est_q_rmse", "est q RMSE", "{:.2e}"),
+    ("raw_q_rmse", "raw q RMSE", "{:.2e}"), ("est_qd_rmse", "est q̇ RMSE", "{:.2e}"),
+    ("raw_qd_rmse", "raw q̇ RMSE", "{:.2e}"), ("latency_p50_ms", "latency p50 (ms)", "{:.2f}"),
+    ("latency_p99_ms", "latency p99 (ms)", "{:.2f}"), ("real_time_factor", "RTF", "{:.2f}"),
+    ("duration_s", "duration (s)", "{:.2f}"),
+)
+
+
+def _cell(value, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return fmt.format(value)
+
+
+def comparison_table(metrics: Sequence[dict]) -> str:
+    """Markdown table, one row per recording."""
+    lines = ["| " + " | ".join(h for _, h, _ in TABLE_COLUMNS) + " |",
+             "|" + "---|" * len(TABLE_COLUMNS)]
+    for m in metrics:
+        lines.append("| " + " | ".join(_cell(m.get(k), f) for k, _, f in TABLE_COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def definitions_table() -> str:
+    lines = ["| metric | definition |", "|---|---|"]
+    lines += [f"| `{k}` | {v} |" for k, v in an.METRIC_DEFINITIONS.items()]
+    return "\n".join(lines)
+
+
+def report_markdown(metrics: Sequence[dict], plots: Sequence[Path]) -> str:
+    notes = [f"- {m['recording']}: scenario timing from {m['scenario_source']}"
+             for m in metrics if m["scenario_source"] != "run_info"]
+    parts = ["# Comparison of the recorded runs", "", comparison_table(metrics), ""]
+    if notes:
+        parts += ["Notes:", *notes, ""]
+    parts += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in plots]
+    parts += ["", "## Metric definitions", "", definitions_table(), ""]
+    return "\n".join(parts)
+
+
+def analyze(files: Sequence[str | Path], out: str | Path, *, plots: bool = True,
+            cfg: an.AnalysisConfig = an.AnalysisConfig()) -> list[dict]:
+    """Analyze ``files`` into ``out``/metrics.json, report.md and the plots; returns the
+    metrics (nan as None). Raises RecordingError for any unreadable input."""
+    from tripod_bringup.plots import all_plots
+    from tripod_description import RobotModel
+    robot = RobotModel.load()
+    names = [Path(f).stem for f in files]
+    if len(set(names)) != len(names):  # same stem in two directories
+        names = [str(Path(f)) for f in files]
+    runs = [an.load_file(f, n) for f, n in zip(files, names)]
+    metrics = [an.json_safe(an.compute_metrics(r, robot, cfg)) for r in runs]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    pngs = all_plots(runs, robot, out) if plots else []
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out / "report.md").write_text(report_markdown(metrics, pngs))
+    return metrics
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="tripod-analyze", description=__doc__.split("\n")[0])
+    p.add_argument("files", nargs="+", metavar="FILE.mcap")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--settle-band-mm", type=float, default=an.AnalysisConfig.settle_band_mm)
+    a = p.parse_args(argv)
+    try:
+        cfg = an.AnalysisConfig(settle_band_mm=a.settle_band_mm)
+        metrics = analyze(a.files, a.out, plots=not a.no_plots, cfg=cfg)
+    except (RecordingError, ValueError, OSError) as exc:
+        print(f"tripod-analyze: error: {exc}", file=sys.stderr)
+        return 1
+    print(comparison_table(metrics))
+    print(f"\nwrote {Path(a.out) / 'metrics.json'} and {Path(a.out) / 'report.md'}")
+    return 0
+
+
+def cli_main() -> None:
+    raise SystemExit(main())
