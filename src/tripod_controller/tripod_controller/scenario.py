@@ -13,6 +13,7 @@ from pathlib import Path
 import yaml
 
 PROFILES = ("min_jerk", "step")
+SECTION = "scenario"  # parameter namespace: every node reads scenario.* from config/scenario.yaml
 
 
 def ros_parameters(source, *, node: str | None = None) -> dict:
@@ -123,6 +124,8 @@ def load_scenario(source="config/scenario.yaml", *, ignore_unknown: bool = False
     ``ignore_unknown`` (a node that shares ``/**`` with parameters of its own).
     """
     params = ros_parameters(source)
+    if isinstance(params.get(SECTION), dict):  # the params file nests it: scenario: {...}
+        params = params[SECTION]
     unknown = sorted(set(params) - set(_FIELD_NAMES))
     if ignore_unknown:
         params = {k: v for k, v in params.items() if k in _FIELD_NAMES}
