@@ -1,0 +1,210 @@
+"""recorder_node: rosbag2-compatible MCAP, readable by mcap and rosbags, robust to kills (issue 6)."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+import tripod_bringup
+from tripod_bringup.recorder import cdr_leading_stamp_ns, recover
+from tripod_bringup.recorder_node import RecorderNode
+from tripod_bringup.recording import RecordingError, open_recording
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+from tripod_msgs_py.mcap_schema import ros2msg_schema
+
+RATE_HZ = 100.0
+N_MSGS = 60               # 0.6 s of /joint_states at 100 Hz, stamps k / RATE_HZ
+DISCOVERY_TIMEOUT_S = 10.0
+MATCH_SETTLE_S = 0.5
+
+
+def test_bringup_cores_are_ros_free():
+    for f in Path(tripod_bringup.__file__).parent.glob("*.py"):
+        if f.name.endswith("_node.py"):
+            continue
+        bad = re.search(r"^\s*(import|from) rclpy", f.read_text(), re.M)
+        assert bad is None, f"{f} imports rclpy"
+
+
+@pytest.mark.parametrize("msg", [
+    conv.encoders_to_msg(12.345678901, np.ones(12), np.zeros(12), np.zeros(12)),
+    conv.clock_to_msg(conv.ns_to_stamp(3_000_000_007)),
+    conv.counters_to_msg(0.5, "x", {"a": 1}),
+])
+def test_leading_stamp_is_read_from_cdr(msg):
+    stamp = msg.clock if isinstance(msg, Clock) else msg.header.stamp
+    assert cdr_leading_stamp_ns(serialize_message(msg)) == conv.stamp_to_ns(stamp)
+
+
+def _joint_msg(k: int) -> JointState:
+    q = np.arange(12) * 0.01 + k
+    return conv.encoders_to_msg(k / RATE_HZ, q, -q, 0.5 * q)
+
+
+def _spin_until(executor, cond, timeout_s):
+    end = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def _publish_paced(executor, pub, n, *, clock_pub=None):
+    """Publish n joint messages at RATE_HZ (wall), after the subscriber has matched."""
+    assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, DISCOVERY_TIMEOUT_S)
+    if clock_pub is not None:
+        assert _spin_until(executor, lambda: clock_pub.get_subscription_count() > 0,
+                           DISCOVERY_TIMEOUT_S)
+    # the writer side matches first; give the reader side (another process) time to match too,
+    # or DDS drops the first samples before the recorder sees them
+    _spin_until(executor, lambda: False, MATCH_SETTLE_S)
+    sent = []
+    t0 = time.monotonic()
+    for k in range(n):
+        while time.monotonic() < t0 + k / RATE_HZ:
+            executor.spin_once(timeout_sec=0.001)
+        msg = _joint_msg(k)
+        pub.publish(msg)
+        if clock_pub is not None:
+            clock_pub.publish(conv.clock_to_msg(k / RATE_HZ))
+        sent.append(msg)
+    return sent, time.monotonic() - t0
+
+
+def test_recording_decodes_with_mcap_and_rosbags(ros_context, tmp_path):
+    out = tmp_path / "run.mcap"
+    from rclpy.parameter import Parameter
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)),
+        Parameter("topics", value=[topics.JOINT_STATES, topics.CLOCK]),
+        Parameter("run_info", value=["controller=dhsmc", "seed=42"])])
+    talker = Node("talker", context=ros_context)
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+    clock_pub = talker.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    wall_start_ns = time.time_ns()
+    sent, wall_s = _publish_paced(ex, pub, N_MSGS, clock_pub=clock_pub)
+    _spin_until(ex, lambda: rec.writer._counts.get(topics.JOINT_STATES, 0) >= N_MSGS, 5.0)
+    rec.destroy_node()  # finishes the file
+    talker.destroy_node()
+    ex.shutdown()
+
+    # --- mcap reader: summary, schema, channel metadata, rosbag2 record -----------------------
+    with out.open("rb") as f:
+        reader = make_reader(f)
+        header, summary = reader.get_header(), reader.get_summary()
+        assert header.profile == "ros2"
+        stats = summary.statistics
+        counts = {summary.channels[c].topic: n for c, n in stats.channel_message_counts.items()}
+        # reliable, matched before the first message, deep recorder queue: nothing is lost
+        assert counts[topics.JOINT_STATES] == N_MSGS
+        assert summary.chunk_indexes and all(ci.message_index_offsets
+                                             for ci in summary.chunk_indexes)
+        js = next(c for c in summary.channels.values() if c.topic == topics.JOINT_STATES)
+        schema = summary.schemas[js.schema_id]
+        want = ros2msg_schema(JointState)
+        assert (schema.name, schema.encoding, schema.data) == (want.name, "ros2msg", want.data)
+        assert js.message_encoding == "cdr"
+        offered = yaml.safe_load(js.metadata["offered_qos_profiles"])
+        assert offered[0]["reliability"] == "reliable" and offered[0]["depth"] == 10
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        bag = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])
+        assert bag["version"] == 9 and bag["storage_identifier"] == "mcap"
+        assert bag["message_count"] == stats.message_count
+        assert {t["topic_metadata"]["name"]: t["message_count"]
+                for t in bag["topics_with_message_count"]} == counts
+        assert meta["tripod_run"]["controller"] == "dhsmc" and meta["tripod_run"]["seed"] == "42"
+        got = []
+        for _, channel, message in reader.iter_messages(topics=[topics.JOINT_STATES]):
+            got.append(message)
+    # every message decodes to what was published; publish time = stamp; log time = receive
+    assert [deserialize_message(m.data, JointState) for m in got] == sent
+    assert [m.publish_time for m in got] == [conv.stamp_to_ns(s.header.stamp) for s in sent]
+    logs = np.array([m.log_time for m in got])
+    assert np.all(np.diff(logs) >= 0) and wall_start_ns <= logs[0]
+    # count matches rate x duration (stamps are k / RATE_HZ; the wall pacing held the rate)
+    assert N_MSGS == pytest.approx(RATE_HZ * wall_s, rel=0.1)
+
+    # --- rosbags: an independent reader of the bare file --------------------------------------
+    with AnyReader([out]) as ar:
+        conns = [c for c in ar.connections if c.topic == topics.JOINT_STATES]
+        assert conns[0].msgtype == "sensor_msgs/msg/JointState"
+        decoded = [ar.deserialize(raw, c.msgtype) for c, _, raw in ar.messages(connections=conns)]
+    assert len(decoded) == N_MSGS
+    for d, s in zip(decoded, sent):
+        assert (d.header.stamp.sec, d.header.stamp.nanosec) == (s.header.stamp.sec,
+                                                                s.header.stamp.nanosec)
+        assert list(d.name) == list(s.name)
+        np.testing.assert_array_equal(d.position, np.array(s.position))  # bit-exact doubles
+        np.testing.assert_array_equal(d.effort, np.array(s.effort))
+
+
+def _start_recorder(out: Path, flush_s: float):
+    env = dict(os.environ)
+    return subprocess.Popen(
+        [sys.executable, "-c", "from tripod_bringup.recorder_node import cli_main; cli_main()",
+         str(out), "--topics", topics.JOINT_STATES, "--run-info", "controller=id",
+         "--ros-args", "-p", f"flush_period_s:={flush_s}"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _record_in_subprocess(ros_context, tmp_path, stop_signal):
+    out = tmp_path / "proc.mcap"
+    proc = _start_recorder(out, flush_s=0.2)
+    talker = Node("talker", context=ros_context)
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(talker)
+    try:
+        sent, _ = _publish_paced(ex, pub, N_MSGS)
+        _spin_until(ex, lambda: False, 1.0)  # > 2 flush periods: every chunk is closed
+    finally:
+        proc.send_signal(stop_signal)
+        _, err = proc.communicate(timeout=20)
+        talker.destroy_node()
+        ex.shutdown()
+    return out, sent, proc.returncode, err
+
+
+def test_sigkill_keeps_the_written_chunks(ros_context, tmp_path):
+    out, sent, rc, _ = _record_in_subprocess(ros_context, tmp_path, signal.SIGKILL)
+    assert rc == -signal.SIGKILL
+    with pytest.raises(RecordingError, match="truncated"):
+        open_recording(out)
+    rec = open_recording(out, allow_truncated=True)
+    assert rec.truncated and rec.run_info["controller"] == "id"
+    msgs = list(rec.select([topics.JOINT_STATES]))
+    # the last message went out 1 s (5 flush periods) before the kill: all of it was flushed
+    assert [deserialize_message(m.data, JointState) for m in msgs] == sent
+    fixed = recover(out, tmp_path / "fixed.mcap")
+    assert fixed.counts[topics.JOINT_STATES] == N_MSGS
+    with AnyReader([fixed.path]) as ar:
+        assert ar.message_count == N_MSGS
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_or_sigterm_finishes_the_file(ros_context, tmp_path, stop):
+    out, sent, rc, err = _record_in_subprocess(ros_context, tmp_path, stop)
+    assert rc == 0, err
+    rec = open_recording(out)  # strict: footer present
+    assert not rec.truncated and "rosbag2" in rec.metadata
+    with out.open("rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert stats.message_count == N_MSGS
+    with AnyReader([out]) as ar:
+        assert ar.message_count == N_MSGS
