@@ -3,7 +3,7 @@
 # sensor adds Gaussian white noise of the given standard deviation at each sample, plus a
 # constant bias drawn once per axis from N(0, bias_std^2) with the run's seed (0 = no bias;
 # the estimator does not estimate biases, so biases are for robustness studies).
-/**:
+sim_node:
   ros__parameters:
     sensors:
       encoders:                      # 12 actuated joints, position and velocity
