@@ -23,7 +23,7 @@ NS_PER_S = 1_000_000_000
 class PlayerConfig:
     """Parameters of player_node (STYLE.md convention 4)."""
 
-    file: str = ""                  # the MCAP recording to replay
+    file: str = ""                  # the MCAP recording to replay (required by the node)
     rate: float = 1.0               # playback speed factor; 0 = as fast as possible
     topics: tuple[str, ...] = ()    # recorded topics to replay (empty: all)
     remap: tuple[str, ...] = ()     # "from:=to" renames of recorded topics
@@ -31,7 +31,7 @@ class PlayerConfig:
     start_delay_s: float = 0.5      # wall time to let subscribers match before the first message
 
     def __post_init__(self):
-        if not isinstance(self.file, str) or not self.file:
+        if not isinstance(self.file, str):
             raise ValueError(f"file must name an MCAP recording, got {self.file!r}")
         if not (math.isfinite(self.rate) and self.rate >= 0):
             raise ValueError(f"rate must be a finite number >= 0 (0: as fast as possible), "

@@ -20,12 +20,15 @@ from tripod_msgs_py.params import ParameterError
 from tripod_msgs_py.ros_runtime import declare_config, node_options, run
 
 TICK_S = 0.001  # timer period of the pacing loop
+END_LINGER_S = 0.5  # after the last message, let reliable readers take it before shutting down
 
 
 class PlayerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("player_node", **node_options(), **kwargs)
         self.cfg: PlayerConfig = declare_config(self, {"": PlayerConfig})[""]
+        if not self.cfg.file:
+            raise ParameterError("player_node: parameter 'file' must name an MCAP recording")
         try:
             rec = open_recording(self.cfg.file)
             self.outgoing = playback(rec, topics=self.cfg.topics, clock=self.cfg.clock,
@@ -44,6 +47,7 @@ class PlayerNode(Node):
         self.sent = 0
         self.exit_code = 0
         self._start = None
+        self._finished_s = None
         self._t_created = time.monotonic()
         self._timer = self.create_timer(TICK_S, self._tick)
         self.get_logger().info(f"playing {len(self.outgoing)} messages of {self.cfg.file} at "
@@ -55,14 +59,18 @@ class PlayerNode(Node):
             if now - self._t_created < self.cfg.start_delay_s:
                 return
             self._start = now
+        if self._finished_s is not None:
+            if now - self._finished_s >= END_LINGER_S:
+                self._timer.cancel()
+                self.context.try_shutdown()  # the end of the recording ends the node
+            return
         end = due(self.outgoing, self.sent, now - self._start, self.cfg.rate)
         for out in self.outgoing[self.sent:end]:
             self._pubs[out.topic].publish(out.message.data)
         self.sent = end
         if self.sent >= len(self.outgoing):
-            self._timer.cancel()
+            self._finished_s = now
             self.get_logger().info(f"played {self.sent} messages in {now - self._start:.2f} s")
-            self.context.try_shutdown()  # the end of the recording ends the node
 
 
 def main(args=None):

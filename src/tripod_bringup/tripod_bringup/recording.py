@@ -163,7 +163,7 @@ def _read(path: Path, f, allow_truncated: bool) -> Recording:
     except RecordingError:
         raise
     except _READ_ERRORS as exc:
-        reason = f"{type(exc).__name__}: {exc}"
+        reason = f"a record is cut off ({type(exc).__name__}{f': {exc}' if str(exc) else ''})"
     if not footer:
         reason = reason or "the file ends before its footer"
         if not allow_truncated:
