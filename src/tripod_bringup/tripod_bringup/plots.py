@@ -61,6 +61,7 @@ def com_support(runs: Sequence[an.RunData], robot: RobotModel, out: Path) -> Pat
             tri = np.vstack([pts[:, 0:2], pts[0, 0:2]])
             ax.plot(tri[:, 0], tri[:, 1], style, lw=1, label=lab)
         ax.plot(com[:, 0], com[:, 1], "b-", lw=1, label="CoM projection")
+        ax.plot(com[0, 0], com[0, 1], "bo", ms=3, label="CoM at start")
         ax.set(title=_label(run), xlabel="x (mm)", ylabel="y (mm)", aspect="equal")
         ax.legend(fontsize=7)
     return _save(fig, out / "com_support.png")
