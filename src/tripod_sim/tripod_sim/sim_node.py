@@ -27,6 +27,7 @@ from tripod_sim.sensors import NoiseConfig
 from tripod_sim.simulation import LockStepGate, SimConfig, Simulation
 
 SECTIONS = {"": SimConfig, "sensors": NoiseConfig, "scenario": ScenarioConfig}
+STARTUP_RESEND_S = 0.1  # wall time between re-sends until the first command arrives
 RTF_WINDOW_S = 2.0  # wall seconds over which the real-time factor is measured
 
 
@@ -75,7 +76,7 @@ class SimNode(Node):
 
     # --- stepping ---------------------------------------------------------------------
     def _advance(self, tau) -> None:
-        if self._paused or self.sim.diverged:
+        if self._paused or self.sim.diverged or self.sim.finished:
             return
         if self.sim.step(tau):
             self.get_logger().error(
@@ -147,10 +148,13 @@ class SimNode(Node):
 
     def _check_timeout(self) -> None:
         now = time.monotonic()
-        if not self._gate.timed_out(now) or self._paused or self.sim.diverged:
+        if not self._gate.waiting or self._paused or self.sim.diverged or self.sim.finished:
             return
         if not self._ever_commanded:  # start-up: the pipeline is still discovering itself
-            self._send(self._last_out)  # the same samples again: noise is drawn once
+            if now - self._gate.sent_wall_s > STARTUP_RESEND_S:
+                self._send(self._last_out)  # the same samples again: noise is drawn once
+            return
+        if not self._gate.timed_out(now):
             return
         self.sim.counters.lock_step_timeouts += 1
         self.get_logger().warning(
@@ -161,7 +165,11 @@ class SimNode(Node):
         self._advance(None)
 
     def _free_run_tick(self) -> None:
-        if not self._answered and self._ever_commanded:
+        if not self._ever_commanded:  # hold t = 0 until the pipeline answers once
+            if time.monotonic() - self._gate.sent_wall_s > STARTUP_RESEND_S:
+                self._send(self._last_out)
+            return
+        if not self._answered:
             self.sim.counters.late_commands += 1
         self._advance(None)
 

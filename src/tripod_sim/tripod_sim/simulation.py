@@ -30,6 +30,7 @@ class SimConfig:
     real_time_factor: float = 1.0     # free run pacing; 0 runs as fast as possible
     disturbance_enabled: bool = True  # the paper's shock and load (scenario section)
     diagnostics_period_s: float = 1.0  # wall time between /diagnostics messages
+    end_time_s: float = 0.0           # stop stepping at this sim time (0: run until stopped)
 
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -38,6 +39,9 @@ class SimConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if not (math.isfinite(self.end_time_s) and self.end_time_s >= 0):
+            raise ValueError(f"end_time_s must be a finite time >= 0 (0: no end), got "
+                             f"{self.end_time_s!r}")
         if not (math.isfinite(self.real_time_factor) and self.real_time_factor >= 0):
             raise ValueError("real_time_factor must be a finite number >= 0 (0: as fast as "
                              f"possible), got {self.real_time_factor!r}")
@@ -89,6 +93,11 @@ class Simulation:
     def t_s(self) -> float:
         return self.plant.t_s
 
+    @property
+    def finished(self) -> bool:
+        """The configured end time is reached: step() does nothing more."""
+        return self.cfg.end_time_s > 0 and self.plant.t_s >= self.cfg.end_time_s - 1e-9
+
     def sample(self) -> Measurements:
         return self.sensors.sample(self.plant)
 
@@ -101,6 +110,8 @@ class Simulation:
         diverged quantity ("" while finite)."""
         if self.diverged:
             return self.diverged
+        if self.finished:
+            return ""
         if tau is not None:
             tau = np.asarray(tau, dtype=np.float64)
             if tau.shape != (NU,) or not np.isfinite(tau).all():

@@ -1,0 +1,257 @@
+"""`tripod-launch`: our stand-in for a ROS 2 launch file (there is no ros2 launch on PyPI).
+
+Starts sim_node, estimator_node and controller_node (and recorder_node with ``--record``) as
+separate processes with the parameter files of ``config/``, or all in one process with
+``--in-process``; shows progress (sim time, real-time factor); stops every node cleanly at
+``--duration`` sim seconds or on Ctrl-C, and exits non-zero if any node failed.
+
+It never touches ROS_DOMAIN_ID or ROS_AUTOMATIC_DISCOVERY_RANGE: the nodes inherit yours.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+
+from tripod_controller.laws import CONTROLLERS
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+
+NODES = {  # node name -> module with main()
+    "sim_node": "tripod_sim.sim_node",
+    "estimator_node": "tripod_estimator.estimator_node",
+    "controller_node": "tripod_controller.controller_node",
+    "recorder_node": "tripod_bringup.recorder_node",
+}
+STOP_GRACE_S = 10.0     # after SIGINT, wait this long before SIGKILL
+PROGRESS_PERIOD_S = 1.0
+
+
+def default_config_dir() -> Path:
+    """$TRIPOD_CONFIG_DIR, else the installed share/tripod_bringup/config, else the repo's."""
+    if os.environ.get("TRIPOD_CONFIG_DIR"):
+        return Path(os.environ["TRIPOD_CONFIG_DIR"])
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory("tripod_bringup")) / "config"
+        if share.is_dir():
+            return share
+    except Exception:  # not in an ament workspace (pip install): fall through
+        pass
+    return Path(__file__).resolve().parents[3] / "config"
+
+
+@dataclass
+class LaunchPlan:
+    """Each node's ROS arguments (``--ros-args ...``), built from the command line."""
+
+    args: dict[str, list[str]] = field(default_factory=dict)
+
+
+def plan(opts: argparse.Namespace) -> LaunchPlan:
+    cfg = Path(opts.config_dir)
+    for f in ("scenario.yaml", "noise.yaml", "estimator.yaml", f"{opts.controller}.yaml"):
+        if not (cfg / f).is_file():
+            raise SystemExit(f"tripod-launch: parameter file {cfg / f} does not exist "
+                             "(--config-dir or TRIPOD_CONFIG_DIR)")
+    scenario = ["--params-file", str(cfg / "scenario.yaml")]
+    sim_time = ["-p", "use_sim_time:=true"]
+    p = LaunchPlan()
+    p.args["sim_node"] = ["--ros-args", *scenario, "--params-file", str(cfg / "noise.yaml"),
+                          "-p", f"seed:={opts.seed}", "-p", f"end_time_s:={opts.duration}",
+                          "-p", f"lock_step:={'false' if opts.free_run else 'true'}",
+                          "-p", f"real_time_factor:={opts.real_time_factor}"]
+    p.args["estimator_node"] = ["--ros-args", *scenario, "--params-file",
+                                str(cfg / "estimator.yaml"), *sim_time,
+                                "-p", f"enabled:={'false' if opts.no_ukf else 'true'}"]
+    p.args["controller_node"] = ["--ros-args", *scenario, "--params-file",
+                                 str(cfg / f"{opts.controller}.yaml"), *sim_time]
+    if opts.record:
+        info = [f"controller={opts.controller}", f"estimator={'raw' if opts.no_ukf else 'ukf'}",
+                f"seed={opts.seed}", f"duration_s={opts.duration}",
+                f"mode={'free_run' if opts.free_run else 'lock_step'}"]
+        p.args["recorder_node"] = ["--ros-args", "-p", f"output:={opts.record}",
+                                   "-p", f"run_info:={_yaml_list(info)}"]
+    for name in p.args:
+        p.args[name] += opts.ros_arg.get(name, [])
+    return p
+
+
+def _yaml_list(items) -> str:
+    return "[" + ", ".join(f"'{i}'" for i in items) + "]"
+
+
+class Progress:
+    """Follows /clock; prints sim time and real-time factor about once a second."""
+
+    def __init__(self, node, duration_s: float, quiet: bool):
+        self.t_s = 0.0
+        self._duration, self._quiet = duration_s, quiet
+        self._wall0 = None
+        self._last_print = 0.0
+        node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos.CLOCK_QOS)
+
+    def _on_clock(self, msg) -> None:
+        self.t_s = conv.clock_from_msg(msg)
+        now = time.monotonic()
+        if self._wall0 is None:
+            self._wall0 = (now, self.t_s)
+        if not self._quiet and now - self._last_print >= PROGRESS_PERIOD_S:
+            self._last_print = now
+            print(self.line(now), flush=True)
+
+    def line(self, now: float | None = None) -> str:
+        now = time.monotonic() if now is None else now
+        rtf = 0.0
+        if self._wall0 is not None and now > self._wall0[0]:
+            rtf = (self.t_s - self._wall0[1]) / (now - self._wall0[0])
+        pct = min(100.0, 100.0 * self.t_s / self._duration)
+        return f"[tripod-launch] t = {self.t_s:6.2f} / {self._duration:.2f} s ({pct:3.0f} %), " \
+               f"real-time factor {rtf:.2f}"
+
+    @property
+    def done(self) -> bool:
+        return self.t_s >= self._duration - 1e-9
+
+
+def run_processes(p: LaunchPlan, opts) -> int:
+    procs = {}
+    for name, ros_args in p.args.items():
+        cmd = [sys.executable, "-m", NODES[name], *ros_args]
+        procs[name] = subprocess.Popen(cmd, start_new_session=True)
+    rclpy.init()
+    node = rclpy.create_node("tripod_launch")
+    progress = Progress(node, opts.duration, opts.quiet)
+    failed = ""
+    try:
+        while not progress.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            dead = {n: pr.returncode for n, pr in procs.items() if pr.poll() is not None}
+            if dead:
+                failed = ", ".join(f"{n} exited with {c}" for n, c in dead.items())
+                break
+    except KeyboardInterrupt:
+        failed = "interrupted"
+    finally:
+        codes = stop(procs)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return report(codes, failed, progress, opts)
+
+
+def stop(procs: dict) -> dict[str, int]:
+    """SIGINT the pipeline, then the recorder (so it records to the end), then SIGKILL any
+    node that ignores SIGINT for STOP_GRACE_S."""
+    codes = {}
+    groups = [[n for n in procs if n != "recorder_node"], [n for n in procs if n == "recorder_node"]]
+    for group in groups:
+        for name in group:
+            if procs[name].poll() is None:
+                procs[name].send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for name in group:
+            try:
+                codes[name] = procs[name].wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                procs[name].kill()
+                codes[name] = procs[name].wait()
+                print(f"[tripod-launch] {name} ignored SIGINT for {STOP_GRACE_S:g} s: killed",
+                      file=sys.stderr)
+    return codes
+
+
+def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if not opts.quiet:
+        print(progress.line(), flush=True)
+    if failed and failed != "interrupted":
+        print(f"[tripod-launch] stopped early: {failed}", file=sys.stderr)
+    if bad:
+        print("[tripod-launch] failed: " + ", ".join(f"{n} (exit {c})" for n, c in bad.items()),
+              file=sys.stderr)
+    return 1 if bad or (failed and failed != "interrupted") else (130 if failed else 0)
+
+
+def run_in_process(p: LaunchPlan, opts) -> int:
+    """All nodes in one process and one executor (lock-step runs are then bit-reproducible)."""
+    from tripod_bringup.pipeline import build_nodes
+    rclpy.init()
+    try:
+        nodes = build_nodes(p.args)
+    except Exception as exc:
+        rclpy.try_shutdown()
+        print(f"[tripod-launch] {exc}", file=sys.stderr)
+        return 2
+    executor = SingleThreadedExecutor()
+    for n in nodes.values():
+        executor.add_node(n)
+    progress_node = rclpy.create_node("tripod_launch")
+    progress = Progress(progress_node, opts.duration, opts.quiet)
+    executor.add_node(progress_node)
+    code = 0
+    try:
+        while not progress.done:
+            executor.spin_once(timeout_sec=0.1)
+            if any(getattr(n, "exit_code", 0) for n in nodes.values()):
+                code = 1
+                break
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        for n in list(nodes.values())[::-1] + [progress_node]:
+            executor.remove_node(n)
+            n.destroy_node()
+        rclpy.try_shutdown()
+    if not opts.quiet:
+        print(progress.line(), flush=True)
+    return code
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="tripod-launch", description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", choices=CONTROLLERS, default="dhsmc")
+    ap.add_argument("--duration", type=float, default=7.3, help="sim seconds (default 7.3)")
+    ap.add_argument("--in-process", action="store_true", help="all nodes in one process")
+    ap.add_argument("--record", metavar="FILE.mcap", help="record the run with recorder_node")
+    ap.add_argument("--no-ukf", action="store_true", help="estimator passes raw sensors through")
+    ap.add_argument("--free-run", action="store_true", help="free run instead of lock-step")
+    ap.add_argument("--real-time-factor", type=float, default=1.0,
+                    help="free-run pacing (0: as fast as possible)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--config-dir", default=None, help="directory of the parameter files")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--ros-arg", nargs=2, action="append", default=[],
+                    metavar=("NODE", "ARG"), help="extra ROS argument for NODE, e.g. "
+                    "--ros-arg sim_node -p --ros-arg sim_node lock_step_timeout_s:=2.0")
+    opts = ap.parse_args(argv)
+    if not opts.duration > 0:
+        ap.error(f"--duration must be > 0 sim seconds, got {opts.duration}")
+    if opts.seed < 0:
+        ap.error(f"--seed must be >= 0, got {opts.seed}")
+    extra: dict[str, list[str]] = {}
+    for node, arg in opts.ros_arg:
+        if node not in NODES:
+            ap.error(f"--ros-arg: unknown node {node!r}; nodes are {', '.join(NODES)}")
+        extra.setdefault(node, []).append(arg)
+    opts.ros_arg = extra
+    opts.config_dir = opts.config_dir or str(default_config_dir())
+    return opts
+
+
+def main(argv=None) -> int:
+    opts = parse_args(argv)
+    p = plan(opts)
+    return run_in_process(p, opts) if opts.in_process else run_processes(p, opts)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
