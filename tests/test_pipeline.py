@@ -1,0 +1,172 @@
+"""The three nodes over real rclpy (issue 5): in-process lock-step runs, the multi-process
+launcher, parameter files that switch or refuse the controller."""
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+
+from tripod_bringup.launch import parse_args, plan
+from tripod_bringup.pipeline import build_nodes
+from tripod_controller.laws import DhsmcLaw, IdLaw, IsmcLaw
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+
+from conftest import next_domain_id
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+DURATION_S = 2.0
+# The reference moves the base 45 mm diagonally by t = 1 s; with the UKF in the loop every law
+# stays within a few mm of it (issue 3 measured < 2.3 mm RMSE on the true state; the estimate
+# adds < 1 mm here). 5 mm RMSE and 12 mm peak are bounds that a fall (base z drops) or a
+# diverging filter break by far.
+XY_RMSE_BOUND_M = 5e-3
+XY_PEAK_BOUND_M = 12e-3
+MIN_BASE_Z_M = 0.09  # stance 0.11 m: a fall ends below
+
+
+class Probe:
+    """Collects ground truth and reference by stamp."""
+
+    def __init__(self, node):
+        self.truth, self.ref = {}, {}
+        node.create_subscription(JointState, topics.GROUND_TRUTH_STATE, self._on_truth,
+                                 qos.STATE_QOS)
+        node.create_subscription(JointState, topics.CONTROLLER_REFERENCE, self._on_ref,
+                                 qos.STATE_QOS)
+
+    def _on_truth(self, msg):
+        a = conv.coordinates_from_msg(msg)
+        self.truth[a.t_s] = np.concatenate([a.position, a.velocity])
+
+    def _on_ref(self, msg):
+        a = conv.coordinates_from_msg(msg)
+        self.ref[a.t_s] = a.position
+
+    def tracking(self):
+        common = sorted(set(self.truth) & set(self.ref))
+        e = np.array([self.truth[t][:2] - self.ref[t][:2] for t in common])
+        z = np.array([self.truth[t][2] for t in common])
+        return np.sqrt(np.mean(np.sum(e ** 2, axis=1))), np.max(np.linalg.norm(e, axis=1)), \
+            z.min(), len(common)
+
+
+def launch_args(controller="dhsmc", *extra):
+    return parse_args(["--controller", controller, "--duration", str(DURATION_S),
+                       "--config-dir", str(CONFIG), *extra])
+
+
+def run_in_process(ctx, controller="dhsmc", seed=0):
+    nodes = build_nodes(plan(launch_args(controller, "--seed", str(seed))).args, context=ctx)
+    probe_node = rclpy.create_node("probe", context=ctx)
+    probe = Probe(probe_node)
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in (*nodes.values(), probe_node):
+        ex.add_node(n)
+    sim = nodes["sim_node"].sim
+    deadline = time.monotonic() + 60.0
+    while not sim.finished and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.1)
+    for _ in range(20):  # deliver the last ground truth and reference messages
+        ex.spin_once(timeout_sec=0.01)
+    law = type(nodes["controller_node"].ctrl.law)
+    for n in (*nodes.values(), probe_node):
+        ex.remove_node(n)
+        n.destroy_node()
+    assert sim.finished, f"the run stalled at t = {sim.t_s:.3f} s"
+    return probe, law, sim
+
+
+@pytest.mark.parametrize("controller, law", [("dhsmc", DhsmcLaw), ("ismc", IsmcLaw),
+                                             ("id", IdLaw)])
+def test_in_process_lock_step_tracks(ros_context, controller, law):
+    probe, used, sim = run_in_process(ros_context, controller)
+    assert used is law  # the parameter file chose the law
+    rmse, peak, zmin, n = probe.tracking()
+    assert n >= DURATION_S * 500 * 0.99  # every period answered (500 Hz)
+    assert sim.counters.lock_step_timeouts == 0
+    assert rmse < XY_RMSE_BOUND_M and peak < XY_PEAK_BOUND_M, (rmse, peak)
+    assert zmin > MIN_BASE_Z_M
+
+
+def test_lock_step_runs_are_bit_identical():
+    def run():
+        ctx = rclpy.Context()
+        domain = next_domain_id()
+        rclpy.init(context=ctx, domain_id=domain)
+        try:
+            probe, _, _ = run_in_process(ctx, "dhsmc", seed=3)
+        finally:
+            rclpy.try_shutdown(context=ctx)
+        return probe.truth
+
+    a, b = run(), run()
+    assert sorted(a) == sorted(b) and len(a) >= DURATION_S * 500
+    for t in a:
+        assert np.array_equal(a[t], b[t]), f"ground truth differs at t = {t}"
+
+
+def test_multi_process_launch_tracks_and_exits_cleanly(ros_context):
+    probe_node = rclpy.create_node("probe", context=ros_context)
+    probe = Probe(probe_node)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe_node)
+    env = dict(os.environ)  # the launcher inherits this test's domain id
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tripod_bringup.launch", "--duration", str(DURATION_S),
+         "--config-dir", str(CONFIG), "--quiet"], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 150.0
+    while proc.poll() is None and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    if proc.poll() is None:
+        proc.kill()
+    out, err = proc.communicate(timeout=30)
+    probe_node.destroy_node()
+    assert proc.returncode == 0, err[-2000:]
+    rmse, peak, zmin, n = probe.tracking()
+    # The probe joins by discovery while the run starts; it must still see most of it.
+    assert n > DURATION_S * 500 * 0.5
+    assert rmse < XY_RMSE_BOUND_M and peak < XY_PEAK_BOUND_M, (rmse, peak)
+    assert zmin > MIN_BASE_Z_M
+
+
+def node_exit(module, *ros_args):
+    return subprocess.run([sys.executable, "-m", module, "--ros-args", *ros_args],
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_unknown_controller_name_refuses_to_start(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller_node:\n  ros__parameters:\n    controller: pid\n")
+    r = node_exit("tripod_controller.controller_node", "--params-file", str(bad))
+    assert r.returncode == 2
+    assert "controller must be one of" in r.stderr and "'pid'" in r.stderr
+
+
+def test_wrong_length_gain_array_refuses_to_start(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller_node:\n  ros__parameters:\n    controller: dhsmc\n"
+                   "    k1: [1.0, 2.0, 3.0]\n")
+    r = node_exit("tripod_controller.controller_node", "--params-file", str(bad))
+    assert r.returncode == 2
+    assert "k1" in r.stderr and "18" in r.stderr
+
+
+def test_switching_the_parameter_file_switches_the_law(ros_context):
+    for name, law in (("ismc", IsmcLaw), ("id", IdLaw), ("dhsmc", DhsmcLaw)):
+        args = plan(launch_args(name)).args
+        node = build_nodes({"controller_node": args["controller_node"]},
+                           context=ros_context)["controller_node"]
+        try:
+            assert type(node.ctrl.law) is law
+            assert node.get_parameter("controller").value == name
+        finally:
+            node.destroy_node()
