@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import setup
 
 package_name = 'tripod_bringup'
@@ -9,6 +11,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # the parameter files of the repository's config/, where tripod-launch looks for them
+        # in an installed workspace (launch.default_config_dir via ament_index)
+        ('share/' + package_name + '/config', sorted(glob('../../config/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
