@@ -1,48 +1,72 @@
-"""`tripod-demo` / `make demo`: the project's main job.
+"""`tripod-demo` / `make demo`: the paper's comparison, the project's main job (issue 6).
 
-Until the controllers and the recorder exist, it simulates the standing robot under a joint PD
-hold and prints what it does once per simulated second.
+Runs the paper scenario in lock-step with DHSMC + UKF, ISMC + UKF, ID + UKF and DHSMC on the
+raw sensors, each as separate node processes recorded to ``results/<run>.mcap``, then analyzes
+the recordings into ``results/metrics.json``, ``results/report.md`` and the PNG figures, and
+prints the comparison table.
 """
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-import numpy as np
+from tripod_bringup import launch
+from tripod_bringup.recording import RecordingError
+from tripod_bringup.report import analyze, comparison_table
 
-from tripod_description import RobotModel, support_margin
-from tripod_sim.plant import Plant
-
-KP_NM_PER_RAD = 300.0
-KD_NMS_PER_RAD = 5.0
-
-
-def stand(duration_s: float) -> int:
-    robot = RobotModel.load()
-    plant = Plant(robot)
-    q0 = robot.stance_q()
-    steps_per_s = round(1.0 / plant.control_period_s)
-    print(f"tripod: {robot.total_mass:.2f} kg, standing under a joint PD hold for {duration_s:g} s")
-    print(f"{'t [s]':>6} {'base z [mm]':>12} {'CoM margin [mm]':>16} feet in contact")
-    for k in range(round(duration_s * steps_per_s) + 1):
-        if k % steps_per_s == 0:
-            margin = support_margin(robot.com(plant.data), robot.contact_points(plant.data))
-            print(f"{plant.t_s:6.2f} {1e3 * plant.q[2]:12.2f} {1e3 * margin:16.1f} "
-                  f"{sum(plant.feet_in_contact())}/3")
-        tau = KP_NM_PER_RAD * (q0[6:] - plant.q[6:]) - KD_NMS_PER_RAD * plant.qd[6:]
-        diverged = plant.step(tau)
-        if diverged:
-            print(f"plant diverged at t = {plant.t_s:.3f} s: {diverged}")
-            return 1
-    return 0
+RUNS = (  # name, controller, UKF on
+    ("dhsmc_ukf", "dhsmc", True),
+    ("ismc_ukf", "ismc", True),
+    ("id_ukf", "id", True),
+    ("dhsmc_raw", "dhsmc", False),
+)
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds (default 5)")
-    args = p.parse_args(argv)
-    if not (np.isfinite(args.duration) and args.duration > 0):
-        p.error(f"--duration must be a positive number of seconds, got {args.duration}")
-    return stand(args.duration)
+    ap = argparse.ArgumentParser(prog="tripod-demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results", help="output directory (default results/)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="sim seconds per run (default: the whole scenario)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--runs", nargs="+", choices=[r[0] for r in RUNS], default=None,
+                    help="a subset of the runs")
+    opts = ap.parse_args(argv)
+    out = Path(opts.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [r for r in RUNS if opts.runs is None or r[0] in opts.runs]
+    files = []
+    for i, (name, controller, ukf) in enumerate(runs, 1):
+        path = out / f"{name}.mcap"
+        path.unlink(missing_ok=True)
+        args = ["--controller", controller, "--seed", str(opts.seed), "--record", str(path)]
+        if opts.duration is not None:
+            args += ["--duration", str(opts.duration)]
+        else:
+            args += ["--duration", str(_scenario_duration())]
+        if not ukf:
+            args.append("--no-ukf")
+        print(f"\n=== run {i}/{len(runs)}: {name} ({controller}, "
+              f"{'UKF' if ukf else 'raw sensors'}) -> {path}", flush=True)
+        code = launch.main(args)
+        if code != 0:
+            print(f"tripod-demo: run {name} failed (exit {code})", file=sys.stderr)
+            return 1
+        files.append(path)
+    print(f"\n=== analysing {len(files)} recordings -> {out}/", flush=True)
+    try:
+        metrics = analyze(files, out)
+    except RecordingError as exc:
+        print(f"tripod-demo: {exc}", file=sys.stderr)
+        return 1
+    print(comparison_table(metrics))
+    print(f"\nreport: {out / 'report.md'}; figures: {', '.join(p.name for p in sorted(out.glob('*.png')))}")
+    return 0
+
+
+def _scenario_duration() -> float:
+    from tripod_controller.scenario import load_scenario
+    return load_scenario(launch.default_config_dir() / "scenario.yaml").duration_s
 
 
 if __name__ == "__main__":

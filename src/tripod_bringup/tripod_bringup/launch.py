@@ -14,15 +14,18 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
+import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
 from tripod_controller.laws import CONTROLLERS
+from tripod_controller.scenario import load_scenario
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 
@@ -32,8 +35,10 @@ NODES = {  # node name -> module with main()
     "controller_node": "tripod_controller.controller_node",
     "recorder_node": "tripod_bringup.recorder_node",
 }
+RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
 STOP_GRACE_S = 10.0     # after SIGINT, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
+RECORDER_WAIT_S = 15.0  # discovery takes 0.1 to 3.4 s here
 
 
 def default_config_dir() -> Path:
@@ -58,36 +63,43 @@ class LaunchPlan:
 
 
 def plan(opts: argparse.Namespace) -> LaunchPlan:
+    """Each node gets the config files, then a file of the values this command line sets,
+    under the node's own name: node-specific file entries override ``-p`` values (rcl's
+    precedence), so the launcher's choices must come last as a file of their own."""
     cfg = Path(opts.config_dir)
     for f in ("scenario.yaml", "noise.yaml", "estimator.yaml", f"{opts.controller}.yaml"):
         if not (cfg / f).is_file():
             raise SystemExit(f"tripod-launch: parameter file {cfg / f} does not exist "
                              "(--config-dir or TRIPOD_CONFIG_DIR)")
-    scenario = ["--params-file", str(cfg / "scenario.yaml")]
-    sim_time = ["-p", "use_sim_time:=true"]
-    p = LaunchPlan()
-    p.args["sim_node"] = ["--ros-args", *scenario, "--params-file", str(cfg / "noise.yaml"),
-                          "-p", f"seed:={opts.seed}", "-p", f"end_time_s:={opts.duration}",
-                          "-p", f"lock_step:={'false' if opts.free_run else 'true'}",
-                          "-p", f"real_time_factor:={opts.real_time_factor}"]
-    p.args["estimator_node"] = ["--ros-args", *scenario, "--params-file",
-                                str(cfg / "estimator.yaml"), *sim_time,
-                                "-p", f"enabled:={'false' if opts.no_ukf else 'true'}"]
-    p.args["controller_node"] = ["--ros-args", *scenario, "--params-file",
-                                 str(cfg / f"{opts.controller}.yaml"), *sim_time]
+    files = {"sim_node": ["scenario.yaml", "noise.yaml"],
+             "estimator_node": ["scenario.yaml", "estimator.yaml"],
+             "controller_node": ["scenario.yaml", f"{opts.controller}.yaml"]}
+    overrides = {
+        "sim_node": {"seed": opts.seed, "end_time_s": float(opts.duration),
+                     "lock_step": not opts.free_run,
+                     "real_time_factor": float(opts.real_time_factor)},
+        "estimator_node": {"use_sim_time": True, "enabled": not opts.no_ukf},
+        "controller_node": {"use_sim_time": True},
+    }
     if opts.record:
-        info = [f"controller={opts.controller}", f"estimator={'raw' if opts.no_ukf else 'ukf'}",
-                f"seed={opts.seed}", f"duration_s={opts.duration}",
-                f"mode={'free_run' if opts.free_run else 'lock_step'}"]
-        p.args["recorder_node"] = ["--ros-args", "-p", f"output:={opts.record}",
-                                   "-p", f"run_info:={_yaml_list(info)}"]
-    for name in p.args:
-        p.args[name] += opts.ros_arg.get(name, [])
+        sc = load_scenario(cfg / "scenario.yaml")
+        files["recorder_node"] = []
+        overrides["recorder_node"] = {"output": str(opts.record), "run_info": [
+            f"controller={opts.controller}", f"estimator={'off' if opts.no_ukf else 'ukf'}",
+            f"seed={opts.seed}", f"duration_s={opts.duration}",
+            f"scenario={cfg / 'scenario.yaml'}",
+            f"lock_step={'false' if opts.free_run else 'true'}",
+            *(f"{k}={getattr(sc, k)}" for k in RUN_INFO_SCENARIO_KEYS)]}
+    tmp = Path(tempfile.mkdtemp(prefix="tripod-launch-"))
+    p = LaunchPlan()
+    for name, node_files in files.items():
+        own = tmp / f"{name}.yaml"
+        own.write_text(yaml.safe_dump({name: {"ros__parameters": overrides[name]}}))
+        args = ["--ros-args"]
+        for f in [*(cfg / f for f in node_files), own]:
+            args += ["--params-file", str(f)]
+        p.args[name] = args + opts.ros_arg.get(name, [])
     return p
-
-
-def _yaml_list(items) -> str:
-    return "[" + ", ".join(f"'{i}'" for i in items) + "]"
 
 
 class Progress:
@@ -124,12 +136,23 @@ class Progress:
 
 
 def run_processes(p: LaunchPlan, opts) -> int:
-    procs = {}
-    for name, ros_args in p.args.items():
-        cmd = [sys.executable, "-m", NODES[name], *ros_args]
-        procs[name] = subprocess.Popen(cmd, start_new_session=True)
     rclpy.init()
     node = rclpy.create_node("tripod_launch")
+    procs = {}
+
+    def start(name):
+        cmd = [sys.executable, "-m", NODES[name], *p.args[name]]
+        procs[name] = subprocess.Popen(cmd, start_new_session=True)
+
+    if "recorder_node" in p.args:  # the recorder first, so that it sees the run from t = 0
+        start("recorder_node")
+        deadline = time.monotonic() + RECORDER_WAIT_S
+        while node.count_subscribers(topics.GROUND_TRUTH_STATE) < 1 and \
+                time.monotonic() < deadline and procs["recorder_node"].poll() is None:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    for name in p.args:
+        if name not in procs:
+            start(name)
     progress = Progress(node, opts.duration, opts.quiet)
     failed = ""
     try:
