@@ -1,0 +1,98 @@
+"""Replaying a recording into the estimator alone reproduces the recorded estimate (issue 6)."""
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Imu, JointState
+
+from tripod_bringup.launch import parse_args, plan
+from tripod_bringup.pipeline import build_nodes
+from tripod_bringup.recording import open_recording
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+
+from conftest import next_domain_id
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+DURATION_S = 0.6  # 300 control periods, the shock-free start of the scenario
+
+
+def spin_until(ex, done, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    return done()
+
+
+def record_run(path: Path) -> None:
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id())
+    try:
+        args = plan(parse_args(["--duration", str(DURATION_S), "--config-dir", str(CONFIG),
+                                "--record", str(path)])).args
+        recorder = build_nodes({"recorder_node": args.pop("recorder_node")}, context=ctx)
+        nodes = {**recorder, **build_nodes(args, context=ctx)}
+        ex = SingleThreadedExecutor(context=ctx)
+        for n in nodes.values():
+            ex.add_node(n)
+        sim = nodes["sim_node"].sim
+        assert spin_until(ex, lambda: sim.finished, 60.0)
+        for _ in range(20):  # let the recorder take the last messages
+            ex.spin_once(timeout_sec=0.01)
+        for n in nodes.values():
+            ex.remove_node(n)
+            n.destroy_node()  # the recorder finishes its file here
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_replay_into_the_estimator_reproduces_the_recorded_estimate(ros_context, tmp_path):
+    path = tmp_path / "run.mcap"
+    record_run(path)
+    rec = open_recording(path)
+    by_stamp = defaultdict(dict)  # stamp ns -> topic -> first message of that stamp
+    for m in rec.messages:
+        by_stamp[m.publish_time_ns].setdefault(m.topic, m)
+    stamps = sorted(t for t, d in by_stamp.items()
+                    if topics.JOINT_STATES in d and topics.ESTIMATOR_STATE in d)
+    assert len(stamps) > 0.9 * DURATION_S * 500
+
+    est_args = plan(parse_args(["--config-dir", str(CONFIG)])).args["estimator_node"]
+    estimator = build_nodes({"estimator_node": est_args}, context=ros_context)["estimator_node"]
+    feeder = rclpy.create_node("replay", context=ros_context)
+    pubs = {topics.IMU: feeder.create_publisher(Imu, topics.IMU, qos.SENSOR_QOS),
+            topics.BASE_POSE: feeder.create_publisher(PoseWithCovarianceStamped,
+                                                      topics.BASE_POSE, qos.SENSOR_QOS),
+            topics.JOINT_STATES: feeder.create_publisher(JointState, topics.JOINT_STATES,
+                                                         qos.SENSOR_QOS)}
+    replayed = {}
+    feeder.create_subscription(
+        JointState, topics.ESTIMATOR_STATE,
+        lambda msg: replayed.setdefault(conv.stamp_to_ns(msg.header.stamp),
+                                        conv.coordinates_from_msg(msg)), qos.STATE_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(estimator)
+    ex.add_node(feeder)
+    assert spin_until(ex, lambda: pubs[topics.JOINT_STATES].get_subscription_count() > 0, 10.0)
+    worst = 0.0
+    for t in stamps:  # lock-step: the sensors of one stamp, then wait for its estimate
+        for topic in (topics.IMU, topics.BASE_POSE, topics.JOINT_STATES):
+            if topic in by_stamp[t]:
+                pubs[topic].publish(by_stamp[t][topic].data)  # the recorded CDR bytes
+        assert spin_until(ex, lambda: t in replayed, 5.0), f"no estimate for stamp {t} ns"
+        recorded = conv.coordinates_from_msg(
+            deserialize_message(by_stamp[t][topics.ESTIMATOR_STATE].data, JointState))
+        worst = max(worst, np.max(np.abs(replayed[t].position - recorded.position)),
+                    np.max(np.abs(replayed[t].velocity - recorded.velocity)))
+    for n in (estimator, feeder):
+        ex.remove_node(n)
+        n.destroy_node()
+    # The same inputs in the same order through the same deterministic filter (its sigma
+    # points go through MuJoCo independently of the thread that takes them): equal to
+    # rounding. 1e-12 rad (rad/s) leaves room only for floating-point reassociation.
+    assert worst < 1e-12, worst
