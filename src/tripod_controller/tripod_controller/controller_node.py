@@ -27,7 +27,10 @@ from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.params import ROS_BUILTIN_PARAMETERS, ParameterError, build_sections
-from tripod_msgs_py.ros_runtime import Rejections, node_options, run
+from tripod_msgs_py.ros_runtime import Rejections, guard_sim_clock, node_options, run
+from tripod_msgs_py.stamps import check_stamp_order
+
+STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,8 @@ class ControllerNode(Node):
         robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
         self.ctrl = Controller(law, robot, ReferenceTrajectory(robot, scenario))
         self.rejections = Rejections(self)
+        guard_sim_clock(self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S)
+        self._clock_s: float | None = None  # newest accepted /clock (sim s)
         self._last_estimate_s = -math.inf
         self._last_qd = np.zeros(robot.mj.nv)
         self._stale = False
@@ -94,9 +99,12 @@ class ControllerNode(Node):
             est = conv.coordinates_from_msg(msg)
         except MessageError as exc:
             return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
-        if est.t_s < self._last_estimate_s - 1e-9:
-            return self.rejections.reject(topics.ESTIMATOR_STATE, MessageError(
-                "stamp", f"estimate at {est.t_s:.4f} s is older than {self._last_estimate_s:.4f} s"))
+        try:
+            last = self._last_estimate_s
+            check_stamp_order(est.t_s, last_s=last - 1e-9 if math.isfinite(last) else None,
+                              now_s=self._clock_s, max_future_s=STAMP_MAX_FUTURE_S)
+        except MessageError as exc:
+            return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
         self._last_estimate_s = est.t_s
         self._last_qd = est.velocity
         if self._stale:
@@ -118,7 +126,13 @@ class ControllerNode(Node):
         self._s_pub.publish(s)
 
     def _on_clock(self, msg: Clock) -> None:
-        now = conv.clock_from_msg(msg)
+        try:
+            now = conv.clock_from_msg(msg)
+            check_stamp_order(now, last_s=self._clock_s, now_s=None,
+                              max_future_s=STAMP_MAX_FUTURE_S)
+        except MessageError as exc:
+            return self.rejections.reject(topics.CLOCK, exc)
+        self._clock_s = now
         if now - self._last_estimate_s <= self.cfg.stale_timeout_s:
             return
         if not math.isfinite(self._last_estimate_s):

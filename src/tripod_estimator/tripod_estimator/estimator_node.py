@@ -27,10 +27,13 @@ from tripod_estimator.passthrough import RawStateAssembler
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.ros_runtime import Rejections, declare_config, node_options, run
+from tripod_msgs_py.ros_runtime import (
+    Rejections, declare_config, guard_sim_clock, node_options, run)
+from tripod_msgs_py.stamps import check_stamp_order
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig}
 STAMP_EPS_S = 1e-7
+STAMP_MAX_FUTURE_S = 0.5  # sim s a stamp may lead the clock / the last step (250 periods)
 
 
 class EstimatorNode(Node):
@@ -43,6 +46,7 @@ class EstimatorNode(Node):
         self.ukf = Estimator(robot, self.cfg) if self.cfg.enabled else None
         self.raw = RawStateAssembler(q0)
         self.rejections = Rejections(self)
+        guard_sim_clock(self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S)
         self._pending = {"imu": [], "base_pose": []}
         self._t_s = None          # stamp of the last processed /joint_states
         self._last_msgs = None
@@ -78,10 +82,22 @@ class EstimatorNode(Node):
             return self.rejections.reject(topics.BASE_POSE, exc)
         self._take("base_pose", s.t_s, np.concatenate([s.position, s.quat_wxyz]), topics.BASE_POSE)
 
+    def _stamp_ok(self, topic: str, t_s: float) -> bool:
+        """Not older than the filter, not far ahead of it or of the sim clock."""
+        clock = self.get_clock()
+        try:
+            check_stamp_order(
+                t_s, last_s=None if self._t_s is None else self._t_s - STAMP_EPS_S,
+                now_s=clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else None,
+                max_future_s=STAMP_MAX_FUTURE_S)
+        except MessageError as exc:
+            self.rejections.reject(topic, exc)
+            return False
+        return True
+
     def _take(self, sensor: str, t_s: float, z, topic: str) -> None:
-        if self._t_s is not None and t_s < self._t_s - STAMP_EPS_S:
-            return self.rejections.reject(topic, MessageError(
-                "stamp", f"sample at {t_s:.4f} s is older than the filter ({self._t_s:.4f} s)"))
+        if not self._stamp_ok(topic, t_s):
+            return
         pending = self._pending[sensor]
         pending.append((t_s, z))
         del pending[:-4]  # bounded: a flood keeps only the newest samples
@@ -92,14 +108,12 @@ class EstimatorNode(Node):
         except MessageError as exc:
             return self.rejections.reject(topics.JOINT_STATES, exc)
         t = enc.t_s
-        if self._t_s is not None:
-            if abs(t - self._t_s) < STAMP_EPS_S:
-                if self._last_msgs is not None:  # re-sent: answer again, filter once
-                    self._publish(*self._last_msgs)
-                return
-            if t < self._t_s:
-                return self.rejections.reject(topics.JOINT_STATES, MessageError(
-                    "stamp", f"stamp {t:.4f} s is older than the last one ({self._t_s:.4f} s)"))
+        if not self._stamp_ok(topics.JOINT_STATES, t):
+            return
+        if self._t_s is not None and abs(t - self._t_s) < STAMP_EPS_S:
+            if self._last_msgs is not None:  # re-sent: answer again, filter once
+                self._publish(*self._last_msgs)
+            return
         self._filter(t, enc)
 
     # --- filtering --------------------------------------------------------------------
@@ -154,6 +168,9 @@ class EstimatorNode(Node):
         if self.ukf is not None:
             s = self.ukf.status
             values.update(predictions=s.predictions, covariance_resets=s.covariance_resets,
+                          gate_recoveries=s.gate_recoveries, process_failures=s.process_failures,
+                          filter_recoveries=s.covariance_resets + s.gate_recoveries,
+                          non_finite_measurements=s.non_finite_measurements,
                           cholesky_jitter=s.cholesky_jitter, cholesky_clipped=s.cholesky_clipped,
                           sigma_point_failures=s.sigma_point_failures,
                           **{f"gated_{k}": v for k, v in s.gated.items()},

@@ -8,6 +8,7 @@ from collections import Counter
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from tripod_msgs_py.errors import MessageError
@@ -59,13 +60,62 @@ class Rejections:
         return {f"rejected {k}": v for k, v in sorted(self.counts.items())}
 
 
+def guard_sim_clock(node: Node, rejections: Rejections, *, max_jump_s: float) -> None:
+    """Validate /clock before rclpy's TimeSource sees it (DESIGN.md section 8).
+
+    With ``use_sim_time`` the TimeSource subscribes to /clock itself; a stamp with a negative
+    ``sec`` or ``nanosec >= 1e9`` raises inside its callback and would end the node's spin,
+    and a clock from the far future would move the node's time there. Wrap that
+    subscription's callback so that a malformed stamp, or one more than ``max_jump_s`` ahead
+    of the last accepted clock, is rejected and counted instead. The first clock is taken as
+    it comes (a node may join a running simulation); a clock going back (a reset) is taken.
+    Call it after the node is constructed with its parameters (the TimeSource subscribes when
+    ``use_sim_time`` is set).
+    """
+    from tripod_msgs_py.conversions import clock_from_msg
+    from tripod_msgs_py.topics import CLOCK
+
+    last_s: list[float] = []
+
+    def guarded(inner):
+        def callback(msg) -> None:
+            try:
+                t_s = clock_from_msg(msg)
+                if last_s and t_s - last_s[0] > max_jump_s:
+                    raise MessageError("stamp", f"clock {t_s:.6f} s jumps {t_s - last_s[0]:.3f} s "
+                                       f"ahead of {last_s[0]:.6f} s (limit {max_jump_s} s)")
+            except MessageError as exc:
+                return rejections.reject(CLOCK, exc)
+            last_s[:] = [t_s]
+            return inner(msg)
+        callback.tripod_guarded = True
+        return callback
+
+    for sub in node.subscriptions:
+        if sub.topic_name == CLOCK and not getattr(sub.callback, "tripod_guarded", False):
+            sub.callback = guarded(sub.callback)
+
+
+def _init(args) -> bool:
+    """rclpy.init; False (with the reason on stderr) when rcl refuses the command line, for
+    example a ``--params-file`` that does not exist or is not valid YAML."""
+    try:
+        rclpy.init(args=args)
+    except _rclpy.RCLError as exc:
+        text = str(exc).replace("failed to initialize rcl: ", "")
+        print(f"[ERROR] cannot start: {text.split(', at ')[0]}", file=sys.stderr, flush=True)
+        return False
+    return True
+
+
 def run(node_class, args=None) -> int:
     """Entry point of every node executable: init, build, spin until Ctrl-C or shutdown.
 
-    Returns 0 on a clean stop, 2 when the node refused its parameters (the message names the
-    parameter), 1 when the node failed while running.
+    Returns 0 on a clean stop, 2 when the node refused its parameters or rcl its command line
+    (the message names the parameter or the file), 1 when the node failed while running.
     """
-    rclpy.init(args=args)
+    if not _init(args):
+        return 2
     try:
         node = node_class()
     except ParameterError as exc:

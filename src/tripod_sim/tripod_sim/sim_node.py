@@ -23,12 +23,14 @@ from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.ros_runtime import Rejections, declare_config, node_options, run
+from tripod_msgs_py.stamps import check_stamp_order
 from tripod_sim.sensors import NoiseConfig
 from tripod_sim.simulation import LockStepGate, SimConfig, Simulation
 
 SECTIONS = {"": SimConfig, "sensors": NoiseConfig, "scenario": ScenarioConfig}
 STARTUP_RESEND_S = 0.1  # wall time between re-sends until the first command arrives
 RTF_WINDOW_S = 2.0  # wall seconds over which the real-time factor is measured
+STAMP_EPS_S = 1e-7  # a command may not answer a measurement later than the sim time
 
 
 class SimNode(Node):
@@ -43,6 +45,8 @@ class SimNode(Node):
         self._gate = LockStepGate(self.cfg.lock_step_timeout_s)
         self._answered = True    # free run: did a command answer the last measurement?
         self._ever_commanded = False
+        self._commands_received = 0
+        self._command_stamp_s: float | None = None  # free run: stamp of the held command
         self._latency_s: list[float] = []
         self._rtf = (time.monotonic(), 0.0, float("nan"))  # wall, sim time, measured RTF
 
@@ -132,6 +136,12 @@ class SimNode(Node):
         except MessageError as exc:
             self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
             return
+        self._commands_received += 1
+        try:  # no answer to a measurement not taken yet; in free run, none older than the held
+            check_stamp_order(stamp_s, last_s=None if self.cfg.lock_step else
+                              self._command_stamp_s, now_s=self.sim.t_s, max_future_s=STAMP_EPS_S)
+        except MessageError as exc:
+            return self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
         self._ever_commanded = True
         if self.cfg.lock_step:
             if not self._gate.answers(stamp_s):
@@ -145,6 +155,7 @@ class SimNode(Node):
                 self._latency_s.append(time.monotonic() - self._gate.sent_wall_s)
                 self._answered = True
             self.sim.command = tau.copy()
+            self._command_stamp_s = stamp_s
 
     def _check_timeout(self) -> None:
         now = time.monotonic()
@@ -177,6 +188,7 @@ class SimNode(Node):
         self.sim.reset()
         self._latency_s.clear()
         self._ever_commanded = False
+        self._command_stamp_s = None
         self._publish_measurements()
         response.success, response.message = True, "simulation reset to the stance at t = 0"
         return response
@@ -205,6 +217,7 @@ class SimNode(Node):
             "sim_time_s": round(self.sim.t_s, 6), "periods": c.periods,
             "late_commands": c.late_commands, "lock_step_timeouts": c.lock_step_timeouts,
             "rejected_commands": self.rejections.total,
+            "rejected_messages": self.rejections.total, "commands_received": self._commands_received,
             "real_time_factor": round(self.measured_real_time_factor(), 4),
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else -1.0,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 4) if lat.size else -1.0,

@@ -1,0 +1,242 @@
+"""Issue 7, case 1: malformed messages on every subscribed topic of every node.
+
+The three nodes run the lock-step pipeline in one executor; an adversary node of the test
+publishes, on each topic the nodes subscribe to, messages with NaN/Inf, wrong lengths,
+unknown/missing/duplicate names, non-unit quaternions and stamps from the past, the far future
+or malformed. A probe subscribes to every output topic. Each bad message must be rejected and
+counted per topic and reason on /diagnostics, warned about throttled, the pipeline must keep
+going, and nothing non-finite may come out.
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+
+from faults_support import ADVERSARY_FRAME, Pipeline, Probe, node_args, spin_until
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
+
+FAR_FUTURE = Time(sec=1_000_000, nanosec=0)
+PAST = Time(sec=0, nanosec=0)            # the adversary starts after t = 0.1 s
+MALFORMED = Time(sec=1, nanosec=2_000_000_000)
+
+
+def _joint_cases(names, fields, stamp_of) -> list[tuple[str, JointState]]:
+    """(expected reason, message) for a JointState topic over ``names``."""
+    n = len(names)
+
+    def msg(stamp, names_=names, **over):
+        m = JointState()
+        m.header.stamp = stamp
+        m.header.frame_id = ADVERSARY_FRAME
+        m.name = list(names_)
+        for f in fields:
+            setattr(m, f, over.get(f, [0.01] * len(names_)))
+        return m
+
+    nan = [0.01] * n
+    nan[3] = math.nan
+    inf = [0.01] * n
+    inf[-1] = -math.inf
+    first = fields[0]
+    return [
+        ("nonfinite", msg(stamp_of(), **{first: nan})),
+        ("nonfinite", msg(stamp_of(), **{fields[-1]: inf})),
+        ("length", msg(stamp_of(), **{first: [0.01] * (n - 1)})),
+        ("unknown_name", msg(stamp_of(), names_=[*names[:-1], "bogus_joint"])),
+        ("missing_name", msg(stamp_of(), names_=list(names[:-1]))),
+        ("duplicate_name", msg(stamp_of(), names_=[*names[:-1], names[0]])),
+        ("stamp", msg(FAR_FUTURE)),
+        ("stamp", msg(MALFORMED)),
+    ]
+
+
+def _imu(stamp, **over) -> Imu:
+    m = conv.imu_to_msg(0.0, [1, 0, 0, 0], [0, 0, 0], [0, 0, 9.81], orientation_cov=np.eye(3),
+                        angular_velocity_cov=np.eye(3), linear_acceleration_cov=np.eye(3))
+    m.header.stamp = stamp
+    m.header.frame_id = ADVERSARY_FRAME
+    for path, v in over.items():
+        obj = m
+        *head, last = path.split(".")
+        for h in head:
+            obj = getattr(obj, h)
+        setattr(obj, last, v)
+    return m
+
+
+def _pose(stamp, **over) -> PoseWithCovarianceStamped:
+    m = conv.pose_to_msg(0.0, [0, 0, 0.11], [1, 0, 0, 0], np.eye(6) * 1e-6)
+    m.header.stamp = stamp
+    m.header.frame_id = ADVERSARY_FRAME
+    for path, v in over.items():
+        obj = m
+        *head, last = path.split(".")
+        for h in head:
+            obj = getattr(obj, h)
+        setattr(obj, last, v)
+    return m
+
+
+class Adversary(Node):
+    """Publishes one bad message per topic every 10 ms, cycling through each topic's cases."""
+
+    def __init__(self, *, context, probe: Probe):
+        super().__init__("adversary", context=context)
+        now = lambda: conv.s_to_stamp(probe.sim_time_s())  # noqa: E731 (a valid, current stamp)
+        self.cases = {
+            topics.JOINT_STATES: _joint_cases(ACTUATED_JOINTS, ("position", "velocity", "effort"),
+                                              now) + [("stamp", None)],  # past: filled below
+            topics.CONTROLLER_EFFORT_COMMANDS: _joint_cases(ACTUATED_JOINTS, ("effort",), now),
+            topics.ESTIMATOR_STATE: _joint_cases(COORDINATES, ("position", "velocity"), now)
+            + [("stamp", None)],
+            topics.IMU: [("nonfinite", _imu(PAST, **{"orientation.w": math.nan})),
+                         ("nonfinite", _imu(PAST, **{"angular_velocity.y": math.inf})),
+                         ("nonfinite", _imu(PAST, **{"orientation_covariance": [math.nan] * 9})),
+                         ("quaternion", _imu(PAST, **{"orientation.w": 0.5})),
+                         ("stamp", _imu(FAR_FUTURE)), ("stamp", _imu(MALFORMED)),
+                         ("stamp", _imu(PAST))],
+            topics.BASE_POSE: [("nonfinite", _pose(PAST, **{"pose.pose.position.x": math.nan})),
+                               ("quaternion", _pose(PAST, **{"pose.pose.orientation.w": 0.0})),
+                               ("stamp", _pose(FAR_FUTURE)), ("stamp", _pose(MALFORMED)),
+                               ("stamp", _pose(PAST))],
+            topics.CLOCK: [("stamp", Clock(clock=MALFORMED)), ("stamp", Clock(clock=FAR_FUTURE)),
+                           ("stamp", Clock(clock=Time(sec=-5, nanosec=0)))],
+        }
+        # a message from the past: a valid one stamped t = 0 (the pipeline is beyond it)
+        for topic, names, fields in ((topics.JOINT_STATES, ACTUATED_JOINTS,
+                                      ("position", "velocity", "effort")),
+                                     (topics.ESTIMATOR_STATE, COORDINATES,
+                                      ("position", "velocity"))):
+            valid = copy.deepcopy(self.cases[topic][0][1])
+            valid.header.stamp = PAST
+            setattr(valid, fields[0], [0.01] * len(names))
+            self.cases[topic][-1] = ("stamp", valid)
+        self.pubs = {t: self.create_publisher(topics.TOPIC_TYPES[t], t, qos.TOPIC_QOS[t])
+                     for t in self.cases}
+        self.sent: dict[str, int] = {t: 0 for t in self.cases}
+        self.active = False
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        if not self.active:
+            return
+        for topic, cases in self.cases.items():
+            _, msg = cases[self.sent[topic] % len(cases)]
+            self.pubs[topic].publish(msg)
+            self.sent[topic] += 1
+
+    def rounds(self) -> int:
+        return min(self.sent[t] // len(c) for t, c in self.cases.items())
+
+
+# Which node reports which topic's rejections on /diagnostics (status name).
+STATUSES = ("tripod_sim", "tripod_estimator", "tripod_controller")
+SUBSCRIBERS = {
+    topics.JOINT_STATES: ["tripod_estimator"],
+    topics.IMU: ["tripod_estimator"],
+    topics.BASE_POSE: ["tripod_estimator"],
+    topics.CONTROLLER_EFFORT_COMMANDS: ["tripod_sim"],
+    topics.ESTIMATOR_STATE: ["tripod_controller"],
+    topics.CLOCK: ["tripod_estimator", "tripod_controller"],
+}
+
+
+def test_bad_messages_on_every_subscribed_topic_are_rejected_counted_and_never_propagated(
+        ros_context):
+    args = node_args("--duration", "30", extra={"sim_node": ["-p", "diagnostics_period_s:=0.25"]})
+    pipe = Pipeline(ros_context, args)
+    try:
+        probe = pipe.add(Probe(context=ros_context))
+        adversary = pipe.add(Adversary(context=ros_context, probe=probe))
+        ex = pipe.executor
+        assert spin_until(ex, lambda: probe.sim_time_s() >= 0.1, 30.0), "pipeline did not start"
+        adversary.active = True
+        t_start = probe.sim_time_s()
+        # three rounds of every case on every topic, while the pipeline keeps stepping
+        assert spin_until(ex, lambda: adversary.rounds() >= 3, 30.0)
+        adversary.active = False
+        t_attack_end = probe.sim_time_s()
+        # the pipeline keeps running, and diagnostics published after the attack carry the
+        # counts (estimator and controller publish them every second of sim time)
+        probe.diagnostics.clear()
+        assert spin_until(ex, lambda: set(probe.diagnostics) >= set(STATUSES), 30.0), \
+            sorted(probe.diagnostics)
+        assert probe.sim_time_s() > t_attack_end + 0.1
+    finally:
+        pipe.close()
+
+    # the pipeline stepped during the attack (lock-step: a node that stopped would stop it)
+    assert t_attack_end - t_start > 0.02
+    # nothing non-finite was published by any node, on any topic
+    assert probe.non_finite == []
+    for topic in (topics.JOINT_STATES, topics.IMU, topics.ESTIMATOR_STATE, topics.ESTIMATOR_ODOM,
+                  topics.CONTROLLER_EFFORT_COMMANDS, topics.GROUND_TRUTH_STATE):
+        assert probe.counts[topic] > 50, topic
+
+    # every (topic, reason) sent is counted by each subscriber, on /diagnostics
+    assert set(probe.diagnostics) >= set(STATUSES), (sorted(probe.diagnostics), dict(probe.counts))
+    for topic, cases in adversary.cases.items():
+        for status in SUBSCRIBERS[topic]:
+            diag = probe.diagnostics[status]
+            for reason in {r for r, _ in cases}:
+                key = f"rejected {topic}:{reason}"
+                assert diag.get(key, 0) >= 3, (status, key, sorted(diag))
+    sim = probe.diagnostics["tripod_sim"]
+    assert sim["rejected_messages"] >= 3 * (len(adversary.cases[
+        topics.CONTROLLER_EFFORT_COMMANDS]))
+    for status in ("tripod_sim", "tripod_estimator", "tripod_controller"):
+        assert probe.diagnostics[status]["rejected_messages"] > 0
+    # the plant kept stepping normally
+    assert sim["diverged"] == "no"
+
+    # warnings are throttled: one per node per 2 s (WARN_THROTTLE_S), not one per message
+    wall_s = probe.clock_wall[-1][0] - probe.clock_wall[0][0]
+    for node in ("sim_node", "estimator_node", "controller_node"):
+        warned = probe.warnings(node, "rejected a message")
+        assert 1 <= len(warned) <= wall_s / 2.0 + 2, (node, len(warned))
+    assert sum(adversary.sent.values()) > 10 * len(probe.warnings("estimator_node", "rejected"))
+
+
+def test_reordered_names_are_taken_in_canonical_order(ros_context):
+    """A command with its joints in another order is permuted, not rejected: the sim applies
+    the same torque per joint as for the canonical order (seen in /joint_states' effort)."""
+    args = node_args("--duration", "30", nodes=("sim_node",))
+    pipe = Pipeline(ros_context, args)
+    try:
+        probe = pipe.add(Probe(context=ros_context))
+        probe.keep.add(topics.JOINT_STATES)
+        helper = pipe.add(Node("reorderer", context=ros_context))
+        pub = helper.create_publisher(JointState, topics.CONTROLLER_EFFORT_COMMANDS,
+                                      qos.COMMAND_QOS)
+        tau = np.linspace(-0.5, 0.5, 12)  # well inside every joint's ctrlrange
+        order = np.random.default_rng(3).permutation(12)
+        ex = pipe.executor
+        assert spin_until(ex, lambda: probe.messages[topics.JOINT_STATES], 30.0)
+        for _ in range(3):  # answer three measurements with the reordered command
+            last = probe.messages[topics.JOINT_STATES][-1]
+            n_before = len(probe.messages[topics.JOINT_STATES])
+            m = JointState()
+            m.header.stamp = last.header.stamp
+            m.name = [ACTUATED_JOINTS[i] for i in order]
+            m.effort = [float(tau[i]) for i in order]
+            pub.publish(m)
+            assert spin_until(ex, lambda: len(probe.messages[topics.JOINT_STATES]) > n_before
+                              and conv.stamp_to_s(probe.messages[topics.JOINT_STATES][-1]
+                                                  .header.stamp) > conv.stamp_to_s(
+                                  last.header.stamp), 10.0)
+        applied = conv.encoders_from_msg(probe.messages[topics.JOINT_STATES][-1]).effort
+    finally:
+        pipe.close()
+    # motors with gear 1: the applied force is the command (float64 through MuJoCo)
+    np.testing.assert_allclose(applied, tau, atol=1e-12)
+    assert probe.diagnostics.get("tripod_sim", {}).get("rejected_messages", 0) == 0
