@@ -32,7 +32,7 @@ REQUIRED_TOPICS = (topics.GROUND_TRUTH_STATE, topics.CONTROLLER_REFERENCE,
 
 METRIC_DEFINITIONS: Mapping[str, str] = {
     "controller": "run_info `controller` of the recording (dhsmc, ismc, id)",
-    "estimator": "run_info `estimator` (ukf, or off: the controller used the true state)",
+    "estimator": "run_info `estimator` (ukf, or off: the controller acted on the raw sensors passed through)",
     "duration_s": "sim-time span of /ground_truth/state (last − first stamp), s",
     "base_xy_rmse_mm": "RMS over the run of e_xy = ‖(x_b, y_b)_true − (x_b, y_b)_d‖ (truth vs "
                        "/controller/reference), mm",
