@@ -77,6 +77,7 @@ class ControllerNode(Node):
         self._last_qd = np.zeros(robot.mj.nv)
         self._stale = False
         self._stale_periods = 0
+        self._stale_estimates = 0
         self._infeasible = 0
 
         self.create_subscription(JointState, topics.ESTIMATOR_STATE, self._on_estimate,
@@ -105,6 +106,9 @@ class ControllerNode(Node):
                               now_s=self._clock_s, max_future_s=STAMP_MAX_FUTURE_S)
         except MessageError as exc:
             return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
+        if self._clock_s is not None and self._clock_s - est.t_s > self.cfg.stale_timeout_s:
+            self._stale_estimates += 1  # a late (catching-up) estimate: neither used nor resumed on
+            return
         self._last_estimate_s = est.t_s
         self._last_qd = est.velocity
         if self._stale:
@@ -152,7 +156,8 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = {"controller": self.cfg.controller, "stale": self._stale,
-                  "stale_periods": self._stale_periods, "outside_friction_cone": self._infeasible,
+                  "stale_periods": self._stale_periods,
+                  "stale_estimates_ignored": self._stale_estimates, "outside_friction_cone": self._infeasible,
                   "rejected_messages": self.rejections.total, **self.rejections.as_counters()}
         stamp = self._last_estimate_s if math.isfinite(self._last_estimate_s) else 0.0
         self._diag_pub.publish(conv.counters_to_msg(stamp, "tripod_controller", values))

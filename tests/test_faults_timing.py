@@ -1,0 +1,197 @@
+"""Issue 7, cases 3 and 4: a node stops publishing.
+
+Case 3: the estimator stops (it is taken out of the executor): the controller detects the
+stale estimate within ``stale_timeout_s`` of sim time, commands its safe behaviour, says so
+once, and resumes with the law when the estimator is back.
+Case 4: the controller stops: in lock-step the simulator waits ``lock_step_timeout_s``, holds
+the last command, warns and moves the clock on; in free run it applies the zero-order hold
+and counts every period without an answer as late. A stand-in controller of the test answers
+each measurement with a known torque, so the held torque is checked exactly.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from faults_support import Pipeline, Probe, node_args, spin_until
+from tripod_controller.safe_hold import safe_torque
+from tripod_description import ACTUATED, RobotModel
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+
+PERIOD_S = 0.002
+STALE_TIMEOUT_S = 0.01  # controller_node default: 5 periods
+
+
+def _stamp_s(msg) -> float:
+    return conv.stamp_to_s(msg.header.stamp)
+
+
+@pytest.mark.parametrize("safe_mode", ["damping", "zero_torque"])
+def test_stale_estimate_commands_the_safe_hold_once_and_resumes(ros_context, safe_mode):
+    args = node_args("--duration", "30", extra={
+        "sim_node": ["-p", "lock_step_timeout_s:=0.05"],
+        "controller_node": ["-p", f"safe_mode:={safe_mode}", "-p", "safe_damping_nms:=2.0"]})
+    pipe = Pipeline(ros_context, args)
+    try:
+        probe = pipe.add(Probe(context=ros_context))
+        probe.keep |= {topics.ESTIMATOR_STATE, topics.CONTROLLER_EFFORT_COMMANDS}
+        ex, est = pipe.executor, pipe.nodes["estimator_node"]
+        assert spin_until(ex, lambda: probe.sim_time_s() >= 0.3, 60.0)
+        ex.remove_node(est)  # the estimator stops publishing
+        spin_until(ex, lambda: False, 0.05)  # what it already sent arrives
+        last_est = probe.messages[topics.ESTIMATOR_STATE][-1]
+        t_lost = _stamp_s(last_est)
+        assert spin_until(ex, lambda: probe.sim_time_s() >= t_lost + 0.1, 30.0)
+        t_back = probe.sim_time_s()
+        n_during = len(probe.messages[topics.CONTROLLER_EFFORT_COMMANDS])
+        ex.add_node(est)  # back: it catches up with the measurements its queue kept
+        assert spin_until(ex, lambda: probe.sim_time_s() >= t_back + 0.1, 30.0)
+        probe.diagnostics.clear()  # the controller's counters, published each sim second
+        assert spin_until(ex, lambda: "tripod_controller" in probe.diagnostics, 30.0)
+    finally:
+        pipe.close()
+
+    commands = probe.messages[topics.CONTROLLER_EFFORT_COMMANDS]
+    outage = [c for c in commands[:n_during] if _stamp_s(c) > t_lost]
+    assert outage, "no command while the estimate was stale"
+    # detected within the timeout: the first safe command answers the first clock past it
+    # (one period of slack: the watchdog runs on /clock, which moves one period at a time)
+    assert _stamp_s(outage[0]) - t_lost <= STALE_TIMEOUT_S + PERIOD_S + 1e-9
+    robot = RobotModel.load()
+    qd_last = conv.coordinates_from_msg(last_est).velocity
+    expected = safe_torque(safe_mode, qd_last[ACTUATED], 2.0, robot.torque_limits)
+    for c in outage:
+        np.testing.assert_array_equal(conv.effort_command_from_msg(c)[1], expected)
+    if safe_mode == "zero_torque":
+        assert not expected.any()
+    else:
+        assert np.abs(expected).max() > 0  # the damping hold is not a zero torque here
+    # said once for the outage (a warning), not once per stale period; and said when it
+    # resumed. (While the estimator catches up with its queue it may lapse again briefly:
+    # each lapse is one more warning and one more "resumed".)
+    said = probe.warnings("controller_node", "estimate stale")
+    in_outage = [m for m in said if t_lost < float(m.split("t = ")[1].split(" s")[0]) <= t_back]
+    assert len(in_outage) == 1, said
+    resumed = [m for m in probe.logs if m.name == "controller_node" and "resumed" in m.msg]
+    assert 1 <= len(resumed) and len(said) <= len(resumed) + 1 < 5
+    # after the estimator is back, commands answer fresh estimates (stamps echo them) again
+    estimates = {_stamp_s(e) for e in probe.messages[topics.ESTIMATOR_STATE]
+                 if _stamp_s(e) > t_back}
+    answers = [c for c in commands if _stamp_s(c) in estimates]
+    assert len(answers) > 20
+    assert not np.array_equal(conv.effort_command_from_msg(answers[-1])[1], expected)
+    diag = probe.diagnostics["tripod_controller"]
+    assert diag["stale"] == "false"
+    # at least the 0.1 s outage less the detection time, one count per clock period
+    assert diag["stale_periods"] >= (0.1 - STALE_TIMEOUT_S) / PERIOD_S - 2
+
+
+class StandInController(Node):
+    """Answers each /joint_states with the fixed torque ``tau``, stamped with the measurement's
+    stamp, while ``answering``."""
+
+    def __init__(self, *, context, tau):
+        super().__init__("stand_in_controller", context=context)
+        self.tau = tau
+        self.answering = True
+        self.answered = 0
+        self._pub = self.create_publisher(JointState, topics.CONTROLLER_EFFORT_COMMANDS,
+                                          qos.COMMAND_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints,
+                                 qos.SENSOR_QOS)
+
+    def _on_joints(self, msg) -> None:
+        if self.answering:
+            self._pub.publish(conv.effort_command_to_msg(msg.header.stamp, self.tau))
+            self.answered += 1
+
+
+TAU = np.linspace(-0.3, 0.3, 12)  # within every ctrlrange: applied exactly
+
+
+def _sim_with_stand_in(ros_context, *params, launcher=()):
+    extra = []
+    for p in params:
+        extra += ["-p", p]
+    pipe = Pipeline(ros_context, node_args("--duration", "30", *launcher, nodes=("sim_node",),
+                                           extra={"sim_node": extra}))
+    probe = pipe.add(Probe(context=ros_context))
+    probe.keep.add(topics.JOINT_STATES)
+    ctrl = pipe.add(StandInController(context=ros_context, tau=TAU))
+    return pipe, probe, ctrl
+
+
+def test_lock_step_without_commands_waits_the_timeout_holds_warns_and_moves_on(ros_context):
+    timeout_s = 0.1
+    pipe, probe, ctrl = _sim_with_stand_in(
+        ros_context, f"lock_step_timeout_s:={timeout_s}", "diagnostics_period_s:=0.2")
+    try:
+        ex = pipe.executor
+        assert spin_until(ex, lambda: probe.sim_time_s() >= 0.1, 30.0)
+        ctrl.answering = False
+        n0 = len(probe.clock_wall)
+        wall0 = time.monotonic()
+        spin_until(ex, lambda: False, 1.0)
+        held = probe.clock_wall[n0:]
+        sim_during = probe.sim_time_s()
+        ctrl.answering = True  # answers resume the fast pace
+        t_back = probe.sim_time_s()
+        assert spin_until(ex, lambda: probe.sim_time_s() >= t_back + 0.05, 10.0)
+        wall_back = probe.clock_wall[-1][0] - wall0 - 1.0
+        probe.diagnostics.clear()
+        assert spin_until(ex, lambda: "tripod_sim" in probe.diagnostics, 5.0)
+    finally:
+        pipe.close()
+    # the clock moved on, one period per timeout: ~1.0 s / 0.1 s, not zero and not faster
+    assert 5 <= len(held) <= 11, len(held)
+    gaps = np.diff([w for w, _ in held])
+    assert gaps.min() >= timeout_s * 0.9  # the timer (timeout/4) checks: never early
+    np.testing.assert_allclose(np.diff([t for _, t in held]), PERIOD_S, atol=1e-9)
+    # every held period applied the last command exactly (gear-1 motors, inside ctrlrange)
+    t_held0 = held[0][1]
+    during = [m for m in probe.messages[topics.JOINT_STATES]
+              if t_held0 <= _stamp_s(m) <= sim_during]
+    assert len(during) >= 5
+    for m in during:
+        np.testing.assert_array_equal(conv.encoders_from_msg(m).effort, TAU)
+    assert probe.diagnostics["tripod_sim"]["lock_step_timeouts"] >= len(held) - 1
+    assert len(probe.warnings("sim_node", "holding the last command")) >= 1
+    assert wall_back < 5.0  # answered again, it stepped at its normal pace
+
+
+def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
+    pipe, probe, ctrl = _sim_with_stand_in(
+        ros_context, "diagnostics_period_s:=0.2",
+        launcher=("--free-run", "--real-time-factor", "0.5"))
+    try:
+        ex = pipe.executor
+        assert spin_until(ex, lambda: probe.sim_time_s() >= 0.1, 30.0)
+        probe.diagnostics.clear()
+        assert spin_until(ex, lambda: "tripod_sim" in probe.diagnostics, 5.0)
+        before = dict(probe.diagnostics["tripod_sim"])
+        ctrl.answering = False
+        t_stop = probe.sim_time_s()
+        spin_until(ex, lambda: False, 0.6)
+        probe.diagnostics.clear()
+        assert spin_until(ex, lambda: "tripod_sim" in probe.diagnostics, 5.0)
+        after = dict(probe.diagnostics["tripod_sim"])
+    finally:
+        pipe.close()
+    periods = after["periods"] - before["periods"]
+    late = after["late_commands"] - before["late_commands"]
+    # free run kept stepping without answers (0.6 s wall at 0.5x ≈ 150 periods)
+    assert periods >= 50
+    # every period after the stop is late; before it, only those the stand-in was late for
+    # (between the two diagnostics some answered periods remain: allow 20 %)
+    assert late >= 0.8 * periods
+    assert late <= periods
+    # zero-order hold: the last command stays applied
+    held = [m for m in probe.messages[topics.JOINT_STATES] if _stamp_s(m) > t_stop + 0.01]
+    assert len(held) >= 40
+    for m in held:
+        np.testing.assert_array_equal(conv.encoders_from_msg(m).effort, TAU)
