@@ -222,6 +222,7 @@ class SimNode(Node):
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else -1.0,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 4) if lat.size else -1.0,
             "diverged": self.sim.diverged or "no", **self.rejections.as_counters(),
+            "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
         }
         if values["real_time_factor"] != values["real_time_factor"]:  # NaN before a window
             values["real_time_factor"] = -1.0

@@ -69,7 +69,7 @@ class Simulation:
     ``sample()`` gives the measurements due at the current time; ``step(tau)`` applies tau
     (or holds the previous command when tau is None) with the disturbance for one period.
     After the plant diverges it refuses to step; ``diverged`` names the quantity and
-    ``diverged_at_s`` the time.
+    ``diverged_at_s`` the sim time at the start of the period it diverged in.
     """
 
     def __init__(self, cfg: SimConfig, noise: NoiseConfig, scenario: ScenarioConfig):
@@ -118,10 +118,13 @@ class Simulation:
                 raise ValueError(f"tau: expected {NU} finite torques, got {tau!r}")
             self.command = tau.copy()
         d = self.disturbance_now()
+        t_before = self.plant.t_s
         self.diverged = self.plant.step(self.command, d)
         self.counters.periods += 1
         if self.diverged:
-            self.diverged_at_s = self.plant.t_s
+            # the start of the period it diverged in: after a bad acceleration MuJoCo resets
+            # the data, time included, so plant.t_s no longer tells
+            self.diverged_at_s = t_before
         return self.diverged
 
 
