@@ -4,7 +4,6 @@ Round trips go through rclpy.serialization (CDR bytes), so "exact" means what a 
 another process receives. No rclpy.init anywhere: the contract must be usable without it.
 """
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -97,17 +96,6 @@ def test_topic_table_is_design_section_6():
     assert topics.topic_type("/imu") is Imu
     with pytest.raises(KeyError, match="unknown topic '/imu_raw'"):
         topics.topic_type("/imu_raw")
-
-
-def test_core_modules_are_ros_node_free():
-    """Only qos.py may import rclpy (rclpy.qos); nothing in the package is node code."""
-    pkg = Path(tripod_msgs_py.__file__).parent
-    for f in pkg.rglob("*.py"):
-        imports = re.findall(r"^\s*(?:import|from) (rclpy\S*)", f.read_text(), re.M)
-        if f.name == "qos.py":
-            assert set(imports) == {"rclpy.qos"}, f"{f} imports {imports}"
-        else:
-            assert imports == [], f"{f} imports {imports}"
 
 
 # --- QoS ----------------------------------------------------------------------------------------

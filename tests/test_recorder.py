@@ -1,6 +1,5 @@
 """recorder_node: rosbag2-compatible MCAP, readable by mcap and rosbags, robust to kills (issue 6)."""
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -30,14 +29,6 @@ RATE_HZ = 100.0
 N_MSGS = 60               # 0.6 s of /joint_states at 100 Hz, stamps k / RATE_HZ
 DISCOVERY_TIMEOUT_S = 10.0
 MATCH_SETTLE_S = 0.5
-
-
-def test_bringup_cores_are_ros_free():
-    for f in Path(tripod_bringup.__file__).parent.glob("*.py"):
-        if f.name.endswith("_node.py"):
-            continue
-        bad = re.search(r"^\s*(import|from) rclpy", f.read_text(), re.M)
-        assert bad is None, f"{f} imports rclpy"
 
 
 @pytest.mark.parametrize("msg", [

@@ -28,6 +28,8 @@ setup(
             'tripod-record = tripod_bringup.recorder_node:cli_main',
             'tripod-play = tripod_bringup.player_node:cli_main',
             'tripod-analyze = tripod_bringup.report:cli_main',
+            'tripod-launch = tripod_bringup.launch:main',
+            'tripod-demo = tripod_bringup.demo:main',
         ],
     },
 )
