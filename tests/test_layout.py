@@ -33,3 +33,14 @@ def test_core_is_ros_free(pkg):
             continue
         bad = re.search(r"^\s*(import|from) rclpy", f.read_text(), re.M)
         assert bad is None, f"{f.relative_to(ROOT)} imports rclpy in a core module"
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_xml_declares_every_tripod_package_it_imports(pkg):
+    """colcon orders the build and rosdep installs by package.xml: it must not lie."""
+    d = ROOT / "src" / pkg
+    declared = {e.text for e in ET.parse(d / "package.xml").getroot().iter("exec_depend")}
+    for f in (d / pkg).rglob("*.py"):
+        for used in re.findall(r"^\s*(?:from|import) (tripod_[a-z_]+)", f.read_text(), re.M):
+            assert used == pkg or used in declared, \
+                f"{f.relative_to(ROOT)} imports {used}, not an exec_depend of {pkg}"

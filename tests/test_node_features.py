@@ -1,0 +1,106 @@
+"""sim_node services, the estimator's raw pass-through, and the launcher's exit status."""
+import subprocess
+import sys
+import time
+from pathlib import Path
+import shutil
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from tripod_bringup.launch import parse_args, plan
+from tripod_bringup.pipeline import build_nodes
+from tripod_description import ACTUATED
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def spin_until(ex, done, timeout_s=20.0):
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.02)
+    return done()
+
+
+def pipeline(ctx, *extra):
+    nodes = build_nodes(plan(parse_args(["--config-dir", str(CONFIG), "--duration", "5",
+                                         *extra])).args, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in nodes.values():
+        ex.add_node(n)
+    return nodes, ex
+
+
+def close(ex, nodes):
+    for n in nodes:
+        ex.remove_node(n)
+        n.destroy_node()
+
+
+def call(ex, client, request):
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(request)
+    assert spin_until(ex, future.done)
+    return future.result()
+
+
+def test_pause_holds_the_clock_and_reset_returns_to_the_stance(ros_context):
+    nodes, ex = pipeline(ros_context)
+    sim = nodes["sim_node"]
+    user = rclpy.create_node("user", context=ros_context)
+    ex.add_node(user)
+    pause = user.create_client(SetBool, "/sim_node/pause")
+    reset = user.create_client(Trigger, "/sim_node/reset")
+    assert spin_until(ex, lambda: sim.sim.t_s >= 0.2)
+    assert call(ex, pause, SetBool.Request(data=True)).success
+    t_paused = sim.sim.t_s
+    for _ in range(50):  # 50 executor turns: a running lock-step loop advances > 10 periods
+        ex.spin_once(timeout_sec=0.01)
+    assert sim.sim.t_s == t_paused
+    assert call(ex, pause, SetBool.Request(data=False)).success
+    assert spin_until(ex, lambda: sim.sim.t_s > t_paused + 0.05)
+    r = call(ex, reset, Trigger.Request())
+    assert r.success and "reset" in r.message
+    # Right after the reset the plant is back at the stance keyframe at t = 0 (it may have
+    # stepped a few periods since: compare the joints, which move by < 1 mrad in 20 ms).
+    assert sim.sim.t_s < 0.05
+    np.testing.assert_allclose(sim.sim.plant.q[ACTUATED], sim.sim.robot.stance_q()[ACTUATED],
+                               atol=2e-3)
+    close(ex, [*nodes.values(), user])
+
+
+def test_disabled_estimator_passes_the_encoders_through(ros_context):
+    nodes, ex = pipeline(ros_context, "--no-ukf")
+    assert nodes["estimator_node"].ukf is None
+    probe = rclpy.create_node("probe", context=ros_context)
+    ex.add_node(probe)
+    enc, est = {}, {}
+    probe.create_subscription(JointState, topics.JOINT_STATES,
+                              lambda m: enc.setdefault(conv.stamp_to_s(m.header.stamp),
+                                                       conv.encoders_from_msg(m)), qos.SENSOR_QOS)
+    probe.create_subscription(JointState, topics.ESTIMATOR_STATE,
+                              lambda m: est.setdefault(conv.stamp_to_s(m.header.stamp),
+                                                       conv.coordinates_from_msg(m)), qos.STATE_QOS)
+    assert spin_until(ex, lambda: len(set(enc) & set(est)) >= 50)
+    for t in sorted(set(enc) & set(est)):
+        # Raw means raw: the very encoder values, bit for bit.
+        assert np.array_equal(est[t].position[ACTUATED], enc[t].position)
+        assert np.array_equal(est[t].velocity[ACTUATED], enc[t].velocity)
+    close(ex, [*nodes.values(), probe])
+
+
+def test_launcher_exits_non_zero_when_a_node_fails(tmp_path):
+    cfg = tmp_path / "config"
+    shutil.copytree(CONFIG, cfg)
+    (cfg / "dhsmc.yaml").write_text("controller_node:\n  ros__parameters:\n"
+                                    "    controller: dhsmc\n    k1: -1.0\n")
+    r = subprocess.run([sys.executable, "-m", "tripod_bringup.launch", "--duration", "1",
+                        "--config-dir", str(cfg), "--quiet"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1
+    assert "controller_node" in r.stderr and "k1" in r.stderr
