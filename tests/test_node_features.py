@@ -49,7 +49,7 @@ def call(ex, client, request):
     return future.result()
 
 
-def test_pause_holds_the_clock_and_reset_returns_to_the_stance(ros_context):
+def test_pause_holds_the_clock_and_reset_restarts_the_pipeline(ros_context):
     nodes, ex = pipeline(ros_context)
     sim = nodes["sim_node"]
     user = rclpy.create_node("user", context=ros_context)
@@ -64,13 +64,19 @@ def test_pause_holds_the_clock_and_reset_returns_to_the_stance(ros_context):
     assert sim.sim.t_s == t_paused
     assert call(ex, pause, SetBool.Request(data=False)).success
     assert spin_until(ex, lambda: sim.sim.t_s > t_paused + 0.05)
+    t_before = sim.sim.t_s
     r = call(ex, reset, Trigger.Request())
     assert r.success and "reset" in r.message
-    # Right after the reset the plant is back at the stance keyframe at t = 0 (it may have
-    # stepped a few periods since: compare the joints, which move by < 1 mrad in 20 ms).
-    assert sim.sim.t_s < 0.05
-    np.testing.assert_allclose(sim.sim.plant.q[ACTUATED], sim.sim.robot.stance_q()[ACTUATED],
-                               atol=2e-3)
+    assert sim.sim.t_s < t_before
+    # The estimator and controller see time go back to 0 and start over: the lock-step loop
+    # runs on from the stance without a single timeout, and the estimate follows the truth.
+    assert spin_until(ex, lambda: sim.sim.t_s >= 0.3)
+    assert sim.sim.counters.lock_step_timeouts == 0
+    est = nodes["estimator_node"].ukf
+    # 1 mm / 10 mrad: the UKF's steady error is ~0.1 mm and ~1 mrad (test_estimator_*)
+    assert np.max(np.abs(est.q[:3] - sim.sim.plant.q[:3])) < 1e-3
+    assert np.max(np.abs(est.q[3:] - sim.sim.plant.q[3:])) < 1e-2
+    assert nodes["estimator_node"].rejections.total == 0
     close(ex, [*nodes.values(), user])
 
 
@@ -104,3 +110,12 @@ def test_launcher_exits_non_zero_when_a_node_fails(tmp_path):
                        timeout=120)
     assert r.returncode == 1
     assert "controller_node" in r.stderr and "k1" in r.stderr
+
+
+def test_only_a_return_to_time_zero_counts_as_a_restart():
+    from tripod_msgs_py.stamps import is_restart
+    assert is_restart(0.0, 3.2)
+    assert not is_restart(0.0, None)      # the first message ever
+    assert not is_restart(1.0, 3.2)       # an old message, not a restart
+    assert not is_restart(3.4, 3.2)       # forward in time
+    assert not is_restart(0.0, 0.0)       # a re-sent first message

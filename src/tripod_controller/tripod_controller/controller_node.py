@@ -28,7 +28,7 @@ from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.params import ROS_BUILTIN_PARAMETERS, ParameterError, build_sections
 from tripod_msgs_py.ros_runtime import Rejections, guard_sim_clock, node_options, run
-from tripod_msgs_py.stamps import check_stamp_order
+from tripod_msgs_py.stamps import check_stamp_order, is_restart
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 
@@ -100,6 +100,8 @@ class ControllerNode(Node):
             est = conv.coordinates_from_msg(msg)
         except MessageError as exc:
             return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
+        if is_restart(est.t_s, self._last_estimate_s):
+            self._restart()
         try:
             last = self._last_estimate_s
             check_stamp_order(est.t_s, last_s=last - 1e-9 if math.isfinite(last) else None,
@@ -132,6 +134,8 @@ class ControllerNode(Node):
     def _on_clock(self, msg: Clock) -> None:
         try:
             now = conv.clock_from_msg(msg)
+            if is_restart(now, self._clock_s):
+                self._restart()
             check_stamp_order(now, last_s=self._clock_s, now_s=None,
                               max_future_s=STAMP_MAX_FUTURE_S)
         except MessageError as exc:
@@ -148,6 +152,14 @@ class ControllerNode(Node):
                 f"timeout {self.cfg.stale_timeout_s} s): {self.cfg.safe_mode} hold")
         self._stale_periods += 1
         self._publish_safe(msg.clock)
+
+    def _restart(self) -> None:
+        """The simulation went back to t = 0 (sim_node ~/reset): the law starts over."""
+        self.get_logger().info("simulation restarted at t = 0: controller reset")
+        self.ctrl.reset()
+        self._last_estimate_s = -math.inf
+        self._clock_s = None
+        self._stale = False
 
     def _publish_safe(self, stamp) -> None:
         tau = safe_torque(self.cfg.safe_mode, self._last_qd[ACTUATED], self.cfg.safe_damping_nms,

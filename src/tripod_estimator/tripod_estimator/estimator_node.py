@@ -29,7 +29,7 @@ from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.ros_runtime import (
     Rejections, declare_config, guard_sim_clock, node_options, run)
-from tripod_msgs_py.stamps import check_stamp_order
+from tripod_msgs_py.stamps import check_stamp_order, is_restart
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig}
 STAMP_EPS_S = 1e-7
@@ -96,6 +96,8 @@ class EstimatorNode(Node):
         return True
 
     def _take(self, sensor: str, t_s: float, z, topic: str) -> None:
+        if is_restart(t_s, self._t_s):  # the sim publishes these before /joint_states
+            self._restart()
         if not self._stamp_ok(topic, t_s):
             return
         pending = self._pending[sensor]
@@ -108,6 +110,8 @@ class EstimatorNode(Node):
         except MessageError as exc:
             return self.rejections.reject(topics.JOINT_STATES, exc)
         t = enc.t_s
+        if is_restart(t, self._t_s):
+            self._restart()
         if not self._stamp_ok(topics.JOINT_STATES, t):
             return
         if self._t_s is not None and abs(t - self._t_s) < STAMP_EPS_S:
@@ -115,6 +119,17 @@ class EstimatorNode(Node):
                 self._publish(*self._last_msgs)
             return
         self._filter(t, enc)
+
+    def _restart(self) -> None:
+        """The simulation went back to t = 0: start over from the stance."""
+        self.get_logger().info("simulation restarted at t = 0: estimator re-initialized")
+        q0 = self.raw.q0
+        if self.ukf is not None:
+            self.ukf.initialize(q0, np.zeros_like(q0))
+        self.raw = RawStateAssembler(q0)
+        self._pending = {k: [] for k in self._pending}
+        self._t_s = None
+        self._last_msgs = None
 
     # --- filtering --------------------------------------------------------------------
     def _filter(self, t: float, enc) -> None:

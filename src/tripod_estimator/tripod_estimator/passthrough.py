@@ -18,7 +18,8 @@ class RawStateAssembler:
     """``update_*`` with the raw measurement vectors of tripod_sim.sensors; ``q``, ``qd``."""
 
     def __init__(self, q0):
-        self.q = np.array(q0, dtype=np.float64).reshape(NQ)
+        self.q0 = np.array(q0, dtype=np.float64).reshape(NQ)
+        self.q = self.q0.copy()
         self.qd = np.zeros(NQ)
 
     def update_encoders(self, z) -> None:

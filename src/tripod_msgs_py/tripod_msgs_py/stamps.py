@@ -29,3 +29,15 @@ def check_stamp_order(t_s: float, *, last_s: float | None, now_s: float | None,
     if refs and t_s - max(refs) > max_future_s:
         raise MessageError("stamp", f"stamp {t_s:.6f} s is {t_s - max(refs):.3f} s ahead of "
                            f"{max(refs):.6f} s (limit {max_future_s} s)", field="header.stamp")
+
+
+RESTART_STAMP_S = 1e-6  # the simulator starts (and restarts after ~/reset) at t = 0
+
+
+def is_restart(t_s: float, last_s: float | None) -> bool:
+    """A stamp back at t = 0 after later ones: the simulation was reset (sim_node ~/reset).
+
+    Any other backward stamp is a stale message (check_stamp_order rejects it); t = 0 after
+    later stamps is how a simulator restart looks, and downstream nodes start over."""
+    return last_s is not None and math.isfinite(last_s) and t_s < last_s and \
+        t_s <= RESTART_STAMP_S
