@@ -119,3 +119,16 @@ def test_only_a_return_to_time_zero_counts_as_a_restart():
     assert not is_restart(1.0, 3.2)       # an old message, not a restart
     assert not is_restart(3.4, 3.2)       # forward in time
     assert not is_restart(0.0, 0.0)       # a re-sent first message
+
+
+def test_launcher_set_overrides_the_parameter_files(ros_context):
+    # noise.yaml sets sensors.imu.rate_hz: 250; --set must win over every file.
+    args = plan(parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
+                            "sensors.imu.rate_hz:=125", "--set", "sim_node",
+                            "lock_step_timeout_s:=2.5"])).args
+    sim = build_nodes({"sim_node": args["sim_node"]}, context=ros_context)["sim_node"]
+    try:
+        assert sim.noise.imu.rate_hz == 125.0
+        assert sim.cfg.lock_step_timeout_s == 2.5
+    finally:
+        sim.destroy_node()

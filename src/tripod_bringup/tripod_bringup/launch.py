@@ -90,6 +90,11 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
             f"scenario={cfg / 'scenario.yaml'}",
             f"lock_step={'false' if opts.free_run else 'true'}",
             *(f"{k}={getattr(sc, k)}" for k in RUN_INFO_SCENARIO_KEYS)]}
+    for name, values in opts.set.items():
+        if name not in files:
+            raise SystemExit(f"tripod-launch: --set {name}: that node is not started "
+                             "(recorder_node runs with --record)")
+        overrides[name].update(values)
     tmp = Path(tempfile.mkdtemp(prefix="tripod-launch-"))
     p = LaunchPlan()
     for name, node_files in files.items():
@@ -98,7 +103,7 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
         args = ["--ros-args"]
         for f in [*(cfg / f for f in node_files), own]:
             args += ["--params-file", str(f)]
-        p.args[name] = args + opts.ros_arg.get(name, [])
+        p.args[name] = args
     return p
 
 
@@ -252,20 +257,26 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--config-dir", default=None, help="directory of the parameter files")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
-    ap.add_argument("--ros-arg", nargs=2, action="append", default=[],
-                    metavar=("NODE", "ARG"), help="extra ROS argument for NODE, e.g. "
-                    "--ros-arg sim_node -p --ros-arg sim_node lock_step_timeout_s:=2.0")
+    ap.add_argument("--set", nargs=2, action="append", default=[], metavar=("NODE", "NAME:=VALUE"),
+                    help="set a parameter of one node, e.g. --set sim_node lock_step_timeout_s:=2.0 "
+                    "(the value is YAML; it overrides the parameter files)")
     opts = ap.parse_args(argv)
     if not opts.duration > 0:
         ap.error(f"--duration must be > 0 sim seconds, got {opts.duration}")
     if opts.seed < 0:
         ap.error(f"--seed must be >= 0, got {opts.seed}")
-    extra: dict[str, list[str]] = {}
-    for node, arg in opts.ros_arg:
+    sets: dict[str, dict] = {}
+    for node, assignment in opts.set:
         if node not in NODES:
-            ap.error(f"--ros-arg: unknown node {node!r}; nodes are {', '.join(NODES)}")
-        extra.setdefault(node, []).append(arg)
-    opts.ros_arg = extra
+            ap.error(f"--set: unknown node {node!r}; nodes are {', '.join(NODES)}")
+        name, sep, value = assignment.partition(":=")
+        if not sep or not name:
+            ap.error(f"--set {node}: expected NAME:=VALUE, got {assignment!r}")
+        try:
+            sets.setdefault(node, {})[name] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            ap.error(f"--set {node} {name}: the value is not YAML: {exc}")
+    opts.set = sets
     opts.config_dir = opts.config_dir or str(default_config_dir())
     return opts
 
