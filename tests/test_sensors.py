@@ -43,7 +43,7 @@ def test_bad_parameters_name_themselves():
         EncoderNoise(position_std_rad=-1.0)
     with pytest.raises(ValueError, match="imu.rate_hz"):
         NoiseConfig.from_dict({"imu": {"rate_hz": 0.0}})
-    with pytest.raises(ValueError, match="unknown keys"):
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) sensors.encoders.position_std"):
         NoiseConfig.from_dict({"encoders": {"position_std": 1e-3}})
 
 

@@ -51,7 +51,7 @@ def test_estimator_yaml_holds_the_defaults_and_bad_values_name_themselves():
         EstimatorConfig(alpha=0.0)
     with pytest.raises(ValueError, match="q_joint_rad"):
         EstimatorConfig(q_joint_rad=-1.0)
-    with pytest.raises(ValueError, match="unknown keys"):
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) alhpa"):
         EstimatorConfig.from_dict({"alhpa": 0.1})
 
 

@@ -24,7 +24,7 @@ import numpy as np
 from tripod_description import NQ
 
 from tripod_controller.reference import Reference
-from tripod_controller.scenario import ros_parameters
+from tripod_msgs_py.params import read_params
 
 CONTROLLERS = ("dhsmc", "ismc", "id")
 NODE_NAME = "controller_node"
@@ -217,7 +217,7 @@ def load_law_params(source, *, controller: str | None = None, extra_keys=()):
         if controller is not None and controller != source.controller:
             raise ValueError(f"controller {controller!r} given with a {source.controller} config")
         return source
-    params = ros_parameters(source, node=NODE_NAME)
+    params = read_params(source, NODE_NAME)
     in_file = params.pop("controller", None)
     if controller is not None and in_file is not None and in_file != controller:
         raise ValueError(f"controller: the parameters are for {in_file!r}, not {controller!r}")

@@ -8,36 +8,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from pathlib import Path
 
-import yaml
+from tripod_msgs_py.params import read_params
 
 PROFILES = ("min_jerk", "step")
 SECTION = "scenario"  # parameter namespace: every node reads scenario.* from config/scenario.yaml
-
-
-def ros_parameters(source, *, node: str | None = None) -> dict:
-    """The ``ros__parameters`` mapping of a ROS 2 params file (path, YAML text or dict).
-
-    Accepts the whole document (``{node_or_/**: {ros__parameters: {...}}}``) or an already flat
-    mapping. With ``node`` the first of ``node``, ``/**`` that is present is used.
-    """
-    if isinstance(source, (str, Path)) and Path(source).exists():
-        doc = yaml.safe_load(Path(source).read_text())
-    elif isinstance(source, str):
-        raise ValueError(f"parameter file {source!r} does not exist")
-    else:
-        doc = source
-    if not isinstance(doc, dict):
-        raise ValueError(f"parameters: expected a mapping, got {type(doc).__name__}")
-    for key in ([node] if node else []) + ["/**"] + [k for k in doc if k not in (node, "/**")]:
-        entry = doc.get(key)
-        if isinstance(entry, dict) and "ros__parameters" in entry:
-            params = entry["ros__parameters"]
-            if not isinstance(params, dict):
-                raise ValueError(f"{key}.ros__parameters: expected a mapping")
-            return dict(params)
-    return dict(doc)
 
 
 @dataclass(frozen=True)
@@ -123,9 +98,9 @@ def load_scenario(source="config/scenario.yaml", *, ignore_unknown: bool = False
     Unknown keys raise ValueError (a typo must not silently fall back to a default) unless
     ``ignore_unknown`` (a node that shares ``/**`` with parameters of its own).
     """
-    params = ros_parameters(source)
-    if isinstance(params.get(SECTION), dict):  # the params file nests it: scenario: {...}
-        params = params[SECTION]
+    flat = read_params(source, "/**")
+    prefix = SECTION + "."
+    params = {k[len(prefix):] if k.startswith(prefix) else k: v for k, v in flat.items()}
     unknown = sorted(set(params) - set(_FIELD_NAMES))
     if ignore_unknown:
         params = {k: v for k, v in params.items() if k in _FIELD_NAMES}

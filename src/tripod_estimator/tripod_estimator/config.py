@@ -7,10 +7,10 @@ prediction), R per sample (measurement noise), P0 at initialization. DESIGN.md s
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from pathlib import Path
 
 import numpy as np
-import yaml
+
+from tripod_msgs_py.params import load_config
 
 NODE_KEY = "estimator_node"
 
@@ -127,24 +127,10 @@ class EstimatorConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "EstimatorConfig":
-        known = {f.name: f for f in fields(cls)}
-        unknown = set(d) - set(known)
-        if unknown:
-            raise ValueError(f"estimator parameters: unknown keys {sorted(unknown)}")
-        kwargs = {}
-        for k, v in d.items():
-            if known[k].type == "float" and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            kwargs[k] = v
-        return cls(**kwargs)
+        """From the flat parameters; unknown names and broken rules raise ValueError."""
+        return load_config(d, NODE_KEY, {"": cls})[""]
 
     @classmethod
     def from_yaml(cls, path) -> "EstimatorConfig":
-        """Read ``estimator_node: ros__parameters:`` (or ``/**:``) of a ROS 2 parameter file."""
-        doc = yaml.safe_load(Path(path).read_text()) or {}
-        for key in (NODE_KEY, "/**"):
-            if isinstance(doc.get(key), dict) and "ros__parameters" in doc[key]:
-                params = dict(doc[key]["ros__parameters"])
-                params.pop("use_sim_time", None)
-                return cls.from_dict(params)
-        raise ValueError(f"{path}: no '{NODE_KEY}: ros__parameters:' section")
+        """Read the estimator_node parameters (and ``/**``) of a ROS 2 parameter file."""
+        return load_config(path, NODE_KEY, {"": cls})[""]

@@ -125,28 +125,42 @@ def build_sections(node: str, sections: dict[str, type], params: dict[str, typin
     return {prefix: _build(node, prefix, cls, params) for prefix, cls in sections.items()}
 
 
-def load_params_file(path: str | Path, node: str) -> dict[str, typing.Any]:
-    """Flat parameters a ROS 2 params file gives ``node`` (its own key and ``/**``), flattened
-    with dots like rclpy does. Raises ParameterError for a missing or malformed file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError(f"{node}: parameter file {path} does not exist")
-    try:
-        doc = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"{node}: parameter file {path} is not valid YAML: {exc}") from exc
-    if not isinstance(doc, dict):
-        raise ParameterError(f"{node}: parameter file {path} must map node names to parameters")
+def read_params(source, node: str) -> dict[str, typing.Any]:
+    """The flat parameters (dotted names, as rclpy names them) that ``node`` gets from a ROS 2
+    params file: its ``/**`` entry, then its own (which wins), like rcl merges them.
+
+    ``source``: a file path, its parsed document, or a mapping of the parameters themselves.
+    Raises ParameterError for a missing or malformed file.
+    """
+    where = "parameters"
+    if isinstance(source, (str, Path)):
+        path = Path(source)
+        where = str(path)
+        if not path.is_file():
+            raise ParameterError(f"{node}: parameter file {path} does not exist")
+        try:
+            source = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ParameterError(f"{node}: parameter file {path} is not valid YAML: {exc}") \
+                from exc
+    if not isinstance(source, dict):
+        raise ParameterError(f"{node}: {where} must map node names to parameters")
+    entries = [k for k, v in source.items() if isinstance(v, dict) and "ros__parameters" in v]
+    if not entries:  # already the parameters
+        return _flatten(source)
     flat: dict[str, typing.Any] = {}
     for key in ("/**", node, f"/{node}"):
-        entry = doc.get(key)
-        if entry is None:
-            continue
-        rp = entry.get("ros__parameters") if isinstance(entry, dict) else None
-        if not isinstance(rp, dict):
-            raise ParameterError(f"{node}: {path}: '{key}' needs a 'ros__parameters' mapping")
-        flat.update(_flatten(rp))
+        if key in entries:
+            rp = source[key]["ros__parameters"]
+            if not isinstance(rp, dict):
+                raise ParameterError(f"{node}: {where}: '{key}' needs a 'ros__parameters' mapping")
+            flat.update(_flatten(rp))
     return flat
+
+
+def load_config(source, node: str, sections: dict[str, type]) -> dict:
+    """`read_params` then `build_sections`: the validated configs of a params file."""
+    return build_sections(node, sections, read_params(source, node))
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:

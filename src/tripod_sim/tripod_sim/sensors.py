@@ -19,16 +19,16 @@ Defaults are documented in ``config/noise.yaml``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 
 import mujoco
 import numpy as np
-import yaml
 
 from tripod_description import ACTUATED, NU, RobotModel
+from tripod_msgs_py.params import load_config
 
 _MUST_BE_POSITIVE = "{}: must be a finite number > 0, got {!r}"
 _MUST_BE_NONNEGATIVE = "{}: must be a finite number >= 0, got {!r}"
+SIM_NODE = "sim_node"
 YAML_SECTION = "sensors"  # /**: ros__parameters: sensors: {...}
 
 
@@ -106,35 +106,12 @@ class NoiseConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "NoiseConfig":
         """From the ``sensors`` mapping of the parameter file; unknown keys raise ValueError."""
-        parts = {"encoders": EncoderNoise, "imu": ImuNoise, "base_pose": BasePoseNoise}
-        unknown = set(d) - set(parts)
-        if unknown:
-            raise ValueError(f"sensors: unknown keys {sorted(unknown)}, expected some of "
-                             f"{', '.join(parts)}")
-        kwargs = {}
-        for name, part in parts.items():
-            sub = dict(d.get(name, {}))
-            allowed = {f.name for f in fields(part)}
-            bad = set(sub) - allowed
-            if bad:
-                raise ValueError(f"sensors.{name}: unknown keys {sorted(bad)}, "
-                                 f"expected some of {sorted(allowed)}")
-            kwargs[name] = part(**{k: v if isinstance(v, bool) else float(v)
-                                   for k, v in sub.items()})
-        return cls(**kwargs)
+        return load_config({YAML_SECTION: d}, SIM_NODE, {YAML_SECTION: cls})[YAML_SECTION]
 
     @classmethod
     def from_yaml(cls, path) -> "NoiseConfig":
-        """Read a ROS 2 parameter file: ``/**: ros__parameters: sensors: {...}``."""
-        doc = yaml.safe_load(Path(path).read_text())
-        try:
-            params = next(v["ros__parameters"] for v in doc.values()
-                          if isinstance(v, dict) and "ros__parameters" in v)
-        except StopIteration:
-            raise ValueError(f"{path}: no '<node>: ros__parameters:' section") from None
-        if YAML_SECTION not in params:
-            raise ValueError(f"{path}: ros__parameters has no '{YAML_SECTION}' mapping")
-        return cls.from_dict(params[YAML_SECTION])
+        """Read the ``sensors`` parameters of sim_node from a ROS 2 parameter file."""
+        return load_config(path, SIM_NODE, {YAML_SECTION: cls})[YAML_SECTION]
 
 
 # --- quaternion helpers (w, x, y, z) --------------------------------------------------------
