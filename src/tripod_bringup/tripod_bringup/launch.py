@@ -38,6 +38,7 @@ NODES = {  # node name -> module with main()
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
 STOP_GRACE_S = 10.0     # after SIGINT, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
+BAR_WIDTH = 30
 RECORDER_WAIT_S = 15.0  # discovery takes 0.1 to 3.4 s here
 
 
@@ -131,9 +132,10 @@ class Progress:
         rtf = 0.0
         if self._wall0 is not None and now > self._wall0[0]:
             rtf = (self.t_s - self._wall0[1]) / (now - self._wall0[0])
-        pct = min(100.0, 100.0 * self.t_s / self._duration)
-        return f"[tripod-launch] t = {self.t_s:6.2f} / {self._duration:.2f} s ({pct:3.0f} %), " \
-               f"real-time factor {rtf:.2f}"
+        frac = min(1.0, self.t_s / self._duration)
+        bar = "#" * round(BAR_WIDTH * frac) + "." * (BAR_WIDTH - round(BAR_WIDTH * frac))
+        return f"[tripod-launch] [{bar}] {100 * frac:3.0f} %  t = {self.t_s:6.2f} / " \
+               f"{self._duration:.2f} s, real-time factor {rtf:.2f}"
 
     @property
     def done(self) -> bool:
