@@ -174,7 +174,7 @@ def test_imu_flood_into_the_estimator(ros_context):
         spin_until(ex, lambda: flooder.poll() is not None, 30.0)
         counts1 = (feeder.sent, probe.counts[topics.ESTIMATOR_STATE])
         rss1 = _rss_mb()
-        pending = {k: len(v) for k, v in est._pending.items()}
+        pending = {k: len(v) for k, v in est.stream.pending.items()}
         updates_imu = est.ukf.status.updates["imu"] + est.ukf.status.gated["imu"]
         sent = _sent(flooder)
     finally:

@@ -76,7 +76,10 @@ def test_pause_holds_the_clock_and_reset_restarts_the_pipeline(ros_context):
     # 1 mm / 10 mrad: the UKF's steady error is ~0.1 mm and ~1 mrad (test_estimator_*)
     assert np.max(np.abs(est.q[:3] - sim.sim.plant.q[:3])) < 1e-3
     assert np.max(np.abs(est.q[3:] - sim.sim.plant.q[3:])) < 1e-2
-    assert nodes["estimator_node"].rejections.total == 0
+    # Samples of the old run still in flight at the reset may be dropped, as stamps ahead of
+    # the new clock; nothing else is.
+    for node in ("estimator_node", "controller_node"):
+        assert all(k.endswith(":stamp") for k in nodes[node].rejections.counts), node
     close(ex, [*nodes.values(), user])
 
 
@@ -110,15 +113,6 @@ def test_launcher_exits_non_zero_when_a_node_fails(tmp_path):
                        timeout=120)
     assert r.returncode == 1
     assert "controller_node" in r.stderr and "k1" in r.stderr
-
-
-def test_only_a_return_to_time_zero_counts_as_a_restart():
-    from tripod_msgs_py.stamps import is_restart
-    assert is_restart(0.0, 3.2)
-    assert not is_restart(0.0, None)      # the first message ever
-    assert not is_restart(1.0, 3.2)       # an old message, not a restart
-    assert not is_restart(3.4, 3.2)       # forward in time
-    assert not is_restart(0.0, 0.0)       # a re-sent first message
 
 
 def test_launcher_set_overrides_the_parameter_files(ros_context):

@@ -27,8 +27,9 @@ from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.params import ROS_BUILTIN_PARAMETERS, ParameterError, build_sections
-from tripod_msgs_py.ros_runtime import Rejections, guard_sim_clock, node_options, run
-from tripod_msgs_py.stamps import check_stamp_order, is_restart
+from tripod_msgs_py.ros_runtime import (
+    Rejections, guard_sim_clock, node_options, on_time_reset, run)
+from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 
@@ -72,7 +73,9 @@ class ControllerNode(Node):
         self.ctrl = Controller(law, robot, ReferenceTrajectory(robot, scenario))
         self.rejections = Rejections(self)
         guard_sim_clock(self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S)
+        on_time_reset(self, self._restart)
         self._clock_s: float | None = None  # newest accepted /clock (sim s)
+        self._after_reset = False  # no estimate taken since the sim clock jumped back
         self._last_estimate_s = -math.inf
         self._last_qd = np.zeros(robot.mj.nv)
         self._stale = False
@@ -100,18 +103,19 @@ class ControllerNode(Node):
             est = conv.coordinates_from_msg(msg)
         except MessageError as exc:
             return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
-        if is_restart(est.t_s, self._last_estimate_s):
-            self._restart()
         try:
             last = self._last_estimate_s
             check_stamp_order(est.t_s, last_s=last - 1e-9 if math.isfinite(last) else None,
-                              now_s=self._clock_s, max_future_s=STAMP_MAX_FUTURE_S)
+                              now_s=self._clock_s,
+                              max_future_s=RESET_MAX_LEAD_S if self._after_reset
+                              else STAMP_MAX_FUTURE_S)
         except MessageError as exc:
             return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
         if self._clock_s is not None and self._clock_s - est.t_s > self.cfg.stale_timeout_s:
             self._stale_estimates += 1  # a late (catching-up) estimate: neither used nor resumed on
             return
         self._last_estimate_s = est.t_s
+        self._after_reset = False
         self._last_qd = est.velocity
         if self._stale:
             self._stale = False
@@ -134,8 +138,6 @@ class ControllerNode(Node):
     def _on_clock(self, msg: Clock) -> None:
         try:
             now = conv.clock_from_msg(msg)
-            if is_restart(now, self._clock_s):
-                self._restart()
             check_stamp_order(now, last_s=self._clock_s, now_s=None,
                               max_future_s=STAMP_MAX_FUTURE_S)
         except MessageError as exc:
@@ -155,11 +157,12 @@ class ControllerNode(Node):
 
     def _restart(self) -> None:
         """The simulation went back to t = 0 (sim_node ~/reset): the law starts over."""
-        self.get_logger().info("simulation restarted at t = 0: controller reset")
+        self.get_logger().info("sim time went back (simulation reset): controller reset")
         self.ctrl.reset()
         self._last_estimate_s = -math.inf
-        self._clock_s = None
+        self._clock_s = self.get_clock().now().nanoseconds * 1e-9  # the clock after the jump
         self._stale = False
+        self._after_reset = True
 
     def _publish_safe(self, stamp) -> None:
         tau = safe_torque(self.cfg.safe_mode, self._last_qd[ACTUATED], self.cfg.safe_damping_nms,

@@ -96,6 +96,20 @@ def guard_sim_clock(node: Node, rejections: Rejections, *, max_jump_s: float) ->
             sub.callback = guarded(sub.callback)
 
 
+def on_time_reset(node: Node, callback) -> None:
+    """Call ``callback()`` when the node's sim clock jumps back (sim_node ``~/reset`` restarts
+    time at 0): only /clock, which the simulator alone publishes, can signal it, never the
+    stamp of some message."""
+    from rclpy.clock import JumpThreshold
+    from rclpy.duration import Duration
+
+    threshold = JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                              on_clock_change=False)
+    # rclpy removes the callback when the handle is garbage collected: keep it on the node
+    node._tripod_time_reset_handle = node.get_clock().create_jump_callback(
+        threshold, post_callback=lambda jump: callback())
+
+
 def _init(args) -> bool:
     """rclpy.init; False (with the reason on stderr) when rcl refuses the command line, for
     example a ``--params-file`` that does not exist or is not valid YAML."""

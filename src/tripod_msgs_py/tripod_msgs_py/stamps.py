@@ -12,6 +12,11 @@ import math
 
 from tripod_msgs_py.errors import MessageError
 
+# After the sim clock jumps back (a simulator reset), samples from before the reset may still
+# be in flight, stamped ahead of the new clock: until a node has taken its first sample of the
+# new run, a stamp may lead its clock by at most this (5 periods at 500 Hz).
+RESET_MAX_LEAD_S = 0.01
+
 
 def check_stamp_order(t_s: float, *, last_s: float | None, now_s: float | None,
                       max_future_s: float, allow_equal: bool = True) -> None:
@@ -30,14 +35,3 @@ def check_stamp_order(t_s: float, *, last_s: float | None, now_s: float | None,
         raise MessageError("stamp", f"stamp {t_s:.6f} s is {t_s - max(refs):.3f} s ahead of "
                            f"{max(refs):.6f} s (limit {max_future_s} s)", field="header.stamp")
 
-
-RESTART_STAMP_S = 1e-6  # the simulator starts (and restarts after ~/reset) at t = 0
-
-
-def is_restart(t_s: float, last_s: float | None) -> bool:
-    """A stamp back at t = 0 after later ones: the simulation was reset (sim_node ~/reset).
-
-    Any other backward stamp is a stale message (check_stamp_order rejects it); t = 0 after
-    later stamps is how a simulator restart looks, and downstream nodes start over."""
-    return last_s is not None and math.isfinite(last_s) and t_s < last_s and \
-        t_s <= RESTART_STAMP_S

@@ -1,0 +1,107 @@
+"""Sensor samples as they arrive, in the order the filter needs them (DESIGN.md sections 4, 5).
+
+Pure (no rclpy): estimator_node converts messages and hands them here. /joint_states drives
+the filter: each sample predicts over the periods since the last one with the effort it
+carries (the torque applied during that period), updates with the encoders, then with the IMU
+and base pose samples of stamps up to its own, which wait here until then. A sample arriving
+after its step is used at the next one. A repeated /joint_states stamp (the simulator re-sends
+while the pipeline starts) filters nothing: the caller answers with its last estimate. After a
+simulator reset (the node sees its sim clock jump back) ``restart()`` starts over from the
+stance.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tripod_estimator.estimator import Estimator
+from tripod_estimator.passthrough import RawStateAssembler
+from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
+
+STAMP_EPS_S = 1e-7         # stamps closer than this are the same sample
+STAMP_MAX_FUTURE_S = 0.5   # sim s a stamp may lead the clock or the last step (250 periods)
+PENDING_MAX = 4            # IMU / base pose samples kept waiting (a flood keeps the newest)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """t_s; q, qd [18]; P [36x36] or None (raw pass-through has no covariance)."""
+
+    t_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    P: np.ndarray | None
+
+
+class SensorStream:
+    """Feeds ``ukf`` (or, when None, the raw pass-through ``raw``) from arriving samples.
+
+    Every method raises tripod_msgs_py.errors.MessageError ("stamp") for a sample older than
+    the last step or more than STAMP_MAX_FUTURE_S ahead of it or of ``now_s`` (the node's sim
+    clock, None without one).
+    """
+
+    def __init__(self, ukf: Estimator | None, q0, *, control_period_s: float):
+        self.ukf = ukf
+        self.q0 = np.array(q0, dtype=np.float64)
+        self.control_period_s = control_period_s
+        self.restarts = 0
+        self._start()
+
+    def restart(self) -> None:
+        """The simulation went back to t = 0: forget everything, start from the stance."""
+        self.restarts += 1
+        self._start()
+        self._after_reset = True
+
+    def _start(self) -> None:
+        if self.ukf is not None:
+            self.ukf.initialize(self.q0, np.zeros_like(self.q0))
+        self.raw = RawStateAssembler(self.q0)
+        self.pending = {"imu": [], "base_pose": []}
+        self.t_s: float | None = None  # stamp of the last step
+        self._after_reset = False
+
+    def _admit(self, t_s: float, now_s: float | None) -> None:
+        lead = RESET_MAX_LEAD_S if self._after_reset else STAMP_MAX_FUTURE_S
+        check_stamp_order(t_s, last_s=None if self.t_s is None else self.t_s - STAMP_EPS_S,
+                          now_s=now_s, max_future_s=lead)
+
+    def take(self, sensor: str, t_s: float, z, *, now_s: float | None = None) -> None:
+        """Keep an IMU [10] or base pose [7] sample for the step of its stamp."""
+        self._admit(t_s, now_s)
+        pending = self.pending[sensor]
+        pending.append((t_s, np.asarray(z, dtype=np.float64)))
+        del pending[:-PENDING_MAX]
+
+    def joints(self, t_s: float, z_enc, effort, *, now_s: float | None = None) -> Estimate | None:
+        """One filter step on encoders z_enc [24] and the applied effort [12]; None for a
+        re-sent stamp (nothing filtered)."""
+        self._admit(t_s, now_s)
+        if self.t_s is not None and abs(t_s - self.t_s) < STAMP_EPS_S:
+            return None
+        due = {k: [z for ts, z in v if ts <= t_s + STAMP_EPS_S] for k, v in self.pending.items()}
+        self.pending = {k: [(ts, z) for ts, z in v if ts > t_s + STAMP_EPS_S]
+                        for k, v in self.pending.items()}
+        if self.ukf is None:
+            self.raw.update_encoders(z_enc)
+            for z in due["imu"][-1:]:
+                self.raw.update_imu(z)
+            for z in due["base_pose"][-1:]:
+                self.raw.update_base_pose(z)
+            estimate = Estimate(t_s, self.raw.q.copy(), self.raw.qd.copy(), None)
+        else:
+            if self.t_s is not None:
+                periods = max(1, round((t_s - self.t_s) / self.control_period_s))
+                for _ in range(periods):  # missed messages: hold the last torque
+                    self.ukf.predict(effort)
+            self.ukf.update_encoders(z_enc)
+            for z in due["imu"]:
+                self.ukf.update_imu(z)
+            for z in due["base_pose"]:
+                self.ukf.update_base_pose(z)
+            estimate = Estimate(t_s, self.ukf.q, self.ukf.qd, self.ukf.P)
+        self.t_s = t_s
+        self._after_reset = False
+        return estimate

@@ -1,0 +1,64 @@
+"""SensorStream: the order in which samples reach the filter (pure, raw pass-through)."""
+import numpy as np
+import pytest
+
+from tripod_description import ACTUATED, RobotModel
+from tripod_estimator.odometry import quat_from_rpy
+from tripod_estimator.stream import SensorStream
+from tripod_msgs_py.errors import MessageError
+
+ROBOT = RobotModel.load()
+PERIOD = 0.002
+
+
+def enc(q, qd=None):
+    return np.concatenate([q[ACTUATED], np.zeros(12) if qd is None else qd[ACTUATED]])
+
+
+def imu(rpy, rates=(0.0, 0.0, 0.0)):
+    return np.concatenate([quat_from_rpy(rpy), rates, [0.0, 0.0, 9.81]])
+
+
+def stream():
+    return SensorStream(None, ROBOT.stance_q(), control_period_s=PERIOD)
+
+
+def test_samples_wait_for_the_step_of_their_stamp():
+    s, q = stream(), ROBOT.stance_q()
+    s.take("imu", PERIOD, imu([0.01, 0.0, 0.0]))
+    s.take("imu", 2 * PERIOD, imu([0.02, 0.0, 0.0]))  # for the next step: must wait
+    est = s.joints(PERIOD, enc(q), np.zeros(12))
+    assert est.q[3] == pytest.approx(0.01, abs=1e-12)
+    est = s.joints(2 * PERIOD, enc(q), np.zeros(12))
+    assert est.q[3] == pytest.approx(0.02, abs=1e-12)
+
+
+def test_a_re_sent_stamp_filters_nothing_and_an_older_one_is_rejected():
+    s, q = stream(), ROBOT.stance_q()
+    assert s.joints(0.0, enc(q), np.zeros(12)) is not None
+    assert s.joints(0.0, enc(q), np.zeros(12)) is None
+    s.joints(PERIOD, enc(q), np.zeros(12))
+    with pytest.raises(MessageError, match="older"):
+        s.joints(0.0, enc(q), np.zeros(12))
+    with pytest.raises(MessageError, match="ahead"):
+        s.joints(10.0, enc(q), np.zeros(12), now_s=PERIOD)
+
+
+def test_after_a_restart_samples_of_the_old_run_are_dropped():
+    s, q = stream(), ROBOT.stance_q()
+    for k in range(100):
+        s.joints(k * PERIOD, enc(q), np.zeros(12), now_s=k * PERIOD)
+    s.restart()
+    assert s.t_s is None and s.restarts == 1
+    with pytest.raises(MessageError, match="ahead"):  # in flight from before the reset
+        s.joints(99 * PERIOD, enc(q), np.zeros(12), now_s=0.0)
+    assert s.joints(0.0, enc(q), np.zeros(12), now_s=0.0) is not None
+    # from then on, the normal rule: a stamp may lead the clock by up to 0.5 s
+    assert s.joints(0.1, enc(q), np.zeros(12), now_s=0.0) is not None
+
+
+def test_pending_samples_are_bounded():
+    s = stream()
+    for k in range(1000):
+        s.take("imu", 1.0 + k * 1e-4, imu([0.0, 0.0, 0.0]))
+    assert len(s.pending["imu"]) <= 4
