@@ -119,7 +119,7 @@ def test_command_flood_into_the_sim(ros_context):
         _wait_ready(ex, flooder)
         # the first commands start the free run; then one quiet second is not possible while
         # the flooder runs, so the quiet phase follows the flood (same run, same machine)
-        spin_until(ex, lambda: sim._ever_commanded, 10.0)
+        spin_until(ex, lambda: sim.sim.stepping.ever_commanded, 10.0)
         rss0 = _rss_mb()
         w0 = time.monotonic()
         spin_until(ex, lambda: flooder.poll() is not None, 30.0)

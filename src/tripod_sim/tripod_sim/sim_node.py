@@ -4,7 +4,8 @@ Publishes /clock, the noisy sensors, the ground truth and the disturbance; appli
 /controller/effort_commands with a zero-order hold. Lock-step: one control period is simulated
 only when the command answering the latest measurement arrived (or the wait timed out: hold,
 warn). Free run: a wall timer paced by real_time_factor. Until the first command arrives the
-latest measurement is re-sent every timeout, so discovery delays cost time, not the run.
+latest measurement is re-sent every 0.1 s, so discovery delays cost time, not the run. The
+protocol itself is tripod_sim.simulation.Stepping (pure); this shell converts and publishes.
 """
 from __future__ import annotations
 
@@ -23,14 +24,11 @@ from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.ros_runtime import Rejections, declare_config, node_options, run
-from tripod_msgs_py.stamps import check_stamp_order
 from tripod_sim.sensors import NoiseConfig
-from tripod_sim.simulation import LockStepGate, SimConfig, Simulation
+from tripod_sim.simulation import Action, SimConfig, Simulation
 
 SECTIONS = {"": SimConfig, "sensors": NoiseConfig, "scenario": ScenarioConfig}
-STARTUP_RESEND_S = 0.1  # wall time between re-sends until the first command arrives
 RTF_WINDOW_S = 2.0  # wall seconds over which the real-time factor is measured
-STAMP_EPS_S = 1e-7  # a command may not answer a measurement later than the sim time
 
 
 class SimNode(Node):
@@ -42,12 +40,7 @@ class SimNode(Node):
         self.rejections = Rejections(self)
         self.exit_code = 0
         self._paused = False
-        self._gate = LockStepGate(self.cfg.lock_step_timeout_s)
-        self._answered = True    # free run: did a command answer the last measurement?
-        self._ever_commanded = False
         self._commands_received = 0
-        self._command_stamp_s: float | None = None  # free run: stamp of the held command
-        self._latency_s: list[float] = []
         self._rtf = (time.monotonic(), 0.0, float("nan"))  # wall, sim time, measured RTF
 
         self._pub = {
@@ -66,11 +59,11 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
         period = self.cfg.control_period_s
-        if self.cfg.lock_step:
-            self.create_timer(min(0.05, self.cfg.lock_step_timeout_s / 4), self._check_timeout)
-        else:
+        if self.cfg.lock_step:  # a watch on the timeout
+            self.create_timer(min(0.05, self.cfg.lock_step_timeout_s / 4), self._on_tick)
+        else:  # the free-run period
             rtf = self.cfg.real_time_factor
-            self.create_timer(period / rtf if rtf > 0 else 0.0, self._free_run_tick)
+            self.create_timer(period / rtf if rtf > 0 else 0.0, self._on_tick)
         self.create_timer(self.cfg.diagnostics_period_s, self._publish_diagnostics)
         mode = ("lock-step" if self.cfg.lock_step else
                 f"free run at {self.cfg.real_time_factor:g}x real time")
@@ -114,8 +107,7 @@ class SimNode(Node):
     def _send(self, out) -> None:
         for key, msg in out:
             self._pub[key].publish(msg)
-        self._gate.expect(conv.stamp_to_s(out[0][1].clock), time.monotonic())
-        self._answered = False
+        self.sim.stepping.sent(conv.stamp_to_s(out[0][1].clock), time.monotonic())
 
     def _imu_msg(self, t, z) -> Imu:
         i = self.noise.imu
@@ -133,69 +125,40 @@ class SimNode(Node):
     def _on_command(self, msg: JointState) -> None:
         try:
             stamp_s, tau = conv.effort_command_from_msg(msg)
-        except MessageError as exc:
-            self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
-            return
-        self._commands_received += 1
-        try:  # no answer to a measurement not taken yet; in free run, none older than the held
-            check_stamp_order(stamp_s, last_s=None if self.cfg.lock_step else
-                              self._command_stamp_s, now_s=self.sim.t_s, max_future_s=STAMP_EPS_S)
+            self._commands_received += 1
+            action = self.sim.stepping.command(stamp_s, sim_t_s=self.sim.t_s,
+                                               wall_s=time.monotonic())
         except MessageError as exc:
             return self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
-        self._ever_commanded = True
-        if self.cfg.lock_step:
-            if not self._gate.answers(stamp_s):
-                self.sim.counters.late_commands += 1  # answers an older measurement
-                return
-            self._latency_s.append(time.monotonic() - self._gate.sent_wall_s)
-            self._gate.settle()
+        if action is Action.STEP:
             self._advance(tau)
-        else:
-            if self._gate.answers(stamp_s) and not self._answered:
-                self._latency_s.append(time.monotonic() - self._gate.sent_wall_s)
-                self._answered = True
+        elif action is Action.HOLD:
             self.sim.command = tau.copy()
-            self._command_stamp_s = stamp_s
 
-    def _check_timeout(self) -> None:
-        now = time.monotonic()
-        if not self._gate.waiting or self._paused or self.sim.diverged or self.sim.finished:
+    def _on_tick(self) -> None:
+        if self._paused or self.sim.diverged or self.sim.finished:
             return
-        if not self._ever_commanded:  # start-up: the pipeline is still discovering itself
-            if now - self._gate.sent_wall_s > STARTUP_RESEND_S:
-                self._send(self._last_out)  # the same samples again: noise is drawn once
-            return
-        if not self._gate.timed_out(now):
-            return
-        self.sim.counters.lock_step_timeouts += 1
-        self.get_logger().warning(
-            f"no command answered t = {self._gate.expected_stamp_s:.3f} s within "
-            f"{self.cfg.lock_step_timeout_s} s; holding the last command "
-            f"[{self.sim.counters.lock_step_timeouts} timeouts]", throttle_duration_sec=2.0)
-        self._gate.settle()
-        self._advance(None)
-
-    def _free_run_tick(self) -> None:
-        if not self._ever_commanded:  # hold t = 0 until the pipeline answers once
-            if time.monotonic() - self._gate.sent_wall_s > STARTUP_RESEND_S:
-                self._send(self._last_out)
-            return
-        if not self._answered:
-            self.sim.counters.late_commands += 1
-        self._advance(None)
+        action = self.sim.stepping.tick(time.monotonic())
+        if action is Action.RESEND:
+            self._send(self._last_out)  # the same samples again: noise is drawn once
+        elif action is Action.STEP_HELD:
+            if self.cfg.lock_step:
+                self.get_logger().warning(
+                    f"no command answered t = {self.sim.t_s:.3f} s within "
+                    f"{self.cfg.lock_step_timeout_s} s; holding the last command "
+                    f"[{self.sim.counters.lock_step_timeouts} timeouts]",
+                    throttle_duration_sec=2.0)
+            self._advance(None)
 
     def _on_reset(self, request, response):
         self.sim.reset()
-        self._latency_s.clear()
-        self._ever_commanded = False
-        self._command_stamp_s = None
         self._publish_measurements()
         response.success, response.message = True, "simulation reset to the stance at t = 0"
         return response
 
     def _on_pause(self, request, response):
         self._paused = bool(request.data)
-        if not self._paused and self.cfg.lock_step and not self._gate.waiting:
+        if not self._paused and self.cfg.lock_step and not self.sim.stepping.waiting:
             self._publish_measurements()
         response.success = True
         response.message = "paused" if self._paused else "running"
@@ -212,7 +175,7 @@ class SimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         c = self.sim.counters
-        lat = np.array(self._latency_s[-5000:]) * 1e3
+        lat = np.array(self.sim.stepping.latency_s) * 1e3
         values = {
             "sim_time_s": round(self.sim.t_s, 6), "periods": c.periods,
             "late_commands": c.late_commands, "lock_step_timeouts": c.lock_step_timeouts,

@@ -7,7 +7,9 @@ every reset.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -15,7 +17,12 @@ from tripod_controller.scenario import ScenarioConfig
 from tripod_description import NU, RobotModel
 from tripod_sim.disturbance import DisturbanceConfig, DisturbanceSchedule
 from tripod_sim.plant import Plant
+from tripod_msgs_py.stamps import check_stamp_order
 from tripod_sim.sensors import Measurements, NoiseConfig, SensorSuite
+
+STARTUP_RESEND_S = 0.1  # wall time between re-sends until the first command arrives
+STAMP_EPS_S = 1e-7      # a command answers the measurement of its stamp to within this
+LATENCY_WINDOW = 5000   # latencies kept for the percentiles on /diagnostics
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,7 @@ class Simulation:
         self.diverged = ""
         self.diverged_at_s = math.nan
         self.counters = SimCounters()
+        self.stepping = Stepping(self.cfg, self.counters)
 
     @property
     def t_s(self) -> float:
@@ -128,33 +136,75 @@ class Simulation:
         return self.diverged
 
 
-class LockStepGate:
-    """Lock-step bookkeeping: which measurement stamp the next command must answer.
+class Action(Enum):
+    """What the node does after a command or a timer tick (`Stepping`)."""
 
-    Times are wall-clock seconds from the caller (the node's steady clock), stamps are
-    simulation seconds. Pure, so the protocol is tested without ROS.
+    NONE = 0     # nothing
+    STEP = 1     # step one period with the command just received
+    HOLD = 2     # free run: keep the command as the zero-order hold
+    STEP_HELD = 3  # step one period on the held command (free-run tick, lock-step timeout)
+    RESEND = 4   # re-send the last measurements (start-up: nobody has answered yet)
+
+
+class Stepping:
+    """The lock-step / free-run protocol of DESIGN.md section 5, pure so it is tested without ROS.
+
+    Stamps are simulation seconds, ``wall_s`` the caller's steady clock. `sent` records a
+    measurement going out; `command` says what a command does and measures its latency (wall
+    time from the measurement it answers); `tick` says what a timer tick does. Counts late
+    commands and lock-step timeouts into ``counters``.
     """
 
-    def __init__(self, timeout_s: float):
-        self.timeout_s = timeout_s
-        self.expected_stamp_s = math.nan
+    def __init__(self, cfg: SimConfig, counters: SimCounters):
+        self.lock_step = cfg.lock_step
+        self.timeout_s = cfg.lock_step_timeout_s
+        self.counters = counters
+        self.latency_s: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.expected_stamp_s = math.nan  # the measurement a command must answer
         self.sent_wall_s = math.nan
-
-    def expect(self, stamp_s: float, wall_s: float) -> None:
-        """A measurement with ``stamp_s`` went out at ``wall_s``."""
-        self.expected_stamp_s = stamp_s
-        self.sent_wall_s = wall_s
-
-    def answers(self, stamp_s: float) -> bool:
-        """Does a command stamped ``stamp_s`` answer the pending measurement?"""
-        return not math.isnan(self.expected_stamp_s) and abs(stamp_s - self.expected_stamp_s) < 1e-7
-
-    def settle(self) -> None:
-        self.expected_stamp_s = math.nan
+        self.answered = True       # free run: did a command answer the last measurement?
+        self.ever_commanded = False
+        self.held_stamp_s: float | None = None  # free run: stamp of the held command
 
     @property
     def waiting(self) -> bool:
         return not math.isnan(self.expected_stamp_s)
 
-    def timed_out(self, wall_s: float) -> bool:
-        return self.waiting and wall_s - self.sent_wall_s > self.timeout_s
+    def sent(self, stamp_s: float, wall_s: float) -> None:
+        self.expected_stamp_s, self.sent_wall_s = stamp_s, wall_s
+        self.answered = False
+
+    def command(self, stamp_s: float, *, sim_t_s: float, wall_s: float) -> Action:
+        """Raises MessageError ("stamp") for a command answering a measurement not taken yet
+        or, in free run, older than the held one."""
+        check_stamp_order(stamp_s, last_s=None if self.lock_step else self.held_stamp_s,
+                          now_s=sim_t_s, max_future_s=STAMP_EPS_S)
+        self.ever_commanded = True
+        answers = self.waiting and abs(stamp_s - self.expected_stamp_s) < STAMP_EPS_S
+        if self.lock_step:
+            if not answers:
+                self.counters.late_commands += 1  # answers an older measurement
+                return Action.NONE
+            self.latency_s.append(wall_s - self.sent_wall_s)
+            self.expected_stamp_s = math.nan
+            return Action.STEP
+        if answers and not self.answered:
+            self.latency_s.append(wall_s - self.sent_wall_s)
+            self.answered = True
+        self.held_stamp_s = stamp_s
+        return Action.HOLD
+
+    def tick(self, wall_s: float) -> Action:
+        """A timer tick: the lock-step timeout check, or the free-run period."""
+        if not self.ever_commanded:  # start-up: hold t = 0 until the pipeline answers once
+            due = wall_s - self.sent_wall_s > STARTUP_RESEND_S
+            return Action.RESEND if due and (self.waiting or not self.lock_step) else Action.NONE
+        if self.lock_step:
+            if not self.waiting or wall_s - self.sent_wall_s <= self.timeout_s:
+                return Action.NONE
+            self.counters.lock_step_timeouts += 1
+            self.expected_stamp_s = math.nan
+            return Action.STEP_HELD
+        if not self.answered:
+            self.counters.late_commands += 1
+        return Action.STEP_HELD

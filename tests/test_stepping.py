@@ -1,0 +1,52 @@
+"""The lock-step / free-run protocol (tripod_sim.simulation.Stepping), without ROS."""
+import pytest
+
+from tripod_msgs_py.errors import MessageError
+from tripod_sim.simulation import (
+    STARTUP_RESEND_S, Action, SimConfig, SimCounters, Stepping)
+
+
+def stepping(**cfg):
+    return Stepping(SimConfig(**cfg), SimCounters())
+
+
+def test_lock_step_steps_only_on_the_answer_to_the_latest_measurement():
+    s = stepping(lock_step=True, lock_step_timeout_s=1.0)
+    s.sent(0.0, wall_s=10.0)
+    assert s.command(0.0, sim_t_s=0.0, wall_s=10.004) is Action.STEP
+    assert s.latency_s[-1] == pytest.approx(0.004)
+    s.sent(0.002, wall_s=10.005)
+    assert s.command(0.0, sim_t_s=0.002, wall_s=10.006) is Action.NONE  # answers the old one
+    assert s.counters.late_commands == 1
+    with pytest.raises(MessageError, match="ahead"):  # answers a measurement not taken yet
+        s.command(0.004, sim_t_s=0.002, wall_s=10.006)
+    assert s.command(0.002, sim_t_s=0.002, wall_s=10.007) is Action.STEP
+
+
+def test_lock_step_re_sends_at_start_up_and_holds_after_a_timeout():
+    s = stepping(lock_step=True, lock_step_timeout_s=0.5)
+    s.sent(0.0, wall_s=0.0)
+    assert s.tick(STARTUP_RESEND_S / 2) is Action.NONE
+    assert s.tick(STARTUP_RESEND_S * 1.5) is Action.RESEND  # nobody answered yet: re-send
+    s.sent(0.0, wall_s=0.15)
+    assert s.command(0.0, sim_t_s=0.0, wall_s=0.2) is Action.STEP
+    s.sent(0.002, wall_s=0.2)
+    assert s.tick(0.6) is Action.NONE        # 0.4 s: still within the timeout
+    assert s.tick(0.8) is Action.STEP_HELD   # 0.6 s: hold the last command, step
+    assert s.counters.lock_step_timeouts == 1
+    assert s.tick(2.0) is Action.NONE        # nothing pending until the next measurement
+
+
+def test_free_run_holds_commands_and_counts_unanswered_periods():
+    s = stepping(lock_step=False)
+    s.sent(0.0, wall_s=0.0)
+    assert s.tick(0.2) is Action.RESEND      # waits for the pipeline at t = 0
+    assert s.command(0.0, sim_t_s=0.0, wall_s=0.21) is Action.HOLD
+    assert s.tick(0.22) is Action.STEP_HELD and s.counters.late_commands == 0
+    s.sent(0.002, wall_s=0.22)
+    assert s.tick(0.224) is Action.STEP_HELD and s.counters.late_commands == 1  # no answer
+    s.sent(0.004, wall_s=0.224)
+    with pytest.raises(MessageError, match="older"):  # older than the held command
+        s.command(-0.002, sim_t_s=0.004, wall_s=0.225)
+    assert s.command(0.004, sim_t_s=0.004, wall_s=0.225) is Action.HOLD
+    assert s.tick(0.226) is Action.STEP_HELD and s.counters.late_commands == 1
