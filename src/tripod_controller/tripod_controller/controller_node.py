@@ -26,7 +26,8 @@ from tripod_description import ACTUATED, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.params import ROS_BUILTIN_PARAMETERS, ParameterError, build_sections
+from tripod_msgs_py.params import (
+    ROS_BUILTIN_PARAMETERS, ParameterError, build_sections, finite_positive)
 from tripod_msgs_py.ros_runtime import (
     Rejections, guard_sim_clock, node_options, on_time_reset, run)
 from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
@@ -49,9 +50,7 @@ class ControllerNodeConfig:
         if self.safe_mode not in SAFE_MODES:
             raise ValueError(f"safe_mode must be one of {SAFE_MODES}, got {self.safe_mode!r}")
         for name in ("stale_timeout_s", "safe_damping_nms"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            finite_positive(name, getattr(self, name))
 
 
 class ControllerNode(Node):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from tripod_msgs_py.params import read_params
+from tripod_msgs_py.params import finite_nonnegative, finite_positive, read_params
 
 PROFILES = ("min_jerk", "step")
 SECTION = "scenario"  # parameter namespace: every node reads scenario.* from config/scenario.yaml
@@ -53,14 +53,10 @@ class ScenarioConfig:
             raise ValueError(f"profile must be one of {PROFILES}, got {self.profile!r}")
         for name in ("control_period_s", "square_side_m", "to_corner_s", "side_s", "back_s",
                      "arm_duration_s", "nominal_mass_scale", "plant_mass_scale"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            finite_positive(name, getattr(self, name))
         for name in ("start_hold_s", "end_hold_s", "arm_start_s", "shock_start_s",
                      "load_start_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+            finite_nonnegative(name, getattr(self, name))
         for name in ("arm_target_rad", "shock_torque_nm", "load_torque_nm"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):

@@ -174,7 +174,15 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def finite_positive(name: str, value: float) -> None:
-    """Raise ValueError unless value is a finite number > 0 (a shared rule for gains, rates)."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+def finite_positive(name: str, value) -> None:
+    """Raise ValueError unless value is a finite number > 0 (gains, rates, periods, scales)."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                       and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def finite_nonnegative(name: str, value) -> None:
+    """Raise ValueError unless value is a finite number >= 0 (times, standard deviations)."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                       and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")

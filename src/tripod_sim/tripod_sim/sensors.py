@@ -24,22 +24,10 @@ import mujoco
 import numpy as np
 
 from tripod_description import ACTUATED, NU, RobotModel
-from tripod_msgs_py.params import load_config
+from tripod_msgs_py.params import finite_nonnegative, finite_positive, load_config
 
-_MUST_BE_POSITIVE = "{}: must be a finite number > 0, got {!r}"
-_MUST_BE_NONNEGATIVE = "{}: must be a finite number >= 0, got {!r}"
 SIM_NODE = "sim_node"
 YAML_SECTION = "sensors"  # /**: ros__parameters: sensors: {...}
-
-
-def _check_positive(name: str, value) -> None:
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(_MUST_BE_POSITIVE.format(name, value))
-
-
-def _check_nonnegative(name: str, value) -> None:
-    if not (np.isfinite(value) and value >= 0):
-        raise ValueError(_MUST_BE_NONNEGATIVE.format(name, value))
 
 
 @dataclass(frozen=True)
@@ -53,9 +41,9 @@ class EncoderNoise:
     velocity_bias_std_rad_s: float = 0.0
 
     def __post_init__(self):
-        _check_positive("encoders.rate_hz", self.rate_hz)
+        finite_positive("encoders.rate_hz", self.rate_hz)
         for f in fields(self)[1:]:
-            _check_nonnegative(f"encoders.{f.name}", getattr(self, f.name))
+            finite_nonnegative(f"encoders.{f.name}", getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -71,9 +59,9 @@ class ImuNoise:
     accel_bias_std_m_s2: float = 0.0
 
     def __post_init__(self):
-        _check_positive("imu.rate_hz", self.rate_hz)
+        finite_positive("imu.rate_hz", self.rate_hz)
         for f in fields(self)[1:]:
-            _check_nonnegative(f"imu.{f.name}", getattr(self, f.name))
+            finite_nonnegative(f"imu.{f.name}", getattr(self, f.name))
 
 
 @dataclass(frozen=True)
@@ -90,9 +78,9 @@ class BasePoseNoise:
     def __post_init__(self):
         if not isinstance(self.enabled, bool):
             raise ValueError(f"base_pose.enabled: must be a bool, got {self.enabled!r}")
-        _check_positive("base_pose.rate_hz", self.rate_hz)
+        finite_positive("base_pose.rate_hz", self.rate_hz)
         for f in fields(self)[2:]:
-            _check_nonnegative(f"base_pose.{f.name}", getattr(self, f.name))
+            finite_nonnegative(f"base_pose.{f.name}", getattr(self, f.name))
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -17,6 +17,7 @@ from tripod_controller.scenario import ScenarioConfig
 from tripod_description import NU, RobotModel
 from tripod_sim.disturbance import DisturbanceConfig, DisturbanceSchedule
 from tripod_sim.plant import Plant
+from tripod_msgs_py.params import finite_positive
 from tripod_msgs_py.stamps import check_stamp_order
 from tripod_sim.sensors import Measurements, NoiseConfig, SensorSuite
 
@@ -43,9 +44,7 @@ class SimConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         for name in ("control_rate_hz", "lock_step_timeout_s", "diagnostics_period_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            finite_positive(name, getattr(self, name))
         if not (math.isfinite(self.end_time_s) and self.end_time_s >= 0):
             raise ValueError(f"end_time_s must be a finite time >= 0 (0: no end), got "
                              f"{self.end_time_s!r}")
@@ -66,8 +65,6 @@ class SimCounters:
     late_commands: int = 0          # free run: periods stepped without an answer to the last
     #                                 measurement; lock-step: commands that arrived too late
     lock_step_timeouts: int = 0     # lock-step: periods stepped on the held command
-    rejected_commands: int = 0      # malformed, NaN, or answering an old measurement
-    extra: dict = field(default_factory=dict)
 
 
 class Simulation:
