@@ -45,12 +45,12 @@ FEET = slice(9, 15)  # foot centre x, y in c, leg 1 first
 C_ARM = slice(6, 9)
 V_ARM = slice(6, 9)
 # legs [3] x (hip x, y, z, cos yaw0, sin yaw0, l0, l1, l2, foot centre height) in
-# `_kinematics`' constant table
+# `stance_kinematics_kernel`'s constant table
 _HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _kinematics(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
+def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
     """For each state n: leg angles [n, 9]; if v has rows, leg rates [n, 9] and rolling
     [n, 6]. c [N, 15], v [N, 9] or [0, 9]; legs [3, 9] constants (the last the height r of
     the foot centre, which is also the rolling radius: the contact point is r below it)."""
@@ -144,7 +144,8 @@ class StanceKinematics:
         heights = np.full(3, self.r) if foot_heights is None else \
             np.asarray(foot_heights, dtype=np.float64).reshape(3)
         self.foot_heights = heights
-        self._legs = np.array([[g.hip[0], g.hip[1], g.hip[2], np.cos(g.yaw0), np.sin(g.yaw0),
+        # the compiled kernel's constant table (`stance_kinematics_kernel`)
+        self.legs = np.array([[g.hip[0], g.hip[1], g.hip[2], np.cos(g.yaw0), np.sin(g.yaw0),
                                 g.l0, g.l1, g.l2, h] for g, h in zip(robot.legs, heights)])
         self._no_v = np.zeros((0, NV))
 
@@ -158,13 +159,13 @@ class StanceKinematics:
         n = c.shape[0]
         angles = np.empty((n, 9))
         if v is None:
-            _kinematics(c, self._no_v, self._legs, angles, angles, angles)
+            stance_kinematics_kernel(c, self._no_v, self.legs, angles, angles, angles)
             return angles, None, None
         v = np.ascontiguousarray(np.atleast_2d(v), dtype=np.float64)
         if v.shape != (n, NV):
             raise ValueError(f"v: expected shape ({n}, {NV}), got {v.shape}")
         rates, rolling = np.empty((n, 9)), np.empty((n, 6))
-        _kinematics(c, v, self._legs, angles, rates, rolling)
+        stance_kinematics_kernel(c, v, self.legs, angles, rates, rolling)
         return angles, rates, rolling
 
     def leg_angles(self, c) -> np.ndarray:

@@ -25,15 +25,38 @@ filter step. The kinematics, which carry the contacts, are exact for every point
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from tripod_description.robot_model import NQ, NU, RobotModel, constrained_acceleration
-from tripod_description.stance import FEET, NC, NV, StanceKinematics
+from tripod_description.stance import NC, NV, StanceKinematics, stance_kinematics_kernel
 
 C = slice(0, NC)               # stance position
 V = slice(NC, NC + NV)         # stance velocity
 A = slice(NC + NV, NC + 2 * NV)  # unmodelled acceleration
-POSE_AND_ARM = slice(0, 9)
 NX = NC + 2 * NV               # 33
+
+
+@njit(cache=True, nogil=True)
+def _propagate(X, vdot, T, legs, out):  # pragma: no cover - compiled
+    """Step (2) for every row of X [N, 33] into out (one compiled pass: numpy's slicing of
+    a 67 x 33 batch cost more than its arithmetic, issue 10)."""
+    n_rows = X.shape[0]
+    v_mid = np.empty((n_rows, NV))
+    for n in range(n_rows):
+        for k in range(NV):
+            v0 = X[n, NC + k]
+            v1 = v0 + T * (vdot[k] + X[n, NC + NV + k])
+            v_mid[n, k] = 0.5 * (v0 + v1)
+            out[n, NC + k] = v1
+            out[n, NC + NV + k] = X[n, NC + NV + k]
+    angles, rates, rolling = np.empty((n_rows, 9)), np.empty((n_rows, 9)), np.empty((n_rows, 6))
+    c = np.ascontiguousarray(X[:, :NC])
+    stance_kinematics_kernel(c, v_mid, legs, angles, rates, rolling)
+    for n in range(n_rows):
+        for k in range(9):  # base pose and arm
+            out[n, k] = X[n, k] + T * v_mid[n, k]
+        for k in range(6):  # foot centres
+            out[n, 9 + k] = X[n, 9 + k] + T * rolling[n, k]
 
 
 class StanceDynamics:
@@ -67,16 +90,14 @@ class StanceDynamics:
 
     def propagate(self, X: np.ndarray, vdot: np.ndarray) -> np.ndarray:
         """States X [N, 33] one period on, with the mean's v̇ [9]: step (2)."""
-        T = self.period_s
-        v0 = X[:, V]
-        v1 = v0 + T * (vdot + X[:, A])
-        v_mid = 0.5 * (v0 + v1)
-        _, _, rolling = self.kinematics.kinematics(X[:, C], v_mid)
-        Xn = X.copy()
-        Xn[:, POSE_AND_ARM] += T * v_mid
-        Xn[:, FEET] += T * rolling
-        Xn[:, V] = v1
-        return Xn
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        vdot = np.ascontiguousarray(vdot, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != NX or vdot.shape != (NV,):
+            raise ValueError(f"X [N, {NX}] and vdot [{NV}] expected, got {X.shape}, "
+                             f"{vdot.shape}")
+        out = np.empty_like(X)
+        _propagate(X, vdot, self.period_s, self.kinematics.legs, out)
+        return out
 
     def step(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """One state x [33] one period on under τ [12]: (1) then (2)."""

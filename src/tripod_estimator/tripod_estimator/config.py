@@ -69,6 +69,10 @@ class EstimatorConfig:
     #                                    skipped (the controller's stale_timeout_s would ignore
     #                                    its estimate): a filter that fell behind catches up
     #                                    instead of working through its backlog; 0: never
+    predict_ahead: bool = True         # predict each period as soon as its command is known
+    #                                    (the node follows /controller/effort_commands), kept
+    #                                    when the plant applied that command: the same numbers,
+    #                                    only the updates left between a sample and its estimate
     enabled: bool = True               # False: the node passes raw measurements through
 
     def __post_init__(self):

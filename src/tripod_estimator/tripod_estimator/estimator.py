@@ -16,10 +16,12 @@ model knows; issue 4 found that without it the shock diverged the filter).
 
 ``Estimator(robot_nominal, config, sensors)``: each control period call ``predict(tau)``
 with the torque that was applied, then the update of every sensor with a new sample
-(``update_encoders``, ``update_imu``, ``update_base_pose``). The process model is
-`tripod_description.stance_dynamics.StanceDynamics`; the encoder update (leg angles and rates through the kinematics) and
-the IMU update (orientation, body rates) are unscented, the base pose update (linear in x) the
-exact Kalman update.
+(``update_encoders``, ``update_imu``, ``update_base_pose``); ``predict_ahead(tau)`` with the
+commanded torque, as soon as it is known, makes that prediction before its measurement
+arrives (the same numbers, off the critical path). The process model is
+`tripod_description.stance_dynamics.StanceDynamics`; the encoder update (leg angles and rates
+through the kinematics) and the IMU update (orientation, body rates) are unscented, the base
+pose update (linear in x) the exact Kalman update.
 
 Nothing here raises on bad numbers or logs: a non-finite measurement, a gated innovation, a
 covariance that lost definiteness are counted in ``status`` and described in the returned
@@ -38,7 +40,7 @@ References
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
@@ -50,6 +52,8 @@ from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
 from tripod_description.stance_dynamics import NX, StanceDynamics
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
+from tripod_estimator.state_checks import (
+    as_contiguous, finite_with_positive_variances, standing_state)
 from tripod_estimator.rotations import body_rates, orientation_noise_in_rpy, rpy_from_quat
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
@@ -114,9 +118,20 @@ class EstimatorStatus:
     reinitializations: int = 0     # by the consistency monitor, a gap, an implausible state
     implausible_states: int = 0    # states no standing robot can be in, started over from
     disturbance_reopenings: int = 0  # gated encoders retried with the acceleration reopened
+    predictions_ahead: int = 0     # predictions made ahead on the command and then taken
+    predictions_ahead_missed: int = 0  # made ahead and undone (another torque was applied)
     inconsistent: bool = False     # the last window's NIS average was beyond its bound
     nis_mean: float = float("nan")  # encoders, averaged over the consistency window
     last_event: str = ""
+
+
+@dataclass(frozen=True)
+class _Ahead:
+    """A prediction made ahead: the torque it assumed, what it returned, and the filter as it
+    was before it (to go back to when another torque is applied)."""
+    tau: np.ndarray
+    info: "PredictInfo"
+    before: tuple
 
 
 def _check(name: str, a, n: int) -> np.ndarray:
@@ -157,6 +172,7 @@ class Estimator:
         self._nis_bound = cfg.consistency_nis_factor * 2 * NU
         self._nis: deque[float] = deque(maxlen=cfg.consistency_window)
         self._tau = np.zeros(NU)
+        self._ahead: _Ahead | None = None
         self.status = EstimatorStatus()
         q0 = robot_nominal.stance_q() if q0 is None else q0
         self.initialize(q0, np.zeros(NQ) if qd0 is None else qd0)
@@ -165,6 +181,7 @@ class Estimator:
     def initialize(self, q, qd, P0=None) -> None:
         """Set the state from generalized coordinates (q, q̇) [18] each (the feet where
         their leg kinematics put them, no unmodelled acceleration) and P = P0."""
+        self._settle()
         c, v = self.kinematics.stance_of(_check("q", q, NQ), _check("qd", qd, NQ))
         self.ukf.x = np.concatenate([c[0], v[0], np.zeros(9)])
         P0 = self._P0 if P0 is None else np.asarray(P0, dtype=np.float64)
@@ -193,6 +210,7 @@ class Estimator:
         P = np.asarray(P, dtype=np.float64)
         if P.shape != (NX, NX):
             raise ValueError(f"P: expected shape ({NX}, {NX}), got {P.shape}")
+        self._settle()
         self.ukf.P = P.copy()
 
     def _full(self):
@@ -253,8 +271,8 @@ class Estimator:
         self.status.last_event = f"covariance reset: {why}"
 
     def _healthy(self) -> bool:
-        x, P = self.ukf.x, self.ukf.P
-        return bool(np.isfinite(x).all() and np.isfinite(P).all() and (np.diag(P) > 0).all())
+        x, P = as_contiguous(self.ukf.x), as_contiguous(self.ukf.P)
+        return finite_with_positive_variances(x, P)
 
     def _count_path(self) -> CholeskyPath:
         path = self.ukf.points_fn.last_path
@@ -269,18 +287,10 @@ class Estimator:
         within a leg's reach of every foot and not tipped over, speeds and the unmodelled
         acceleration within `PLAUSIBLE` (far beyond any motion of the scenario, far below
         the values of a filter that lost track, which run away by orders of magnitude)."""
-        if not np.isfinite(x).all():
-            return False
         lim = PLAUSIBLE
-        feet = x[Sx.FEET:Sx.BASE_VX].reshape(3, 2)
-        return bool(
-            0.0 < x[Sx.BASE_X + 2] < lim["base_height_m"]
-            and (np.abs(x[Sx.BASE_ROLL:Sx.BASE_ROLL + 2]) < lim["tilt_rad"]).all()
-            and (np.linalg.norm(feet - x[Sx.BASE_X:Sx.BASE_X + 2], axis=1)
-                 < lim["foot_distance_m"]).all()
-            and (np.abs(x[Sx.BASE_VX:Sx.BASE_ROLL_RATE]) < lim["speed_m_s"]).all()
-            and (np.abs(x[Sx.BASE_ROLL_RATE:Sx.ACCELERATION]) < lim["rate_rad_s"]).all()
-            and (np.abs(x[Sx.ACCELERATION:]) < lim["acceleration"]).all())
+        return standing_state(as_contiguous(x), lim["base_height_m"], lim["tilt_rad"],
+                              lim["foot_distance_m"], lim["speed_m_s"], lim["rate_rad_s"],
+                              lim["acceleration"])
 
     def _guard(self, event: str) -> None:
         """After every step: a state no standing robot can be in is not published on; the
@@ -294,8 +304,62 @@ class Estimator:
 
     # --- prediction ----------------------------------------------------------------------
     def predict(self, tau) -> PredictInfo:
-        """One control period under the applied torque τ [12] (zero-order hold)."""
+        """One control period under the applied torque τ [12] (zero-order hold); if
+        `predict_ahead` made it already with this τ (bit for bit), that prediction is kept."""
         tau = _check("tau", tau, NU)
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None:
+            if np.array_equal(ahead.tau, tau):
+                self.status.predictions_ahead += 1
+                return ahead.info
+            self._restore(ahead.before)
+            self.status.predictions_ahead_missed += 1
+        return self._predict(tau)
+
+    def predict_ahead(self, tau) -> PredictInfo:
+        """The coming period's prediction, made now with the torque τ [12] commanded for it,
+        so that when its measurement arrives only the updates stand between the sample and
+        its estimate (issue 10: the predict is then off the critical path). The next
+        `predict` keeps it when it is given the same τ (what the plant applied, as
+        /joint_states reports it) and goes back to the filter as it was before otherwise
+        (another torque was applied: a late command, a saturated or delayed one); any other
+        change of the filter first goes back the same way. Until then x, P and ``status``
+        are those of the prediction. Exact: the same call as `predict` on the same state."""
+        tau = _check("tau", tau, NU)
+        if self._ahead is not None:
+            if np.array_equal(self._ahead.tau, tau):
+                return self._ahead.info  # the same command again (a re-sent answer)
+            before, self._ahead = self._ahead.before, None
+            self._restore(before)
+            self.status.predictions_ahead_missed += 1
+        before = self._snapshot()
+        info = self._predict(tau)
+        self._ahead = _Ahead(tau.copy(), info, before)
+        return info
+
+    def _snapshot(self) -> tuple:
+        """Everything a prediction changes (arrays are replaced, never written in place)."""
+        u, st = self.ukf, self.status
+        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path,
+                replace(st, updates=dict(st.updates), gated=dict(st.gated)),
+                self._x_good, self._generalized, tuple(self._nis))
+
+    def _restore(self, snapshot: tuple) -> None:
+        u = self.ukf
+        (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, self.status,
+         self._x_good, self._generalized, nis) = snapshot
+        self._nis.clear()
+        self._nis.extend(nis)
+
+    def _settle(self) -> None:
+        """A prediction made ahead and not taken by `predict` is undone before the filter
+        changes otherwise (an update without a predict, a re-initialization, a new P)."""
+        if self._ahead is not None:
+            before, self._ahead = self._ahead.before, None
+            self._restore(before)
+            self.status.predictions_ahead_missed += 1
+
+    def _predict(self, tau: np.ndarray) -> PredictInfo:
         self.status.predictions += 1
         self._generalized = None
         x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
@@ -323,6 +387,7 @@ class Estimator:
     # --- updates ---------------------------------------------------------------------------
     def _update(self, sensor: str, z: np.ndarray, apply) -> UpdateInfo:
         gate = float(self._gate[sensor])
+        self._settle()
         if not np.isfinite(z).all():
             self.status.non_finite_measurements += 1
             return UpdateInfo(sensor, False, False, float("nan"), gate, "non-finite measurement")
@@ -410,6 +475,7 @@ class Estimator:
         landmarks: nothing else says where the robot stands), the base pose is the one the
         encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
         encoders; velocities and acceleration zero, P = P0."""
+        self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         feet = np.column_stack([x[Sx.FEET:Sx.BASE_VX].reshape(3, 2),
                                 self.kinematics.foot_heights])

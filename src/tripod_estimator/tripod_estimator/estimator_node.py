@@ -2,7 +2,9 @@
 
 A thin shell around tripod_estimator.stream.SensorStream, which orders the samples for the
 filter: /joint_states drives it, and /estimator/state (and /estimator/odom, while somebody
-subscribes) go out with its stamp. The IMU and base pose subscriptions are created first, so
+subscribes) go out with its stamp. The controller's command answering an estimate is followed
+too: the coming period is predicted with it before its /joint_states arrives (``predict_ahead``,
+issue 10). The IMU and base pose subscriptions are created first, so
 in one process their samples (published before /joint_states) are taken at the same step: a
 lock-step run is reproducible. A repeated /joint_states stamp re-publishes the last estimate. Every input arrives as CDR
 bytes and is judged by its stamp before it is decoded, so a flood of stale or repeated
@@ -69,6 +71,9 @@ class EstimatorNode(Node):
                                  self._on_pose, qos.SENSOR_QOS, raw=True)
         self.create_subscription(JointState, node_topic(topics.JOINT_STATES), self._on_joints,
                                  qos.SENSOR_QOS, raw=True)
+        if self.ukf is not None and self.cfg.predict_ahead:  # the command: predict ahead
+            self.create_subscription(JointState, node_topic(topics.CONTROLLER_EFFORT_COMMANDS),
+                                     self._on_command, qos.COMMAND_QOS, raw=True)
         self.sources = SourceCheck(self, (topics.CLOCK, topics.IMU, topics.BASE_POSE,
                                           topics.JOINT_STATES))
         self._state_pub = contract_publisher(self, topics.ESTIMATOR_STATE)
@@ -141,6 +146,18 @@ class EstimatorNode(Node):
                 self._markers_pub.get_subscription_count():
             self._markers_pub.publish(self._markers.to_msg(est.t_s, est.q))
 
+    def _on_command(self, data: bytes) -> None:
+        """The controller's answer to the last estimate: the coming period predicted now,
+        before its /joint_states (judged by its stamp first: any other costs a stamp read)."""
+        try:
+            t_s = cdr_stamp_s(data)
+            if not self.stream.answers_last_step(t_s):
+                return
+            _, tau = conv.effort_command_from_cdr(data)
+            self.stream.command(t_s, tau)
+        except MessageError as exc:
+            self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
+
     def _publish(self, stamp, est) -> None:
         try:
             state = self._state_out.fill(stamp, position=est.q, velocity=est.qd)
@@ -185,6 +202,8 @@ class EstimatorNode(Node):
                           nis_mean=s.nis_mean if s.nis_mean == s.nis_mean else -1.0,
                           non_finite_measurements=s.non_finite_measurements,
                           cholesky_jitter=s.cholesky_jitter, cholesky_clipped=s.cholesky_clipped,
+                          predictions_ahead=s.predictions_ahead,
+                          predictions_ahead_missed=s.predictions_ahead_missed,
                           **{f"gated_{k}": v for k, v in s.gated.items()},
                           **{f"updates_{k}": v for k, v in s.updates.items()})
             if s.inconsistent:

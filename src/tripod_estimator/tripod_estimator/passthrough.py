@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from tripod_description import ACTUATED, NQ, NU
-from tripod_estimator.rotations import body_rate_matrix, rpy_from_quat
+from tripod_estimator.rotations import body_rate_matrix_inverse, rpy_from_quat
 
 
 class RawStateAssembler:
@@ -30,7 +30,7 @@ class RawStateAssembler:
         z = np.asarray(z, dtype=np.float64)
         rpy = rpy_from_quat(z[:4])
         self.q[3:6] = rpy
-        self.qd[3:6] = np.linalg.solve(body_rate_matrix(rpy), z[4:7])
+        self.qd[3:6] = body_rate_matrix_inverse(rpy) @ z[4:7]
 
     def update_base_pose(self, z) -> None:
         self.q[0:3] = np.asarray(z, dtype=np.float64)[:3]

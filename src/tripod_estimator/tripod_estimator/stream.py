@@ -2,11 +2,12 @@
 
 Pure (no rclpy): estimator_node converts messages and hands them here. /joint_states drives
 the filter: each sample predicts over the periods since the last one with the effort it
-carries (the torque applied during that period), updates with the encoders, then with the IMU
-and base pose samples of stamps up to its own, which wait here until then. A sample arriving
-after its step is used at the next one; after a silence of more than MAX_GAP_PERIODS periods
-the filter starts over from the sensors instead of predicting across it. A repeated /joint_states stamp (the simulator re-sends
-while the pipeline starts) filters nothing: the caller answers with its last estimate. After a
+carries (the torque applied during that period; made ahead by `command` when the commanded
+torque was known before, and kept if it is the one applied), updates with the encoders, then
+with the IMU and base pose samples of stamps up to its own, which wait here until then. A
+sample arriving after its step is used at the next one; after a silence of more than
+MAX_GAP_PERIODS periods the filter starts over from the sensors instead of predicting across
+it. A repeated /joint_states stamp (the simulator re-sends while the pipeline starts) filters nothing: the caller answers with its last estimate. After a
 simulator reset (the node sees its sim clock jump back) ``restart()`` starts over from the
 stance.
 """
@@ -110,6 +111,21 @@ class SensorStream:
         pending.append((t_s, np.asarray(z, dtype=np.float64)))
         del pending[:-PENDING_MAX]
         return True
+
+    def command(self, t_s: float, tau) -> bool:
+        """The torque tau [12] commanded in answer to the last step (stamped with its stamp
+        t_s): the filter predicts the coming period with it now (`Estimator.predict_ahead`),
+        and the next `joints` keeps that prediction if the plant applied this torque. False,
+        and nothing done, for another stamp (an old or a safe-hold command), before the
+        first step and in the raw pass-through."""
+        if not self.answers_last_step(t_s):
+            return False
+        self.ukf.predict_ahead(tau)
+        return True
+
+    def answers_last_step(self, t_s: float) -> bool:
+        """Whether a command stamped t_s is one `command` uses (judged before decoding it)."""
+        return self.ukf is not None and self.t_s is not None and abs(t_s - self.t_s) < STAMP_EPS_S
 
     def joints(self, t_s: float, z_enc, effort, *, now_s: float | None = None) -> Estimate | None:
         """One filter step on encoders z_enc [24] and the applied effort [12]; None for a

@@ -19,6 +19,7 @@ The specification (rates, noise, biases) is `tripod_scenario.sensors.SensorSpec`
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -51,8 +52,19 @@ def quat_from_rotvec(v) -> np.ndarray:
 
 
 def _perturb_quat(quat, rotvec) -> np.ndarray:
-    out = quat_multiply(quat, quat_from_rotvec(rotvec))
-    out /= np.linalg.norm(out)
+    """[4] quat ⊗ exp(rotvec / 2), normalized, w >= 0: `quat_multiply` and `quat_from_rotvec`
+    written out for one quaternion (numpy's per-call overhead on 4-vectors cost 50 us a
+    sample, issue 10)."""
+    w1, x1, y1, z1 = (float(v) for v in quat)
+    vx, vy, vz = (float(v) for v in rotvec)
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    k = math.sin(0.5 * angle) / angle if angle > 1e-8 else 0.5
+    w2, x2, y2, z2 = math.cos(0.5 * angle), k * vx, k * vy, k * vz
+    out = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                    w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                    w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                    w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    out /= math.sqrt(float(out @ out))
     return out if out[0] >= 0 else -out  # one hemisphere, w >= 0
 
 

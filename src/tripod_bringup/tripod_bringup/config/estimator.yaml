@@ -50,4 +50,5 @@
     min_eigenvalue: 1.0e-14                 # floor of the eigenvalue-clipping fallback
     max_lag_s: 0.01                         # skip encoder samples further behind the sim clock (a
     #                                         filter back from a stall catches up); 0: never skip
+    predict_ahead: true                     # predict on the command, before its measurement (exact)
     enabled: true                           # false: the node passes raw measurements through
