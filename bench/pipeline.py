@@ -9,8 +9,11 @@ figure beside a baseline of the same run:
 - chain CPU per 2 ms period: the three nodes in one process and one EventsExecutor, lock-step
   with the UKF (as ``tripod-launch --in-process``); time.thread_time (CPU of the executor's
   thread) around every subscription and timer callback of each node, and around the core
-  calls inside them (Simulation.step / sample, SensorStream.joints, Estimator.predict /
-  update_*, Controller.compute), summed per node over the run and divided by the periods.
+  calls inside them (Simulation.step / sample, SensorStream.joints, Estimator.predict_ahead
+  / predict / update_*, Controller.compute), summed per node over the run and divided by the
+  periods. The critical path is the command -> /joint_states -> estimate chain; the
+  estimator's prediction, made ahead on the command (``predict_ahead``), is off it (in
+  separate processes it runs while the simulator steps).
   Baseline: the same with the UKF off (``--no-ukf``, the raw pass-through).
 - in-process lock-step RTF, UKF and raw: sim time stepped / wall time from the first to the
   last Simulation.step of those runs. Baseline: the bare plant (Simulation.step + sample, no
@@ -114,7 +117,8 @@ def instrument(nodes: dict, t: Timings) -> None:
     est = nodes["estimator_node"]
     est.stream.joints = t.wrap("  core estimator_node: SensorStream.joints", est.stream.joints)
     if est.ukf is not None:  # the stream calls these on the same object
-        for m in ("predict", "update_encoders", "update_imu", "update_base_pose"):
+        for m in ("predict_ahead", "predict", "update_encoders", "update_imu",
+                  "update_base_pose"):
             setattr(est.ukf, m, t.wrap(f"    core estimator_node: Estimator.{m}",
                                        getattr(est.ukf, m)))
     ctrl = nodes["controller_node"].ctrl
