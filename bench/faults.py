@@ -44,6 +44,9 @@ def run_namespace(mode: str) -> str:
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+from domains import bench_domain_id  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 FLOOD_FRAME = b"flood"  # frame_id of every flood message (the probe skips them)
@@ -360,7 +363,7 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window-s", type=float, default=8.0, help="wall seconds per window")
     ap.add_argument("--rate-hz", type=float, default=600.0, help="flood messages/s per topic")
-    ap.add_argument("--domain-id", type=int, default=10 + os.getpid() % 80)
+    ap.add_argument("--domain-id", type=int, default=bench_domain_id())
     ap.add_argument("--stacks", nargs="+", default=["in-process", "multi-process"],
                     choices=["in-process", "multi-process"])
     ap.add_argument("--flooder", choices=["zero", "current"], help=argparse.SUPPRESS)

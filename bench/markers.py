@@ -18,10 +18,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 import timeit
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+from domains import bench_domain_id  # noqa: E402
 
 RATE_HZ = 30.0
 
@@ -70,7 +75,7 @@ def marker_cost(periods: int = 1500, *, domain_id: int | None = None) -> dict:
         sim.step(tau)
         step.append(time.perf_counter() - t0)
 
-    domain = domain_id if domain_id is not None else 10 + os.getpid() % 80
+    domain = domain_id if domain_id is not None else bench_domain_id()
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     try:
@@ -140,7 +145,7 @@ def print_marker_cost(r: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--periods", type=int, default=1500)
-    ap.add_argument("--domain-id", type=int, default=10 + os.getpid() % 80)
+    ap.add_argument("--domain-id", type=int, default=bench_domain_id())
     opts = ap.parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(opts.domain_id)

@@ -57,6 +57,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+from domains import bench_domain_id  # noqa: E402
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/estimator.py
 from estimator import estimator_row, measure_estimator, record  # noqa: E402
 from markers import marker_cost, print_marker_cost  # noqa: E402
@@ -505,9 +508,8 @@ def parse_args(argv=None):
                     help="recorded seconds for the UKF and controller rows")
     ap.add_argument("--no-baselines", action="store_true",
                     help="skip the raw free run (the slowest baseline)")
-    env_domain = os.environ.get("ROS_DOMAIN_ID", "")
     ap.add_argument("--domain-id", type=int,
-                    default=int(env_domain) if env_domain.isdigit() else 10 + os.getpid() % 80,
+                    default=bench_domain_id(),
                     help="ROS_DOMAIN_ID of this bench (default $ROS_DOMAIN_ID, else from the "
                     "pid, 10..89)")
     opts = ap.parse_args(argv)

@@ -32,6 +32,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+from domains import bench_domain_id  # noqa: E402
+
 # each run in a namespace of its own (tripod-launch --namespace), where its follower looks
 _run_namespaces = (f"/soak_{os.getpid()}_{k}" for k in range(1_000_000))
 
@@ -201,7 +204,7 @@ def main(argv=None) -> int:
                     help="wall seconds after the first /clock before the start's memory")
     ap.add_argument("--calibrate-s", type=float, default=CALIBRATE_S,
                     help="wall seconds of each short free run that finds the factor")
-    ap.add_argument("--domain-id", type=int, default=10 + os.getpid() % 80)
+    ap.add_argument("--domain-id", type=int, default=bench_domain_id())
     ap.add_argument("--out", default=None, help="recording (default: a temporary directory)")
     opts = ap.parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

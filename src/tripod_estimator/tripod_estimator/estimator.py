@@ -39,8 +39,9 @@ References
 """
 from __future__ import annotations
 
+import copy
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -129,7 +130,7 @@ class EstimatorStatus:
 class _Ahead:
     """A prediction made ahead: the torque it assumed, what it returned, and the filter as it
     was before it (to go back to when another torque is applied)."""
-    tau: np.ndarray
+    tau: bytes  # its float64 bytes: equal bytes, equal torque bit for bit
     info: "PredictInfo"
     before: tuple
 
@@ -309,7 +310,7 @@ class Estimator:
         tau = _check("tau", tau, NU)
         ahead, self._ahead = self._ahead, None
         if ahead is not None:
-            if np.array_equal(ahead.tau, tau):
+            if ahead.tau == tau.tobytes():  # bit for bit (cheaper than array_equal)
                 self.status.predictions_ahead += 1
                 return ahead.info
             self._restore(ahead.before)
@@ -327,21 +328,21 @@ class Estimator:
         are those of the prediction. Exact: the same call as `predict` on the same state."""
         tau = _check("tau", tau, NU)
         if self._ahead is not None:
-            if np.array_equal(self._ahead.tau, tau):
+            if self._ahead.tau == tau.tobytes():
                 return self._ahead.info  # the same command again (a re-sent answer)
             before, self._ahead = self._ahead.before, None
             self._restore(before)
             self.status.predictions_ahead_missed += 1
         before = self._snapshot()
         info = self._predict(tau)
-        self._ahead = _Ahead(tau.copy(), info, before)
+        self._ahead = _Ahead(tau.tobytes(), info, before)
         return info
 
     def _snapshot(self) -> tuple:
         """Everything a prediction changes (arrays are replaced, never written in place)."""
-        u, st = self.ukf, self.status
-        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path,
-                replace(st, updates=dict(st.updates), gated=dict(st.gated)),
+        u, st = self.ukf, copy.copy(self.status)
+        st.updates, st.gated = dict(st.updates), dict(st.gated)
+        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, st,
                 self._x_good, self._generalized, tuple(self._nis))
 
     def _restore(self, snapshot: tuple) -> None:
