@@ -98,8 +98,13 @@ def test_the_stream_predicts_ahead_only_on_an_answer_to_its_last_step():
     s.joints(0.0, np.concatenate([SCENARIO_Q_ACT, np.zeros(12)]), tau, now_s=0.0)
     assert not s.command(0.002, tau)      # a command of a stamp not estimated
     assert s.command(0.0, tau)
-    assert s.ukf.predict_ahead(tau) is s.ukf._ahead.info  # the same command again: no work
+    # a second command for the step, the same or another (re-sent, or a second publisher's):
+    # no more filter work, whatever comes (a flood costs a stamp read each)
+    assert not s.command(0.0, tau) and not s.command(0.0, tau + 1.0)
     assert s.ukf.status.predictions == 1
+    # the wrong one would have been undone anyway: predict_ahead itself redoes on another τ
+    s.ukf.predict_ahead(tau + 1.0)
+    assert s.ukf.status.predictions_ahead_missed == 1
 
 
 SCENARIO_Q_ACT = RobotModel.load().stance_q()[6:]

@@ -76,6 +76,7 @@ class SensorStream:
         self.pending = {"imu": [], "base_pose": []}
         self._used = {"imu": -1.0, "base_pose": -1.0}  # stamp of the newest sample used
         self.t_s: float | None = None  # stamp of the last step
+        self._predicted_ahead_for: float | None = None  # the step a command was taken for
         self._after_reset = False
 
     def _admit(self, t_s: float, now_s: float | None) -> None:
@@ -117,9 +118,13 @@ class SensorStream:
         t_s): the filter predicts the coming period with it now (`Estimator.predict_ahead`),
         and the next `joints` keeps that prediction if the plant applied this torque. False,
         and nothing done, for another stamp (an old or a safe-hold command), before the
-        first step and in the raw pass-through."""
-        if not self.answers_last_step(t_s):
+        first step and in the raw pass-through, and for any command after the first of a
+        step (a re-sent answer, or another publisher's: one prediction a step at most, so a
+        flood of commands costs no filter work; a wrong one is undone when /joint_states
+        tells the torque applied)."""
+        if not self.answers_last_step(t_s) or self._predicted_ahead_for == self.t_s:
             return False
+        self._predicted_ahead_for = self.t_s
         self.ukf.predict_ahead(tau)
         return True
 
@@ -141,7 +146,7 @@ class SensorStream:
             # where the filter starts does not depend on discovery.
             due = {k: self._first[k] + due[k] for k in due}
             self._reinitialize()
-            self.t_s = None
+            self.t_s = self._predicted_ahead_for = None
         for k, v in self.pending.items():
             self._used[k] = max([self._used[k]] + [ts for ts, _ in v if ts <= t_s + STAMP_EPS_S])
         self.pending = {k: [(ts, z) for ts, z in v if ts > t_s + STAMP_EPS_S]
