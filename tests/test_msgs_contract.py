@@ -305,6 +305,27 @@ def test_pose_round_trip(rng):
     np.testing.assert_array_equal(got.cov, cov)
 
 
+def test_preallocated_imu_and_pose_messages_are_the_built_ones(rng):
+    # the simulator refills one message per sensor (issue 10): every sample's bytes must be
+    # those of a message built afresh, and a bad sample is refused as there
+    covs = [spd(rng, 3) for _ in range(3)]
+    imu_out = conv.ImuOut(orientation_cov=covs[0], angular_velocity_cov=covs[1],
+                          linear_acceleration_cov=covs[2])
+    pose_cov = spd(rng, 6)
+    pose_out = conv.PoseOut(pose_cov)
+    for k in range(3):
+        quat, w, a, p = unit_quat(rng), rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        built = conv.imu_to_msg(0.1 * k, quat, w, a, orientation_cov=covs[0],
+                                angular_velocity_cov=covs[1], linear_acceleration_cov=covs[2])
+        assert serialize_message(imu_out.fill(0.1 * k, quat, w, a)) == serialize_message(built)
+        assert serialize_message(pose_out.fill(conv.s_to_stamp(0.1 * k), p, quat)) == \
+            serialize_message(conv.pose_to_msg(0.1 * k, p, quat, pose_cov))
+    with pytest.raises(MessageError, match="NaN"):
+        imu_out.fill(1.0, quat, [np.nan, 0.0, 0.0], a)
+    with pytest.raises(MessageError, match="norm"):
+        pose_out.fill(1.0, p, 2.0 * quat)
+
+
 def test_odom_round_trip(rng):
     p, quat, v, w = rng.normal(size=3), unit_quat(rng), rng.normal(size=3), rng.normal(size=3)
     pc, tc = spd(rng, 6), spd(rng, 6)

@@ -408,6 +408,28 @@ def imu_to_msg(stamp: StampLike, quat_wxyz, angular_velocity, linear_acceleratio
     return msg
 
 
+class ImuOut:
+    """A preallocated outgoing /imu with fixed covariances (3, 3) each (issue 10: a sensor's
+    covariances do not change, so they are checked and set once, and each sample fills the
+    stamp, orientation and rates: `imu_to_msg` with the same checks on those)."""
+
+    def __init__(self, *, orientation_cov, angular_velocity_cov, linear_acceleration_cov,
+                 frame_id: str = IMU_FRAME):
+        self.msg = imu_to_msg(0.0, (1.0, 0.0, 0.0, 0.0), np.zeros(3), np.zeros(3),
+                              orientation_cov=orientation_cov,
+                              angular_velocity_cov=angular_velocity_cov,
+                              linear_acceleration_cov=linear_acceleration_cov, frame_id=frame_id)
+
+    def fill(self, stamp: StampLike, quat_wxyz, angular_velocity, linear_acceleration) -> Imu:
+        msg = self.msg
+        msg.header.stamp = _stamp(stamp)
+        _set_quat(msg.orientation, _out_quat("orientation", quat_wxyz))
+        _set_vec3(msg.angular_velocity, _out_array("angular_velocity", angular_velocity, (3,)))
+        _set_vec3(msg.linear_acceleration,
+                  _out_array("linear_acceleration", linear_acceleration, (3,)))
+        return msg
+
+
 def imu_from_msg(msg: Imu) -> ImuSample:
     """/imu -> ImuSample; reasons: stamp, nonfinite, range, quaternion."""
     o = msg.orientation
@@ -481,6 +503,20 @@ def pose_to_msg(stamp: StampLike, position, quat_wxyz, cov, *,
     msg.header.frame_id = _check_frame("frame_id", frame_id)
     _fill_pose(msg.pose, position, quat_wxyz, cov)
     return msg
+
+
+class PoseOut:
+    """A preallocated outgoing /base_pose with a fixed covariance (6, 6) (as `ImuOut`)."""
+
+    def __init__(self, cov, *, frame_id: str = WORLD_FRAME):
+        self.msg = pose_to_msg(0.0, np.zeros(3), (1.0, 0.0, 0.0, 0.0), cov, frame_id=frame_id)
+
+    def fill(self, stamp: StampLike, position, quat_wxyz) -> PoseWithCovarianceStamped:
+        msg = self.msg
+        msg.header.stamp = _stamp(stamp)
+        _set_vec3(msg.pose.pose.position, _out_array("position", position, (3,)))
+        _set_quat(msg.pose.pose.orientation, _out_quat("orientation", quat_wxyz))
+        return msg
 
 
 def pose_from_msg(msg: PoseWithCovarianceStamped) -> PoseSample:

@@ -64,9 +64,11 @@ class SimNode(Node):
         self._truth_out = conv.JointStateOut(COORDINATES)
         self._dist_out = conv.JointStateOut(COORDINATES)
         i, b = self.sensors.imu, self.sensors.base_pose
-        self._imu_cov = (np.eye(3) * i.orientation_std_rad ** 2, np.eye(3) * i.gyro_std_rad_s ** 2,
-                         np.eye(3) * i.accel_std_m_s2 ** 2)
-        self._pose_cov = np.diag([b.position_std_m ** 2] * 3 + [b.orientation_std_rad ** 2] * 3)
+        self._imu_out = conv.ImuOut(orientation_cov=np.eye(3) * i.orientation_std_rad ** 2,
+                                    angular_velocity_cov=np.eye(3) * i.gyro_std_rad_s ** 2,
+                                    linear_acceleration_cov=np.eye(3) * i.accel_std_m_s2 ** 2)
+        self._pose_out = conv.PoseOut(np.diag([b.position_std_m ** 2] * 3
+                                              + [b.orientation_std_rad ** 2] * 3))
 
         self._pub = {
             "clock": contract_publisher(self, topics.CLOCK),
@@ -130,13 +132,9 @@ class SimNode(Node):
         out = [("clock", Clock(clock=stamp))]
         if m.imu is not None:
             z = m.imu
-            out.append(("imu", conv.imu_to_msg(stamp, z[:4], z[4:7], z[7:10],
-                                               orientation_cov=self._imu_cov[0],
-                                               angular_velocity_cov=self._imu_cov[1],
-                                               linear_acceleration_cov=self._imu_cov[2])))
+            out.append(("imu", self._imu_out.fill(stamp, z[:4], z[4:7], z[7:10])))
         if m.base_pose is not None:
-            out.append(("pose", conv.pose_to_msg(stamp, m.base_pose[:3], m.base_pose[3:],
-                                                 self._pose_cov)))
+            out.append(("pose", self._pose_out.fill(stamp, m.base_pose[:3], m.base_pose[3:])))
         if m.encoders is not None:
             out.append(("joints", self._joints_out.fill(
                 stamp, position=m.encoders[:12], velocity=m.encoders[12:],
