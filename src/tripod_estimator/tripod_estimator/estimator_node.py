@@ -93,11 +93,12 @@ class EstimatorNode(Node):
         return clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else None
 
     # --- inputs: CDR bytes, judged by their stamp before they are decoded (issue 11) ----
-    def _screen(self, topic: str, sensor: str, data: bytes) -> float | None:
+    def _screen(self, topic: str, sensor: str, data: bytes, now_s: float | None
+                ) -> float | None:
         """The sample's stamp if it is worth decoding; None (counted) otherwise."""
         try:
             t_s = cdr_stamp_s(data)
-            if self.stream.admits(sensor, t_s, now_s=self._now_s()):
+            if self.stream.admits(sensor, t_s, now_s=now_s):
                 return t_s
             if sensor != "joints":  # (an encoder sample is refused only for its lag)
                 self._duplicates += 1
@@ -106,32 +107,35 @@ class EstimatorNode(Node):
         return None
 
     def _on_imu(self, data: bytes) -> None:
-        if self._screen(topics.IMU, "imu", data) is None:
+        now_s = self._now_s()  # one clock reading per message
+        if self._screen(topics.IMU, "imu", data, now_s) is None:
             return
         try:
             s = conv.imu_from_cdr(data)
             z = np.concatenate([s.quat_wxyz, s.angular_velocity, s.linear_acceleration])
-            self.stream.take("imu", s.t_s, z, now_s=self._now_s())
+            self.stream.take("imu", s.t_s, z, now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.IMU, exc)
 
     def _on_pose(self, data: bytes) -> None:
-        if self._screen(topics.BASE_POSE, "base_pose", data) is None:
+        now_s = self._now_s()
+        if self._screen(topics.BASE_POSE, "base_pose", data, now_s) is None:
             return
         try:
             s = conv.pose_from_cdr(data)
             self.stream.take("base_pose", s.t_s, np.concatenate([s.position, s.quat_wxyz]),
-                             now_s=self._now_s())
+                             now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.BASE_POSE, exc)
 
     def _on_joints(self, data: bytes) -> None:
-        if self._screen(topics.JOINT_STATES, "joints", data) is None:
+        now_s = self._now_s()
+        if self._screen(topics.JOINT_STATES, "joints", data, now_s) is None:
             return
         try:
             enc = conv.encoders_from_cdr(data)
             est = self.stream.joints(enc.t_s, np.concatenate([enc.position, enc.velocity]),
-                                     enc.effort, now_s=self._now_s())
+                                     enc.effort, now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.JOINT_STATES, exc)
         if est is None:  # re-sent: answer again, filter once
