@@ -220,12 +220,12 @@ class RobotModel:
         J[1::3] += r * W[0::3]
         if not with_dot:
             return J
-        for i, (site, body) in enumerate(self.feet):  # W, P reused: J holds what it needs
-            mujoco.mj_jacDot(m, data, W[3 * i:3 * i + 3], None, data.site_xpos[site], body)
+        Wd = np.empty((N_CONTACT, NQ))
+        for i, (site, body) in enumerate(self.feet):  # W reused: J holds what it needs
+            mujoco.mj_jacDot(m, data, W[3 * i:3 * i + 3], Wd[3 * i:3 * i + 3],
+                             data.site_xpos[site], body)
         Jd_qd = W @ data.qvel                        # J̇_p q̇
-        for i, (site, body) in enumerate(self.feet):
-            mujoco.mj_jacDot(m, data, None, W[3 * i:3 * i + 3], data.site_xpos[site], body)
-        Jr_qd = W @ data.qvel                        # J̇_r q̇
+        Jr_qd = Wd @ data.qvel                       # J̇_r q̇
         Jd_qd[0::3] -= r * Jr_qd[1::3]
         Jd_qd[1::3] += r * Jr_qd[0::3]
         return J, Jd_qd
