@@ -217,7 +217,7 @@ def in_process_lock_step(duration_s: float, *, no_ukf: bool, domain_id: int) -> 
         sim = nodes["sim_node"].sim
         t0, thread0, process0 = time.monotonic(), time.thread_time(), time.process_time()
         done = spin_while(ex, lambda: not (sim.finished or sim.diverged),
-                          timeout_s=STARTUP_DEADLINE_S + 20 * duration_s)
+                          timeout_s=STARTUP_DEADLINE_S + 20 * duration_s, poll_s=0.01)
         wall = time.monotonic() - t0
         thread_cpu, process_cpu = time.thread_time() - thread0, time.process_time() - process0
         for n in nodes.values():

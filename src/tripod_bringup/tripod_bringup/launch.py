@@ -58,6 +58,7 @@ NODES = {  # node name -> module with main()
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
 STOP_GRACE_S = 10.0     # after SIGTERM, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
+IN_PROCESS_POLL_S = 0.01  # --in-process: the run's end and failures are checked this often
 BAR_WIDTH = 30
 RECORDER_WAIT_S = 15.0  # discovery takes 0.1 to 3.4 s here
 NAMESPACE_ENV = "TRIPOD_NAMESPACE"
@@ -475,14 +476,14 @@ def run_in_process(p: LaunchPlan, opts) -> int:
                         stop_on_second_source=opts.second_source == "stop")
     executor.add_node(progress_node)
     code = 0
-    try:
-        while not progress.done:
-            executor.spin_once(timeout_sec=0.1)
-            if progress.conflict:
-                break
-            if any(getattr(n, "exit_code", 0) for n in nodes.values()):
-                code = 1
-                break
+    def failed() -> bool:
+        return any(getattr(n, "exit_code", 0) for n in nodes.values())
+
+    try:  # the condition every 10 ms, the events in between without returning to Python
+        spin_while(executor, lambda: not (progress.done or progress.conflict or failed()),
+                   poll_s=IN_PROCESS_POLL_S)
+        if not progress.done and not progress.conflict and failed():
+            code = 1
         if progress.done:
             last_look(progress_node, progress)
     except KeyboardInterrupt:

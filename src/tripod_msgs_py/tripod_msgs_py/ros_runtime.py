@@ -6,7 +6,10 @@ The executor is rclpy's EventsExecutor for every node, in every process and in t
 (issue 10: measured several times cheaper per message than the SingleThreadedExecutor, see
 bench/pipeline.py). Its ``spin()`` does not return when a signal shuts the context down, and
 ``spin_until_future_complete`` without a timeout never returns: so it is only ever driven
-by `spin_once` with a timeout, in `spin_while`.
+with a timeout, in `spin_while`: by `spin_once` (one event, then the caller's condition), or,
+where the condition can wait a few milliseconds (a node process's stop, a benchmark's end),
+by ``spin_until_future_complete`` on a future nobody completes, for ``poll_s`` (every event
+of that time handled without returning to Python: 5 to 10 % of a period's CPU, issue 10).
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from tripod_msgs_py import topics
 from tripod_msgs_py.errors import MessageError
@@ -76,6 +80,7 @@ def declare_config(node: Node, sections: dict[str, type]) -> dict:
 
 
 SPIN_TIMEOUT_S = 0.1  # every executor wait is bounded (the EventsExecutor's are not, otherwise)
+NODE_POLL_S = 0.05   # a node process asks whether to stop this often (`run`)
 
 
 def make_executor(context=None, *, message_info: bool = False):
@@ -90,18 +95,24 @@ def make_executor(context=None, *, message_info: bool = False):
     return EventsExecutor(context=context)
 
 
-def spin_while(executor, keep_going, *, timeout_s: float = float("inf")) -> bool:
+def spin_while(executor, keep_going, *, timeout_s: float = float("inf"),
+               poll_s: float | None = None) -> bool:
     """Spin ``executor`` while ``keep_going()`` is true and its context is ok, at most
-    ``timeout_s`` wall seconds; True if ``keep_going()`` turned false."""
+    ``timeout_s`` wall seconds; True if ``keep_going()`` turned false. ``keep_going`` is asked
+    after every event, or, with ``poll_s``, every ``poll_s`` seconds (module docstring)."""
     deadline = time.monotonic() + timeout_s
     context = executor.context if hasattr(executor, "context") else None
+    never = Future() if poll_s else None
     while keep_going():
         if context is not None and not context.ok():
             return False
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return False
-        executor.spin_once(timeout_sec=min(SPIN_TIMEOUT_S, remaining))
+        if never is None:
+            executor.spin_once(timeout_sec=min(SPIN_TIMEOUT_S, remaining))
+        else:
+            executor.spin_until_future_complete(never, timeout_sec=min(poll_s, remaining))
     return True
 
 
@@ -404,7 +415,8 @@ def run(node_class, args=None) -> int:
     executor = make_executor(message_info=getattr(node, "NEEDS_MESSAGE_INFO", False))
     executor.add_node(node)
     try:
-        spin_while(executor, lambda: not _STOP.is_set() and not getattr(node, "exit_code", 0))
+        spin_while(executor, lambda: not _STOP.is_set() and not getattr(node, "exit_code", 0),
+                   poll_s=NODE_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a failing node must exit non-zero, with the cause
