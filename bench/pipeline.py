@@ -201,7 +201,7 @@ def in_process_lock_step(duration_s: float, *, no_ukf: bool, domain_id: int) -> 
     """The three nodes in one EventsExecutor, lock-step, every callback timed."""
     import rclpy
     from tripod_bringup.pipeline import build_nodes
-    from tripod_msgs_py.ros_runtime import make_executor, spin_while
+    from tripod_msgs_py.ros_runtime import freeze_start_up_objects, make_executor, spin_while
     t_build = time.monotonic()
     ctx = new_context(domain_id)
     timings = Timings()
@@ -211,6 +211,7 @@ def in_process_lock_step(duration_s: float, *, no_ukf: bool, domain_id: int) -> 
             rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
         nodes = build_nodes(args, context=ctx)
         instrument(nodes, timings)
+        freeze_start_up_objects()  # as tripod-launch --in-process does
         ex = make_executor(ctx)
         for n in nodes.values():
             ex.add_node(n)

@@ -44,8 +44,8 @@ from tripod_controller.laws import CONTROLLERS
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.ros_runtime import (
-    EXIT_SECOND_RUN, PARENT_ENV, make_executor, node_options, observe_publishers, spin_while,
-    wait_for_graph, wait_for_publishers)
+    EXIT_SECOND_RUN, PARENT_ENV, freeze_start_up_objects, make_executor, node_options,
+    observe_publishers, spin_while, wait_for_graph, wait_for_publishers)
 from tripod_msgs_py.sources import GraphConfig, SecondSimulator, second_sources
 from tripod_scenario.scenario import load_scenario
 
@@ -465,6 +465,7 @@ def run_in_process(p: LaunchPlan, opts) -> int:
             return conflict_exit(str(exc))
         print(f"[tripod-launch] {exc}", file=sys.stderr)
         return 2
+    freeze_start_up_objects()
     executor = make_executor()
     # a node that needs message info (the recorder) gets an executor of its own, in a thread
     side = make_executor(message_info=True)

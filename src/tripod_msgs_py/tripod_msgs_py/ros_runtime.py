@@ -13,6 +13,7 @@ of that time handled without returning to Python: 5 to 10 % of a period's CPU, i
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -390,6 +391,14 @@ def _stop_with_launcher() -> None:
         _STOP.set()
 
 
+def freeze_start_up_objects() -> None:
+    """Everything built so far (modules, the model, the nodes: about 125 000 objects) out of
+    the garbage collector's reach: a full collection over them paused a node 30 to 60 ms,
+    15 to 30 control periods, whenever it came (issue 10: the free run's late tail)."""
+    gc.collect()
+    gc.freeze()
+
+
 def run(node_class, args=None) -> int:
     """Entry point of every node executable: init, build, spin until Ctrl-C or shutdown.
 
@@ -412,6 +421,7 @@ def run(node_class, args=None) -> int:
         rclpy.try_shutdown()
         return EXIT_SECOND_RUN
     code = 0
+    freeze_start_up_objects()
     executor = make_executor(message_info=getattr(node, "NEEDS_MESSAGE_INFO", False))
     executor.add_node(node)
     try:
