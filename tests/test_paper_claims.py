@@ -11,15 +11,18 @@ by every test of the module (about 15 s in all on this machine).
     projection on the contact-consistent accelerations (DESIGN.md section 3), the plant's
     measured error dynamics obey the law's designed equation,
 
-        P(ë + Λė)           = P(−K₁ tanh(a s) − K₂|s| asinh(b s^q)) + a_d   DHSMC, eq. (2) [GEA]
-        P(ë + Λė + K_i e)   = P(−K sat(s/φ)) + a_d                         ISMC
-        P ë                 = P(−K_d ė − K_p e) + a_d                       ID
+        DHSMC, eq. (2) [GEA]:  P(ë + Λė)         = P(−K₁ tanh(a s) − K₂|s| asinh(b s^q)) + a_d
+        ISMC:                  P(ë + Λė + K_i e) = P(−K sat(s/φ)) + a_d
+        ID:                    P ë               = P(−K_d ė − K_p e) + a_d
 
     with e, ė, s what the law saw (the true state or the estimate), ë measured from the
     plant's true velocity over each period, and a_d the acceleration the known disturbance
     torque d imposes on the constrained robot (M q̈ = d + J_cᵀλ, J_c q̈ = 0; a_d lies in the
     allowed subspace). The right-hand sides are written here from the paper's equations, not
     taken from laws.py.
+
+.. [GEA] Ghoreishi, Ehyaei, Rahmani: Double hyperbolic sliding mode control based on unscented
+   Kalman filter for three-legged mobile manipulator (reference/dhsmc-ukf-tripod-paper.txt).
 """
 from dataclasses import dataclass, replace
 
