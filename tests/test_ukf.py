@@ -137,7 +137,7 @@ def test_gate_rejects_without_touching_the_state():
 
 
 @pytest.mark.parametrize("case", ["spd", "singular", "indefinite", "nan"])
-def test_robust_cholesky_never_raises(case):
+def test_robust_cholesky_never_raises_and_changes_only_what_it_must(case):
     rng = np.random.default_rng(3)
     n = 12
     P = _random_spd(n, rng)
@@ -156,34 +156,40 @@ def test_robust_cholesky_never_raises(case):
         assert L is None
         return
     assert np.isfinite(L).all()
-    if case in ("spd", "singular"):
-        # jitter is at most 1e-12·100⁵ = 1e-2 relative... in practice the first tries succeed
-        np.testing.assert_allclose(L @ L.T, P, atol=1e-6 * np.abs(P).max())
-
-
-@pytest.mark.parametrize("case", ["spd", "singular", "indefinite", "nan"])
-def test_robust_cholesky_never_raises(case):
-    rng = np.random.default_rng(3)
-    n = 12
-    P = _random_spd(n, rng)
-    if case == "singular":
-        v = rng.standard_normal((n, 3))
-        P = v @ v.T  # rank 3
-    elif case == "indefinite":
-        P = P - 3.0 * np.outer(P[0], P[0]) / P[0, 0]
-    elif case == "nan":
-        P[2, 3] = np.nan
-    L, path = robust_cholesky(P)
-    expected = {"spd": CholeskyPath.PLAIN, "singular": CholeskyPath.JITTER,
-                "indefinite": CholeskyPath.CLIPPED, "nan": CholeskyPath.FAILED}[case]
-    assert path == expected
-    if case == "nan":
-        assert L is None
-        return
-    assert np.isfinite(L).all()
-    if case in ("spd", "singular"):
-        # jitter is at most 1e-12·100⁵ = 1e-2 relative... in practice the first tries succeed
-        np.testing.assert_allclose(L @ L.T, P, atol=1e-6 * np.abs(P).max())
+    np.testing.assert_array_equal(L, np.tril(L))  # a Cholesky factor: lower triangular
+    LLt = L @ L.T
+    scale = np.mean(np.abs(np.diag(P)))  # robust.py's jitter and clipping scale
+    # Round-off of a factorization and of an eigendecomposition of an n = 12 matrix, measured
+    # (seed 3) at most 7e-17·‖P‖ in each case here; 1e-14·‖P‖ is 100x that and still below
+    # the smallest change a fallback makes: the singular case's jitter ε = 2.5e-12 (the first
+    # try, 1e-12·scale) against a tolerance of 1.5e-13 there; the clipped eigenvalue, −6.5.
+    tol = 1e-14 * np.linalg.norm(P, 2)
+    if case == "spd":
+        np.testing.assert_allclose(LLt, P, rtol=0, atol=tol)  # untouched
+    elif case == "singular":
+        # P + εI exactly, ε = 1e-12·scale·100^k for the k-th of the six tries (robust.py):
+        # the jitter adds a multiple of the identity and nothing else
+        D = LLt - P
+        eps = np.mean(np.diag(D))
+        np.testing.assert_allclose(D, eps * np.eye(n), rtol=0, atol=tol)
+        k = np.log(eps / (1e-12 * scale)) / np.log(100.0)
+        assert abs(k - round(k)) < 1e-3 and 0 <= round(k) < 6, k
+    else:
+        # eigenvalue clipping, written out: V diag(max(w, floor)) Vᵀ with floor =
+        # 1e-14·scale (robust.py's min_eigenvalue relative to the diagonal); the factor
+        # reproduces P on the eigenvectors it keeps and raises only the negative ones
+        w, V = np.linalg.eigh(P)
+        floor = 1e-14 * max(scale, 1.0)
+        neg = w < floor
+        assert neg.sum() == 1  # the one direction removed by the rank-one subtraction
+        np.testing.assert_allclose(LLt, (V * np.maximum(w, floor)) @ V.T, rtol=0, atol=tol)
+        keep = V[:, ~neg]
+        np.testing.assert_allclose(keep.T @ LLt @ keep, np.diag(w[~neg]), rtol=0, atol=tol)
+        np.testing.assert_allclose(keep.T @ (LLt - P), 0.0, rtol=0, atol=tol)
+        v = V[:, neg][:, 0]
+        assert abs(v @ LLt @ v - floor) < tol  # raised to the floor, not beyond
+        # the nearest positive semi-definite matrix (Frobenius): the change is |w_neg|
+        np.testing.assert_allclose(np.linalg.norm(LLt - P), floor - w[neg][0], rtol=1e-9)
 
 
 def test_rotations_match_mujoco(robot):
