@@ -5,8 +5,9 @@ stale estimate within ``stale_timeout_s`` of sim time, commands its safe behavio
 once, and resumes with the law when the estimator is back.
 Case 4: the controller stops: in lock-step the simulator waits ``lock_step_timeout_s``, holds
 the last command, warns and moves the clock on; in free run it applies the zero-order hold
-and counts every period without an answer as late. A stand-in controller of the test answers
-each measurement with a known torque, so the held torque is checked exactly.
+and counts every period without an answer as late, and the answered ones on time. A stand-in
+controller of the test answers each measurement with a known torque, so the held torque is
+checked exactly.
 """
 from __future__ import annotations
 
@@ -16,8 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from faults_support import Pipeline, Probe, node_args, spin_until
-from tripod_controller.safe_hold import safe_torque
-from tripod_description import ACTUATED, RobotModel
+from tripod_description import ACTUATED_JOINTS, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 
@@ -69,14 +69,18 @@ def test_stale_estimate_commands_the_safe_hold_once_and_resumes(ros_context, saf
     # detected within the timeout: the first safe command answers the first clock past it
     # (one period of slack: the watchdog runs on /clock, which moves one period at a time)
     assert _stamp_s(outage[0]) - t_lost <= STALE_TIMEOUT_S + PERIOD_S + 1e-9
+    # The documented hold (README, DESIGN.md section 8), written out here: zero torque, or
+    # τ = −D q̇ with D = safe_damping_nms = 2.0 on the joint velocities of the last estimate
+    # used (read by name from its message), saturated at each motor's ctrlrange of the MJCF
     robot = RobotModel.load()
-    qd_last = conv.coordinates_from_msg(last_est).velocity
-    expected = safe_torque(safe_mode, qd_last[ACTUATED], 2.0, robot.torque_limits)
+    qd_by_name = dict(zip(last_est.name, last_est.velocity))
+    qd_joints = np.array([qd_by_name[j] for j in ACTUATED_JOINTS])
+    limit = np.array([robot.mj.actuator(j).ctrlrange[1] for j in ACTUATED_JOINTS])
+    expected = np.zeros(12) if safe_mode == "zero_torque" else \
+        np.clip(-2.0 * qd_joints, -limit, limit)
     for c in outage:
         np.testing.assert_array_equal(conv.effort_command_from_msg(c)[1], expected)
-    if safe_mode == "zero_torque":
-        assert not expected.any()
-    else:
+    if safe_mode == "damping":
         assert np.abs(expected).max() > 0  # the damping hold is not a zero torque here
     # said once for the outage (a warning), not once per stale period; and said when it
     # resumed. (While the estimator catches up with its queue it may lapse again briefly:
@@ -174,13 +178,22 @@ def test_lock_step_without_commands_waits_the_timeout_holds_warns_and_moves_on(r
     assert timeouts_after - timeouts_back <= 1
 
 
+ANSWERED_LATE_SHARE = 0.2  # late share bound of the answered free-run phase (see the test)
+
+
 def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
     pipe, probe, ctrl = _sim_with_stand_in(
         ros_context, "diagnostics_period_s:=0.2",
-        launcher=("--free-run", "--real-time-factor", "0.5"))
+        launcher=("--free-run", "--real-time-factor", "0.25"))
     try:
         ex, sim = pipe.executor, pipe.nodes["sim_node"].sim
         assert spin_until(ex, lambda: probe.sim_time_s() >= 0.1, 60.0)
+        # answered first: 150 periods with the stand-in answering every measurement
+        answered0 = (sim.counters.periods, sim.counters.late_commands, ctrl.answered)
+        assert spin_until(ex, lambda: sim.counters.periods >= answered0[0] + 150, 60.0)
+        answered_periods = sim.counters.periods - answered0[0]
+        answered_late = sim.counters.late_commands - answered0[1]
+        answers = ctrl.answered - answered0[2]
         ctrl.answering = False
         # the answers in flight arrive (every command the stand-in sent has been received)
         node = pipe.nodes["sim_node"]
@@ -194,6 +207,17 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
         late = sim.counters.late_commands - before[1]
     finally:
         pipe.close()
+    print(f"answered: {answered_late} late of {answered_periods} periods ({answers} answers); "
+          f"unanswered: {late} late of {periods}")
+    # answered, the periods are on time: a period counts late only when its answer had not
+    # arrived when it stepped. Measured 1-6 late of 150 in seven runs beside the other
+    # sessions' tests (load average 2.8-3.6 on 2 cores; at 0.5x real time up to 68 of 150,
+    # hence 0.25x: 8 ms of wall time for the stand-in's answer to come back). The bound, a
+    # fifth, is 5x the worst measured and far from the all-late count that a counter
+    # ignoring the answers would give (150 of 150, as in the unanswered phase).
+    assert answers >= answered_periods - 1
+    assert answered_late <= ANSWERED_LATE_SHARE * answered_periods, \
+        (answered_late, answered_periods)
     # every period without an answer is late (the first may still be answered in flight)
     assert periods - 1 <= late <= periods, (late, periods)
     # zero-order hold: the last command stays applied
