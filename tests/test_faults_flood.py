@@ -146,8 +146,8 @@ class StandInController(Node):
 
 
 TAU = np.linspace(-0.3, 0.3, 12)  # the stand-in's torque, inside every ctrlrange
-# The simulator's stepping rate under the flood against the quiet phases': measured 0.97-1.17
-# (four runs beside the other sessions' tests, load average 5-6 on 2 cores). The bound is
+# The simulator's stepping rate under the flood against the quiet phases': measured 0.94-1.49
+# (six runs beside the other sessions' tests, load average 5-8 on 2 cores). The bound is
 # README's requirement for a flood (bench/faults.py: the loop keeps at least half its quiet
 # rate), a ratio of two phases of one run, not a wall-clock figure.
 RATE_KEPT = 0.5
@@ -218,7 +218,7 @@ def test_command_flood_into_the_sim(ros_context):
     # the free run kept its pace under the flood: periods per wall second against the quiet
     # phases' (the share of periods whose answer came in time is printed, not bounded: the
     # flood's 20 commands a period push the stand-in's answer out of the keep-last-10 queue:
-    # measured 114-292 of 500 periods late quiet and 482-500 flooded, on the loaded machine;
+    # measured 114-366 of 500 periods late quiet and 482-500 flooded, on the loaded machine;
     # README, "flood of valid messages"; the defence is the second-source report)
     assert rate_kept >= RATE_KEPT, rate_kept
     # bounded: at most a queue's depth (plus what was in flight) arrives after the flood
@@ -228,8 +228,8 @@ def test_command_flood_into_the_sim(ros_context):
 
 
 # The share of the estimator's steps that had an IMU sample of their stamp, flooded against
-# quiet (quiet: every step). Measured 0.84-0.99 flooded beside the other sessions' tests at a
-# load average of 4-5 on 2 cores, 0.51-0.65 at 6.7: the flooder's copies carry the newest
+# quiet (quiet: every step). Measured 0.77-0.99 flooded beside the other sessions' tests at a
+# load average of 4-8 on 2 cores, down to 0.51 at 6.7: the flooder's copies carry the newest
 # stamp it has read, a period old while the next sample is on its way, and 20 of them a
 # period push that good sample out of the keep-last-10 queue before it is read (the valid
 # flood's real cost; the defence is the second-source report checked below). The bound, a

@@ -210,8 +210,8 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
     print(f"answered: {answered_late} late of {answered_periods} periods ({answers} answers); "
           f"unanswered: {late} late of {periods}")
     # answered, the periods are on time: a period counts late only when its answer had not
-    # arrived when it stepped. Measured 1-6 late of 150 in seven runs beside the other
-    # sessions' tests (load average 2.8-3.6 on 2 cores; at 0.5x real time up to 68 of 150,
+    # arrived when it stepped. Measured 1-6 late of 150 in ten runs beside the other
+    # sessions' tests (load average 2.8-9.1 on 2 cores; at 0.5x real time up to 68 of 150,
     # hence 0.25x: 8 ms of wall time for the stand-in's answer to come back). The bound, a
     # fifth, is 5x the worst measured and far from the all-late count that a counter
     # ignoring the answers would give (150 of 150, as in the unanswered phase).
