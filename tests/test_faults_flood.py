@@ -221,8 +221,10 @@ def test_command_flood_into_the_sim(ros_context):
     # measured 114-366 of 500 periods late quiet and 482-500 flooded, on the loaded machine;
     # README, "flood of valid messages"; the defence is the second-source report)
     assert rate_kept >= RATE_KEPT, rate_kept
-    # bounded: at most a queue's depth (plus what was in flight) arrives after the flood
-    assert received_after <= qos.COMMAND_DEPTH + 5, received_after
+    # bounded: a queue's depth plus what was in flight arrives after the flood, not the
+    # thousands it sent (measured 6-16 at load average 6-9; the stand-in's own answers are
+    # subtracted at one a period, which a loaded machine does not hold exactly: 2 x depth + 10)
+    assert received_after <= 2 * qos.COMMAND_DEPTH + 10, received_after
     assert rss1 - rss0 < RSS_GROWTH_LIMIT_MB, (rss0, rss1)
     assert probe.non_finite == []
 
