@@ -234,3 +234,25 @@ def test_the_clock_guard_takes_what_the_simulator_could_have_run_and_resets_once
     with pytest.raises(MessageError, match="goes back"):
         guard.take(0.005, wall_s=0.6)            # the same announcement: no second reset
     assert guard.resets == 1
+
+
+def test_spin_while_in_chunks_handles_every_event_and_stops_on_its_condition(ros_context):
+    # spin_while(poll_s=...) (issue 10): the events of a chunk are handled without a return to
+    # Python, the condition is asked between chunks, and every wait stays bounded
+    from tripod_msgs_py.ros_runtime import spin_while
+    node = rclpy.create_node("spin_probe", context=ros_context)
+    ex = make_executor(ros_context)
+    ex.add_node(node)
+    try:
+        ticks = []
+        node.create_timer(0.002, lambda: ticks.append(time.monotonic()))
+        # true until 100 timer events were handled: chunks of 20 ms hold ~10 events each
+        assert spin_while(ex, lambda: len(ticks) < 100, timeout_s=30.0, poll_s=0.02)
+        assert 100 <= len(ticks) < 100 + 20  # stopped within one chunk of the condition
+        # a condition that never turns false ends at the timeout, with False
+        t0 = time.monotonic()
+        assert not spin_while(ex, lambda: True, timeout_s=0.2, poll_s=0.05)
+        assert 0.2 <= time.monotonic() - t0 < 5.0  # (generous: only against a hang)
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
