@@ -76,10 +76,11 @@ class StanceDynamics:
         q, qd = self.kinematics.generalized(x[C], x[V])
         return q[0], qd[0]
 
-    def acceleration(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    def acceleration(self, x: np.ndarray, tau: np.ndarray, generalized=None) -> np.ndarray:
         """v̇ [9] at the stance state x under τ [12]: step (1). Non-finite where the dynamics
-        are singular (the caller treats the prediction as failed)."""
-        q, qd = self.generalized(x)
+        are singular (the caller treats the prediction as failed). ``generalized``: x's
+        (q, q̇) if the caller has them already (`generalized(x)`, computed once)."""
+        q, qd = self.generalized(x) if generalized is None else generalized
         terms = self.robot.terms(self._data, q, qd, geometry=False)
         self._force[NQ - NU:] = tau
         try:

@@ -215,9 +215,12 @@ class Estimator:
         self.ukf.P = P.copy()
 
     def _full(self):
-        if self._generalized is None:
-            self._generalized = self.model.generalized(self.ukf.x)
-        return self._generalized
+        """(q, q̇) of the current x, computed once per x (keyed by its bytes: x may also be
+        set from outside)."""
+        key = self.ukf.x.tobytes()
+        if self._generalized is None or self._generalized[0] != key:
+            self._generalized = (key, *self.model.generalized(self.ukf.x))
+        return self._generalized[1:]
 
     @property
     def q(self) -> np.ndarray:
@@ -362,9 +365,11 @@ class Estimator:
 
     def _predict(self, tau: np.ndarray) -> PredictInfo:
         self.status.predictions += 1
+        # (q, q̇) of the mean: those of the estimate just published, if it was (`_full`)
+        generalized = self._full()
         self._generalized = None
         x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
-        vdot = self.model.acceleration(self.ukf.x, tau)
+        vdot = self.model.acceleration(self.ukf.x, tau, generalized)
         reset = False
         if np.isfinite(vdot).all():
             try:
