@@ -11,6 +11,12 @@ import numpy as np
 
 from tripod_description import LEGS, NQ, NU, RobotModel
 
+# MuJoCo's warnings of a state it found non-finite or huge, and reset (mj_checkPos, mj_checkVel,
+# mj_checkAcc)
+_BAD_STATE_WARNINGS = (("qpos", mujoco.mjtWarning.mjWARN_BADQPOS),
+                       ("qvel", mujoco.mjtWarning.mjWARN_BADQVEL),
+                       ("qacc", mujoco.mjtWarning.mjWARN_BADQACC))
+_WHAT = {"qpos": "position", "qvel": "velocity", "qacc": "acceleration"}
 _PERIOD_NOT_MULTIPLE = ("control_period_s ({}) must be a positive multiple of the physics "
                         "timestep ({} s)")
 
@@ -79,13 +85,17 @@ class Plant:
         return self.diverged_quantity()
 
     def diverged_quantity(self) -> str:
-        """"" if qpos, qvel and qacc are finite and MuJoCo raised no bad-qacc warning."""
+        """"" if qpos, qvel and qacc are finite and MuJoCo raised none of its bad-state
+        warnings. MuJoCo checks qpos and qvel before a step and qacc after it, and on a NaN or
+        a value beyond 1e10 resets the data (to the model's qpos0, time 0) and counts the
+        warning: the state is finite again, and only the warning tells."""
         for name, v in (("qpos", self.data.qpos), ("qvel", self.data.qvel),
                         ("qacc", self.data.qacc)):
             if not np.isfinite(v).all():
                 return name
-        if self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
-            return "qacc (MuJoCo reset the state after a bad acceleration)"
+        for name, kind in _BAD_STATE_WARNINGS:
+            if self.data.warning[kind].number:
+                return f"{name} (MuJoCo reset the state after a bad {_WHAT[name]})"
         return ""
 
     def feet_in_contact(self) -> tuple[bool, bool, bool]:
