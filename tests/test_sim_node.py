@@ -1,0 +1,121 @@
+"""sim_node's handling of commands from the past, and its free-run pacing (issue 17; README:
+"stamp from the past | lock-step: counted in late_commands, ignored; free run: a command
+older than the held one is rejected", and "Free run paces the simulator at
+real_time_factor").
+
+The simulator runs alone, answered by the stand-in controller of test_faults_timing (a fixed
+torque TAU per measurement, stamped with it); the test stops the stand-in, sends its own
+commands, and waits until the simulator has received every one of them.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from faults_support import spin_until
+from test_faults_timing import TAU, _sim_with_stand_in
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py import qos, topics
+
+PERIOD_S = 0.002
+PAST_TAU = np.full(12, 0.7)  # inside every ctrlrange, and unlike TAU: applied, it would show
+N_PAST = 5
+WAIT_S = 60.0  # only against a hang
+
+
+def _quiet(ex, node, ctrl):
+    """Stop the stand-in and wait until the simulator received each answer it sent."""
+    ctrl.answering = False
+    assert spin_until(ex, lambda: node._commands_received >= ctrl.answered, WAIT_S)
+
+
+def _sender(pipe, ros_context):
+    helper = pipe.add(Node("past_sender", context=ros_context))
+    return helper.create_publisher(JointState, topics.CONTROLLER_EFFORT_COMMANDS,
+                                   qos.COMMAND_QOS)
+
+
+def test_lock_step_counts_past_commands_as_late_and_ignores_them(ros_context):
+    # no re-send and no timeout within the test: every command received is one of ours
+    pipe, probe, ctrl = _sim_with_stand_in(ros_context, "lock_step_timeout_s:=30.0",
+                                           "lock_step_resend_s:=30.0")
+    try:
+        ex, node = pipe.executor, pipe.nodes["sim_node"]
+        sim, pub = node.sim, _sender(pipe, ros_context)
+        assert spin_until(ex, lambda: sim.t_s >= 0.05 and pub.get_subscription_count(), WAIT_S)
+        _quiet(ex, node, ctrl)
+        assert spin_until(ex, lambda: sim.stepping.waiting, WAIT_S)
+        k0, late0, received0 = sim.k, sim.counters.late_commands, node._commands_received
+        t = sim.stepping.expected_stamp_s  # the measurement waiting for its answer
+        for j in range(1, N_PAST + 1):  # answers to measurements already stepped
+            pub.publish(conv.effort_command_to_msg(t - j * PERIOD_S, PAST_TAU))
+        assert spin_until(ex, lambda: node._commands_received == received0 + N_PAST, WAIT_S)
+        assert sim.counters.late_commands - late0 == N_PAST  # each counted late...
+        assert sim.k == k0 and sim.stepping.waiting  # ...none stepped...
+        np.testing.assert_array_equal(sim.command, TAU)  # ...none held
+        assert node.rejections.total == 0  # late, not malformed
+        pub.publish(conv.effort_command_to_msg(t, TAU))  # the awaited answer steps
+        assert spin_until(ex, lambda: sim.k == k0 + 1, WAIT_S)
+        np.testing.assert_array_equal(sim.plant.applied_torque(), TAU)
+    finally:
+        pipe.close()
+
+
+def test_free_run_rejects_a_command_older_than_the_held_one(ros_context):
+    pipe, probe, ctrl = _sim_with_stand_in(ros_context,
+                                           launcher=("--free-run", "--real-time-factor", "0.5"))
+    key = f"{topics.CONTROLLER_EFFORT_COMMANDS}:stamp"
+    try:
+        ex, node = pipe.executor, pipe.nodes["sim_node"]
+        sim, pub = node.sim, _sender(pipe, ros_context)
+        assert spin_until(ex, lambda: sim.t_s >= 0.05 and pub.get_subscription_count(), WAIT_S)
+        _quiet(ex, node, ctrl)
+        held = sim.stepping.held_stamp_s
+        received0 = node._commands_received
+        for j in range(1, N_PAST + 1):
+            pub.publish(conv.effort_command_to_msg(held - j * PERIOD_S, PAST_TAU))
+        assert spin_until(ex, lambda: node._commands_received == received0 + N_PAST, WAIT_S)
+        assert node.rejections.counts[key] == N_PAST
+        assert sim.stepping.held_stamp_s == held
+        np.testing.assert_array_equal(sim.command, TAU)  # the zero-order hold is the last
+    finally:                                             # valid command still
+        pipe.close()
+
+
+@pytest.mark.parametrize("factor", [0.5, 1.0])
+def test_free_run_keeps_the_real_time_factor(ros_context, factor):
+    """Sim time over wall time over 300 periods (0.6 s of sim time, 0.6 to 1.2 s of wall
+    time), after a start-up of 50 periods, read from the simulation itself between executor
+    turns (a turn runs one callback: well under a millisecond). The pacing ticks every
+    period / factor of wall time and never runs ahead of that schedule (a tick at most a
+    quarter period early, not cumulative): the ratio is at most the factor, up to the
+    sampling of the window's two ends (< 2 ms in ≥ 0.6 s: 5 % allowed). Below it by at most
+    25 %: the simulator and the stand-in cost ~0.6 ms of a 2 ms period (README, performance),
+    so a machine lending the test half a core still holds 1.0 within that (measured at load
+    average 4.5 on 2 cores: 0.4998-0.5000 and 0.962-0.9999; with the fault probe of
+    faults_support also listening, 1.0 fell to 0.74: it is taken out); a loop that ignored
+    the factor, or lost periods, is far outside."""
+    pipe, probe, ctrl = _sim_with_stand_in(
+        ros_context, launcher=("--free-run", "--real-time-factor", str(factor)))
+    ex, sim = pipe.executor, pipe.nodes["sim_node"].sim
+    ex.remove_node(probe)  # nothing but the loop itself: no probe's share of the core
+    window = []
+
+    def sample(k):
+        if sim.k >= k and len(window) < (2 if k > 50 else 1):
+            window.append((time.monotonic(), sim.t_s))
+        return len(window) == (2 if k > 50 else 1)
+
+    try:
+        assert spin_until(ex, lambda: sample(50), WAIT_S)
+        assert spin_until(ex, lambda: sample(350), WAIT_S)
+    finally:
+        ex.add_node(probe)
+        pipe.close()
+    (wall0, sim0), (wall1, sim1) = window
+    ratio = (sim1 - sim0) / (wall1 - wall0)
+    assert 0.75 * factor <= ratio <= 1.05 * factor, (factor, ratio)
