@@ -9,6 +9,7 @@ from rclpy.executors import ExternalShutdownException
 from tripod_msgs_py.ros_runtime import make_executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -22,6 +23,10 @@ from tripod_msgs_py import qos, topics
 from tripod_msgs_py.mcap_schema import ros2msg_schema
 
 N = 20
+# The contract's /clock reader keeps only the newest clock (depth 1): a listener that counts
+# every replayed clock keeps them all (its own history; reliability as offered)
+DEEP_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                            reliability=ReliabilityPolicy.RELIABLE)
 SPACING_NS = 20_000_000  # recorded 20 ms apart (log time)
 
 
@@ -90,7 +95,7 @@ def test_player_node_republishes_then_ends(ros_context, recording):
     subs = [listener.create_subscription(JointState, "/replayed", lambda m: got.append(
         (time.monotonic(), m)), qos.SENSOR_QOS)]
     clocks = []
-    subs.append(listener.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK_QOS))
+    subs.append(listener.create_subscription(Clock, topics.CLOCK, clocks.append, DEEP_CLOCK_QOS))
     player = PlayerNode(context=ros_context, parameter_overrides=[
         Parameter("file", value=str(recording.path)), Parameter("rate", value=2.0),
         Parameter("remap", value=[f"{topics.JOINT_STATES}:=/replayed"]),
@@ -118,3 +123,93 @@ def test_player_node_republishes_then_ends(ros_context, recording):
     # recorded 19 x 20 ms at rate 2 -> 0.19 s; generous bounds for a loaded machine
     span = got[-1][0] - got[0][0]
     assert 0.15 < span < 1.0, span
+
+
+CLI_N = 20
+CLI_SPACING_NS = 100_000_000  # 100 ms apart: 1.9 s of recorded time
+CLI_RATE = 4.0
+
+
+def test_tripod_play_command_line_rate_topics_and_remap(ros_context, tmp_path):
+    """`tripod-play FILE --rate 4 --topics /joint_states /clock --remap /joint_states:=/replayed`
+    as a process (the console script's function), heard by a subscriber of the test: only the
+    selected topics come, /joint_states under its new name, every message in order and intact,
+    at four times the recorded pace; then the player exits 0."""
+    import os
+    import subprocess
+    import sys
+    from sensor_msgs.msg import Imu
+    path = tmp_path / "cli.mcap"
+    w = McapRecordingWriter(path, [_spec(topics.JOINT_STATES), _spec(topics.CLOCK),
+                                   _spec(topics.IMU)])
+    for k in range(CLI_N):
+        t = 0.002 * k
+        log = 10 ** 18 + k * CLI_SPACING_NS
+        w.write(topics.CLOCK, serialize_message(conv.clock_to_msg(t)), log_time_ns=log,
+                publish_time_ns=int(t * 1e9))
+        js = conv.encoders_to_msg(t, np.full(12, k), np.zeros(12), np.zeros(12))
+        w.write(topics.JOINT_STATES, serialize_message(js), log_time_ns=log + 1,
+                publish_time_ns=int(t * 1e9))
+        imu = conv.imu_to_msg(t, [1, 0, 0, 0], [0, 0, 0], [0, 0, 9.81],
+                              orientation_cov=np.eye(3), angular_velocity_cov=np.eye(3),
+                              linear_acceleration_cov=np.eye(3))
+        w.write(topics.IMU, serialize_message(imu), log_time_ns=log + 2,
+                publish_time_ns=int(t * 1e9))
+    w.close()
+
+    listener = Node("cli_listener", context=ros_context)
+    got = {"/replayed": [], topics.JOINT_STATES: [], topics.IMU: [], topics.CLOCK: []}
+
+    def keep(topic):
+        return lambda m: got[topic].append((time.monotonic(), m))
+    subs = [listener.create_subscription(JointState, "/replayed", keep("/replayed"),
+                                         qos.SENSOR_QOS),
+            listener.create_subscription(JointState, topics.JOINT_STATES,
+                                         keep(topics.JOINT_STATES), qos.SENSOR_QOS),
+            listener.create_subscription(Imu, topics.IMU, keep(topics.IMU), qos.SENSOR_QOS),
+            listener.create_subscription(Clock, topics.CLOCK, keep(topics.CLOCK),
+                                         DEEP_CLOCK_QOS)]
+    ex = make_executor(ros_context)
+    ex.add_node(listener)
+    # the player starts sending after --start-delay (wall s): long enough for discovery on a
+    # loaded machine (up to ~3.4 s, README); checked below: both topics matched before that
+    start_delay_s = 5.0
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from tripod_bringup.player_node import cli_main; cli_main()",
+         str(path), "--rate", str(CLI_RATE), "--topics", topics.JOINT_STATES, topics.CLOCK,
+         "--remap", f"{topics.JOINT_STATES}:=/replayed", "--start-delay", str(start_delay_s)],
+        env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60.0  # only against a hang
+        matched_before_first, imu_offered = None, False
+        while proc.poll() is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+            imu_offered = imu_offered or subs[2].get_publisher_count() > 0
+            if matched_before_first is None and (got["/replayed"] or got[topics.CLOCK]):
+                matched_before_first = False
+            if matched_before_first is None and subs[0].get_publisher_count() and \
+                    subs[3].get_publisher_count():
+                matched_before_first = True
+        for _ in range(20):  # what is still in flight
+            ex.spin_once(timeout_sec=0.01)
+        out = proc.communicate(timeout=30)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        ex.remove_node(listener)
+        listener.destroy_node()
+    assert proc.returncode == 0, out
+    assert matched_before_first, "the listener matched only after the player began"
+    # selection and remapping: nothing on the unselected /imu nor under the old name
+    assert got[topics.IMU] == [] and got[topics.JOINT_STATES] == []
+    assert not imu_offered  # the player did not even offer /imu
+    assert [int(m.position[0]) for _, m in got["/replayed"]] == list(range(CLI_N))
+    assert [conv.stamp_to_ns(m.clock) for _, m in got[topics.CLOCK]] == \
+        [round(0.002 * k * 1e9) for k in range(CLI_N)]
+    # rate: the player sends no message before offset / rate (recorded 1.9 s -> 0.475 s);
+    # delivery adds a few ms of jitter to either end (10 % allowed below). Above, 2x: still
+    # far from the 1.9 s of rate 1, which a player ignoring --rate would take
+    span = got["/replayed"][-1][0] - got["/replayed"][0][0]
+    expected = (CLI_N - 1) * CLI_SPACING_NS / 1e9 / CLI_RATE
+    assert 0.9 * expected <= span <= 2.0 * expected, (span, expected)
