@@ -4,7 +4,8 @@ Every case runs the executable the way ``ros2 run`` does (``python -m <module> -
 under ``timeout``; it must exit non-zero (2: refused its parameters) within the timeout,
 print no traceback, and print a message naming the parameter and the rule. The processes of
 all cases start together (each spends ~2 s importing and loading the model), so the module
-costs about as much as its slowest case.
+costs about as much as its slowest case. Every node, recorder and player included, refuses a
+parameter of the wrong type.
 """
 from __future__ import annotations
 
@@ -21,8 +22,11 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 SIM = "tripod_sim.sim_node"
 EST = "tripod_estimator.estimator_node"
 CTRL = "tripod_controller.controller_node"
+REC = "tripod_bringup.recorder_node"
+PLAY = "tripod_bringup.player_node"
 DHSMC = ["--params-file", str(CONFIG / "dhsmc.yaml")]
 MISSING = "/nonexistent/tripod_params.yaml"
+NOWHERE = "/nonexistent/tripod.mcap"  # had a node accepted its parameters, it would fail on this
 
 # id: (module, ROS arguments, texts the message must contain: the parameter, the rule)
 CASES = {
@@ -49,8 +53,19 @@ CASES = {
     "estimator_unknown_parameter": (EST, ["-p", "use_imus:=true"],
                                     ["unknown parameter", "use_imus"]),
     "estimator_missing_file": (EST, ["--params-file", MISSING], [MISSING]),
+    # wrong types for every node (issue 17), not only the simulator
+    "estimator_wrong_type": (EST, ["-p", "enabled:=3"], ["enabled", "true or false"]),
+    "controller_wrong_type": (CTRL, [*DHSMC, "-p", "stale_timeout_s:=fast"],
+                              ["stale_timeout_s", "must be a number"]),
+    "controller_gain_string": (CTRL, [*DHSMC, "-p", "k1:=fast"], ["k1", "expected a number"]),
+    # a boolean is no gain (numpy would take true for 1.0)
+    "controller_gain_boolean": (CTRL, [*DHSMC, "-p", "k2:=true"], ["k2", "expected a number"]),
+    "recorder_wrong_type": (REC, ["-p", f"output:={NOWHERE}", "-p", "flush_period_s:=fast"],
+                            ["flush_period_s", "must be a number"]),
+    "player_wrong_type": (PLAY, ["-p", f"file:={NOWHERE}", "-p", "rate:=fast"],
+                          ["rate", "must be a number"]),
 }
-# A refusing node exits in ~2 s; 16 start at once, so on a loaded 2-core machine a minute
+# A refusing node exits in ~2 s; 22 start at once, so on a loaded 2-core machine a minute
 # was seen not to be enough: the deadline is only against a node that runs instead.
 START_TIMEOUT_S = 600
 

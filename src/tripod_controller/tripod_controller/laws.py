@@ -31,8 +31,15 @@ NODE_NAME = "controller_node"
 
 
 def per_coordinate(name: str, value, *, positive: bool = True) -> np.ndarray:
-    """A read-only [18] float array from a scalar or 18 values; raises ValueError naming ``name``."""
-    a = np.array(value, dtype=np.float64)
+    """A read-only [18] float array from a scalar or 18 values; raises ValueError naming ``name``
+    (a string or a boolean is no number: ``true`` must not become a gain of 1)."""
+    items = value if isinstance(value, (list, tuple)) else [value]
+    if any(isinstance(v, (bool, np.bool_, str, bytes)) for v in items):
+        raise ValueError(f"{name}: expected a number or 18 numbers, got {value!r}")
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number or 18 numbers, got {value!r}") from None
     if a.ndim == 0:
         a = np.full(NQ, float(a))
     if a.shape != (NQ,):
