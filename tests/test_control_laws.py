@@ -98,3 +98,12 @@ def test_extra_node_keys_and_controller_mismatch():
     assert isinstance(load_law_params(params, extra_keys=("state_timeout_s",)), IdConfig)
     with pytest.raises(ValueError, match="not 'dhsmc'"):
         make_law("dhsmc", {"controller": "id"})
+
+
+@pytest.mark.parametrize("value", ["fast", True, [25.0] * 17 + [True]])
+def test_a_gain_that_is_no_number_is_refused_naming_it(value):
+    """Issue 17: a string gain raised numpy's "could not convert string to float" (no name),
+    and a boolean became a gain of 1.0."""
+    from tripod_controller.laws import DhsmcConfig
+    with pytest.raises(ValueError, match="k1: expected a number or 18 numbers"):
+        DhsmcConfig(k1=value)
