@@ -53,9 +53,9 @@ from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
 from tripod_description.stance_dynamics import NX, StanceDynamics
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
+from tripod_estimator.rotations import body_rates, orientation_noise_in_rpy, rpy_from_quat
 from tripod_estimator.state_checks import (
     as_contiguous, finite_with_positive_variances, standing_state)
-from tripod_estimator.rotations import body_rates, orientation_noise_in_rpy, rpy_from_quat
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
 
