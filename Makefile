@@ -1,7 +1,9 @@
 # make demo: the main job (the paper's comparison, written to results/)
 # make test: the whole pytest suite
 # make sweep: the robustness grid config/sweep.yaml on a LocalCluster, written to sweep/
-# Both create .venv from the pinned requirements.txt on first use.
+# make mutation: the mutation score of the mathematical cores against `pytest -m core`
+#   (tools/mutation.py, mutmut; slow, not part of CI)
+# Each creates .venv from the pinned requirements.txt on first use.
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -13,7 +15,7 @@ STAMP := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 57
 
-.PHONY: demo test bench sweep venv clean
+.PHONY: demo test bench sweep mutation venv clean
 
 venv: $(STAMP)
 
@@ -33,6 +35,10 @@ sweep: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest tests
+
+# MUTATION_WORKERS: mutants tested at once (default 2); MODULES: a subset, e.g. tripod_estimator.ukf
+mutation: $(STAMP)
+	$(PY) tools/mutation.py $(if $(MUTATION_WORKERS),--workers $(MUTATION_WORKERS)) $(MODULES)
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
