@@ -102,3 +102,31 @@ def test_dhsmc_outputs_the_surface_and_errors_of_eq_3():
     ref, q, qd = _ref(rng), rng.normal(size=18), rng.normal(size=18)
     out = DhsmcLaw(cfg).compute(0.0, q, qd, ref)
     np.testing.assert_allclose(out.s, (qd - ref.qd) + cfg.lambda_ * (q - ref.q), rtol=1e-14)
+
+
+def test_gains_are_read_only_float_arrays_and_a_bad_one_is_located():
+    cfg = IdConfig(kp=[4] * 18)  # integers in, floats out
+    assert cfg.kp.dtype == np.float64 and cfg.kp.shape == (18,)
+    with pytest.raises(ValueError, match="read-only"):
+        cfg.kp[0] = 1.0  # a frozen config cannot be changed through its arrays
+    # the message names the first offending coordinate, after valid gains below 1
+    gains = [0.5] * 18
+    gains[5], gains[9] = 0.0, -2.0
+    with pytest.raises(ValueError, match=r"kd: every value must be > 0, got 0.0 at index 5"):
+        IdConfig(kd=gains)
+    gains[5] = 0.25
+    with pytest.raises(ValueError, match=r"got -2.0 at index 9"):
+        IdConfig(kd=gains)
+
+
+def test_a_config_object_passes_through_unless_it_is_for_another_controller():
+    from tripod_controller.laws import load_law_params
+    cfg = IdConfig(kp=9.0, kd=6.0)
+    assert load_law_params(cfg) is cfg
+    assert load_law_params(cfg, controller="id") is cfg
+    with pytest.raises(ValueError, match="controller 'dhsmc' given with a id config"):
+        load_law_params(cfg, controller="dhsmc")
+    # a flat mapping without a controller entry takes the name it is given
+    ismc = load_law_params({"ki": 3.0}, controller="ismc")
+    assert isinstance(ismc, IsmcConfig)
+    np.testing.assert_array_equal(ismc.ki, 3.0)

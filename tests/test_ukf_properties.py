@@ -51,7 +51,7 @@ def test_non_finite_covariance_raises_the_covariance_failure():
     pts = RobustSigmaPoints(3, 0.5, 2.0, 0.0)
     P = np.eye(3)
     P[1, 2] = np.nan
-    with pytest.raises(CovarianceFailure, match="not finite"):
+    with pytest.raises(CovarianceFailure, match="^covariance is not finite"):
         pts.sigma_points(np.zeros(3), P)
     assert pts.last_path == CholeskyPath.FAILED
 
@@ -190,3 +190,54 @@ def test_an_indefinite_innovation_covariance_still_gives_a_finite_update():
     # exact scalar Kalman update, K = 1/1.5
     assert applied
     np.testing.assert_allclose(ukf.x[0], 0.1 / 1.5, rtol=1e-9)
+
+
+def test_non_finite_innovation_covariance_is_refused_or_gated_never_applied():
+    # LAPACK refuses −inf on the diagonal: the robust factor finds S not finite and raises the
+    # covariance failure its owner handles; NaN passes the factorization but makes d² NaN,
+    # which the gate refuses. Either way the state is not touched.
+    ukf = BatchedUKF(3, 0.01, RobustSigmaPoints(3, 0.5, 2.0, 0.0), fx_batch=None)
+    ukf.x, ukf.P = np.zeros(3), np.eye(3)
+    with pytest.raises(CovarianceFailure, match="^innovation covariance is not finite"):
+        ukf.update_linear(np.array([0.1, 0.2]), np.array([0, 1]), np.diag([-np.inf, 1.0]))
+    applied, d2 = ukf.update_linear(np.array([0.1, 0.2]), np.array([0, 1]),
+                                    np.diag([np.nan, 1.0]))
+    assert not applied and np.isnan(d2)
+    np.testing.assert_array_equal(ukf.x, 0.0)
+    np.testing.assert_array_equal(ukf.P, np.eye(3))
+
+
+def test_a_fresh_sigma_point_set_reports_the_plain_path_and_the_transform_needs_no_noise():
+    pts = RobustSigmaPoints(4, 0.5, 2.0, 0.0)
+    assert pts.last_path == CholeskyPath.PLAIN  # nothing factored yet: nothing went wrong
+    rng = np.random.default_rng(14)
+    x, P = rng.standard_normal(4), _spd(4, rng)
+    m, C = unscented_transform(pts.sigma_points(x, P), pts.Wm, pts.Wc)
+    np.testing.assert_allclose(m, x, atol=1e-12)
+    np.testing.assert_allclose(C, P, atol=1e-12)
+
+
+def test_sigma_points_use_their_own_jitter_and_eigenvalue_floor():
+    # the square root is of A = (n + λ) P. Smallest eigenvalue of P −1e-9·s: the filter's
+    # jitter 1e-6 (not the 1e-12 default) succeeds at the first try, so the points carry
+    # P + 1e-6·mean|diag A|/(n + λ)·I
+    n = 4
+    V, _ = np.linalg.qr(np.random.default_rng(15).standard_normal((n, n)))
+    w = np.array([2.0, 1.0, 0.5, -1e-9])
+    P = (V * w) @ V.T
+    pts = RobustSigmaPoints(n, 1.0, 2.0, 0.0, jitter=1e-6)  # α = 1, κ = 0: n + λ = n
+    sig = pts.sigma_points(np.zeros(n), P)
+    assert pts.last_path == CholeskyPath.JITTER
+    d = sig - 0.0
+    s = np.mean(np.abs(np.diag(n * P)))
+    np.testing.assert_allclose((d.T * pts.Wc) @ d, P + 1e-6 * s / n * np.eye(n), atol=1e-12)
+    # strongly indefinite: clipped at the filter's floor, min_eigenvalue·max(1, s)
+    w = np.array([2.0, 1.0, 0.5, -1.0])
+    P = (V * w) @ V.T
+    pts = RobustSigmaPoints(n, 1.0, 2.0, 0.0, min_eigenvalue=1e-3)
+    sig = pts.sigma_points(np.zeros(n), P)
+    assert pts.last_path == CholeskyPath.CLIPPED
+    s = np.mean(np.abs(np.diag(n * P)))
+    floor = 1e-3 * max(1.0, s)
+    np.testing.assert_allclose((sig.T * pts.Wc) @ sig,
+                               (V * np.maximum(n * w, floor)) @ V.T / n, atol=1e-12)

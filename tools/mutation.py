@@ -13,11 +13,13 @@ flat under ``src/`` (``build/mutation/src/tripod_controller/laws.py``), the core
 that import them and the data they read. mutmut runs the core tests once with tracing to learn
 which tests call which function, then, for each mutant, only those tests (``-x``: the first
 failure kills). The staging copy is made anew each run, so a run is reproducible from the
-commit alone. Not part of CI: it takes about an hour on two workers.
+commit alone. Not part of CI: it takes about 15 to 25 minutes on two workers.
 
 Prints mutmut's progress while it runs, then one row per module: mutants, killed, survived,
-timeout, no tests (no core test calls the function), equivalent (listed survivors), score =
-killed / (mutants - equivalent), and pass/fail against TARGET. The survivors' diffs go to
+timeout, no tests (no core test calls the function), equivalent (listed survivors), the raw
+score (killed + timeout) / mutants, the score (killed + timeout) / (mutants − equivalent),
+and pass/fail of the score against TARGET; then the survivors that are not listed as
+equivalent. Their diffs, and the equivalent ones' with the reason, go to
 build/mutation/survivors.txt. Exit code 1 if a module is under TARGET.
 """
 from __future__ import annotations
@@ -127,8 +129,14 @@ def results(label: str, rel: str) -> dict[str, int]:
 
 
 def show(name: str) -> str:
-    return subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=STAGE,
-                          capture_output=True, text=True).stdout
+    """The mutant's diff (what ``mutmut show`` prints), computed in this process."""
+    from mutmut.mutation.diff_apply import find_mutant, get_diff_for_mutant
+    cwd = os.getcwd()
+    os.chdir(STAGE)  # mutmut reads its configuration and the mutants from the working directory
+    try:
+        return get_diff_for_mutant(name, path=find_mutant(name).path)
+    finally:
+        os.chdir(cwd)
 
 
 def main(argv=None) -> int:
@@ -165,40 +173,56 @@ def main(argv=None) -> int:
 
 def report(modules: dict[str, str], elapsed_s: float, *, ran: bool) -> int:
     equivalent = load_equivalent()
-    rows, failed, survivors_out = [], False, []
+    rows, failed, survivors_out, open_survivors, listed_alive = [], False, [], [], set()
     for label, rel in modules.items():
         codes = results(label, rel)
         killed = sum(c in KILLED for c in codes.values())
         timeout = sum(c in TIMEOUT for c in codes.values())
         no_tests = sum(c in NO_TESTS for c in codes.values())
-        surv = [n for n, c in codes.items() if c in SURVIVED]
-        equiv = [n for n in surv + [n for n, c in codes.items() if c in NO_TESTS]
-                 if n in equivalent]
-        other = len(codes) - killed - timeout - no_tests - len(surv)
+        alive = sorted(n for n, c in codes.items() if c in SURVIVED | NO_TESTS)
+        equiv = [n for n in alive if n in equivalent]
+        listed_alive.update(equiv)
+        surv = sum(codes[n] in SURVIVED for n in alive)
+        other = len(codes) - killed - timeout - no_tests - surv
         # a timeout is a mutant that made the tests hang: the tests did see it (mutmut's rule)
-        score = (killed + timeout) / max(len(codes) - len(equiv), 1)
+        caught = killed + timeout
+        score = caught / max(len(codes) - len(equiv), 1)
         ok = score >= TARGET
         failed |= not ok
-        rows.append((label, len(codes), killed, len(surv), timeout, no_tests, other,
-                     len(equiv), f"{100 * score:.1f}", "pass" if ok else "FAIL"))
-        for n in sorted(n for n, c in codes.items() if c in SURVIVED | NO_TESTS):
-            tag = f"equivalent: {equivalent[n]}" if n in equivalent else \
-                ("no tests" if codes[n] in NO_TESTS else "survived")
+        rows.append((label, len(codes), killed, surv, timeout, no_tests, other, len(equiv),
+                     f"{100 * caught / max(len(codes), 1):.1f}", f"{100 * score:.1f}",
+                     "pass" if ok else "FAIL"))
+        for n in alive:
+            if n in equivalent:
+                tag = f"equivalent: {equivalent[n]}"
+            else:
+                tag = "no tests" if codes[n] in NO_TESTS else "survived"
+                open_survivors.append(n)
             survivors_out.append(f"### {n} ({tag})\n{show(n)}")
     (STAGE / "survivors.txt").write_text("\n".join(survivors_out))
     head = ("module", "mutants", "killed", "survived", "timeout", "no tests", "other",
-            "equivalent", "score %", f">= {100 * TARGET:.0f} %")
+            "equivalent", "raw %", "score %", f">= {100 * TARGET:.0f} %")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
     line = lambda r: "  ".join(str(v).ljust(w) if i == 0 else str(v).rjust(w)  # noqa: E731
                                for i, (v, w) in enumerate(zip(r, widths)))
+    print()
+    if open_survivors:
+        print(f"survivors not listed as equivalent ({len(open_survivors)}):")
+        for n in open_survivors:
+            print(f"  {n}")
+    stale = sorted(n for n in equivalent if n not in listed_alive
+                   and any(n.startswith(m + ".") for m in modules))
+    if stale:
+        print(f"listed as equivalent but killed or gone this run ({len(stale)}): "
+              + " ".join(stale))
     print()
     print(line(head))
     for r in rows:
         print(line(r))
     total = [sum(r[i] for r in rows) for i in range(1, 8)]
-    print(f"total: {total[0]} mutants, {total[1]} killed, {total[2]} survived "
-          f"({total[6]} of them equivalent, tools/mutation_equivalent.txt), {total[3]} timeout, "
-          f"{total[4]} without a core test" + (f"; {elapsed_s / 60:.1f} min" if ran else ""))
+    print(f"total: {total[0]} mutants, {total[1]} killed, {total[2]} survived, {total[3]} "
+          f"timeout, {total[4]} without a core test; {total[6]} of the survivors equivalent "
+          f"({EQUIVALENT_FILE.relative_to(ROOT)})" + (f"; {elapsed_s / 60:.1f} min" if ran else ""))
     print(f"diffs of the survivors: {STAGE / 'survivors.txt'}")
     return 1 if failed else 0
 

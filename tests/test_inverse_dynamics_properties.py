@@ -1,0 +1,95 @@
+"""inverse_dynamics.py: the pseudo-inverse/null-space factorization on full and deficient rank,
+and the friction cone report recomputed from the forces it returns."""
+import numpy as np
+import pytest
+
+from tripod_controller.controller import make_controller
+from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics, _pinv_and_null
+from tripod_scenario.scenario import ScenarioConfig
+from tripod_sim.plant import Plant
+
+pytestmark = pytest.mark.core
+
+
+def _check_pinv_and_null(A, rcond, rank):
+    A_pinv, N = _pinv_and_null(A, rcond)
+    m, n = A.shape
+    # the Moore-Penrose pseudo-inverse of the SVD definition with the same cut
+    np.testing.assert_allclose(A_pinv, np.linalg.pinv(A, rcond=rcond), atol=1e-10)
+    # an orthonormal basis of the null space, of dimension n − rank
+    assert N.shape == (n, n - rank)
+    np.testing.assert_allclose(N.T @ N, np.eye(n - rank), atol=1e-12)
+    np.testing.assert_allclose(A @ N, 0.0, atol=1e-10 * max(1.0, np.abs(A).max()))
+    # together with the row space it spans everything: A⁺A + NNᵀ = I
+    np.testing.assert_allclose(A_pinv @ A + N @ N.T, np.eye(n), atol=1e-10)
+
+
+@pytest.mark.parametrize("m, n", [(5, 7), (4, 4), (1, 3)])
+def test_full_row_rank_gives_the_svd_pseudo_inverse_and_null_space(m, n):
+    A = np.random.default_rng(m * 10 + n).standard_normal((m, n))
+    _check_pinv_and_null(A, 1e-8, m)
+
+
+@pytest.mark.parametrize("m, n, rank", [(5, 7, 3), (4, 6, 1), (3, 5, 0)])
+def test_deficient_rank_takes_the_svd_path_with_the_cut(m, n, rank):
+    # a singular leg makes J_c or P Sᵀ lose rank; the QR path refuses (tiny |R_ii|) and the
+    # SVD path keeps the singular values above rcond·σ_max, as numpy's pinv does
+    rng = np.random.default_rng(m + n + rank)
+    A = rng.standard_normal((m, rank)) @ rng.standard_normal((rank, n))
+    if rank:
+        A += 1e-14 * rng.standard_normal((m, n))  # rounding-level noise: still rank `rank`
+    _check_pinv_and_null(A, 1e-8, rank)
+
+
+@pytest.mark.parametrize("rcond", [0.0, -1e-8, 1.0, 1.5, float("nan"), float("inf")])
+def test_rcond_outside_the_open_unit_interval_is_refused(robot, rcond):
+    with pytest.raises(ValueError, match=r"rcond must be in \(0, 1\)"):
+        ConstrainedInverseDynamics(robot, rcond=rcond)
+
+
+@pytest.fixture(scope="module")
+def standing_terms(robot):
+    plant = Plant(robot)
+    ctrl = make_controller("id", robot, ScenarioConfig(start_hold_s=5.0, to_corner_s=0.1,
+                                                       side_s=0.1, back_s=0.1))
+    for _ in range(100):
+        plant.step(ctrl.compute(0.0, plant.q, plant.qd).tau)
+    return robot.terms(robot.make_data(), plant.q, plant.qd)
+
+
+def _sideways_push(terms, ax, ay):
+    """A base acceleration (ax, ay) with the leg accelerations that keep J_c q̈ = 0."""
+    push = np.zeros(18)
+    push[0], push[1] = ax, ay
+    J = terms.J_c
+    push[6:15] = -np.linalg.solve(J[:, 6:15], J @ push)
+    return push
+
+
+def test_friction_report_is_the_ratio_of_the_returned_forces(robot, standing_terms):
+    # a diagonal push, so both tangential components are loaded
+    idm = ConstrainedInverseDynamics(robot)
+    r = idm.compute(standing_terms, _sideways_push(standing_terms, 2.0, -1.5))
+    f = r.foot_forces
+    ratio = np.hypot(f[:, 0], f[:, 1]) / f[:, 2]
+    assert np.all(f[:, 2] > 1.0)  # every foot loaded by several newtons
+    assert np.all(np.abs(f[:, :2]) > 1e-3)  # and pushed along both x and y
+    np.testing.assert_allclose(r.friction_ratio_max, ratio.max(), rtol=1e-12)
+    assert r.in_friction_cone == bool(ratio.max() <= idm.mu)
+
+
+def test_friction_cone_bounds_are_inclusive(robot, standing_terms):
+    # "every normal force ≥ min_normal_force_n and every tangential/normal ratio ≤ μ"
+    push = _sideways_push(standing_terms, 2.0, -1.5)
+    r = ConstrainedInverseDynamics(robot).compute(standing_terms, push)
+    f_min, ratio = float(r.foot_forces[:, 2].min()), r.friction_ratio_max
+    at_limits = ConstrainedInverseDynamics(robot, friction_coefficient=ratio,
+                                           min_normal_force_n=f_min)
+    assert at_limits.compute(standing_terms, push).in_friction_cone
+    # each bound on its own decides
+    too_light = ConstrainedInverseDynamics(robot, friction_coefficient=10.0,
+                                           min_normal_force_n=f_min * (1 + 1e-9))
+    assert not too_light.compute(standing_terms, push).in_friction_cone
+    too_slippery = ConstrainedInverseDynamics(robot, friction_coefficient=ratio * (1 - 1e-9),
+                                              min_normal_force_n=0.0)
+    assert not too_slippery.compute(standing_terms, push).in_friction_cone

@@ -1,0 +1,115 @@
+"""robot_model.py against MuJoCo and geometry: mass scaling, the analytic contact points, the
+KKT solution at a moving state, the support margin's invariances, and named input errors."""
+import numpy as np
+import pytest
+
+from tripod_description import NQ, RobotModel
+from tripod_description.robot_model import constrained_acceleration, support_margin
+
+pytestmark = pytest.mark.core
+
+
+def _moving_state(robot, seed=0):
+    rng = np.random.default_rng(seed)
+    q = robot.stance_q()
+    q[3:6] += [0.1, -0.08, 0.4]
+    q[6:] += rng.uniform(-0.2, 0.2, 12)
+    return q, rng.uniform(-2.0, 2.0, NQ)
+
+
+@pytest.mark.parametrize("scale", [1.3, 2.0])
+def test_mass_scale_scales_every_mass_and_inertia(robot, scale):
+    # M is linear in the masses and inertias: scaling all of them by k scales M by k, except
+    # the motors' armature on the diagonal (a property of the drive, not of a body); the
+    # centre of mass does not move (mj_setConst recomputed the subtree masses)
+    heavy = RobotModel.load(mass_scale=scale)
+    assert heavy.mass_scale == scale
+    assert heavy.total_mass == pytest.approx(scale * robot.total_mass, rel=1e-12)
+    np.testing.assert_allclose(heavy.mj.body_inertia, scale * robot.mj.body_inertia, rtol=1e-12)
+    q, qd = _moving_state(robot)
+    t0 = robot.terms(robot.make_data(), q, qd)
+    t1 = heavy.terms(heavy.make_data(), q, qd)
+    armature = np.diag(robot.mj.dof_armature)
+    np.testing.assert_allclose(t1.M - armature, scale * (t0.M - armature), rtol=1e-10,
+                               atol=1e-12)
+    np.testing.assert_allclose(t1.com, t0.com, atol=1e-12)
+    np.testing.assert_allclose(t1.J_c, t0.J_c, atol=1e-12)  # kinematics untouched
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf")])
+def test_bad_mass_scale_is_refused_with_the_value(scale):
+    with pytest.raises(ValueError, match=rf"mass_scale must be a finite number > 0, got {scale}"):
+        RobotModel.load(mass_scale=scale)
+
+
+def test_analytic_contact_points_are_mujocos(robot):
+    # contact_points_fk (no MjData) against MuJoCo's foot sites moved down by the radius
+    q, qd = _moving_state(robot, seed=1)
+    d = robot.make_data()
+    robot.set_state(d, q, qd)
+    np.testing.assert_allclose(robot.contact_points_fk(q), robot.contact_points(d), atol=1e-12)
+    np.testing.assert_allclose(robot.contact_points_fk(q)[:, 2],
+                               robot.feet_fk(q)[:, 2] - robot.foot_radius, atol=0)
+    np.testing.assert_allclose(robot.contact_points_fk(q)[:, :2], robot.feet_fk(q)[:, :2],
+                               atol=0)
+
+
+def test_constrained_acceleration_solves_both_equations_at_a_moving_state(robot):
+    # at q̇ ≠ 0 the J̇_c q̇ term matters: both residuals vanish to rounding
+    q, qd = _moving_state(robot, seed=2)
+    terms = robot.terms(robot.make_data(), q, qd)
+    f = np.random.default_rng(3).normal(scale=5.0, size=NQ)
+    qdd, lam = constrained_acceleration(terms, f)
+    assert np.abs(terms.Jdot_qdot).max() > 0.1  # the term is not negligible here
+    np.testing.assert_allclose(terms.J_c @ qdd + terms.Jdot_qdot, 0.0, atol=1e-9)
+    np.testing.assert_allclose(terms.M @ qdd + terms.h, f + terms.J_c.T @ lam, atol=1e-8)
+
+
+def test_shape_errors_name_the_argument(robot):
+    d = robot.make_data()
+    with pytest.raises(ValueError, match=r"^q: expected shape \(18,\), got \(17,\)"):
+        robot.set_state(d, np.zeros(17), np.zeros(18))
+    with pytest.raises(ValueError, match=r"^qd: expected shape \(18,\), got \(3,\)"):
+        robot.set_state(d, robot.stance_q(), np.zeros(3))
+    with pytest.raises(ValueError, match=r"^q: expected shape \(18,\), got \(5,\)"):
+        robot.feet_fk(np.zeros(5))
+    with pytest.raises(ValueError, match=r"^base_pose: expected shape \(6,\), got \(7,\)"):
+        robot.feet_ik(np.zeros(7), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"^contact_points: expected 3 feet"):
+        support_margin(np.zeros(2), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"^contact_points: the feet are collinear"):
+        support_margin(np.zeros(2), [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+
+
+EQUILATERAL = np.array([[1.0, 0.0], [np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)],
+                        [np.cos(4 * np.pi / 3), np.sin(4 * np.pi / 3)]])  # circumradius 1
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (40.0, -25.0)])
+@pytest.mark.parametrize("order", [[0, 1, 2], [2, 1, 0], [1, 0, 2]])
+def test_support_margin_is_the_inradius_at_the_centre_wherever_and_however_ordered(
+        offset, order):
+    # the centre of an equilateral triangle of circumradius 1 is 1/2 from every edge; the
+    # margin does not depend on where the triangle is or in which order the feet come
+    feet = EQUILATERAL[order] + offset
+    assert support_margin(np.array(offset), feet) == pytest.approx(0.5, abs=1e-12)
+    # a point 0.2 beyond the edge opposite foot 0 (the edge x = −1/2): margin −0.2
+    p = np.array([-0.7, 0.0]) + offset
+    assert support_margin(p, feet) == pytest.approx(-0.2, abs=1e-12)
+    # 3-D inputs: only x and y count
+    feet3 = np.column_stack([feet, [5.0, -3.0, 1.0]])
+    assert support_margin(np.array([*offset, 9.0]), feet3) == pytest.approx(0.5, abs=1e-12)
+
+
+def test_terms_carry_the_geometry_only_when_asked(robot):
+    q, qd = _moving_state(robot, seed=4)
+    d = robot.make_data()
+    full = robot.terms(d, q, qd)
+    np.testing.assert_allclose(full.contact_points, robot.contact_points_fk(q), atol=1e-12)
+    np.testing.assert_allclose(full.com, robot.com(d), atol=0)
+    # the centre of mass is the mass-weighted mean of the bodies' centres
+    m = robot.mj.body_mass
+    np.testing.assert_allclose(full.com, (m[:, None] * d.xipos).sum(0) / m.sum(), atol=1e-12)
+    bare = robot.terms(d, q, qd, geometry=False)
+    assert bare.contact_points is None and bare.com is None
+    np.testing.assert_array_equal(bare.M, full.M)
