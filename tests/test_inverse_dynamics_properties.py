@@ -41,6 +41,33 @@ def test_deficient_rank_takes_the_svd_path_with_the_cut(m, n, rank):
     _check_pinv_and_null(A, 1e-8, rank)
 
 
+@pytest.mark.parametrize("scale", [1e-3, 1e6])
+def test_the_rank_cut_is_relative_to_the_largest_singular_value(scale):
+    # singular values (3, 1, 1e-10)·scale: the last is below rcond = 1e-8 of the largest
+    # whatever the scale, so A⁺ and the null space are those of rank 2 (numpy's pinv rule)
+    rng = np.random.default_rng(7)
+    U, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    V, _ = np.linalg.qr(rng.standard_normal((5, 5)))
+    A = scale * (U * [3.0, 1.0, 1e-10]) @ V[:3]
+    A_pinv, N = _pinv_and_null(A, 1e-8)
+    np.testing.assert_allclose(A_pinv, np.linalg.pinv(A, rcond=1e-8), rtol=1e-8,
+                               atol=1e-10 / scale)
+    assert N.shape == (5, 3)
+    np.testing.assert_allclose(N.T @ N, np.eye(3), atol=1e-12)
+
+
+def test_a_zero_row_loses_exactly_one_rank():
+    # a leg whose contact rows vanish: the SVD path with an exactly zero singular value
+    A = np.array([[1.0, 2.0, 3.0, 0.5], [0.0, 0.0, 0.0, 0.0]])
+    _check_pinv_and_null(A, 1e-8, 1)
+
+
+@pytest.mark.parametrize("mu", [0.0, -0.5, float("nan"), float("inf")])
+def test_friction_coefficient_must_be_finite_and_positive(robot, mu):
+    with pytest.raises(ValueError, match=r"^friction_coefficient must be > 0, got"):
+        ConstrainedInverseDynamics(robot, friction_coefficient=mu)
+
+
 @pytest.mark.parametrize("rcond", [0.0, -1e-8, 1.0, 1.5, float("nan"), float("inf")])
 def test_rcond_outside_the_open_unit_interval_is_refused(robot, rcond):
     with pytest.raises(ValueError, match=r"rcond must be in \(0, 1\)"):

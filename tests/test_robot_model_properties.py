@@ -71,6 +71,10 @@ def test_shape_errors_name_the_argument(robot):
         robot.set_state(d, np.zeros(17), np.zeros(18))
     with pytest.raises(ValueError, match=r"^qd: expected shape \(18,\), got \(3,\)"):
         robot.set_state(d, robot.stance_q(), np.zeros(3))
+    with pytest.raises(ValueError, match=r"^q: expected shape \(18,\), got \(16,\)"):
+        robot.terms(d, np.zeros(16), np.zeros(18))
+    with pytest.raises(ValueError, match=r"^qd: expected shape \(18,\), got \(19,\)"):
+        robot.terms(d, robot.stance_q(), np.zeros(19))
     with pytest.raises(ValueError, match=r"^q: expected shape \(18,\), got \(5,\)"):
         robot.feet_fk(np.zeros(5))
     with pytest.raises(ValueError, match=r"^base_pose: expected shape \(6,\), got \(7,\)"):
@@ -113,3 +117,21 @@ def test_terms_carry_the_geometry_only_when_asked(robot):
     bare = robot.terms(d, q, qd, geometry=False)
     assert bare.contact_points is None and bare.com is None
     np.testing.assert_array_equal(bare.M, full.M)
+
+
+def test_terms_depend_on_the_state_only_not_on_the_scratch_data(robot):
+    # M, h, J_c and J̇_c q̇ are functions of (q, q̇): a scratch MjData that a full forward pass
+    # at another state left with accelerations and forces gives the same terms as a fresh one
+    import mujoco
+    q, qd = _moving_state(robot, seed=5)
+    used = robot.make_data()
+    q2, qd2 = _moving_state(robot, seed=6)
+    used.qpos[:], used.qvel[:] = q2, qd2
+    used.ctrl[:] = 0.5 * robot.torque_limits
+    mujoco.mj_forward(robot.mj, used)
+    assert np.abs(used.qacc).max() > 1.0
+    fresh = robot.terms(robot.make_data(), q, qd)
+    again = robot.terms(used, q, qd)
+    for name in ("M", "h", "J_c", "Jdot_qdot", "contact_points", "com"):
+        np.testing.assert_allclose(getattr(again, name), getattr(fresh, name), rtol=1e-12,
+                                   atol=1e-12, err_msg=name)

@@ -241,3 +241,35 @@ def test_sigma_points_use_their_own_jitter_and_eigenvalue_floor():
     floor = 1e-3 * max(1.0, s)
     np.testing.assert_allclose((sig.T * pts.Wc) @ sig,
                                (V * np.maximum(n * w, floor)) @ V.T / n, atol=1e-12)
+
+
+def test_unscented_gate_lets_through_a_distance_equal_to_it():
+    # the gate refuses d² > gate_d2 only: an innovation exactly at the gate is applied
+    rng = np.random.default_rng(16)
+    x, P, R = rng.standard_normal(3), _spd(3, rng), np.diag([0.2])
+    z = np.array([x[0] + 1.3])
+
+    def h(sig):
+        return sig[:, :1] ** 3  # nonlinear, vectorized
+
+    probe = BatchedUKF(3, 0.01, RobustSigmaPoints(3, 0.5, 2.0, 0.0), fx_batch=None)
+    probe.x, probe.P = x.copy(), P.copy()
+    _, d2 = probe.update_sigma(z, h, R)
+    ukf = BatchedUKF(3, 0.01, RobustSigmaPoints(3, 0.5, 2.0, 0.0), fx_batch=None)
+    ukf.x, ukf.P = x.copy(), P.copy()
+    applied, d2_again = ukf.update_sigma(z, h, R, gate_d2=d2)
+    assert applied and d2_again == d2
+    np.testing.assert_array_equal(ukf.x, probe.x)
+
+
+def test_default_floor_of_the_sigma_points_is_negligible():
+    # the default min_eigenvalue (1e-14, as robust_cholesky's) clips a negative direction of
+    # (n + λ)P to about 1e-14·mean|diag|, i.e. no spread along it, not to a unit variance
+    n = 4
+    V, _ = np.linalg.qr(np.random.default_rng(17).standard_normal((n, n)))
+    w = np.array([2.0, 1.0, 0.5, -1.0])
+    pts = RobustSigmaPoints(n, 1.0, 2.0, 0.0)
+    sig = pts.sigma_points(np.zeros(n), (V * w) @ V.T)
+    assert pts.last_path == CholeskyPath.CLIPPED
+    v = V[:, -1]
+    assert v @ ((sig.T * pts.Wc) @ sig) @ v < 1e-12

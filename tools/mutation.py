@@ -59,9 +59,18 @@ DESELECT = (
     "tests/test_reference.py::test_planned_contact_points_stay_on_the_ground_and_move_only_by_rolling",
     "tests/test_ukf.py::test_the_stance_filter_is_at_least_as_good_as_a_plain_ukf_on_the_same_data",
 )
-# A mutant whose tests use more than TIMEOUT_MULTIPLIER x 2 x (their clean time + 1 s) of CPU
-# is a timeout (it made them hang or crawl: the tests saw it). mutmut's default is 15.
+# A mutant whose tests use more than 2 x TIMEOUT_MULTIPLIER x (their clean time +
+# TIMEOUT_CONSTANT_S) of CPU is a timeout, which mutmut counts as caught. The clean time counts
+# only the tests' calls, not their fixtures (built for each test here, a settled plant among
+# them), so the constant leaves room for those: a mutant that merely takes another, slower
+# path (the SVD instead of the QR) must not pass for a caught one.
 TIMEOUT_MULTIPLIER = 4.0
+TIMEOUT_CONSTANT_S = 10.0
+# mutmut credits a test with the functions that run while it runs. A session or module fixture
+# runs once, inside the first test that asks for it, so the later tests that use its result
+# (the robot model, a settled plant) would not be run against mutants of the functions that
+# built it. In the staging copy every fixture is function-scoped: built for each test.
+WIDE_SCOPE = re.compile(r"@pytest\.fixture\(scope=\"(session|module)\"\)")
 # Data the selected tests read through paths relative to the repository.
 DATA_DIRS = ("config",)
 
@@ -93,7 +102,9 @@ def stage(modules: dict[str, str], tests: list[str]) -> None:
     (STAGE / "tests").mkdir()
     for f in (ROOT / "tests").iterdir():
         if f.suffix == ".py" and (not f.name.startswith("test_") or f"tests/{f.name}" in tests):
-            shutil.copy2(f, STAGE / "tests" / f.name)  # conftest and helpers, and the selection
+            # conftest and helpers, and the selection; each fixture built anew for every test
+            (STAGE / "tests" / f.name).write_text(WIDE_SCOPE.sub("@pytest.fixture",
+                                                                 f.read_text()))
     for d in DATA_DIRS:
         shutil.copytree(ROOT / d, STAGE / d)
     only = ", ".join(f'"src/{p}"' for p in modules.values())
@@ -107,8 +118,12 @@ def stage(modules: dict[str, str], tests: list[str]) -> None:
         + 'pytest_add_cli_args = ["-m", "core", "-p", "no:cacheprovider"'
         + "".join(f', "--deselect", "{t}"' for t in DESELECT) + "]\n"
         + f"timeout_multiplier = {TIMEOUT_MULTIPLIER}\n"
+        + f"timeout_constant = {TIMEOUT_CONSTANT_S}\n"
         + f"pytest_add_cli_args_test_selection = [{selection}]\n"
-        + "use_git_change_detection = false\n")
+        + "use_git_change_detection = false\n"
+        # each mutant in a process forked from a server that only collected the tests, not
+        # from mutmut's own, which ran them and holds their caches (inverse_dynamics._UPPER)
+        + 'process_isolation = "forkserver"\n')
 
 
 def load_equivalent() -> dict[str, str]:
