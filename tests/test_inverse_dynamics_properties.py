@@ -120,3 +120,15 @@ def test_friction_cone_bounds_are_inclusive(robot, standing_terms):
     too_slippery = ConstrainedInverseDynamics(robot, friction_coefficient=ratio * (1 - 1e-9),
                                               min_normal_force_n=0.0)
     assert not too_slippery.compute(standing_terms, push).in_friction_cone
+
+
+def test_default_friction_coefficient_is_the_mjcfs_sliding_friction(robot):
+    # read from the MJCF text, not from the compiled model: the first friction number (the
+    # sliding one; the others are torsional and rolling) of the feet's class and of the floor
+    import xml.etree.ElementTree as ET
+    from importlib import resources
+    root = ET.fromstring(resources.files("tripod_description").joinpath("tripod.xml").read_text())
+    foot = root.find(".//default[@class='foot']/geom").get("friction")
+    floor = root.find(".//geom[@name='floor']").get("friction")
+    mu = min(float(foot.split()[0]), float(floor.split()[0]))
+    assert ConstrainedInverseDynamics(robot).mu == mu
