@@ -34,8 +34,9 @@ def test_sigma_points_carry_the_mean_and_covariance(alpha, kappa):
     np.testing.assert_allclose(sig[0], x, atol=0)
     np.testing.assert_allclose(sig[1:n + 1] - x, -(sig[n + 1:] - x), atol=1e-12)  # symmetric
     d = sig - x
-    # measured relative error 1e-12 at alpha = 1e-2 (weights of order 1e4 cancel); bound 1e-8
-    np.testing.assert_allclose(pts.Wm @ sig, x, atol=1e-8 * max(1.0, 1.0 / alpha**2) * 1e-4)
+    # measured 1.4e-12 at α = 1e-2, 7e-16 at α = 0.5: the weights, up to 1/α² = 1e4, cancel
+    # in Σ Wm χ, so the rounding grows with 1/α²; bound 1e-14/α² (1e-10 at α = 1e-2)
+    np.testing.assert_allclose(pts.Wm @ sig, x, rtol=0, atol=1e-14 / alpha**2)
     mean_removed = (d.T * pts.Wc) @ d
     np.testing.assert_allclose(mean_removed, P, rtol=0, atol=1e-10 * np.abs(P).max())
     assert pts.last_path == CholeskyPath.PLAIN

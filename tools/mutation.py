@@ -13,7 +13,7 @@ flat under ``src/`` (``build/mutation/src/tripod_controller/laws.py``), the core
 that import them and the data they read. mutmut runs the core tests once with tracing to learn
 which tests call which function, then, for each mutant, only those tests (``-x``: the first
 failure kills). The staging copy is made anew each run, so a run is reproducible from the
-commit alone. Not part of CI: it takes about 15 to 25 minutes on two workers.
+commit alone. Not part of CI: it takes 11 to 16 minutes on two workers here.
 
 Prints mutmut's progress while it runs, then one row per module: mutants, killed, survived,
 timeout, no tests (no core test calls the function), equivalent (listed survivors), the raw
