@@ -326,6 +326,28 @@ def test_preallocated_imu_and_pose_messages_are_the_built_ones(rng):
         pose_out.fill(1.0, p, 2.0 * quat)
 
 
+@pytest.mark.parametrize("canonical", [names.ACTUATED_JOINTS, names.COORDINATES])
+def test_joint_state_bytes_written_directly_are_the_filled_message(rng, canonical):
+    # JointStateOut.cdr (issue 10): the nodes publish these bytes as they are; rclpy's
+    # deserialization and our own reader must both give the message `fill` builds (the
+    # bytes themselves differ from rmw's only where rmw leaves padding uninitialized)
+    from tripod_msgs_py import cdr
+    out, n = conv.JointStateOut(canonical), len(canonical)
+    for fields in ({"position": rng.normal(size=n), "velocity": rng.normal(size=n)},
+                   {"effort": rng.normal(size=n)},
+                   {"position": rng.normal(size=n), "velocity": rng.normal(size=n),
+                    "effort": rng.normal(size=n)}):
+        stamp = conv.s_to_stamp(float(rng.uniform(0, 100)))
+        data = out.cdr(stamp, **fields)
+        assert deserialize_message(data, JointState) == out.fill(stamp, **fields)
+        view = cdr.read_joint_state(data, cdr.NameBlock(canonical))
+        assert view.names is None and (view.sec, view.nanosec) == (stamp.sec, stamp.nanosec)
+        for f in ("position", "velocity", "effort"):
+            np.testing.assert_array_equal(getattr(view, f), fields.get(f, ()))
+    with pytest.raises(MessageError, match="NaN"):
+        out.cdr(1.0, effort=np.full(n, np.nan))
+
+
 def test_odom_round_trip(rng):
     p, quat, v, w = rng.normal(size=3), unit_quat(rng), rng.normal(size=3), rng.normal(size=3)
     pc, tc = spd(rng, 6), spd(rng, 6)

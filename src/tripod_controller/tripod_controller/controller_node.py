@@ -161,7 +161,7 @@ class ControllerNode(Node):
         if not out.in_friction_cone:
             self._infeasible += 1
         try:
-            cmd = self._cmd_out.fill(stamp, effort=out.tau)
+            cmd = self._cmd_out.cdr(stamp, effort=out.tau)
         except MessageError as exc:  # nothing NaN goes out: hold safely instead
             self.get_logger().error(f"control output rejected ({exc}); safe hold",
                                     throttle_duration_sec=2.0)
@@ -219,7 +219,7 @@ class ControllerNode(Node):
 
     def _publish_safe(self, stamp, t_s: float) -> None:
         """The safe action at time t_s, stamped ``stamp``."""
-        self._effort_pub.publish(self._cmd_out.fill(stamp, effort=self._safe_torque(t_s)))
+        self._effort_pub.publish(self._cmd_out.cdr(stamp, effort=self._safe_torque(t_s)))
         if self.cfg.safe_mode == "stance_hold" and self._ref_pub.get_subscription_count():
             ref = self.ctrl.reference.at(t_s)  # the plan the hold servoes
             self._ref_pub.publish(self._ref_out.fill(stamp, position=ref.q, velocity=ref.qd))

@@ -164,7 +164,7 @@ class EstimatorNode(Node):
 
     def _publish(self, stamp, est) -> None:
         try:
-            state = self._state_out.fill(stamp, position=est.q, velocity=est.qd)
+            state = self._state_out.cdr(stamp, position=est.q, velocity=est.qd)
             odom = base_odometry(est.t_s, est.q, est.qd, est.pose_cov, est.twist_cov) \
                 if self._odom_pub.get_subscription_count() else None
         except MessageError as exc:  # never publish NaN: keep the last good estimate

@@ -195,3 +195,45 @@ def read_header_doubles(data: bytes, n: int) -> tuple[int, int, tuple]:
     order, sec, nanosec, offset = _header(data)
     values, _ = _doubles(data, offset, order, n)
     return sec, nanosec, values
+
+
+# --- writing ---------------------------------------------------------------------------------
+
+_LE_HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
+
+
+def _pad(buf: bytearray, size: int) -> None:
+    """Zero padding up to the next multiple of ``size`` from the end of the encapsulation."""
+    buf += bytes(-(len(buf) - 4) % size)
+
+
+def joint_state_prefix(names: Sequence[str], frame_id: str) -> bytes:
+    """The CDR of a sensor_msgs/JointState up to its arrays, the stamp zero: encapsulation,
+    header (stamp, frame_id), the names (fixed for a publisher: built once)."""
+    buf = bytearray(_LE_HEADER) + struct.pack("<iI", 0, 0)
+    for text in (frame_id,):
+        b = text.encode() + b"\0"
+        buf += struct.pack("<I", len(b)) + b
+    _pad(buf, 4)
+    buf += struct.pack("<I", len(names))
+    for name in names:
+        _pad(buf, 4)
+        b = name.encode() + b"\0"
+        buf += struct.pack("<I", len(b)) + b
+    return bytes(buf)
+
+
+def joint_state_bytes(prefix: bytes, sec: int, nanosec: int, fields) -> bytes:
+    """A JointState's CDR from `joint_state_prefix` and its three arrays (float64 numpy
+    arrays, None: empty)."""
+    buf = bytearray(prefix)
+    struct.pack_into("<iI", buf, 4, sec, nanosec)
+    for a in fields:
+        _pad(buf, 4)
+        if a is None:
+            buf += b"\0\0\0\0"
+            continue
+        buf += struct.pack("<I", len(a))
+        _pad(buf, 8)
+        buf += a.astype("<f8", copy=False).tobytes()
+    return bytes(buf)

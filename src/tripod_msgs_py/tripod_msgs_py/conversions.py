@@ -200,6 +200,7 @@ class JointStateOut:
         self.msg = JointState()
         self.msg.header.frame_id = _check_frame("frame_id", frame_id)
         self.msg.name = list(self.names)
+        self._prefix: bytes | None = None  # the CDR up to the arrays (`cdr`), made once
 
     def fill(self, stamp: StampLike, *, position=None, velocity=None, effort=None) -> JointState:
         """The message with these fields (each [len(names)], None -> empty); refuses NaN."""
@@ -213,6 +214,25 @@ class JointStateOut:
             setattr(msg, field, _to_doubles(_out_array(field, values, (n,)))
                     if values is not None else _EMPTY_DOUBLES)
         return msg
+
+
+    def cdr(self, stamp: StampLike, *, position=None, velocity=None, effort=None) -> bytes:
+        """`fill` as the message's CDR bytes (little-endian XCDR1, what rmw writes), for
+        ``Publisher.publish``, which sends bytes as they are (issue 10: building the message
+        and rclpy's serialization of it cost about 40 us, these bytes a few). The same checks
+        and values: `tripod_msgs_py.cdr.read_joint_state` and rclpy's deserialization read
+        them back as `fill`'s message."""
+        if isinstance(stamp, Time):
+            sec, nanosec = stamp.sec, stamp.nanosec
+        else:
+            t = s_to_stamp(stamp)
+            sec, nanosec = t.sec, t.nanosec
+        n = len(self.names)
+        if self._prefix is None:
+            self._prefix = cdr.joint_state_prefix(self.names, self.msg.header.frame_id)
+        fields = [None if v is None else _out_array(f, v, (n,))
+                  for f, v in zip(_JOINT_FIELDS, (position, velocity, effort))]
+        return cdr.joint_state_bytes(self._prefix, sec, nanosec, fields)
 
 
 _EMPTY_DOUBLES = array.array("d")

@@ -136,7 +136,7 @@ class SimNode(Node):
         if m.base_pose is not None:
             out.append(("pose", self._pose_out.fill(stamp, m.base_pose[:3], m.base_pose[3:])))
         if m.encoders is not None:
-            out.append(("joints", self._joints_out.fill(
+            out.append(("joints", self._joints_out.cdr(
                 stamp, position=m.encoders[:12], velocity=m.encoders[12:],
                 effort=self.sim.plant.applied_torque())))
         self._last_out = (m.t_s, stamp, out)
