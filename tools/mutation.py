@@ -101,8 +101,9 @@ def stage(modules: dict[str, str], tests: list[str]) -> None:
                         ignore=shutil.ignore_patterns("__pycache__"))
     (STAGE / "tests").mkdir()
     for f in (ROOT / "tests").iterdir():
-        if f.suffix == ".py" and (not f.name.startswith("test_") or f"tests/{f.name}" in tests):
-            # conftest and helpers, and the selection; each fixture built anew for every test
+        if f.suffix == ".py":
+            # every file (a selected test may import another's helpers: test_faults_timing's
+            # stand-in); only the selection runs; each fixture built anew for every test
             (STAGE / "tests" / f.name).write_text(WIDE_SCOPE.sub("@pytest.fixture",
                                                                  f.read_text()))
     for d in DATA_DIRS:

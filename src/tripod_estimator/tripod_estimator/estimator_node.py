@@ -4,13 +4,12 @@ A thin shell around tripod_estimator.stream.SensorStream, which orders the sampl
 filter: /joint_states drives it, and /estimator/state (and /estimator/odom, while somebody
 subscribes) go out with its stamp. The controller's command answering an estimate is followed
 too: the coming period is predicted with it before its /joint_states arrives (``predict_ahead``,
-issue 10). The IMU and base pose subscriptions are created first, so
-in one process their samples (published before /joint_states) are taken at the same step: a
-lock-step run is reproducible. A repeated /joint_states stamp re-publishes the last estimate. Every input arrives as CDR
-bytes and is judged by its stamp before it is decoded, so a flood of stale or repeated
-messages costs a stamp read each, and the rest is read from the bytes without rclpy's
-deserialization (issue 11).
-R comes from the sensor specification (``sensors.*`` of config/noise.yaml, issue 19).
+issue 10). The IMU and base pose subscriptions are created first, so in one process their
+samples (published before /joint_states) are taken at the same step: a lock-step run is
+reproducible. A repeated /joint_states stamp re-publishes the last estimate. Every input
+arrives as CDR bytes and is judged by its stamp before it is decoded, so a flood of stale or
+repeated messages costs a stamp read each, and the rest is read from the bytes without rclpy's
+deserialization (issue 11). R comes from the sensor specification (``sensors.*`` of config/noise.yaml, issue 19).
 A second publisher of the clock or of a measurement (a second run in the namespace) is counted
 and reported on /diagnostics (issue 18).
 """

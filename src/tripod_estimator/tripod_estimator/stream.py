@@ -7,9 +7,9 @@ torque was known before, and kept if it is the one applied), updates with the en
 with the IMU and base pose samples of stamps up to its own, which wait here until then. A
 sample arriving after its step is used at the next one; after a silence of more than
 MAX_GAP_PERIODS periods the filter starts over from the sensors instead of predicting across
-it. A repeated /joint_states stamp (the simulator re-sends while the pipeline starts) filters nothing: the caller answers with its last estimate. After a
-simulator reset (the node sees its sim clock jump back) ``restart()`` starts over from the
-stance.
+it. A repeated /joint_states stamp (the simulator re-sends while the pipeline starts) filters
+nothing: the caller answers with its last estimate. After a simulator reset (the node sees its
+sim clock jump back) ``restart()`` starts over from the stance.
 """
 from __future__ import annotations
 
