@@ -62,12 +62,17 @@ def test_free_run_holds_commands_and_counts_unanswered_periods():
     s = stepping(lock_step=False)
     s.sent(0.0, wall_s=0.0)
     assert s.tick(0.2) is Action.RESEND      # waits for the pipeline at t = 0
-    assert s.command(0.0, sim_t_s=0.0, wall_s=0.21) is Action.HOLD
+    # the answer to the last measurement: the coming period's command (stepped at once by
+    # the node, sent at the tick); another answer to it changes nothing
+    assert s.command(0.0, sim_t_s=0.0, wall_s=0.21) is Action.PREPARE
+    assert s.command(0.0, sim_t_s=0.0, wall_s=0.211) is Action.NONE
     assert s.tick(0.22) is Action.STEP_HELD and s.counters.late_commands == 0
     s.sent(0.002, wall_s=0.22)
     assert s.tick(0.224) is Action.STEP_HELD and s.counters.late_commands == 1  # no answer
     s.sent(0.004, wall_s=0.224)
     with pytest.raises(MessageError, match="older"):  # older than the held command
         s.command(-0.002, sim_t_s=0.004, wall_s=0.225)
-    assert s.command(0.004, sim_t_s=0.004, wall_s=0.225) is Action.HOLD
+    # an answer to an older measurement, late: held for the period after, as it is
+    assert s.command(0.002, sim_t_s=0.004, wall_s=0.2245) is Action.HOLD
+    assert s.command(0.004, sim_t_s=0.004, wall_s=0.225) is Action.PREPARE
     assert s.tick(0.226) is Action.STEP_HELD and s.counters.late_commands == 1

@@ -6,7 +6,11 @@ disturbance; applies
 /controller/effort_commands with a zero-order hold. Lock-step: one control period is simulated
 only when the command answering the latest measurement arrived (a measurement left unanswered
 is sent again; after the timeout the period is stepped on the held command, with a warning).
-Free run: a wall timer paced by real_time_factor; when the stack cannot keep that pace (more
+Free run: a wall timer paced by real_time_factor; the period is stepped as soon as the command
+answering the last measurement arrives and its measurements are sent at the tick (so only the
+sending stands between the tick and the estimator; the physics is that of stepping at the
+tick, the command being the period's zero-order hold either way); when the stack cannot keep
+that pace (more
 late periods than ``overrun_late_share``) it warns once and says so on /diagnostics. Until
 the first command arrives the latest measurement is re-sent every 0.1 s, so discovery delays
 cost time, not the run. It refuses to start where another simulator already publishes the
@@ -55,6 +59,7 @@ class SimNode(Node):
         self.exit_code = 0
         self._paused = False
         self._commands_received = 0
+        self._prepared = False  # free run: the next period stepped, its samples not yet sent
         self._overrun_said = False
         # t = 0 is held for the recorder until then (SimConfig.start_wait_s); None: no hold
         self._start_deadline = time.monotonic() + self.cfg.start_wait_s \
@@ -111,7 +116,9 @@ class SimNode(Node):
         self._publish_measurements()
 
     # --- stepping ---------------------------------------------------------------------
-    def _advance(self, tau) -> None:
+    def _advance(self, tau, *, send: bool = True) -> None:
+        """One period under tau (None: the held command); ``send`` False: its measurements
+        wait for `_release` (free run: stepped on the command, sent at the tick)."""
         if self._paused or self.sim.diverged or self.sim.finished:
             return
         if self.sim.step(tau):
@@ -121,12 +128,12 @@ class SimNode(Node):
             self.exit_code = 1
             self._publish_diagnostics()
             return
-        self._publish_measurements()
+        self._publish_measurements(send=send)
 
-    def _publish_measurements(self) -> None:
+    def _publish_measurements(self, *, send: bool = True) -> None:
         """Sample the sensors due now and publish them (IMU and pose before /joint_states,
         which the estimator steps on), then the truth and the disturbance if anybody
-        listens."""
+        listens; ``send`` False: only sample them (`_release` sends)."""
         m = self.sim.sample()
         stamp = conv.s_to_stamp(m.t_s)
         out = [("clock", Clock(clock=stamp))]
@@ -140,9 +147,16 @@ class SimNode(Node):
                 stamp, position=m.encoders[:12], velocity=m.encoders[12:],
                 effort=self.sim.plant.applied_torque())))
         self._last_out = (m.t_s, stamp, out)
+        self._prepared = not send
+        if send:
+            self._release()
+
+    def _release(self) -> None:
+        """Send the last samples: the measurement the next command must answer."""
+        self._prepared = False
         if not self._awaiting_recorder():  # (held: sent once the recorder is there)
             self._send()
-        self.sim.stepping.sent(m.t_s, time.monotonic())
+        self.sim.stepping.sent(self._last_out[0], time.monotonic())
 
     def _send(self) -> None:
         """The last samples, and the analysis topics for whoever subscribes now (a re-send
@@ -190,6 +204,8 @@ class SimNode(Node):
             return self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
         if action is Action.STEP:
             self._advance(tau)
+        elif action is Action.PREPARE:  # free run: stepped now, its samples sent at the tick
+            self._advance(tau, send=False)
         elif action is Action.HOLD:
             self.sim.command = tau.copy()
 
@@ -244,7 +260,10 @@ class SimNode(Node):
                     f"their command arrived (limit {100 * self.cfg.overrun_late_share:.0f} %), "
                     f"measured real-time factor {self.measured_real_time_factor():.2f}; "
                     "commands are applied late (lower --real-time-factor or use lock-step)")
-            self._advance(None)
+            if self._prepared:  # the period was stepped when its command came
+                self._release()
+            else:
+                self._advance(None)
 
     def _announce_run(self) -> None:
         """A new run on /sim/run, before its first clock: the other nodes take a clock going
@@ -253,6 +272,7 @@ class SimNode(Node):
 
     def _on_reset(self, request, response):
         self.sim.reset()
+        self._prepared = False
         self._overrun_said = False
         self._announce_run()
         self._publish_measurements()

@@ -170,6 +170,8 @@ class Action(Enum):
     NONE = 0     # nothing
     STEP = 1     # step one period with the command just received
     HOLD = 2     # free run: keep the command as the zero-order hold
+    PREPARE = 5  # free run: the answer to the last measurement: step with it now, send the
+    #              measurements at the tick (the period's zero-order hold is this command)
     STEP_HELD = 3  # step one period on the held command (free-run tick, lock-step timeout)
     RESEND = 4   # re-send the last measurements (nobody has answered them yet)
 
@@ -227,7 +229,10 @@ class Stepping:
 
     def command(self, stamp_s: float, *, sim_t_s: float, wall_s: float) -> Action:
         """Raises MessageError ("stamp") for a command answering a measurement not taken yet
-        or, in free run, older than the held one."""
+        or, in free run, older than the held one. In free run the first command answering the
+        last measurement is the coming period's command (PREPARE: the caller may step with it
+        at once and hold the measurements until the tick, issue 10), a second one for that
+        measurement does nothing, an older answer is held for the period after."""
         check_stamp_order(stamp_s, last_s=None if self.lock_step else self.held_stamp_s,
                           now_s=sim_t_s, max_future_s=STAMP_EPS_S)
         self.ever_commanded = True
@@ -242,6 +247,10 @@ class Stepping:
         if answers and not self.answered:
             self.latency_s.append(wall_s - self.sent_wall_s)
             self.answered = True
+            self.held_stamp_s = stamp_s
+            return Action.PREPARE
+        if answers:  # another answer to the same measurement: the first one is applied
+            return Action.NONE
         self.held_stamp_s = stamp_s
         return Action.HOLD
 
