@@ -6,9 +6,10 @@ deep queue, and hands the bytes to `McapRecordingWriter`. Log time: the middlewa
 time (system clock, ns); publish time: the stamp the message starts with. Each channel
 carries its type hash (``topic_type_hash``, as rosbag2 writes it). Gaps in a publisher's
 sequence numbers are the recorder's own drops: warned, and written at the end with the count
-received per topic (``tripod_recorder`` metadata record). The file is finished
-on SIGINT, SIGTERM or shutdown (`destroy_node`); a timer keeps the flush policy going when no
-messages arrive.
+received per topic (``tripod_recorder`` metadata record). On SIGINT or SIGTERM it first takes
+what is still queued for it (until nothing came for DRAIN_QUIET_S, at most DRAIN_MAX_S), then
+finishes the file (`destroy_node`, also on shutdown); a timer keeps the flush policy going when
+no messages arrive.
 
 Namespaces (issue 18): it records the run of its own namespace (``-r __ns:=/run1``:
 /run1/joint_states, ...) under the contract's names (/joint_states), so that every recording
@@ -33,6 +34,7 @@ from tripod_msgs_py.ros_runtime import Rejections, declare_config, node_options,
 
 RECORDER_DEPTH = 1000  # the recorder must not lose a message while it writes a chunk
 RECORDER_METADATA = "tripod_recorder"  # received and lost messages per topic, at close
+DRAIN_QUIET_S = 0.3  # on SIGINT/SIGTERM: take what is queued until nothing came for this long
 
 
 def _recorder_qos(topic: str) -> QoSProfile:
@@ -43,12 +45,16 @@ def _recorder_qos(topic: str) -> QoSProfile:
 
 class RecorderNode(Node):
     NEEDS_MESSAGE_INFO = True  # the receive time is the log time (ros_runtime.make_executor)
+    DRAIN_MAX_S = 10.0  # ros_runtime.run: at most this long taking the queue after a stop
 
     def __init__(self, **kwargs):
         super().__init__("recorder_node", **node_options(**kwargs))
         self.cfg: RecorderConfig = declare_config(self, {"": RecorderConfig})[""]
         self.rejections = Rejections(self)
         self.gaps = SequenceGaps()
+        self._last_received = time.monotonic()
+        self._stop_ns: int | None = None  # system time of the stop (`drained`)
+        self._after_stop = False
         for topic in self.cfg.topics:  # first: the type hash is read from the subscriptions
             self.create_subscription(topics.topic_type(topic), topics.node_topic(topic),
                                      partial(self._on_message, topic), _recorder_qos(topic),
@@ -71,8 +77,21 @@ class RecorderNode(Node):
         self.create_timer(self.cfg.flush_period_s / 2, self.writer.flush_if_due)
         self.get_logger().info(f"recording {len(self.cfg.topics)} topics to {self.cfg.output}")
 
+    def drained(self) -> bool:
+        """What was queued when the stop came is written: nothing received for
+        DRAIN_QUIET_S, or a message the middleware received after the stop was taken (a run
+        that goes on does not hold the recorder). ros_runtime.run asks after a stop;
+        tripod-launch stops the recorder after the nodes it records, and a recorder that fell
+        behind under load would otherwise lose the end of the run."""
+        if self._stop_ns is None:
+            self._stop_ns = time.time_ns()
+        return self._after_stop or time.monotonic() - self._last_received >= DRAIN_QUIET_S
+
     def _on_message(self, topic: str, data: bytes, info) -> None:
+        self._last_received = time.monotonic()
         received_ns = int(info.get("received_timestamp", 0)) or time.time_ns()
+        if self._stop_ns is not None and received_ns > self._stop_ns:
+            self._after_stop = True
         try:
             stamp_ns = cdr_leading_stamp_ns(data, in_sequence=self._in_sequence[topic])
         except ValueError as exc:  # recorded anyway, stamped with its receive time

@@ -427,6 +427,12 @@ def run(node_class, args=None) -> int:
     try:
         spin_while(executor, lambda: not _STOP.is_set() and not getattr(node, "exit_code", 0),
                    poll_s=NODE_POLL_S)
+        drained = getattr(node, "drained", None)
+        if drained is not None and _STOP.is_set() and node.context.ok():
+            # asked to stop: a node that keeps what it receives (the recorder) first takes
+            # what is still queued for it, bounded (its writers have stopped before it)
+            spin_while(executor, lambda: not drained(), timeout_s=node.DRAIN_MAX_S,
+                       poll_s=NODE_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a failing node must exit non-zero, with the cause
