@@ -236,7 +236,8 @@ class SimNode(Node):
         self._on_tick()
 
     def _on_tick(self) -> None:
-        if self._paused or self.sim.diverged or self.sim.finished:
+        # (a period stepped early is still sent at its tick, the last one of a run included)
+        if self._paused or self.sim.diverged or (self.sim.finished and not self._prepared):
             return
         stepping = self.sim.stepping
         if self._awaiting_recorder():
