@@ -119,3 +119,31 @@ def test_free_run_keeps_the_real_time_factor(ros_context, factor):
     (wall0, sim0), (wall1, sim1) = window
     ratio = (sim1 - sim0) / (wall1 - wall0)
     assert 0.75 * factor <= ratio <= 1.05 * factor, (factor, ratio)
+
+
+def test_a_free_run_sends_every_period_up_to_its_end(ros_context):
+    """The free run steps a period when its command comes and sends its measurements at the
+    tick (issue 10): every period's /joint_states goes out, the run's last one (its end time)
+    included, and each carries the stand-in's torque as the effort applied during it (the
+    period stepped on the command that answered the one before). A run of 0.2 s: 100
+    periods."""
+    pipe, probe, ctrl = _sim_with_stand_in(
+        ros_context, launcher=("--free-run", "--real-time-factor", "0.5", "--duration", "0.2"))
+    try:
+        ex, sim = pipe.executor, pipe.nodes["sim_node"].sim
+        last = lambda: max((conv.stamp_to_s(m.header.stamp)  # noqa: E731
+                            for m in probe.messages[topics.JOINT_STATES]), default=-1.0)
+        assert spin_until(ex, lambda: last() >= 0.2 - 1e-9, WAIT_S), (last(), sim.t_s)
+        assert sim.finished
+    finally:
+        pipe.close()
+    stamps = sorted({round(conv.stamp_to_s(m.header.stamp) / PERIOD_S)
+                     for m in probe.messages[topics.JOINT_STATES]})
+    assert stamps == list(range(0, 101)), stamps[-5:]  # none missing, the last included
+    applied = [conv.encoders_from_msg(m).effort for m in probe.messages[topics.JOINT_STATES]
+               if conv.stamp_to_s(m.header.stamp) > PERIOD_S]
+    # every period after the first answer ran on TAU (a late period holds it too: late
+    # periods are counted by the other free-run tests)
+    assert len(applied) >= 99
+    for e in applied:
+        np.testing.assert_array_equal(e, TAU)
