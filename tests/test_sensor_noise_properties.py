@@ -29,6 +29,31 @@ def test_quat_multiply_is_mujocos_hamilton_product():
     np.testing.assert_allclose(quat_multiply(a[2], b[2]), out[2], atol=0)  # a single pair
 
 
+def test_the_noise_rotation_of_one_quaternion_is_the_batched_algebra():
+    # _perturb_quat writes quat ⊗ exp(v/2) out for one quaternion (issue 10): it must equal
+    # MuJoCo's product of the axis-angle quaternion, normalized, w >= 0, for rotations from
+    # the series branch (|v| < 1e-8: exp(v/2) = (1, v/2) to double precision) to nearly π
+    from tripod_sim.sensors import _perturb_quat
+    rng = np.random.default_rng(3)
+    for angle in (0.0, 1e-9, 1e-4, 0.3, 1.0, 2.0, 3.1):
+        q = _unit_quats(rng, 1)[0]
+        axis = rng.standard_normal(3)
+        axis /= np.linalg.norm(axis)
+        v = axis * angle
+        e = np.zeros(4)
+        if angle > 0:
+            mujoco.mju_axisAngle2Quat(e, axis, angle)
+        else:
+            e[0] = 1.0
+        ref = np.zeros(4)
+        mujoco.mju_mulQuat(ref, q, e)
+        ref /= np.linalg.norm(ref)
+        ref = ref if ref[0] >= 0 else -ref
+        # rounding of a few products of unit numbers: 1e-15 (measured below 3e-16)
+        np.testing.assert_allclose(_perturb_quat(q, v), ref, rtol=0, atol=1e-15,
+                                   err_msg=str(angle))
+
+
 def test_quat_from_rotvec_is_the_exponential_map():
     # exp(v/2) = (cos(|v|/2), sin(|v|/2) v/|v|), MuJoCo's axis-angle quaternion; a batch of
     # rows is converted row by row (each with its own angle), including a zero row
