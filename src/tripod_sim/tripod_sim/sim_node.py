@@ -10,8 +10,8 @@ Free run: a wall timer paced by real_time_factor; the period is stepped as soon 
 answering the last measurement arrives and its measurements are sent at the tick (so only the
 sending stands between the tick and the estimator; the physics is that of stepping at the
 tick, the command being the period's zero-order hold either way); when the stack cannot keep
-that pace (more
-late periods than ``overrun_late_share``) it warns once and says so on /diagnostics. Until
+that pace (more late periods than ``overrun_late_share``) it warns once and says so on
+/diagnostics. Until
 the first command arrives the latest measurement is re-sent every 0.1 s, so discovery delays
 cost time, not the run. It refuses to start where another simulator already publishes the
 clock it would publish, and reports a second clock or command publisher on /diagnostics
