@@ -78,16 +78,27 @@ while pub.get_subscription_count() == 0:
     rclpy.spin_once(node, timeout_sec=0.01)
 print("ready", flush=True)
 sent = 0
+
+
+def read_stamps():
+    # the stamps the flood copies; a SIGUSR1 landing inside rclpy's take of a message has
+    # failed that take ("Unable to convert call argument"): that sample is skipped, not fatal
+    try:
+        rclpy.spin_once(node, timeout_sec=0.0)
+    except RuntimeError:
+        pass
+
+
 try:
     while True:
         if on[0] and sent - on[2] < (time.monotonic() - on[1]) * rate_hz:
             pub.publish(make())
             sent += 1
             if mode != "commands" and sent % 20 == 0:
-                rclpy.spin_once(node, timeout_sec=0.0)
+                read_stamps()
         else:
             if mode != "commands":
-                rclpy.spin_once(node, timeout_sec=0.0)
+                read_stamps()
             time.sleep(0.0005)
 except KeyboardInterrupt:  # the test has seen enough
     pass

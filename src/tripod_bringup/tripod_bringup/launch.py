@@ -174,7 +174,9 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
         # the simulator holds t = 0 until the recorder is matched: a recording from the start
         overrides["sim_node"]["start_wait_s"] = RECORDER_WAIT_S
         files["recorder_node"] = []
-        overrides["recorder_node"] = {"output": str(opts.record), "run_info": [
+        overrides["recorder_node"] = {"output": str(opts.record), "matched_first": [
+            topics.JOINT_STATES, topics.ESTIMATOR_STATE, topics.CONTROLLER_EFFORT_COMMANDS,
+            topics.CONTROLLER_REFERENCE], "run_info": [
             f"controller={opts.controller}", f"estimator={'off' if opts.no_ukf else 'ukf'}",
             f"seed={opts.seed}", f"duration_s={opts.duration}",
             f"scenario={cfg / 'scenario.yaml'}",
@@ -366,7 +368,8 @@ def run_processes(p: LaunchPlan, opts) -> int:
         if "recorder_node" in p.args:  # the recorder first, so that it sees the run from t = 0
             start("recorder_node")
             deadline = time.monotonic() + RECORDER_WAIT_S
-            truth = topics.node_topic(topics.GROUND_TRUTH_STATE)
+            # its subscriptions are there (the truth's comes once the nodes' writers matched)
+            truth = topics.node_topic(topics.JOINT_STATES)
             while node.count_subscribers(truth) < 1 and \
                     time.monotonic() < deadline and procs["recorder_node"].poll() is None:
                 executor.spin_once(timeout_sec=0.05)

@@ -42,6 +42,11 @@ class RecorderConfig:
 
     output: str = "recording.mcap"    # path of the MCAP file (parent directories are made)
     topics: tuple[str, ...] = ALL_TOPICS  # topics to record (DESIGN.md section 6)
+    # topics whose publishers must have matched the recorder before it subscribes to
+    # /ground_truth/state (tripod-launch --record: the simulator holds t = 0 until that
+    # subscription, so the whole run of every stream is recorded); at most matched_first_s
+    matched_first: tuple[str, ...] = ()
+    matched_first_s: float = 10.0
     run_info: tuple[str, ...] = ()    # "key=value" strings for the tripod_run record
     flush_period_s: float = 0.5       # close the chunk and flush at least this often
     chunk_size_bytes: int = 256 * 1024
@@ -50,7 +55,7 @@ class RecorderConfig:
     def __post_init__(self):
         if not isinstance(self.output, str) or not self.output:
             raise ValueError(f"output must be a file path, got {self.output!r}")
-        unknown = [t for t in self.topics if t not in ALL_TOPICS]
+        unknown = [t for t in self.topics + self.matched_first if t not in ALL_TOPICS]
         if not self.topics or unknown:
             raise ValueError(f"topics must be a non-empty list of contract topics "
                              f"{list(ALL_TOPICS)}, got unknown {unknown or 'none (empty list)'}")

@@ -55,10 +55,11 @@ class RecorderNode(Node):
         self._last_received = time.monotonic()
         self._stop_ns: int | None = None  # system time of the stop (`drained`)
         self._after_stop = False
+        truth = topics.GROUND_TRUTH_STATE
+        self._gated = truth in self.cfg.topics and bool(self.cfg.matched_first)
         for topic in self.cfg.topics:  # first: the type hash is read from the subscriptions
-            self.create_subscription(topics.topic_type(topic), topics.node_topic(topic),
-                                     partial(self._on_message, topic), _recorder_qos(topic),
-                                     raw=True)
+            if not (self._gated and topic == truth):
+                self._subscribe(topic)
         specs = []
         self._in_sequence = {}  # topic -> its stamp is the first sequence element's
         for topic in self.cfg.topics:
@@ -75,7 +76,30 @@ class RecorderNode(Node):
             self.cfg.output, specs, run_info=run_info, flush_period_s=self.cfg.flush_period_s,
             chunk_size_bytes=self.cfg.chunk_size_bytes, compression=self.cfg.compression)
         self.create_timer(self.cfg.flush_period_s / 2, self.writer.flush_if_due)
+        if self._gated:
+            self._gate_deadline = time.monotonic() + self.cfg.matched_first_s
+            self._gate = self.create_timer(0.02, self._open_gate)
         self.get_logger().info(f"recording {len(self.cfg.topics)} topics to {self.cfg.output}")
+
+    def _subscribe(self, topic: str) -> None:
+        self.create_subscription(topics.topic_type(topic), topics.node_topic(topic),
+                                 partial(self._on_message, topic), _recorder_qos(topic),
+                                 raw=True)
+
+    def _open_gate(self) -> None:
+        """Subscribe to the truth once every ``matched_first`` topic's publisher has matched
+        (or the wait is over, said): the simulator starts its run on that subscription."""
+        names = [topics.node_topic(t) for t in self.cfg.matched_first]
+        waiting = [n for n in names if not any(
+            s.get_publisher_count() > 0 for s in self.subscriptions
+            if s.topic_name == self.resolve_topic_name(n))]
+        if waiting and time.monotonic() < self._gate_deadline:
+            return
+        if waiting:
+            self.get_logger().warning(f"no publisher matched on {waiting} within "
+                                      f"{self.cfg.matched_first_s:g} s: recording without it")
+        self._gate.cancel()
+        self._subscribe(topics.GROUND_TRUTH_STATE)
 
     def drained(self) -> bool:
         """What was queued when the stop came is written: nothing received for
@@ -108,10 +132,15 @@ class RecorderNode(Node):
 
     def _type_hash(self, topic: str) -> str:
         """RIHS01_<sha256> of the topic's type, as rmw gives it for this node's subscription
-        (rosbag2 writes its publishers': the same type, the same hash)."""
-        for info in self.get_subscriptions_info_by_topic(topic):
-            if info.node_name == self.get_name() and info.node_namespace == self.get_namespace():
-                return str(info.topic_type_hash)
+        (rosbag2 writes its publishers': the same type, the same hash); for the truth, not
+        subscribed yet when gated, that of another topic of its type."""
+        kind = topics.topic_type(topic)
+        same_type = [t for t in self.cfg.topics if topics.topic_type(t) is kind]
+        for name in [topic] + same_type:
+            for info in self.get_subscriptions_info_by_topic(topics.node_topic(name)):
+                if info.node_name == self.get_name() and \
+                        info.node_namespace == self.get_namespace():
+                    return str(info.topic_type_hash)
         return ""
 
     def destroy_node(self):
