@@ -53,8 +53,11 @@ from sensor_msgs.msg import Imu, JointState
 from tripod_msgs_py import conversions as conv, qos, topics
 mode, rate_hz = sys.argv[1], float(sys.argv[2])
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-# SIGINT raises KeyboardInterrupt, even where it was inherited as ignored (a background job)
-signal.signal(signal.SIGINT, signal.default_int_handler)
+# SIGINT stops the loop below, by a flag: a KeyboardInterrupt raised inside rclpy's take
+# of a message surfaced as "Unable to convert call argument" instead (even where SIGINT was
+# inherited as ignored, a background job, this handler is installed)
+stop = [False]
+signal.signal(signal.SIGINT, lambda *_: stop.__setitem__(0, True))
 on = [False, 0.0, 0]  # flooding, since (monotonic s), sent at that time
 def toggle(*_):
     on[:] = [not on[0], time.monotonic(), sent]
@@ -81,8 +84,8 @@ sent = 0
 
 
 def read_stamps():
-    # the stamps the flood copies; a SIGUSR1 landing inside rclpy's take of a message has
-    # failed that take ("Unable to convert call argument"): that sample is skipped, not fatal
+    # the stamps the flood copies; a signal landing inside rclpy's take of a message can fail
+    # that take ("Unable to convert call argument"): that sample is skipped, not fatal
     try:
         rclpy.spin_once(node, timeout_sec=0.0)
     except RuntimeError:
@@ -90,7 +93,7 @@ def read_stamps():
 
 
 try:
-    while True:
+    while not stop[0]:
         if on[0] and sent - on[2] < (time.monotonic() - on[1]) * rate_hz:
             pub.publish(make())
             sent += 1
