@@ -35,19 +35,32 @@ def _spec(topic):
     return ChannelSpec(topic, s.name, s.data, qos.topic_offered_qos_yaml(topic))
 
 
-@pytest.fixture
-def recording(tmp_path):
-    path = tmp_path / "rec.mcap"
-    w = McapRecordingWriter(path, [_spec(topics.JOINT_STATES), _spec(topics.CLOCK)])
-    for k in range(N):
+def _write_recording(path, n: int, spacing_ns: int, *, imu: bool = False) -> None:
+    """n periods of 2 ms of sim time recorded spacing_ns apart: /clock, /joint_states
+    (positions k) and, with ``imu``, /imu, in that order within a period."""
+    w = McapRecordingWriter(path, [_spec(topics.JOINT_STATES), _spec(topics.CLOCK)]
+                            + ([_spec(topics.IMU)] if imu else []))
+    for k in range(n):
         t = 0.002 * k
-        log = 10 ** 18 + k * SPACING_NS
+        log = 10 ** 18 + k * spacing_ns
         w.write(topics.CLOCK, serialize_message(conv.clock_to_msg(t)), log_time_ns=log,
                 publish_time_ns=int(t * 1e9))
         js = conv.encoders_to_msg(t, np.full(12, k), np.zeros(12), np.zeros(12))
         w.write(topics.JOINT_STATES, serialize_message(js), log_time_ns=log + 1,
                 publish_time_ns=int(t * 1e9))
+        if imu:
+            m = conv.imu_to_msg(t, [1, 0, 0, 0], [0, 0, 0], [0, 0, 9.81],
+                                orientation_cov=np.eye(3), angular_velocity_cov=np.eye(3),
+                                linear_acceleration_cov=np.eye(3))
+            w.write(topics.IMU, serialize_message(m), log_time_ns=log + 2,
+                    publish_time_ns=int(t * 1e9))
     w.close()
+
+
+@pytest.fixture
+def recording(tmp_path):
+    path = tmp_path / "rec.mcap"
+    _write_recording(path, N, SPACING_NS)
     return open_recording(path)
 
 
@@ -140,22 +153,7 @@ def test_tripod_play_command_line_rate_topics_and_remap(ros_context, tmp_path):
     import sys
     from sensor_msgs.msg import Imu
     path = tmp_path / "cli.mcap"
-    w = McapRecordingWriter(path, [_spec(topics.JOINT_STATES), _spec(topics.CLOCK),
-                                   _spec(topics.IMU)])
-    for k in range(CLI_N):
-        t = 0.002 * k
-        log = 10 ** 18 + k * CLI_SPACING_NS
-        w.write(topics.CLOCK, serialize_message(conv.clock_to_msg(t)), log_time_ns=log,
-                publish_time_ns=int(t * 1e9))
-        js = conv.encoders_to_msg(t, np.full(12, k), np.zeros(12), np.zeros(12))
-        w.write(topics.JOINT_STATES, serialize_message(js), log_time_ns=log + 1,
-                publish_time_ns=int(t * 1e9))
-        imu = conv.imu_to_msg(t, [1, 0, 0, 0], [0, 0, 0], [0, 0, 9.81],
-                              orientation_cov=np.eye(3), angular_velocity_cov=np.eye(3),
-                              linear_acceleration_cov=np.eye(3))
-        w.write(topics.IMU, serialize_message(imu), log_time_ns=log + 2,
-                publish_time_ns=int(t * 1e9))
-    w.close()
+    _write_recording(path, CLI_N, CLI_SPACING_NS, imu=True)
 
     listener = Node("cli_listener", context=ros_context)
     got = {"/replayed": [], topics.JOINT_STATES: [], topics.IMU: [], topics.CLOCK: []}
