@@ -13,6 +13,7 @@ import pytest
 
 from tripod_bringup.closed_loop import ClosedLoop
 from tripod_description import RobotModel
+from tripod_estimator.stream import HELD_PERIODS
 from tripod_scenario import SensorSpec, load_scenario
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
@@ -29,7 +30,8 @@ def loop() -> ClosedLoop:
 
 def counters(est) -> dict:
     c = asdict(est.status)
-    c.pop("predictions_ahead"), c.pop("predictions_ahead_missed")
+    for key in ("predictions_ahead", "predictions_ahead_missed", "predictions_ahead_unused"):
+        c.pop(key)
     return c
 
 
@@ -102,9 +104,77 @@ def test_the_stream_predicts_ahead_only_on_an_answer_to_its_last_step():
     # no more filter work, whatever comes (a flood costs a stamp read each)
     assert not s.command(0.0, tau) and not s.command(0.0, tau + 1.0)
     assert s.ukf.status.predictions == 1
-    # the wrong one would have been undone anyway: predict_ahead itself redoes on another τ
+    # another τ for the same alternative replaces its prediction (the first one unused)
     s.ukf.predict_ahead(tau + 1.0)
+    assert s.ukf.status.predictions == 1 and s.ukf.status.predictions_ahead_unused == 1
+    assert s.ukf.status.predictions_ahead_missed == 0
+
+
+def test_two_alternatives_keep_whichever_torque_was_applied():
+    # the free run's late period: the command (here 0.5 N m off, as a command the plant did
+    # not apply in time) and the held torque (the one applied) are both predicted ahead, in
+    # either order; predict keeps the applied one, and nothing differs from never predicting
+    plain, ahead = loop(), loop()
+    for k in range(300):
+        plain.step()
+        rec = ahead.step()
+        applied = rec.tau  # what the next step's predict will be given
+        b = ahead.estimator
+        if k % 2:
+            b.predict_ahead(applied + 0.5)
+            b.predict_ahead(applied, "held")  # the filter holds this one (made last)
+        else:
+            b.predict_ahead(applied, "held")
+            b.predict_ahead(applied + 0.5)    # taking "held" goes back to its snapshot
+    for key in ("q", "q_est", "qd_est", "tau"):
+        np.testing.assert_array_equal(plain.log.arrays()[key], ahead.log.arrays()[key])
+    a, b = plain.estimator, ahead.estimator
+    a.predict(rec.tau)
+    b.predict(rec.tau)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)
+    assert counters(a) == counters(b)
+    # (300 made ahead in the loop's steps after the first, plus the final predict)
+    assert b.status.predictions_ahead == 300 and b.status.predictions_ahead_unused == 300
+    assert b.status.predictions_ahead_missed == 0
+
+
+def test_a_late_period_turns_on_the_held_prediction():
+    plain, s = loop().stream, loop().stream
+    z = np.concatenate([SCENARIO_Q_ACT, np.zeros(12)])
+    tau = [np.full(12, v) for v in (0.0, 0.1, 0.2, 0.3, 0.4)]
+
+    def both(t, effort):
+        plain.joints(t, z, effort, now_s=t)
+        return s.joints(t, z, effort, now_s=t)
+
+    both(0.0, tau[0])
+    assert not s.predict_held()           # no late period yet: no speculation
+    assert s.command(0.0, tau[1])
+    both(0.002, tau[1])                   # the command was applied: on time
+    assert s.late_periods == 0 and not s.predict_held()
+    assert s.command(0.002, tau[2])       # ...but the plant held tau[1]: a late period
+    both(0.004, tau[1])
+    assert s.late_periods == 1 and s.held_left == HELD_PERIODS
     assert s.ukf.status.predictions_ahead_missed == 1
+    assert s.predict_held() and not s.predict_held()  # once a step: the last applied torque
+    assert s.wants_command(0.002)         # the late answer to the step before...
+    assert s.command(0.002, tau[3])       # ...replaces it: the plant holds that one now
+    assert not s.wants_command(0.002) and not s.command(0.002, tau[3] + 1.0)  # once a step
+    assert s.command(0.004, tau[4])       # this step's command, too late again
+    both(0.006, tau[3])                   # the held torque applied: its prediction kept
+    st = s.ukf.status
+    assert st.predictions_ahead == 2 and st.predictions_ahead_missed == 1
+    assert st.predictions_ahead_unused == 3  # tau[2]; held tau[1], replaced; tau[4]
+    assert s.late_periods == 2
+    np.testing.assert_array_equal(plain.ukf.x, s.ukf.x)
+    np.testing.assert_array_equal(plain.ukf.P, s.ukf.P)
+    assert counters(plain.ukf) == counters(s.ukf)
+    for _ in range(HELD_PERIODS):         # on time again: the speculation stops
+        t = s.t_s + 0.002
+        s.command(s.t_s, tau[0])
+        s.joints(t, z, tau[0], now_s=t)
+    assert s.held_left == 0 and not s.predict_held()
 
 
 SCENARIO_Q_ACT = RobotModel.load().stance_q()[6:]

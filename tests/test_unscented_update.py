@@ -105,3 +105,51 @@ def test_range_bearing_update_matches_filterpys_ukf(alpha):
     assert d2 == pytest.approx(ref.y @ np.linalg.solve(ref.S, ref.y), rel=1e-8)
     assert ours.y[1] == pytest.approx(0.2, abs=0.02)  # wrapped: not 0.2 − 2π
     assert np.abs(ours.x - x).max() > 1e-2  # and the update did move the state
+
+
+def _numpy_update(ukf, z, hx, R, wrap):
+    """The unscented update written out in numpy (the implementation before the compiled
+    kernel, issue 10), with the robust solve of `ukf._solve_spd`."""
+    from tripod_estimator.ukf import _solve_spd
+    sig = ukf.points_fn.sigma_points(ukf.x, ukf.P)
+    Z = hx(sig)
+    zp = ukf.Wm @ Z
+    dZ, y = Z - zp, z - zp
+    dZ[:, wrap] = (dZ[:, wrap] + np.pi) % (2.0 * np.pi) - np.pi
+    y[wrap] = (y[wrap] + np.pi) % (2.0 * np.pi) - np.pi
+    S = (dZ.T * ukf.Wc) @ dZ + R
+    S = 0.5 * (S + S.T)
+    Pxz = ((sig - ukf.x).T * ukf.Wc) @ dZ
+    sol = _solve_spd(S, np.column_stack([y, Pxz.T]))
+    K = sol[:, 1:].T
+    return ukf.x + K @ y, ukf.P - K @ Pxz.T, float(y @ sol[:, 0])
+
+
+@pytest.mark.parametrize("negative_R", [False, True])
+def test_the_compiled_update_is_the_numpy_update(negative_R):
+    """The compiled correction (`sigma_kernels.unscented_correction`) against the numpy
+    formulas on a 33-state filter with a wrapped angle (1e-10: sums of 67 terms of order 1,
+    in another order). With R so negative that S is not positive definite, the kernel
+    declines and update_sigma takes the robust solve (eigenvalues clipped): still the numpy
+    result, and finite."""
+    rng = np.random.default_rng(7)
+    n = 33
+    ukf = BatchedUKF(n, 0.002, RobustSigmaPoints(n, alpha=0.5, beta=2.0, kappa=0.0),
+                     fx_batch=None)
+    ukf.x, ukf.P = rng.standard_normal(n), _random_spd(n, rng)
+
+    def hx(s):
+        return np.column_stack([np.sin(s[:, 0]) * s[:, 1], np.arctan2(s[:, 2], s[:, 3] + 3.0),
+                                s[:, 4] ** 2])
+
+    wrap = np.array([False, True, False])
+    R = -50.0 * np.eye(3) if negative_R else np.diag([0.1, 0.05, 0.2])
+    z = hx(ukf.x[None])[0] + np.array([0.3, 3.0, -0.2])  # the angle residual wraps
+    x_ref, P_ref, d2_ref = _numpy_update(ukf, z, hx, R, wrap)
+    applied, d2 = ukf.update_sigma(z, hx, R, wrap=wrap)
+    assert applied
+    # (relative too: with the clipped S the correction reaches 1e12)
+    np.testing.assert_allclose(ukf.x, x_ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(ukf.P, 0.5 * (P_ref + P_ref.T), rtol=1e-10, atol=1e-10)
+    assert d2 == pytest.approx(d2_ref, rel=1e-10)
+    assert np.isfinite(ukf.x).all() and np.isfinite(ukf.P).all()

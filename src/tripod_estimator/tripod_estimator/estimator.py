@@ -119,8 +119,10 @@ class EstimatorStatus:
     reinitializations: int = 0     # by the consistency monitor, a gap, an implausible state
     implausible_states: int = 0    # states no standing robot can be in, started over from
     disturbance_reopenings: int = 0  # gated encoders retried with the acceleration reopened
-    predictions_ahead: int = 0     # predictions made ahead on the command and then taken
-    predictions_ahead_missed: int = 0  # made ahead and undone (another torque was applied)
+    predictions_ahead: int = 0     # steps whose prediction was made ahead and taken
+    predictions_ahead_missed: int = 0  # steps whose predictions made ahead were all undone
+    predictions_ahead_unused: int = 0  # predictions made ahead and not taken (an alternative
+    #                                    for a torque not applied: the cost of speculating)
     inconsistent: bool = False     # the last window's NIS average was beyond its bound
     nis_mean: float = float("nan")  # encoders, averaged over the consistency window
     last_event: str = ""
@@ -128,11 +130,20 @@ class EstimatorStatus:
 
 @dataclass(frozen=True)
 class _Ahead:
-    """A prediction made ahead: the torque it assumed, what it returned, and the filter as it
-    was before it (to go back to when another torque is applied)."""
+    """A prediction made ahead: the torque it assumed, what it returned, and the filter after
+    it (the one `predict` takes when that torque was applied)."""
     tau: bytes  # its float64 bytes: equal bytes, equal torque bit for bit
     info: "PredictInfo"
-    before: tuple
+    after: tuple
+
+
+_AHEAD_COUNTERS = ("predictions_ahead", "predictions_ahead_missed", "predictions_ahead_unused")
+
+
+def _copy_status(status: EstimatorStatus) -> EstimatorStatus:
+    st = copy.copy(status)
+    st.updates, st.gated = dict(st.updates), dict(st.gated)
+    return st
 
 
 def _check(name: str, a, n: int) -> np.ndarray:
@@ -173,10 +184,23 @@ class Estimator:
         self._nis_bound = cfg.consistency_nis_factor * 2 * NU
         self._nis: deque[float] = deque(maxlen=cfg.consistency_window)
         self._tau = np.zeros(NU)
-        self._ahead: _Ahead | None = None
+        self._before: tuple | None = None  # the filter before the predictions made ahead
+        self._ahead: dict[str, _Ahead] = {}  # by alternative ("command", "held")
+        self.status = EstimatorStatus()
+        self._warm_up(robot_nominal.stance_q())
         self.status = EstimatorStatus()
         q0 = robot_nominal.stance_q() if q0 is None else q0
         self.initialize(q0, np.zeros(NQ) if qd0 is None else qd0)
+
+    def _warm_up(self, q0: np.ndarray) -> None:
+        """Run each step once at construction (the filter is initialized afterwards): the
+        compiled kernels load and each path runs before the first control period instead of
+        in it (issue 10: in a free run the first prediction took 6 ms, three periods)."""
+        self.initialize(q0, np.zeros(NQ))
+        self.predict(np.zeros(NU))
+        self.update_encoders(np.concatenate([q0[NQ - NU:], np.zeros(NU)]))
+        self.update_imu(np.r_[1.0, np.zeros(9)])
+        self.update_base_pose(np.r_[q0[:3], 1.0, np.zeros(3)])
 
     # --- state ---------------------------------------------------------------------------
     def initialize(self, q, qd, P0=None) -> None:
@@ -311,16 +335,21 @@ class Estimator:
         """One control period under the applied torque τ [12] (zero-order hold); if
         `predict_ahead` made it already with this τ (bit for bit), that prediction is kept."""
         tau = _check("tau", tau, NU)
-        ahead, self._ahead = self._ahead, None
-        if ahead is not None:
-            if ahead.tau == tau.tobytes():  # bit for bit (cheaper than array_equal)
-                self.status.predictions_ahead += 1
-                return ahead.info
-            self._restore(ahead.before)
-            self.status.predictions_ahead_missed += 1
+        if self._ahead:
+            key = tau.tobytes()
+            for ahead in self._ahead.values():
+                if ahead.tau == key:
+                    if ahead is not self._last_ahead:
+                        self._restore(ahead.after)
+                    unused = len(self._ahead) - 1
+                    self._before, self._ahead = None, {}
+                    self.status.predictions_ahead += 1
+                    self.status.predictions_ahead_unused += unused
+                    return ahead.info
+            self._settle()
         return self._predict(tau)
 
-    def predict_ahead(self, tau) -> PredictInfo:
+    def predict_ahead(self, tau, alternative: str = "command") -> PredictInfo:
         """The coming period's prediction, made now with the torque τ [12] commanded for it,
         so that when its measurement arrives only the updates stand between the sample and
         its estimate (issue 10: the predict is then off the critical path). The next
@@ -328,40 +357,59 @@ class Estimator:
         /joint_states reports it) and goes back to the filter as it was before otherwise
         (another torque was applied: a late command, a saturated or delayed one); any other
         change of the filter first goes back the same way. Until then x, P and ``status``
-        are those of the prediction. Exact: the same call as `predict` on the same state."""
+        are those of the last prediction made. Exact: the same call as `predict` on the same
+        state.
+
+        Each ``alternative`` (a name) holds one prediction, from the same filter: a second
+        one for the torque the plant holds when the command comes too late (``"held"``, see
+        `SensorStream.predict_held`) lets `predict` keep whichever was applied; a new τ for
+        an alternative replaces its prediction."""
         tau = _check("tau", tau, NU)
-        if self._ahead is not None:
-            if self._ahead.tau == tau.tobytes():
-                return self._ahead.info  # the same command again (a re-sent answer)
-            before, self._ahead = self._ahead.before, None
-            self._restore(before)
-            self.status.predictions_ahead_missed += 1
-        before = self._snapshot()
+        key = tau.tobytes()
+        for ahead in self._ahead.values():
+            if ahead.tau == key:
+                return ahead.info  # this torque is predicted already (a re-sent answer)
+        if self._before is None:
+            self._before = self._snapshot()
+        else:
+            self._restore(self._before)
+            self.status.predictions_ahead_unused += alternative in self._ahead
         info = self._predict(tau)
-        self._ahead = _Ahead(tau.tobytes(), info, before)
+        self._ahead.pop(alternative, None)  # (re-inserted last: the filter holds it now)
+        self._ahead[alternative] = _Ahead(key, info, self._snapshot())
         return info
+
+    @property
+    def _last_ahead(self) -> _Ahead | None:
+        """The prediction made ahead that x, P and ``status`` hold now."""
+        return next(reversed(self._ahead.values())) if self._ahead else None
 
     def _snapshot(self) -> tuple:
         """Everything a prediction changes (arrays are replaced, never written in place)."""
-        u, st = self.ukf, copy.copy(self.status)
-        st.updates, st.gated = dict(st.updates), dict(st.gated)
-        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, st,
-                self._x_good, self._generalized, tuple(self._nis))
+        u = self.ukf
+        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path,
+                _copy_status(self.status), self._x_good, self._generalized, tuple(self._nis))
 
     def _restore(self, snapshot: tuple) -> None:
-        u = self.ukf
-        (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, self.status,
+        """Back to a snapshot (which stays valid: restored again, it gives the same filter)."""
+        u, previous = self.ukf, self.status
+        (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, status,
          self._x_good, self._generalized, nis) = snapshot
+        self.status = _copy_status(status)
+        for key in _AHEAD_COUNTERS:  # what speculating did is counted, never undone
+            setattr(self.status, key, getattr(previous, key))
         self._nis.clear()
         self._nis.extend(nis)
 
     def _settle(self) -> None:
-        """A prediction made ahead and not taken by `predict` is undone before the filter
+        """Predictions made ahead and not taken by `predict` are undone before the filter
         changes otherwise (an update without a predict, a re-initialization, a new P)."""
-        if self._ahead is not None:
-            before, self._ahead = self._ahead.before, None
-            self._restore(before)
+        if self._before is not None:
+            unused = len(self._ahead)
+            self._restore(self._before)
+            self._before, self._ahead = None, {}
             self.status.predictions_ahead_missed += 1
+            self.status.predictions_ahead_unused += unused
 
     def _predict(self, tau: np.ndarray) -> PredictInfo:
         self.status.predictions += 1
@@ -470,7 +518,7 @@ class Estimator:
         self._nis.append(d2)
         if len(self._nis) < self._nis.maxlen:
             return
-        self.status.nis_mean = float(np.mean(self._nis))
+        self.status.nis_mean = sum(self._nis) / len(self._nis)  # (np.mean: 10 us)
         self.status.inconsistent = self.status.nis_mean > self._nis_bound
         if self.status.inconsistent:
             self.reinitialize_from(z, f"inconsistent (encoder NIS mean "

@@ -4,7 +4,8 @@ A thin shell around tripod_estimator.stream.SensorStream, which orders the sampl
 filter: /joint_states drives it, and /estimator/state (and /estimator/odom, while somebody
 subscribes) go out with its stamp. The controller's command answering an estimate is followed
 too: the coming period is predicted with it before its /joint_states arrives (``predict_ahead``,
-issue 10). The IMU and base pose subscriptions are created first, so in one process their
+issue 10), and, while periods come late, with the torque the plant holds when the command
+misses its period (`SensorStream.predict_held`). The IMU and base pose subscriptions are created first, so in one process their
 samples (published before /joint_states) are taken at the same step: a lock-step run is
 reproducible. A repeated /joint_states stamp re-publishes the last estimate. Every input
 arrives as CDR bytes and is judged by its stamp before it is decoded, so a flood of stale or
@@ -148,13 +149,15 @@ class EstimatorNode(Node):
         if self._markers is not None and self._markers.due(est.t_s) and \
                 self._markers_pub.get_subscription_count():
             self._markers_pub.publish(self._markers.to_msg(est.t_s, est.q))
+        if self.cfg.predict_ahead:  # while periods come late: the held torque's prediction
+            self.stream.predict_held()
 
     def _on_command(self, data: bytes) -> None:
         """The controller's answer to the last estimate: the coming period predicted now,
         before its /joint_states (judged by its stamp first: any other costs a stamp read)."""
         try:
             t_s = cdr_stamp_s(data)
-            if not self.stream.answers_last_step(t_s):
+            if not self.stream.wants_command(t_s):
                 return
             _, tau = conv.effort_command_from_cdr(data)
             self.stream.command(t_s, tau)
@@ -207,6 +210,8 @@ class EstimatorNode(Node):
                           cholesky_jitter=s.cholesky_jitter, cholesky_clipped=s.cholesky_clipped,
                           predictions_ahead=s.predictions_ahead,
                           predictions_ahead_missed=s.predictions_ahead_missed,
+                          predictions_ahead_unused=s.predictions_ahead_unused,
+                          late_periods=self.stream.late_periods,
                           **{f"gated_{k}": v for k, v in s.gated.items()},
                           **{f"updates_{k}": v for k, v in s.updates.items()})
             if s.inconsistent:

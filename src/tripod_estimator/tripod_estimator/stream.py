@@ -26,6 +26,8 @@ STAMP_MAX_FUTURE_S = 0.5   # sim s a stamp may lead the clock or the last step (
 PENDING_MAX = 4            # IMU / base pose samples kept waiting (a flood keeps the newest)
 MAX_GAP_PERIODS = 25       # a longer silence (50 ms at 500 Hz) is not predicted across: the
 #                            filter starts over from the sensors (an estimator that was stopped)
+HELD_PERIODS = 500         # after a period whose command came too late, predict the held torque
+#                            too for this many steps (1 s at 500 Hz; `predict_held`)
 
 
 @dataclass(frozen=True)
@@ -76,8 +78,18 @@ class SensorStream:
         self.pending = {"imu": [], "base_pose": []}
         self._used = {"imu": -1.0, "base_pose": -1.0}  # stamp of the newest sample used
         self.t_s: float | None = None  # stamp of the last step
-        self._predicted_ahead_for: float | None = None  # the step a command was taken for
+        self._forget_commands()
         self._after_reset = False
+
+    def _forget_commands(self) -> None:
+        self._predicted_ahead_for: float | None = None  # the step a command was taken for
+        self._commanded: tuple[float, bytes] | None = None  # (its stamp, its torque's bytes)
+        self._previous_t_s: float | None = None  # the step before the last
+        self._held: tuple[float, str] | None = None  # (step, "effort" | "late") last predicted
+        self._effort: np.ndarray | None = None  # the last step's applied torque
+        self.held_left = 0  # steps `predict_held` still predicts the held torque for
+        self.late_periods = 0  # steps whose applied torque was not the command answering the
+        #                        step before (free run: its command came after the tick)
 
     def _admit(self, t_s: float, now_s: float | None) -> None:
         lead = RESET_MAX_LEAD_S if self._after_reset else STAMP_MAX_FUTURE_S
@@ -121,16 +133,66 @@ class SensorStream:
         first step and in the raw pass-through, and for any command after the first of a
         step (a re-sent answer, or another publisher's: one prediction a step at most, so a
         flood of commands costs no filter work; a wrong one is undone when /joint_states
-        tells the torque applied)."""
+        tells the torque applied). A command answering the step before the last, arriving
+        after it (too late for its period), is the torque the plant holds if the next command
+        is late too: while `predict_held` is on, that is predicted (once a step)."""
+        if self.ukf is None or self.t_s is None:
+            return False
+        if self._answers(t_s, self._previous_t_s):
+            if self.held_left <= 0 or self._held == (self.t_s, "late"):
+                return False
+            self._held = (self.t_s, "late")
+            self.ukf.predict_ahead(tau, "held")
+            return True
         if not self.answers_last_step(t_s) or self._predicted_ahead_for == self.t_s:
             return False
         self._predicted_ahead_for = self.t_s
+        tau = np.asarray(tau, dtype=np.float64)
+        self._commanded = (self.t_s, tau.tobytes())
         self.ukf.predict_ahead(tau)
         return True
 
+    def predict_held(self) -> bool:
+        """After a step's estimate is out (the filter is idle until the command comes): while
+        periods come too late (`late_periods`, in the last HELD_PERIODS steps), predict the
+        coming period also with the torque the plant holds when the command answering this
+        step misses its period, the last one applied, so that such a period costs no
+        prediction after its measurement (a late period would otherwise make the next one
+        late: free run, issue 10). False, and nothing done, otherwise."""
+        if self.ukf is None or self.t_s is None or self.held_left <= 0 or \
+                self._effort is None or self._held is not None and self._held[0] == self.t_s:
+            return False
+        self._held = (self.t_s, "effort")
+        self.ukf.predict_ahead(self._effort, "held")
+        return True
+
+    @staticmethod
+    def _answers(t_s: float, step_s: float | None) -> bool:
+        return step_s is not None and abs(t_s - step_s) < STAMP_EPS_S
+
+    def _follow_commands(self, effort) -> None:
+        """Before a step's prediction: was its applied torque the command answering the step
+        before? A step without (commands are followed, `command`, and none came or another
+        torque was applied) turns `predict_held` on for HELD_PERIODS steps."""
+        effort = np.asarray(effort, dtype=np.float64)
+        if self._commanded is not None:
+            on_time = self._commanded == (self.t_s, effort.tobytes())
+            if not on_time:
+                self.late_periods += 1
+                self.held_left = HELD_PERIODS
+            elif self.held_left > 0:
+                self.held_left -= 1
+        self._effort = effort.copy()
+
     def answers_last_step(self, t_s: float) -> bool:
         """Whether a command stamped t_s is one `command` uses (judged before decoding it)."""
-        return self.ukf is not None and self.t_s is not None and abs(t_s - self.t_s) < STAMP_EPS_S
+        return self.ukf is not None and self._answers(t_s, self.t_s)
+
+    def wants_command(self, t_s: float) -> bool:
+        """Whether `command` would use a command stamped t_s (judged before decoding it)."""
+        return self.answers_last_step(t_s) or (
+            self.ukf is not None and self.held_left > 0 and self._answers(t_s, self._previous_t_s)
+            and self._held != (self.t_s, "late"))
 
     def joints(self, t_s: float, z_enc, effort, *, now_s: float | None = None) -> Estimate | None:
         """One filter step on encoders z_enc [24] and the applied effort [12]; None for a
@@ -146,7 +208,8 @@ class SensorStream:
             # where the filter starts does not depend on discovery.
             due = {k: self._first[k] + due[k] for k in due}
             self._reinitialize()
-            self.t_s = self._predicted_ahead_for = None
+            self.t_s = None
+            self._forget_commands()
         for k, v in self.pending.items():
             self._used[k] = max([self._used[k]] + [ts for ts, _ in v if ts <= t_s + STAMP_EPS_S])
         self.pending = {k: [(ts, z) for ts, z in v if ts > t_s + STAMP_EPS_S]
@@ -165,6 +228,7 @@ class SensorStream:
                 self.gap_restarts += 1
                 self.ukf.reinitialize_from(z_enc, f"no sample for {periods} periods")
             elif self.t_s is not None:
+                self._follow_commands(effort)
                 for _ in range(periods):  # a few missed messages: hold the last torque
                     self.ukf.predict(effort)
             self.ukf.update_encoders(z_enc)
@@ -175,6 +239,6 @@ class SensorStream:
             estimate = Estimate(t_s, self.ukf.q, self.ukf.qd, self.ukf.pose_covariance,
                                 self.ukf.twist_covariance)
         self._first = due if self.t_s is None else None  # the samples of the first step
-        self.t_s = t_s
+        self._previous_t_s, self.t_s = self.t_s, t_s
         self._after_reset = False
         return estimate

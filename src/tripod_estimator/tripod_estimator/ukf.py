@@ -22,6 +22,7 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg.lapack import dpotrs
 
+from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator.robust import (
     CholeskyPath, cholesky_or_none, robust_cholesky, symmetrize)
 
@@ -46,11 +47,17 @@ class RobustSigmaPoints(MerweScaledSigmaPoints):
         return L.T  # rows of U = Lᵀ are the columns of L
 
     def sigma_points(self, x, P) -> np.ndarray:
-        """[2n+1 x n] for x [n], P [n x n]."""
+        """[2n+1 x n] for x [n], P [n x n] (compiled; the robust square root where P is not
+        positive definite)."""
         n = self.n
         lambda_ = self.alpha ** 2 * (n + self.kappa) - n
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        sig, ok = kernels.sigma_points(x, np.ascontiguousarray(P, dtype=np.float64),
+                                       lambda_ + n)
+        if ok:
+            self.last_path = CholeskyPath.PLAIN
+            return sig
         U = self.sqrt((lambda_ + n) * np.asarray(P))
-        x = np.asarray(x, dtype=np.float64)
         return np.vstack([x, x + U, x - U])
 
 
@@ -128,21 +135,22 @@ class BatchedUKF(UnscentedKalmanFilter):
         x += K y; P −= K S Kᵀ.
         """
         sig = self.points_fn.sigma_points(self.x, self.P)
-        Z = hx_batch(sig)
-        zp = self.Wm @ Z
-        dZ = Z - zp
-        y = z - zp
-        if wrap is not None:
-            dZ[:, wrap] = (dZ[:, wrap] + np.pi) % (2.0 * np.pi) - np.pi
-            y[wrap] = (y[wrap] + np.pi) % (2.0 * np.pi) - np.pi
-        S = symmetrize((dZ.T * self.Wc) @ dZ + R)
-        Pxz = ((sig - self.x).T * self.Wc) @ dZ
-        sol = _solve_spd(S, np.column_stack([y, Pxz.T]))
-        d2 = float(y @ sol[:, 0])
-        if not d2 <= gate_d2:
+        Z = np.ascontiguousarray(hx_batch(sig), dtype=np.float64)
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        wrap = np.zeros(z.shape[0], bool) if wrap is None else np.asarray(wrap, bool)
+        x, P = np.ascontiguousarray(self.x, np.float64), np.ascontiguousarray(self.P, np.float64)
+        code, d2, x, P, y, K, S, Pxz = kernels.unscented_correction(
+            sig, Z, x, P, z, np.ascontiguousarray(R, np.float64), self.Wm, self.Wc, wrap,
+            float(gate_d2))
+        if code == kernels.NOT_POSITIVE_DEFINITE:  # S: the robust solve (jitter, clipping)
+            sol = _solve_spd(S, np.column_stack([y, Pxz.T]))
+            d2 = float(y @ sol[:, 0])
+            if not d2 <= gate_d2:
+                return False, d2
+            K = sol[:, 1:].T
+            x, P = self.x + K @ y, symmetrize(self.P - K @ Pxz.T)  # K S Kᵀ = P_xz Kᵀ
+        elif code == kernels.GATED:
             return False, d2
-        K = sol[:, 1:].T
-        self.x = self.x + K @ y
-        self.P = symmetrize(self.P - K @ Pxz.T)  # K S Kᵀ = P_xz Kᵀ
+        self.x, self.P = x, P
         self.y, self.K, self.S = y, K, S
         return True, d2
