@@ -1,4 +1,6 @@
 """Constrained inverse dynamics (DESIGN.md section 3, issue 3 build item 2)."""
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -163,3 +165,33 @@ def test_bad_input_is_rejected(robot, standing):
         ConstrainedInverseDynamics(robot).compute(terms, np.zeros(12), standing.qd)
     with pytest.raises(ValueError, match="rcond"):
         ConstrainedInverseDynamics(robot, rcond=0.0)
+
+
+def test_the_compiled_steps_are_the_numpy_steps_and_refuse_a_singular_stance(robot, standing):
+    """Issue 10: the compiled steps (1)-(4) (Householder QR) and the numpy path that takes
+    the SVD and least-squares cases (LAPACK QR) agree to 1e-9 (measured ~1e-13: two
+    factorizations of the same full-rank matrices); on a J_c short of full row rank the
+    kernel declines, and compute takes the numpy path (the SVD), still a finite answer."""
+    from tripod_controller.id_kernel import constrained_inverse_dynamics
+    idm = ConstrainedInverseDynamics(robot)
+    rng = np.random.default_rng(11)
+    d = robot.make_data()
+    for _ in range(30):
+        terms = robot.terms(d, standing.q + rng.normal(0.0, 0.02, 18), rng.normal(0.0, 0.3, 18))
+        qdd_star = rng.normal(0.0, 5.0, 18)
+        tau, qdd_c, lam, ok = constrained_inverse_dynamics(
+            terms.M, terms.h, terms.J_c, terms.Jdot_qdot, qdd_star, 6, idm.rcond,
+            TANGENTIAL_ROWS, True)
+        assert ok
+        ref = idm._steps(terms, qdd_star)
+        for a, b in zip((tau, qdd_c, lam), ref):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    J = terms.J_c.copy()
+    J[3] = J[0]  # two contact rows alike: rank 8
+    singular = dataclasses.replace(terms, J_c=J)
+    assert not constrained_inverse_dynamics(singular.M, singular.h, J, singular.Jdot_qdot,
+                                            qdd_star, 6, idm.rcond, TANGENTIAL_ROWS, True)[3]
+    r = idm.compute(singular, qdd_star)
+    tau_ref, qdd_c_ref, _ = _textbook(singular, qdd_star)
+    np.testing.assert_allclose(r.tau_unsaturated, tau_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.qdd_c, qdd_c_ref, rtol=0, atol=1e-9)

@@ -20,8 +20,10 @@ with Q₀ (18 x 9) an orthonormal basis of the motions the contacts allow, so P 
 A = Q₀ᵀ Sᵀ (9 x 12), and (P Sᵀ)⁺ P = A⁺ Q₀ᵀ: step (2) needs only the QR of Aᵀ, whose last
 three columns of Q are the null space N of step (3). This gives the pseudo-inverses of the
 SVD definition (rcond 1e-8) whenever both matrices have full row rank, which R's diagonal
-tells; otherwise (a singular leg) the SVD path does exactly that. LAPACK is called directly:
-numpy's wrappers cost more than the factorizations at this size.
+tells; otherwise (a singular leg) the SVD path does exactly that. The steps run compiled
+(`tripod_controller.id_kernel`, Householder QR); the numpy path (LAPACK directly: numpy's
+wrappers cost more than the factorizations at this size) takes the SVD and least-squares
+cases.
 
 The plain minimum-norm τ₀ splays the feet (tangential/normal ratio up to 0.72 in the issue 3
 prototype) until they creep; step (3) keeps them near 0.02.
@@ -36,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgeqrf, dorgqr, dposv, dtrtri
 
+from tripod_controller import id_kernel
 from tripod_description import NQ, NU, RigidBodyTerms, RobotModel
 
 RCOND = 1e-8  # singular values of P Sᵀ are about 1 or about 1e-15 (issue 3); 1e-15 kept one
@@ -123,6 +126,27 @@ class ConstrainedInverseDynamics:
         qdd_star = np.asarray(qdd_star, dtype=np.float64)
         if qdd_star.shape != (NQ,):
             raise ValueError(f"qdd_star: expected shape ({NQ},), got {qdd_star.shape}")
+        tau, qdd_c, lam, ok = id_kernel.constrained_inverse_dynamics(
+            *(np.ascontiguousarray(a, dtype=np.float64)
+              for a in (terms.M, terms.h, terms.J_c, terms.Jdot_qdot, qdd_star)),
+            NQ - NU, self.rcond, TANGENTIAL_ROWS, self.minimise_tangential)
+        if not ok:  # short of full rank, or degenerate normal equations: numpy's way
+            tau, qdd_c, lam = self._steps(terms, qdd_star)
+        # (5) saturation
+        tau_sat = np.clip(tau, -self.tau_max, self.tau_max)
+        forces = lam.reshape(3, 3)
+        normal = forces[:, 2]
+        tangential = np.hypot(forces[:, 0], forces[:, 1])
+        ratio = tangential / np.maximum(normal, 1e-12)
+        ratio_max = float(ratio.max())
+        in_cone = bool((normal >= self.min_normal_force_n).all()) and ratio_max <= self.mu
+        return IdResult(tau=tau_sat, tau_unsaturated=tau, qdd_c=qdd_c, foot_forces=forces,
+                        in_friction_cone=in_cone, friction_ratio_max=ratio_max,
+                        saturated=bool((tau_sat != tau).any()))
+
+    def _steps(self, terms: RigidBodyTerms, qdd_star: np.ndarray):
+        """Steps (1)-(4) in numpy, with the SVD where a matrix is short of full row rank and
+        least squares for degenerate normal equations: (τ, q̈*_c, λ)."""
         M, h, J = terms.M, terms.h, terms.J_c
         # one factorization of J_c: J⁺ and the basis Q₀ of the allowed motions (P = Q₀Q₀ᵀ)
         J_pinv, Q0 = _pinv_and_null(J, 1e-15)          # numpy's pinv cut for J_c
@@ -143,14 +167,4 @@ class ConstrainedInverseDynamics:
                 z = np.linalg.lstsq(Gt, -lam[TANGENTIAL_ROWS], rcond=None)[0]
             tau = tau + N @ z
             lam = lam + G @ z
-        # (5) saturation
-        tau_sat = np.clip(tau, -self.tau_max, self.tau_max)
-        forces = lam.reshape(3, 3)
-        normal = forces[:, 2]
-        tangential = np.hypot(forces[:, 0], forces[:, 1])
-        ratio = tangential / np.maximum(normal, 1e-12)
-        ratio_max = float(ratio.max())
-        in_cone = bool((normal >= self.min_normal_force_n).all()) and ratio_max <= self.mu
-        return IdResult(tau=tau_sat, tau_unsaturated=tau, qdd_c=qdd_c, foot_forces=forces,
-                        in_friction_cone=in_cone, friction_ratio_max=ratio_max,
-                        saturated=bool((tau_sat != tau).any()))
+        return tau, qdd_c, lam
