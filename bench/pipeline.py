@@ -19,10 +19,12 @@ figure beside a baseline of the same run:
   last Simulation.step of those runs. Baseline: the bare plant (Simulation.step + sample, no
   ROS).
 - multi-process free run at 500 Hz, real_time_factor 1.0, UKF: the three node processes
-  started as ``tripod-launch --free-run`` starts them; RTF from /clock received by a probe in
-  this process (from the first period after the first command), late share from the
-  simulator's /diagnostics (periods stepped before the command answering the last
-  measurement arrived). Baseline: the same with the UKF off.
+  started as ``tripod-launch --free-run`` starts them (their threads under SCHED_FIFO 10
+  where permitted, `--rt-priority`); RTF from /clock received by a probe in this process
+  (from the first period after the first command), late share from the simulator's
+  /diagnostics (periods stepped before the command answering the last measurement
+  arrived). Baselines: the same at normal priority (``--rt-priority 0``), and with the UKF
+  off.
 - multi-process lock-step: what `make demo` runs, ``tripod-launch --record`` (recorder
   included) as a subprocess; RTF from /clock as above. Baseline: the in-process lock-step RTF
   with the UKF (the same work without the process hops).
@@ -177,16 +179,22 @@ class Probe:
                                  and self.diag.get("sim_time_s", 0.0) >= end_s - 1e-9)
 
 
-def launch_args(*, duration_s: float, free_run: bool, no_ukf: bool) -> list[str]:
-    argv = ["--duration", str(duration_s), "--config-dir", str(CONFIG), "--quiet"]
+def launch_args(*, duration_s: float, free_run: bool, no_ukf: bool,
+                rt_priority: str = "auto") -> list[str]:
+    argv = ["--duration", str(duration_s), "--config-dir", str(CONFIG), "--quiet",
+            "--rt-priority", rt_priority]
     argv += ["--free-run", "--real-time-factor", "1.0"] if free_run else []
     return argv + (["--no-ukf"] if no_ukf else [])
 
 
-def node_args(**kw) -> dict[str, list[str]]:
-    """Each node's ROS arguments, exactly as tripod-launch builds them."""
+def node_plan(**kw):
+    """Each node's ROS arguments and environment, exactly as tripod-launch builds them."""
     from tripod_bringup.launch import parse_args, plan
-    return plan(parse_args(launch_args(**kw))).args
+    return plan(parse_args(launch_args(**kw)))
+
+
+def node_args(**kw) -> dict[str, list[str]]:
+    return node_plan(**kw).args
 
 
 def new_context(domain_id: int):
@@ -257,19 +265,21 @@ def chain_costs(run: dict) -> dict:
 
 
 def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
-                           log_dir: Path) -> dict:
+                           log_dir: Path, rt_priority: str = "auto") -> dict:
     from tripod_bringup.launch import NODES
     import rclpy
     from tripod_msgs_py.ros_runtime import make_executor
     from tripod_msgs_py.ros_runtime import PARENT_ENV
     # the nodes stop when this bench dies, even by SIGKILL (as under tripod-launch)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **{PARENT_ENV: str(os.getpid())})
-    tag = "raw" if no_ukf else "ukf"
+    tag = ("raw" if no_ukf else "ukf") + ("" if rt_priority == "auto" else f"_rt{rt_priority}")
     logs = {name: log_dir / f"free_run_{tag}_{name}.log" for name in NODES}
     procs = {}
-    for name, args in node_args(duration_s=duration_s, free_run=True, no_ukf=no_ukf).items():
+    p = node_plan(duration_s=duration_s, free_run=True, no_ukf=no_ukf, rt_priority=rt_priority)
+    for name, args in p.args.items():
         with open(logs[name], "w") as log:  # a file, never a pipe nobody reads
-            procs[name] = subprocess.Popen([sys.executable, "-m", NODES[name], *args], env=env,
+            procs[name] = subprocess.Popen([sys.executable, "-m", NODES[name], *args],
+                                           env={**env, **p.env[name]},
                                            stdout=log, stderr=subprocess.STDOUT,
                                            start_new_session=True)
     ctx = new_context(domain_id)
@@ -280,11 +290,13 @@ def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
     t0 = time.monotonic()
     failed = ""
     cpu0 = None
+    policies = {}
     try:
         while not probe.finished(duration_s):
             ex.spin_once(timeout_sec=0.1)
             if cpu0 is None and probe.first is not None:
                 cpu0 = (time.monotonic(), {n: cpu_s(p.pid) for n, p in procs.items()})
+                policies = {n: scheduling(p.pid) for n, p in procs.items()}
             if time.monotonic() - t0 > STARTUP_DEADLINE_S + 5 * duration_s:
                 failed = f"no end after {time.monotonic() - t0:.0f} s"
                 break
@@ -311,7 +323,9 @@ def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
     d = probe.diag
     periods = d.get("periods", 0)
     gaps = np.diff(probe.arrivals) * 1e3
-    return {"run": "multi-process free run 1.0x, " + ("raw (--no-ukf)" if no_ukf else "UKF"),
+    sched = sorted(set(policies.values()))
+    return {"run": "multi-process free run 1.0x, " + ("raw (--no-ukf)" if no_ukf else "UKF")
+            + ", " + ("/".join(sched) if sched else "?"), "scheduling": sched,
             "rtf": probe.real_time_factor, "periods": periods,
             "late": 100.0 * d.get("late_commands", 0) / periods if periods else math.nan,
             "timeouts": d.get("lock_step_timeouts", 0),
@@ -320,6 +334,20 @@ def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
             "tick_ms": (np.percentile(gaps, 50), np.percentile(gaps, 99)) if gaps.size else None,
             "outcome": (f"plant diverged after t = {probe.t_s:.3f} s ({d['diverged']})"
                         if probe.diverged else f"ran {d.get('sim_time_s', math.nan):.2f} s")}
+
+
+def scheduling(pid: int) -> str:
+    """The policy (and SCHED_FIFO priority) every thread of process ``pid`` runs under."""
+    names = {os.SCHED_OTHER: "normal", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    seen = set()
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            policy = os.sched_getscheduler(int(tid))
+            prio = os.sched_getparam(int(tid)).sched_priority
+            seen.add(names.get(policy, str(policy)) + (f" {prio}" if prio else ""))
+    except OSError:
+        return "?"
+    return "+".join(sorted(seen))
 
 
 def stop_all(procs: dict) -> dict[str, int]:
@@ -552,12 +580,12 @@ def main(argv=None) -> int:
         inproc[no_ukf] = in_process_lock_step(opts.lock_step_s, no_ukf=no_ukf,
                                               domain_id=opts.domain_id)
         done(f"{inproc[no_ukf]['run']}: RTF {inproc[no_ukf]['rtf']:.3f}")
-    free = {}
-    for no_ukf in ((False,) if opts.no_baselines else (False, True)):
-        free[no_ukf] = multi_process_free_run(opts.free_run_s, no_ukf=no_ukf,
-                                              domain_id=opts.domain_id, log_dir=log_dir)
-        done(f"{free[no_ukf]['run']}: RTF {free[no_ukf]['rtf']:.3f}, late "
-             f"{free[no_ukf]['late']:.2f} %")
+    free = {}  # (no_ukf, --rt-priority): as tripod-launch --free-run, and the baselines
+    for key in (((False, "auto"),) if opts.no_baselines else
+                ((False, "auto"), (False, "0"), (True, "auto"))):
+        free[key] = multi_process_free_run(opts.free_run_s, no_ukf=key[0], rt_priority=key[1],
+                                           domain_id=opts.domain_id, log_dir=log_dir)
+        done(f"{free[key]['run']}: RTF {free[key]['rtf']:.3f}, late {free[key]['late']:.2f} %")
     multi = multi_process_lock_step(opts.multi_lock_step_s, domain_id=opts.domain_id,
                                     log_dir=log_dir)
     done(f"{multi['run']}: RTF {multi['rtf']:.3f}")
@@ -576,15 +604,18 @@ def main(argv=None) -> int:
                     f"{chain['thread']:.3f} ms UKF, {chain_raw['thread']:.3f} ms raw",
         "target": f"≤ {TARGETS['chain_ms']} ms", "result": verdict(
             chain["total"] <= TARGETS["chain_ms"])})
-    f = free[False]
+    f = free[False, "auto"]
     ok = f["rtf"] >= TARGETS["free_rtf"] and f["late"] < TARGETS["free_late_pct"] and \
         f["outcome"].startswith("ran")
+    base = [f"{'raw (--no-ukf)' if k[0] else 'UKF at normal priority (--rt-priority 0)'}: "
+            f"RTF {x['rtf']:.3f}, {x['late']:.2f} % late" for k, x in free.items()
+            if k != (False, "auto")]
     rows.append({
-        "what": "multi-process free run at 500 Hz, real_time_factor 1.0, with the UKF",
+        "what": "multi-process free run at 500 Hz, real_time_factor 1.0, with the UKF "
+                "(tripod-launch --free-run: the loop's processes under SCHED_FIFO)",
         "measured": f"RTF {f['rtf']:.3f}, {f['late']:.2f} % late ({f['periods']} periods, "
-                    f"{f['outcome']})",
-        "baseline": (f"raw (--no-ukf): RTF {free[True]['rtf']:.3f}, {free[True]['late']:.2f} %"
-                     f" late" if True in free else "- (--no-baselines)"),
+                    f"{f['outcome']}; threads: {', '.join(f['scheduling']) or '?'})",
+        "baseline": "; ".join(base) if base else "- (--no-baselines)",
         "target": f"RTF ≥ {TARGETS['free_rtf']} and < {TARGETS['free_late_pct']:g} % late",
         "result": verdict(ok)})
     u, r = inproc[False], inproc[True]

@@ -107,12 +107,17 @@ def test_a_past_clock_from_another_node_restarts_nothing(ros_context):
     clock_pub = foreign.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS)
     run_pub = foreign.create_publisher(TimeReference, topics.SIM_RUN, qos.RUN_QOS)
     key = f"{topics.CLOCK}:stamp"
+    pause = foreign.create_client(SetBool, "/sim_node/pause")
     assert spin_until(ex, lambda: sim.sim.t_s >= 0.3 and clock_pub.get_subscription_count() >= 2)
+    # paused, no clock of the simulator's is in flight: /clock keeps only the newest sample
+    # (depth 1), so one sent meanwhile could replace ours before a node took it
+    assert call(ex, pause, SetBool.Request(data=True)).success
     run_pub.publish(conv.run_start_to_msg(1))  # a recording's run, long before this one
     for k in range(1, 6):  # one at a time, so that each is counted exactly once
         clock_pub.publish(conv.clock_to_msg(0.05 * k))
         assert spin_until(ex, lambda: min(est.rejections.counts[key],
                                           ctrl.rejections.counts[key]) >= k)
+    assert call(ex, pause, SetBool.Request(data=False)).success
     t_attack = sim.sim.t_s
     assert spin_until(ex, lambda: sim.sim.t_s >= t_attack + 0.1)  # 50 periods more
     close(ex, [*nodes.values(), foreign])

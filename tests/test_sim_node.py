@@ -14,7 +14,8 @@ import time
 import numpy as np
 import pytest
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
 
 from faults_support import spin_until
 from test_faults_timing import TAU, _sim_with_stand_in
@@ -147,3 +148,64 @@ def test_a_free_run_sends_every_period_up_to_its_end(ros_context):
     assert len(applied) >= 99
     for e in applied:
         np.testing.assert_array_equal(e, TAU)
+
+
+class _Order(Node):
+    """The order in which one process receives the simulator's measurements and clock."""
+
+    def __init__(self, *, context):
+        super().__init__("order_probe", context=context)
+        self.seen: list[tuple[str, float]] = []
+        for topic, kind in ((topics.IMU, Imu), (topics.JOINT_STATES, JointState),
+                            (topics.CLOCK, Clock)):
+            self.create_subscription(kind, topic, self._note(topic), qos.SENSOR_QOS
+                                     if topic != topics.CLOCK else qos.CLOCK_QOS)
+
+    def _note(self, topic):
+        def callback(msg):
+            stamp = msg.clock if topic == topics.CLOCK else msg.header.stamp
+            self.seen.append((topic, conv.stamp_to_s(stamp)))
+        return callback
+
+
+def test_each_period_sends_the_imu_then_the_encoders_then_the_clock(ros_context):
+    # /clock last (issue 10): at the tick the estimator's samples go first, the other nodes'
+    # clock callbacks after them. In one process the callbacks run in the order of sending.
+    pipe, probe, ctrl = _sim_with_stand_in(ros_context)
+    try:
+        order = pipe.add(_Order(context=ros_context))
+        assert spin_until(pipe.executor, lambda: sum(
+            t == topics.CLOCK for t, _ in order.seen) >= 60, WAIT_S)
+    finally:
+        pipe.close()
+    first = {}
+    for i, (topic, t) in enumerate(order.seen):
+        first.setdefault((topic, round(t / PERIOD_S)), i)
+    periods = sorted({k for topic, k in first if topic == topics.JOINT_STATES} &
+                     {k for topic, k in first if topic == topics.CLOCK} - {0})  # (0: re-sent)
+    assert len(periods) >= 50
+    for k in periods:
+        assert first[topics.JOINT_STATES, k] < first[topics.CLOCK, k], k
+        if (topics.IMU, k) in first:  # (250 Hz: every other period)
+            assert first[topics.IMU, k] < first[topics.JOINT_STATES, k], k
+
+
+def test_the_start_hold_waits_for_the_recorder_not_any_subscriber(ros_context):
+    # tripod-launch --record: t = 0 is held until recorder_node subscribes to the truth; the
+    # test's probe, which subscribes to it first, does not start the run (a clean-clone run
+    # recorded from 0.72 s on when any subscriber ended the hold)
+    pipe, probe, ctrl = _sim_with_stand_in(ros_context, "start_wait_s:=30.0",
+                                           "start_wait_node:=recorder_node")
+    try:
+        ex, node = pipe.executor, pipe.nodes["sim_node"]
+        truth = node._pub["truth"]
+        assert spin_until(ex, lambda: truth.get_subscription_count() >= 1, WAIT_S)
+        for _ in range(100):  # 100 executor turns: an unheld run steps a period in each
+            ex.spin_once(timeout_sec=0.01)
+        assert node.sim.t_s == 0.0 and ctrl.answered == 0  # held: nothing sent yet
+        recorder = pipe.add(Node("recorder_node", context=ros_context))
+        recorder.create_subscription(JointState, topics.GROUND_TRUTH_STATE, lambda m: None,
+                                     qos.STATE_QOS)
+        assert spin_until(ex, lambda: node.sim.t_s >= 0.02, WAIT_S)  # it starts
+    finally:
+        pipe.close()

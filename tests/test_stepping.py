@@ -76,3 +76,19 @@ def test_free_run_holds_commands_and_counts_unanswered_periods():
     assert s.command(0.002, sim_t_s=0.004, wall_s=0.2245) is Action.HOLD
     assert s.command(0.004, sim_t_s=0.004, wall_s=0.225) is Action.PREPARE
     assert s.tick(0.226) is Action.STEP_HELD and s.counters.late_commands == 1
+
+
+def test_a_pause_is_no_lock_step_timeout():
+    # ~/pause holds a waiting measurement; on resume its timeout counts from then (a run
+    # paused for longer than lock_step_timeout_s stepped on the held command when resumed)
+    s = stepping(lock_step=True, lock_step_timeout_s=0.5, lock_step_resend_s=10.0)
+    s.sent(0.0, wall_s=0.0)
+    assert s.command(0.0, sim_t_s=0.0, wall_s=0.001) is Action.STEP
+    s.sent(0.002, wall_s=1.0)
+    s.resumed(wall_s=9.0)                    # paused from about 1 s to 9 s
+    assert s.tick(9.4) is Action.NONE        # 0.4 s after the resume: within the timeout
+    assert s.command(0.002, sim_t_s=0.002, wall_s=9.41) is Action.STEP
+    assert s.latency_s[-1] == pytest.approx(0.41)
+    assert s.counters.lock_step_timeouts == 0
+    s.resumed(wall_s=20.0)                   # nothing waiting: nothing to restart
+    assert not s.waiting and s.tick(30.0) is Action.NONE

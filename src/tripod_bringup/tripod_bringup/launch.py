@@ -8,6 +8,12 @@ separate processes with the parameter files installed with tripod_bringup (the r
 
 It never touches ROS_DOMAIN_ID or ROS_AUTOMATIC_DISCOVERY_RANGE: the nodes inherit yours.
 
+A free run paced at a real-time factor runs the simulator, estimator and controller processes
+under SCHED_FIFO (``--rt-priority``, default 10 there; $TRIPOD_RT_PRIORITY tells each node,
+`ros_runtime.realtime_scheduling`), as a ros2_control node runs its control thread: on a
+machine shared with other work, a loop at normal priority waits behind it (issue 10). Where
+that is not permitted each node says so once and runs at normal priority.
+
 Runs are isolated by namespace (issue 18): every node of a run gets ``-r __ns:=NS``, NS being
 ``--namespace``, else $TRIPOD_NAMESPACE, else a fresh one of the run's own (`run_namespace`),
 so that two runs started at once on one machine never see each other. In a namespace that
@@ -44,8 +50,9 @@ from tripod_controller.laws import CONTROLLERS
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.ros_runtime import (
-    EXIT_SECOND_RUN, PARENT_ENV, freeze_start_up_objects, make_executor, node_options,
-    observe_publishers, spin_while, wait_for_graph, wait_for_publishers)
+    EXIT_SECOND_RUN, PARENT_ENV, RT_PRIORITY_ENV, freeze_start_up_objects, make_executor,
+    node_options, observe_publishers, realtime_priority_from_env, spin_while, wait_for_graph,
+    wait_for_publishers)
 from tripod_msgs_py.sources import GraphConfig, SecondSimulator, second_sources
 from tripod_scenario.scenario import load_scenario
 
@@ -55,6 +62,8 @@ NODES = {  # node name -> module with main()
     "controller_node": "tripod_controller.controller_node",
     "recorder_node": "tripod_bringup.recorder_node",
 }
+LOOP_NODES = ("sim_node", "estimator_node", "controller_node")
+DEFAULT_RT_PRIORITY = 10  # above every normal process, below the kernel's threaded IRQs (50)
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
 STOP_GRACE_S = 10.0     # after SIGTERM, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
@@ -145,9 +154,20 @@ def check_node_keys(path: Path, node: str, namespace: str | None) -> None:
 
 @dataclass
 class LaunchPlan:
-    """Each node's ROS arguments (``--ros-args ...``), built from the command line."""
+    """Each node's ROS arguments (``--ros-args ...``) and the environment variables it gets
+    besides the launcher's own, built from the command line."""
 
     args: dict[str, list[str]] = field(default_factory=dict)
+    env: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+def rt_priority(opts: argparse.Namespace) -> int:
+    """The SCHED_FIFO priority of the loop's three processes: ``--rt-priority``, or with
+    "auto" DEFAULT_RT_PRIORITY in a paced free run (the run that must keep real time), none
+    in lock-step or as fast as possible (a process that never sleeps must not be real-time)."""
+    if opts.rt_priority != "auto":
+        return int(opts.rt_priority)
+    return DEFAULT_RT_PRIORITY if opts.free_run and opts.real_time_factor > 0 else 0
 
 
 def plan(opts: argparse.Namespace) -> LaunchPlan:
@@ -173,6 +193,7 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
         sc = load_scenario(cfg / "scenario.yaml")
         # the simulator holds t = 0 until the recorder is matched: a recording from the start
         overrides["sim_node"]["start_wait_s"] = RECORDER_WAIT_S
+        overrides["sim_node"]["start_wait_node"] = "recorder_node"  # (not a viewer's)
         files["recorder_node"] = []
         overrides["recorder_node"] = {"output": str(opts.record), "matched_first": [
             topics.JOINT_STATES, topics.ESTIMATOR_STATE, topics.CONTROLLER_EFFORT_COMMANDS,
@@ -200,6 +221,8 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
             check_node_keys(f, name, opts.namespace)
             args += ["--params-file", str(f)]
         p.args[name] = args
+        # the loop's processes real-time (`ros_runtime.realtime_scheduling`), not the recorder
+        p.env[name] = {RT_PRIORITY_ENV: str(rt_priority(opts) if name in LOOP_NODES else 0)}
     return p
 
 
@@ -358,7 +381,7 @@ def run_processes(p: LaunchPlan, opts) -> int:
     def start(name):
         cmd = [sys.executable, "-m", NODES[name], *p.args[name]]
         # the nodes stop when the launcher dies, even by SIGKILL (ros_runtime.run reads it)
-        env = {**os.environ, PARENT_ENV: str(os.getpid())}
+        env = {**os.environ, PARENT_ENV: str(os.getpid()), **p.env[name]}
         procs[name] = subprocess.Popen(cmd, start_new_session=True, env=env)
 
     progress = Progress(node, opts.duration, opts.quiet,
@@ -507,6 +530,15 @@ def run_in_process(p: LaunchPlan, opts) -> int:
     return code
 
 
+def _rt_priority_argument(text: str):
+    if text == "auto":
+        return text
+    try:
+        return str(realtime_priority_from_env({RT_PRIORITY_ENV: text}))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto or an integer in 0..99, got {text!r}")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="tripod-launch", description=__doc__.splitlines()[0])
     add_version_argument(ap)
@@ -518,6 +550,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--free-run", action="store_true", help="free run instead of lock-step")
     ap.add_argument("--real-time-factor", type=float, default=1.0,
                     help="free-run pacing (0: as fast as possible)")
+    ap.add_argument("--rt-priority", default="auto", type=_rt_priority_argument,
+                    metavar="N|auto",
+                    help="SCHED_FIFO priority (1-99) of the simulator, estimator and controller "
+                    "processes, 0 for normal scheduling; default auto: "
+                    f"{DEFAULT_RT_PRIORITY} in a free run paced at a real-time factor > 0, else 0 "
+                    "(needs root, CAP_SYS_NICE or an rtprio limit; otherwise each node says "
+                    "so and runs at normal priority)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--config-dir", default=None,
                     help="directory of the parameter files (default: $TRIPOD_CONFIG_DIR, else "

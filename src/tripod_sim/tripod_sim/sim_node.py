@@ -132,11 +132,12 @@ class SimNode(Node):
 
     def _publish_measurements(self, *, send: bool = True) -> None:
         """Sample the sensors due now and publish them (IMU and pose before /joint_states,
-        which the estimator steps on), then the truth and the disturbance if anybody
-        listens; ``send`` False: only sample them (`_release` sends)."""
+        which the estimator steps on; /clock after them: at the tick the estimator's work
+        comes first, the other nodes' clock callbacks after), then the truth and the
+        disturbance if anybody listens; ``send`` False: only sample them (`_release` sends)."""
         m = self.sim.sample()
         stamp = conv.s_to_stamp(m.t_s)
-        out = [("clock", Clock(clock=stamp))]
+        out = []
         if m.imu is not None:
             z = m.imu
             out.append(("imu", self._imu_out.fill(stamp, z[:4], z[4:7], z[7:10])))
@@ -146,6 +147,7 @@ class SimNode(Node):
             out.append(("joints", self._joints_out.cdr(
                 stamp, position=m.encoders[:12], velocity=m.encoders[12:],
                 effort=self.sim.plant.applied_torque())))
+        out.append(("clock", Clock(clock=stamp)))
         self._last_out = (m.t_s, stamp, out)
         self._prepared = not send
         if send:
@@ -191,7 +193,7 @@ class SimNode(Node):
             self._pace()
 
     def _take_command(self, data: bytes) -> None:
-        if self._awaiting_recorder():
+        if self._paused or self._awaiting_recorder():  # (paused: answered again on resume)
             return
         stepping = self.sim.stepping
         try:
@@ -211,18 +213,31 @@ class SimNode(Node):
 
     def _awaiting_recorder(self) -> bool:
         """With ``start_wait_s``: True until /ground_truth/state has a matched subscriber, the
-        recorder, or the wait is over (said once). Until then t = 0 is held: nothing is sent
+        recorder (``start_wait_node``), or the wait is over (said once). Until then t = 0 is held: nothing is sent
         (a message nobody records would be missing from the recording) and no command steps."""
         if self._start_deadline is None:
             return False
-        if self._pub["truth"].get_subscription_count() == 0:
+        if not self._start_subscriber():
             if time.monotonic() < self._start_deadline:
                 return True
             self.get_logger().warning(
-                f"no subscriber of {topics.GROUND_TRUTH_STATE} matched within "
+                f"no subscriber of {topics.GROUND_TRUTH_STATE}"
+                f"{' from ' + self.cfg.start_wait_node if self.cfg.start_wait_node else ''} "
+                "matched within "
                 f"{self.cfg.start_wait_s:g} s: starting without it")
         self._start_deadline = None
         return False
+
+    def _start_subscriber(self) -> bool:
+        """Whether the subscriber the start hold waits for is there (SimConfig.start_wait_node:
+        that node's, in this namespace; else any)."""
+        truth = self._pub["truth"]
+        if not truth.get_subscription_count():
+            return False
+        name = self.cfg.start_wait_node
+        return not name or any(
+            i.node_name == name and i.node_namespace == self.get_namespace()
+            for i in self.get_subscriptions_info_by_topic(truth.topic_name))
 
     def _pace(self) -> None:
         """A protocol tick if one is due (the timer's and every command's call, see
@@ -282,8 +297,11 @@ class SimNode(Node):
 
     def _on_pause(self, request, response):
         self._paused = bool(request.data)
-        if not self._paused and self.cfg.lock_step and not self.sim.stepping.waiting:
-            self._publish_measurements()
+        if not self._paused and self.sim.stepping.waiting and self.cfg.lock_step:
+            # the measurement waiting at the pause is still the one to answer (no command is
+            # taken while paused): sent again, its re-send and timeout clocks from now
+            self._send()
+            self.sim.stepping.resumed(time.monotonic())
         response.success = True
         response.message = "paused" if self._paused else "running"
         return response

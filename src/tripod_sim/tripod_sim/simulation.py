@@ -48,6 +48,10 @@ class SimConfig:
     start_wait_s: float = 0.0         # hold t = 0 (re-sending) until /ground_truth/state has a
     #                                   matched subscriber, the recorder, for at most this wall
     #                                   time (tripod-launch --record: a recording from t = 0)
+    start_wait_node: str = ""         # ...a subscriber of this node name (in the simulator's
+    #                                   namespace), not any ("": any; tripod-launch --record:
+    #                                   recorder_node, so a viewer or probe that subscribed
+    #                                   first does not start the run before the recorder)
 
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -213,6 +217,12 @@ class Stepping:
 
     def resent(self, wall_s: float) -> None:
         self.resent_wall_s = wall_s
+
+    def resumed(self, wall_s: float) -> None:
+        """The simulation was paused and goes on: the time paused is no one's delay, so the
+        re-send and timeout clocks of the waiting measurement start again now."""
+        if self.waiting:
+            self.sent_wall_s = self.resent_wall_s = wall_s
 
     def admits(self, stamp_s: float, *, sim_t_s: float) -> bool:
         """Whether a command of this stamp can do anything, judged before it is decoded (a
