@@ -58,7 +58,9 @@ class SensorStream:
         self.max_lag_s = float(max_lag_s)
         self.restarts = 0
         self.lagging_skipped = 0  # /joint_states samples further than max_lag_s behind now_s
-        self.gap_restarts = 0  # silences longer than MAX_GAP_PERIODS, started over from
+        self.gap_restarts = 0  # silences longer than MAX_GAP_PERIODS (started over)
+        self.late_periods = 0  # steps whose applied torque was not the command answering the
+        #                        step before (free run: its command came after the tick)
         self._start()
 
     def restart(self) -> None:
@@ -88,8 +90,6 @@ class SensorStream:
         self._held: tuple[float, str] | None = None  # (step, "effort" | "late") last predicted
         self._effort: np.ndarray | None = None  # the last step's applied torque
         self.held_left = 0  # steps `predict_held` still predicts the held torque for
-        self.late_periods = 0  # steps whose applied torque was not the command answering the
-        #                        step before (free run: its command came after the tick)
 
     def _admit(self, t_s: float, now_s: float | None) -> None:
         lead = RESET_MAX_LEAD_S if self._after_reset else STAMP_MAX_FUTURE_S
@@ -139,7 +139,7 @@ class SensorStream:
         if self.ukf is None or self.t_s is None:
             return False
         if self._answers(t_s, self._previous_t_s):
-            if self.held_left <= 0 or self._held == (self.t_s, "late"):
+            if not self._wants_held(t_s):
                 return False
             self._held = (self.t_s, "late")
             self.ukf.predict_ahead(tau, "held")
@@ -190,9 +190,13 @@ class SensorStream:
 
     def wants_command(self, t_s: float) -> bool:
         """Whether `command` would use a command stamped t_s (judged before decoding it)."""
-        return self.answers_last_step(t_s) or (
-            self.ukf is not None and self.held_left > 0 and self._answers(t_s, self._previous_t_s)
-            and self._held != (self.t_s, "late"))
+        return self.ukf is not None and (self.answers_last_step(t_s) or self._wants_held(t_s))
+
+    def _wants_held(self, t_s: float) -> bool:
+        """A late command answering the step before the last, while `predict_held` is on and
+        none was predicted for this step yet."""
+        return self.held_left > 0 and self._answers(t_s, self._previous_t_s) and \
+            self._held != (self.t_s, "late")
 
     def joints(self, t_s: float, z_enc, effort, *, now_s: float | None = None) -> Estimate | None:
         """One filter step on encoders z_enc [24] and the applied effort [12]; None for a

@@ -213,8 +213,9 @@ class SimNode(Node):
 
     def _awaiting_recorder(self) -> bool:
         """With ``start_wait_s``: True until /ground_truth/state has a matched subscriber, the
-        recorder (``start_wait_node``), or the wait is over (said once). Until then t = 0 is held: nothing is sent
-        (a message nobody records would be missing from the recording) and no command steps."""
+        recorder (``start_wait_node``), or the wait is over (said once). Until then t = 0 is
+        held: nothing is sent (a message nobody records would be missing from the recording)
+        and no command steps."""
         if self._start_deadline is None:
             return False
         if not self._start_subscriber():
