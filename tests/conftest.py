@@ -46,6 +46,21 @@ def robot() -> RobotModel:
     return RobotModel.load()
 
 
+@pytest.fixture(scope="module")
+def standing_plant(robot):
+    """A plant settled for 0.2 s on its soft contacts under ID at the stance (the inverse
+    dynamics tests' standing state)."""
+    from tripod_controller.controller import make_controller
+    from tripod_scenario.scenario import ScenarioConfig
+    from tripod_sim.plant import Plant
+    plant = Plant(robot)
+    ctrl = make_controller("id", robot, ScenarioConfig(start_hold_s=5.0, to_corner_s=0.1,
+                                                       side_s=0.1, back_s=0.1))
+    for _ in range(100):
+        plant.step(ctrl.compute(0.0, plant.q, plant.qd).tau)
+    return plant
+
+
 @pytest.fixture
 def ros_context():
     """A fresh rclpy Context on a fresh domain id, shut down after the test."""

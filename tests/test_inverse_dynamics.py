@@ -5,25 +5,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from tripod_controller.controller import make_controller
 from tripod_controller.inverse_dynamics import TANGENTIAL_ROWS, ConstrainedInverseDynamics
-from tripod_scenario.scenario import ScenarioConfig
-from tripod_sim.plant import Plant
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
 S = np.hstack([np.zeros((12, 6)), np.eye(12)])  # the actuation selector [0 I₁₂]
-
-
-@pytest.fixture(scope="module")
-def standing(robot):
-    """A plant settled for 0.2 s on its soft contacts under ID at the stance."""
-    plant = Plant(robot)
-    ctrl = make_controller("id", robot, ScenarioConfig(start_hold_s=5.0, to_corner_s=0.1,
-                                                       side_s=0.1, back_s=0.1))
-    for _ in range(100):
-        plant.step(ctrl.compute(0.0, plant.q, plant.qd).tau)
-    return plant
 
 
 def _rigid_contact_acceleration(terms, tau):
@@ -34,8 +20,8 @@ def _rigid_contact_acceleration(terms, tau):
     return sol[:18], sol[18:]
 
 
-def test_P_St_has_rank_9_of_12(robot, standing):
-    J = robot.terms(robot.make_data(), standing.q, standing.qd).J_c
+def test_P_St_has_rank_9_of_12(robot, standing_plant):
+    J = robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd).J_c
     P = np.eye(18) - np.linalg.pinv(J) @ J
     sv = np.linalg.svd(P @ S.T, compute_uv=False)
     assert np.sum(sv > 1e-8 * sv[0]) == 9
@@ -65,14 +51,14 @@ def _textbook(terms, qdd_star, rcond=1e-8):
     return tau + N @ z, qdd_c, (lam + G @ z).reshape(3, 3)
 
 
-def test_one_factorization_gives_the_textbook_pseudo_inverses(robot, standing):
+def test_one_factorization_gives_the_textbook_pseudo_inverses(robot, standing_plant):
     """Issue 10: the QR-based implementation gives the same torques, accelerations and forces
     as the pseudo-inverse formulas to 1e-9 (measured 2e-13) on states around the stance."""
     idm = ConstrainedInverseDynamics(robot)
     rng = np.random.default_rng(5)
     d = robot.make_data()
     for _ in range(50):
-        q = standing.q + rng.normal(0.0, 0.02, 18)
+        q = standing_plant.q + rng.normal(0.0, 0.02, 18)
         qd = rng.normal(0.0, 0.3, 18)
         terms = robot.terms(d, q, qd)
         qdd_star = rng.normal(0.0, 5.0, 18)
@@ -83,14 +69,14 @@ def test_one_factorization_gives_the_textbook_pseudo_inverses(robot, standing):
         np.testing.assert_allclose(r.foot_forces, forces, rtol=0, atol=1e-9)
 
 
-def test_torques_produce_the_constraint_consistent_acceleration(robot, standing):
+def test_torques_produce_the_constraint_consistent_acceleration(robot, standing_plant):
     """With the rigid-contact dynamics of the same model, τ yields exactly q̈*_c (and the
     reported forces are the contact forces); round-off only, so 1e-8 relative."""
     idm = ConstrainedInverseDynamics(robot)
     rng = np.random.default_rng(3)
-    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+    terms = robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd)
     for _ in range(5):
-        r = idm.compute(terms, rng.normal(0.0, 2.0, 18), standing.qd)
+        r = idm.compute(terms, rng.normal(0.0, 2.0, 18), standing_plant.qd)
         assert not r.saturated
         qdd, lam = _rigid_contact_acceleration(terms, r.tau)
         np.testing.assert_allclose(qdd, r.qdd_c, atol=1e-8 * np.abs(r.qdd_c).max())
@@ -99,17 +85,17 @@ def test_torques_produce_the_constraint_consistent_acceleration(robot, standing)
         np.testing.assert_allclose(lam.reshape(3, 3), r.foot_forces, atol=1e-8 * 30)
 
 
-def test_reported_forces_match_mujoco_contact_forces(robot, standing):
+def test_reported_forces_match_mujoco_contact_forces(robot, standing_plant):
     """On the soft-contact plant, the forces MuJoCo computes for τ agree with the reported
     ones. Measured within 0.04 N of 26 N normal loads (the soft contacts give a little along
     the normal); 0.3 N is about 1 % of a foot's load."""
     idm = ConstrainedInverseDynamics(robot)
     rng = np.random.default_rng(4)
-    d = standing.data
+    d = standing_plant.data
     feet = [robot.mj.geom(f"leg{i}_foot").id for i in (1, 2, 3)]
     for _ in range(3):
-        terms = robot.terms(robot.make_data(), standing.q, standing.qd)
-        r = idm.compute(terms, rng.normal(0.0, 1.0, 18), standing.qd)
+        terms = robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd)
+        r = idm.compute(terms, rng.normal(0.0, 1.0, 18), standing_plant.qd)
         d.ctrl[:] = r.tau
         d.qfrc_applied[:] = 0.0
         mujoco.mj_forward(robot.mj, d)
@@ -124,14 +110,14 @@ def test_reported_forces_match_mujoco_contact_forces(robot, standing):
         assert r.in_friction_cone
 
 
-def test_internal_forces_are_spent_on_the_tangential_forces(robot, standing):
+def test_internal_forces_are_spent_on_the_tangential_forces(robot, standing_plant):
     """Both torques give the same P Sᵀτ (the same motion), but the minimum-norm one splays
     the feet; with the null space used the feet carry almost no tangential force at rest."""
-    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+    terms = robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd)
     qdd0 = np.zeros(18)
-    tangential = ConstrainedInverseDynamics(robot).compute(terms, qdd0, standing.qd)
+    tangential = ConstrainedInverseDynamics(robot).compute(terms, qdd0, standing_plant.qd)
     plain = ConstrainedInverseDynamics(robot, minimise_tangential=False).compute(
-        terms, qdd0, standing.qd)
+        terms, qdd0, standing_plant.qd)
     J = terms.J_c
     P = np.eye(18) - np.linalg.pinv(J) @ J
     np.testing.assert_allclose(P @ S.T @ tangential.tau, P @ S.T @ plain.tau, atol=1e-9)
@@ -143,8 +129,8 @@ def test_internal_forces_are_spent_on_the_tangential_forces(robot, standing):
     assert plain.friction_ratio_max > 0.25
 
 
-def test_friction_cone_and_saturation_are_reported(robot, standing):
-    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+def test_friction_cone_and_saturation_are_reported(robot, standing_plant):
+    terms = robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd)
     idm = ConstrainedInverseDynamics(robot)
     # 30 m/s² of the base along x needs ~240 N of friction against ~80 N of weight. The leg
     # accelerations must come with it (J_c q̈ = 0), else P projects most of the push away.
@@ -152,22 +138,22 @@ def test_friction_cone_and_saturation_are_reported(robot, standing):
     push[0] = 30.0
     J = terms.J_c
     push[6:15] = -np.linalg.solve(J[:, 6:15], J @ push)
-    r = idm.compute(terms, push, standing.qd)
+    r = idm.compute(terms, push, standing_plant.qd)
     assert not r.in_friction_cone
     assert r.saturated
     assert np.all(np.abs(r.tau) <= robot.torque_limits)
     assert np.any(np.abs(r.tau_unsaturated) > robot.torque_limits)
 
 
-def test_bad_input_is_rejected(robot, standing):
-    terms = robot.terms(robot.make_data(), standing.q, standing.qd)
+def test_bad_input_is_rejected(robot, standing_plant):
+    terms = robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd)
     with pytest.raises(ValueError, match="qdd_star"):
-        ConstrainedInverseDynamics(robot).compute(terms, np.zeros(12), standing.qd)
+        ConstrainedInverseDynamics(robot).compute(terms, np.zeros(12), standing_plant.qd)
     with pytest.raises(ValueError, match="rcond"):
         ConstrainedInverseDynamics(robot, rcond=0.0)
 
 
-def test_the_compiled_steps_are_the_numpy_steps_and_refuse_a_singular_stance(robot, standing):
+def test_the_compiled_steps_are_the_numpy_steps_and_refuse_a_singular_stance(robot, standing_plant):
     """Issue 10: the compiled steps (1)-(4) (Householder QR) and the numpy path that takes
     the SVD and least-squares cases (LAPACK QR) agree to 1e-9 (measured ~1e-13: two
     factorizations of the same full-rank matrices); on a J_c short of full row rank the
@@ -177,7 +163,7 @@ def test_the_compiled_steps_are_the_numpy_steps_and_refuse_a_singular_stance(rob
     rng = np.random.default_rng(11)
     d = robot.make_data()
     for _ in range(30):
-        terms = robot.terms(d, standing.q + rng.normal(0.0, 0.02, 18), rng.normal(0.0, 0.3, 18))
+        terms = robot.terms(d, standing_plant.q + rng.normal(0.0, 0.02, 18), rng.normal(0.0, 0.3, 18))
         qdd_star = rng.normal(0.0, 5.0, 18)
         tau, qdd_c, lam, ok = constrained_inverse_dynamics(
             terms.M, terms.h, terms.J_c, terms.Jdot_qdot, qdd_star, 6, idm.rcond,

@@ -3,10 +3,7 @@ and the friction cone report recomputed from the forces it returns."""
 import numpy as np
 import pytest
 
-from tripod_controller.controller import make_controller
 from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics, _pinv_and_null
-from tripod_scenario.scenario import ScenarioConfig
-from tripod_sim.plant import Plant
 
 pytestmark = pytest.mark.core
 
@@ -75,13 +72,8 @@ def test_rcond_outside_the_open_unit_interval_is_refused(robot, rcond):
 
 
 @pytest.fixture(scope="module")
-def standing_terms(robot):
-    plant = Plant(robot)
-    ctrl = make_controller("id", robot, ScenarioConfig(start_hold_s=5.0, to_corner_s=0.1,
-                                                       side_s=0.1, back_s=0.1))
-    for _ in range(100):
-        plant.step(ctrl.compute(0.0, plant.q, plant.qd).tau)
-    return robot.terms(robot.make_data(), plant.q, plant.qd)
+def standing_terms(robot, standing_plant):
+    return robot.terms(robot.make_data(), standing_plant.q, standing_plant.qd)
 
 
 def _sideways_push(terms, ax, ay):
