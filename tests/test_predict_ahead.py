@@ -28,6 +28,22 @@ def loop() -> ClosedLoop:
                       estimator="ukf", sensors=SENSORS, seed=3)
 
 
+def stepped_pair(periods: int) -> tuple[ClosedLoop, ClosedLoop]:
+    """Two runs of the same seed, stepped ``periods`` periods without predicting ahead."""
+    plain, ahead = loop(), loop()
+    for _ in range(periods):
+        plain.step()
+        ahead.step()
+    return plain, ahead
+
+
+def assert_same_filter(a, b) -> None:
+    """x, P and every counter but those of predicting ahead equal, bit for bit."""
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)
+    assert counters(a) == counters(b)
+
+
 def counters(est) -> dict:
     c = asdict(est.status)
     for key in ("predictions_ahead", "predictions_ahead_missed", "predictions_ahead_unused"):
@@ -50,46 +66,33 @@ def test_a_run_that_predicts_ahead_is_the_run_that_does_not():
     assert b.status.predictions_ahead_missed == 0
     assert b.status.disturbance_reopenings > 0  # the shock was in the window
     a.predict(rec.tau)  # the one made ahead by the last command
-    np.testing.assert_array_equal(a.x, b.x)
-    np.testing.assert_array_equal(a.P, b.P)
-    assert counters(a) == counters(b)
+    assert_same_filter(a, b)
 
 
 def test_another_applied_torque_undoes_the_prediction_made_ahead():
-    plain, ahead = loop(), loop()
-    for _ in range(200):
-        plain.step()
-        ahead.step()
+    plain, ahead = stepped_pair(200)
     a, b = plain.estimator, ahead.estimator
     tau = plain.sim.plant.applied_torque()
     b.predict_ahead(tau + 0.5)           # a command the plant did not apply (late, delayed)
     assert not np.array_equal(b.x, a.x)  # (until then the filter holds that prediction)
     b.predict(tau)
     a.predict(tau)
-    np.testing.assert_array_equal(a.x, b.x)
-    np.testing.assert_array_equal(a.P, b.P)
-    assert counters(a) == counters(b)
+    assert_same_filter(a, b)
     assert b.status.predictions_ahead_missed == 1
 
 
 def test_an_update_or_a_restart_before_the_predict_undoes_it_too():
-    plain, ahead = loop(), loop()
-    for _ in range(100):
-        plain.step()
-        ahead.step()
+    plain, ahead = stepped_pair(100)
     a, b = plain.estimator, ahead.estimator
     z = plain.log.arrays()["z_enc"][-1]
     b.predict_ahead(plain.sim.plant.applied_torque())
     b.update_encoders(z)                  # no predict in between: the prediction is undone
     a.update_encoders(z)
-    np.testing.assert_array_equal(a.x, b.x)
-    np.testing.assert_array_equal(a.P, b.P)
-    assert counters(a) == counters(b)
+    assert_same_filter(a, b)
     b.predict_ahead(np.zeros(12))
     b.reinitialize_from(z, "test")
     a.reinitialize_from(z, "test")
-    np.testing.assert_array_equal(a.x, b.x)
-    assert counters(a) == counters(b)
+    assert_same_filter(a, b)
     assert b.status.predictions_ahead_missed == 2
 
 
@@ -131,9 +134,7 @@ def test_two_alternatives_keep_whichever_torque_was_applied():
     a, b = plain.estimator, ahead.estimator
     a.predict(rec.tau)
     b.predict(rec.tau)
-    np.testing.assert_array_equal(a.x, b.x)
-    np.testing.assert_array_equal(a.P, b.P)
-    assert counters(a) == counters(b)
+    assert_same_filter(a, b)
     # (300 made ahead in the loop's steps after the first, plus the final predict)
     assert b.status.predictions_ahead == 300 and b.status.predictions_ahead_unused == 300
     assert b.status.predictions_ahead_missed == 0
@@ -167,9 +168,7 @@ def test_a_late_period_turns_on_the_held_prediction():
     assert st.predictions_ahead == 2 and st.predictions_ahead_missed == 1
     assert st.predictions_ahead_unused == 3  # tau[2]; held tau[1], replaced; tau[4]
     assert s.late_periods == 2
-    np.testing.assert_array_equal(plain.ukf.x, s.ukf.x)
-    np.testing.assert_array_equal(plain.ukf.P, s.ukf.P)
-    assert counters(plain.ukf) == counters(s.ukf)
+    assert_same_filter(plain.ukf, s.ukf)
     for _ in range(HELD_PERIODS):         # on time again: the speculation stops
         t = s.t_s + 0.002
         s.command(s.t_s, tau[0])
