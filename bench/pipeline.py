@@ -1,7 +1,13 @@
-"""Speed of the stack: every row of issue 10's table, in one run of about a minute.
+"""Speed of the stack: every row of issue 24's table, in one run of about two minutes.
 
-Usage: .venv/bin/python bench/pipeline.py [--lock-step-s 1.5] [--free-run-s 3]
-       [--multi-lock-step-s 2] [--estimator-s 1] [--no-baselines] [--domain-id N]
+Usage: .venv/bin/python bench/pipeline.py [--slowdown 1.5] [--lock-step-s 1.5]
+       [--free-run-s 3] [--recorded-free-run-s 10] [--multi-lock-step-s 2] [--estimator-s 1]
+       [--no-baselines] [--domain-id N]
+
+``--slowdown F`` runs every measurement on a machine F times slower (bench/slowdown.py: one
+busy process per CPU takes 1 - 1/F of it, at the loop's SCHED_FIFO priority); the targets
+are meant to hold at 1.5. There the chain's figures are the callbacks' wall times (what they
+would cost on the slower machine), beside their CPU time on this one.
 
 Everything is measured in this one run, on this machine, with real rclpy over Fast DDS, each
 figure beside a baseline of the same run:
@@ -25,9 +31,16 @@ figure beside a baseline of the same run:
   /diagnostics (periods stepped before the command answering the last measurement
   arrived). Baselines: the same at normal priority (``--rt-priority 0``), and with the UKF
   off.
+- the recorded free run at 1x with the UKF (issue 24's judged run): ``tripod-launch
+  --free-run --real-time-factor 1.0 --record`` as a subprocess, judged from the recording as
+  the reviewer's own measure does (`recording_timing`: RTF of /clock, measurements without a
+  command within one period, periods missing per loop topic) and by the recorder's loss
+  record. Baselines: the unrecorded free run, at SCHED_FIFO and at normal priority.
 - multi-process lock-step: what `make demo` runs, ``tripod-launch --record`` (recorder
   included) as a subprocess; RTF from /clock as above. Baseline: the in-process lock-step RTF
   with the UKF (the same work without the process hops).
+- a paper-scenario cell of the sweep (`run_cell`, DHSMC + UKF, 7.3 s): its process CPU, as
+  the sweep and the tuning pay it per run. Baseline: the worker's first cell.
 - UKF predict + encoder update: bench/estimator.py's `measure_estimator` (plain filterpy UKF
   as the baseline), on a recorded DHSMC run on the true state.
 - /robot/markers (issue 13): bench/markers.py's `marker_cost`, the sim_node period with the
@@ -65,14 +78,17 @@ from domains import bench_domain_id  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/estimator.py
 from estimator import estimator_row, measure_estimator, record  # noqa: E402
 from markers import marker_cost, print_marker_cost  # noqa: E402
+from slowdown import Slowdown  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 RATE_HZ = 500.0
 STARTUP_DEADLINE_S = 90.0   # wall time for imports, UKF set-up and discovery (a loaded machine)
 STOP_TIMEOUT_S = 15.0
-TARGETS = {"chain_ms": 2.0, "free_rtf": 0.98, "free_late_pct": 1.0, "in_rtf": 1.0,
-           "multi_rtf": 0.5, "controller_ms": 0.3, "demo_s": 120.0}
+# issue 24 section 1, to hold on a machine 1.5x slower (run with --slowdown 1.5 to see it)
+TARGETS = {"chain_ms": 1.0, "critical_ms": 0.6, "free_rtf": 0.99, "free_late_pct": 0.5,
+           "in_rtf": 2.0, "multi_rtf": 1.0, "controller_ms": 0.3, "demo_s": 60.0,
+           "cell_cpu_s": 2.5}
 DEMO_TIMING = ROOT / "results" / "demo_timing.json"
 
 
@@ -256,11 +272,21 @@ def chain_costs(run: dict) -> dict:
     nodes = {n: sum(v[0] for k, v in per.items() if k.startswith(f"{n} |"))
              for n in ("sim_node", "estimator_node", "controller_node")}
     from tripod_msgs_py import topics
+    # the free run's tick -> command path: the simulator sends what it stepped and sampled
+    # early (its command callback less Simulation.step and .sample), the estimator takes the
+    # period's samples, the controller answers; the prediction made ahead is off it
     path = [f"sim_node | {topics.CONTROLLER_EFFORT_COMMANDS}",
+            f"estimator_node | {topics.IMU}", f"estimator_node | {topics.BASE_POSE}",
             f"estimator_node | {topics.JOINT_STATES}",
             f"controller_node | {topics.ESTIMATOR_STATE}"]
+    early = ["  core sim_node: Simulation.step", "  core sim_node: Simulation.sample"]
+
+    def path_ms(i: int) -> float:  # i = 0: CPU, 1: wall
+        return sum(per.get(k, (0.0, 0.0))[i] for k in path) - \
+            sum(per.get(k, (0.0, 0.0))[i] for k in early)
     return {"per": per, "nodes": nodes, "total": sum(nodes.values()),
-            "critical": sum(per.get(k, (0.0,))[0] for k in path),
+            "total_wall": sum(v[1] for k, v in per.items() if " | " in k),
+            "critical": path_ms(0), "critical_wall": path_ms(1),
             "thread": run["thread_ms"], "process": run["process_ms"]}
 
 
@@ -364,17 +390,21 @@ def stop_all(procs: dict) -> dict[str, int]:
     return codes
 
 
-def multi_process_lock_step(duration_s: float, *, domain_id: int, log_dir: Path) -> dict:
-    """What `make demo` runs for each of its runs: tripod-launch --record, lock-step, UKF."""
+def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: Path) -> dict:
+    """tripod-launch --record as a subprocess, exactly as a user runs it: lock-step (what
+    `make demo` runs for each of its runs) or the free run at 1x with the recorder (issue
+    24's judged run); RTF from /clock as received by a probe here, and the recording judged
+    as the reviewer does (`recording_timing`)."""
     import rclpy
     from tripod_msgs_py.ros_runtime import make_executor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    mcap = log_dir / "lock_step.mcap"
-    log = log_dir / "lock_step_launch.log"
-    namespace = f"/bench_pipeline_{os.getpid()}"  # the run's (tripod-launch --namespace)
+    tag = "free_run_recorded" if free_run else "lock_step"
+    mcap = log_dir / f"{tag}.mcap"
+    log = log_dir / f"{tag}_launch.log"
+    namespace = f"/bench_pipeline_{os.getpid()}_{tag}"  # the run's (tripod-launch --namespace)
     cmd = [sys.executable, "-m", "tripod_bringup.launch", "--record", str(mcap),
            "--namespace", namespace,
-           *launch_args(duration_s=duration_s, free_run=False, no_ukf=False)]
+           *launch_args(duration_s=duration_s, free_run=free_run, no_ukf=False)]
     ctx = new_context(domain_id)
     node = rclpy.create_node("bench_probe", context=ctx)
     probe = Probe(node, namespace)
@@ -400,16 +430,62 @@ def multi_process_lock_step(duration_s: float, *, domain_id: int, log_dir: Path)
         ex.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+    launcher = log.read_text()
     if code != 0:
-        print(log.read_text()[-3000:], file=sys.stderr)
-        raise SystemExit(f"multi-process lock-step run failed (tripod-launch exit {code})")
+        print(launcher[-3000:], file=sys.stderr)
+        raise SystemExit(f"recorded {tag} run failed (tripod-launch exit {code})")
     d = probe.diag
-    return {"run": "multi-process lock-step, UKF, recorded (make demo)",
-            "rtf": probe.real_time_factor, "periods": d.get("periods", 0),
+    periods = d.get("periods", 0)
+    return {"run": ("multi-process free run 1.0x, UKF, recorded" if free_run else
+                    "multi-process lock-step, UKF, recorded (make demo)"),
+            "rtf": probe.real_time_factor, "periods": periods,
+            "late": 100.0 * d.get("late_commands", 0) / periods if free_run and periods
+            else math.nan,
             "timeouts": d.get("lock_step_timeouts", 0),
             "p50": d.get("latency_p50_ms", math.nan), "p99": d.get("latency_p99_ms", math.nan),
-            "wall": wall, "outcome": f"ran {probe.t_s:.2f} s, recording "
-                                     f"{mcap.stat().st_size / 1e6:.1f} MB"}
+            "wall": wall, "recording": recording_timing(mcap),
+            "launcher_tail": [ln for ln in launcher.splitlines() if ln.strip()][-4:],
+            "outcome": f"ran {probe.t_s:.2f} s, recording {mcap.stat().st_size / 1e6:.1f} MB"}
+
+
+LOOP_TOPICS = ("/joint_states", "/estimator/state", "/controller/effort_commands",
+               "/ground_truth/state")
+
+
+def recording_timing(path: Path) -> dict:
+    """A recorded run judged from the file alone, as the reviewer's free_run_report does
+    (from the first second of sim time on): the real-time factor (sim time of /clock over its
+    log time), the share of /joint_states measurements without a command of the same stamp
+    logged within one control period, and per 500 Hz loop topic the periods between its
+    first and last stamp that have no message; plus the recorder's own loss record."""
+    from tripod_bringup.analysis import load_file
+    from tripod_bringup.recording import open_recording
+    period_ns = int(round(1e9 / RATE_HZ))
+    run = load_file(path)
+    clock = run.stream("/clock")
+    out: dict = {"rtf": math.nan, "late_pct": math.nan, "missing": {}}
+    if clock is not None and len(clock) > 1:
+        keep = clock.t_s >= clock.t_s.min() + 1.0
+        t, log = (clock.t_s[keep], clock.log_ns[keep]) if keep.sum() > 1 else \
+            (clock.t_s, clock.log_ns)
+        out["rtf"] = float((t.max() - t.min()) / max(1e-9, (log.max() - log.min()) / 1e9))
+        t_lo, t_hi = float(t.min()), float(t.max()) - 0.1
+        js, cmd = run.stream("/joint_states"), run.stream("/controller/effort_commands")
+        if js is not None:
+            stamp = lambda s: np.round(s.t_s * 1e9).astype(np.int64)  # noqa: E731
+            cmd_log = {} if cmd is None else dict(zip(stamp(cmd)[::-1], cmd.log_ns[::-1]))
+            meas = [(k, lg) for k, s_, lg in zip(stamp(js), js.t_s, js.log_ns)
+                    if t_lo <= s_ <= t_hi]
+            late = sum(1 for k, lg in meas if k not in cmd_log or cmd_log[k] - lg > period_ns)
+            out["late_pct"] = 100.0 * late / max(1, len(meas))
+            out["measurements"] = len(meas)
+    for topic in LOOP_TOPICS:
+        st = run.stream(topic)
+        if st is not None:
+            k = np.unique(np.round(st.t_s * 1e9).astype(np.int64))
+            out["missing"][topic] = int((k.max() - k.min()) // period_ns + 1 - len(k))
+    out["recorder"] = dict(open_recording(path).metadata.get("tripod_recorder", {}))
+    return out
 
 
 def cpu_s(pid: int) -> float:
@@ -433,6 +509,19 @@ def bare_plant(periods: int) -> dict:
         sim.step(tau)
         sim.sample()
     return {"rtf": sim.t_s / (time.perf_counter() - t0), "periods": periods}
+
+
+def paper_cell() -> dict:
+    """CPU of one paper-scenario cell of the sweep (DHSMC + UKF, 7.3 s, seed 0), as a sweep
+    worker pays it: `run_cell` in this process, twice (the first also builds the reference
+    and loads the compiled kernels: what a worker's first cell costs)."""
+    from tripod_bringup.sweep_grid import Cell, SweepBase, run_cell
+    base = SweepBase.from_config_dir(CONFIG)
+    cell = Cell("dhsmc", "ukf", 1.0, 1.0, 1.0, 0, 0)
+    first, second = run_cell(cell, base), run_cell(cell, base)
+    return {"first_cpu_s": first["cpu_s"], "cpu_s": second["cpu_s"], "wall_s": second["wall_s"],
+            "rmse_mm": second["metrics"].get("base_xy_rmse_mm", math.nan),
+            "lost": second["lost"]}
 
 
 def measure_controller(rec) -> dict:
@@ -535,8 +624,13 @@ def parse_args(argv=None):
                     help="sim seconds of the multi-process lock-step run")
     ap.add_argument("--estimator-s", type=float, default=1.0,
                     help="recorded seconds for the UKF and controller rows")
+    ap.add_argument("--recorded-free-run-s", type=float, default=10.0,
+                    help="sim seconds of the recorded free run at 1x (issue 24's judged run)")
     ap.add_argument("--no-baselines", action="store_true",
-                    help="skip the raw free run (the slowest baseline)")
+                    help="skip the normal-priority and raw free runs and the paper cell")
+    ap.add_argument("--slowdown", type=float, default=1.0,
+                    help="run everything on a machine this many times slower (bench/slowdown.py: "
+                    "busy processes take 1 - 1/F of every CPU at the loop's SCHED_FIFO priority)")
     ap.add_argument("--domain-id", type=int,
                     default=bench_domain_id(),
                     help="ROS_DOMAIN_ID of this bench (default $ROS_DOMAIN_ID, else from the "
@@ -544,7 +638,9 @@ def parse_args(argv=None):
     opts = ap.parse_args(argv)
     if not 0 <= opts.domain_id <= 101:
         ap.error(f"--domain-id must be in 0..101, got {opts.domain_id}")
-    for name in ("lock_step_s", "free_run_s", "multi_lock_step_s"):
+    if not 1.0 <= opts.slowdown < 100.0:
+        ap.error(f"--slowdown must be in [1, 100), got {opts.slowdown}")
+    for name in ("lock_step_s", "free_run_s", "multi_lock_step_s", "recorded_free_run_s"):
         if not getattr(opts, name) > 0:
             ap.error(f"--{name.replace('_', '-')} must be > 0")
     if not opts.estimator_s > 0.5:
@@ -565,58 +661,87 @@ def main(argv=None) -> int:
     def done(what):
         print(f"  [{time.monotonic() - t_start:5.1f} s] {what}", flush=True)
 
-    rec = record(opts.estimator_s, seed=0)
-    done(f"recorded {opts.estimator_s:g} s of DHSMC on the true state (seed 0)")
-    est = measure_estimator(recording=rec)
-    done("UKF predict + update, ours and plain filterpy")
-    ctrl = measure_controller(rec)
-    done("Controller.compute and its split")
-    markers = marker_cost(domain_id=opts.domain_id)
-    done("/robot/markers: the sim_node period with markers off and on")
-    bare = bare_plant(int(opts.lock_step_s * RATE_HZ))
-    done(f"bare plant: RTF {bare['rtf']:.1f}")
-    inproc = {}
-    for no_ukf in (False, True):
-        inproc[no_ukf] = in_process_lock_step(opts.lock_step_s, no_ukf=no_ukf,
-                                              domain_id=opts.domain_id)
-        done(f"{inproc[no_ukf]['run']}: RTF {inproc[no_ukf]['rtf']:.3f}")
-    free = {}  # (no_ukf, --rt-priority): as tripod-launch --free-run, and the baselines
-    for key in (((False, "auto"),) if opts.no_baselines else
-                ((False, "auto"), (False, "0"), (True, "auto"))):
-        free[key] = multi_process_free_run(opts.free_run_s, no_ukf=key[0], rt_priority=key[1],
-                                           domain_id=opts.domain_id, log_dir=log_dir)
-        done(f"{free[key]['run']}: RTF {free[key]['rtf']:.3f}, late {free[key]['late']:.2f} %")
-    multi = multi_process_lock_step(opts.multi_lock_step_s, domain_id=opts.domain_id,
-                                    log_dir=log_dir)
-    done(f"{multi['run']}: RTF {multi['rtf']:.3f}")
+    slow = Slowdown(opts.slowdown)
+    with slow:
+        print(f"  {slow.describe()}", flush=True)
+        rec = record(opts.estimator_s, seed=0)
+        done(f"recorded {opts.estimator_s:g} s of DHSMC on the true state (seed 0)")
+        est = measure_estimator(recording=rec)
+        done("UKF predict + update, ours and plain filterpy")
+        ctrl = measure_controller(rec)
+        done("Controller.compute and its split")
+        markers = marker_cost(domain_id=opts.domain_id)
+        done("/robot/markers: the sim_node period with markers off and on")
+        bare = bare_plant(int(opts.lock_step_s * RATE_HZ))
+        done(f"bare plant: RTF {bare['rtf']:.1f}")
+        cell = None if opts.no_baselines else paper_cell()
+        if cell is not None:
+            done(f"a paper-scenario sweep cell (DHSMC + UKF): {cell['cpu_s']:.2f} s CPU")
+        inproc = {}
+        for no_ukf in (False, True):
+            inproc[no_ukf] = in_process_lock_step(opts.lock_step_s, no_ukf=no_ukf,
+                                                  domain_id=opts.domain_id)
+            done(f"{inproc[no_ukf]['run']}: RTF {inproc[no_ukf]['rtf']:.3f}")
+        free = {}  # (no_ukf, --rt-priority): as tripod-launch --free-run, and the baselines
+        for key in (((False, "auto"),) if opts.no_baselines else
+                    ((False, "auto"), (False, "0"), (True, "auto"))):
+            free[key] = multi_process_free_run(opts.free_run_s, no_ukf=key[0],
+                                               rt_priority=key[1], domain_id=opts.domain_id,
+                                               log_dir=log_dir)
+            done(f"{free[key]['run']}: RTF {free[key]['rtf']:.3f}, late "
+                 f"{free[key]['late']:.2f} %")
+        recorded = recorded_run(opts.recorded_free_run_s, free_run=True,
+                                domain_id=opts.domain_id, log_dir=log_dir)
+        done(f"{recorded['run']}: RTF {recorded['rtf']:.3f}, late {recorded['late']:.2f} %")
+        multi = recorded_run(opts.multi_lock_step_s, free_run=False, domain_id=opts.domain_id,
+                             log_dir=log_dir)
+        done(f"{multi['run']}: RTF {multi['rtf']:.3f}")
 
     chain, chain_raw = chain_costs(inproc[False]), chain_costs(inproc[True])
     n = chain["nodes"]
     rows = []
+    # On a slowed machine the callbacks' wall time is the CPU time they would take on a
+    # machine that much slower (the busy processes preempt a normal-priority lock-step run):
+    # that is the figure the targets are for; the thread CPU time beside it stays this
+    # machine's.
+    slowed = slow.active
+    key, crit = ("total_wall", "critical_wall") if slowed else ("total", "critical")
+    what_kind = f"wall under --slowdown {opts.slowdown:g}" if slowed else "CPU"
     rows.append({
-        "what": "chain CPU per 2 ms period, in-process lock-step with the UKF (sim + "
-                "estimator + controller callbacks)",
-        "measured": f"{chain['total']:.3f} ms (sim {n['sim_node']:.3f}, estimator "
-                    f"{n['estimator_node']:.3f}, controller {n['controller_node']:.3f}); "
-                    f"critical path {chain['critical']:.3f} ms",
-        "baseline": f"raw (--no-ukf): {chain_raw['total']:.3f} ms (estimator "
+        "what": f"chain {what_kind} per 2 ms period, in-process lock-step with the UKF (sim + "
+                "estimator + controller callbacks); the free run's critical path (tick -> "
+                "command: the simulator's send, the estimator's samples, the controller)",
+        "measured": f"{chain[key]:.3f} ms (CPU {chain['total']:.3f}: sim {n['sim_node']:.3f}, "
+                    f"estimator {n['estimator_node']:.3f}, controller "
+                    f"{n['controller_node']:.3f}); critical path {chain[crit]:.3f} ms (CPU "
+                    f"{chain['critical']:.3f})",
+        "baseline": f"raw (--no-ukf): {chain_raw[key]:.3f} ms (estimator CPU "
                     f"{chain_raw['nodes']['estimator_node']:.3f}); the executor thread in all: "
                     f"{chain['thread']:.3f} ms UKF, {chain_raw['thread']:.3f} ms raw",
-        "target": f"≤ {TARGETS['chain_ms']} ms", "result": verdict(
-            chain["total"] <= TARGETS["chain_ms"])})
+        "target": f"≤ {TARGETS['chain_ms']} ms, critical path ≤ {TARGETS['critical_ms']} ms",
+        "result": verdict(chain[key] <= TARGETS["chain_ms"]
+                          and chain[crit] <= TARGETS["critical_ms"])})
+    rr = recorded["recording"]
+    lost = sum(rr["missing"].values())
+    ok = (rr["rtf"] >= TARGETS["free_rtf"] and rr["late_pct"] < TARGETS["free_late_pct"]
+          and lost == 0)
     f = free[False, "auto"]
-    ok = f["rtf"] >= TARGETS["free_rtf"] and f["late"] < TARGETS["free_late_pct"] and \
-        f["outcome"].startswith("ran")
-    base = [f"{'raw (--no-ukf)' if k[0] else 'UKF at normal priority (--rt-priority 0)'}: "
-            f"RTF {x['rtf']:.3f}, {x['late']:.2f} % late" for k, x in free.items()
-            if k != (False, "auto")]
+    base = [f"unrecorded: RTF {f['rtf']:.3f}, {f['late']:.2f} % late"]
+    base += [f"{'raw (--no-ukf)' if k[0] else 'UKF at normal priority (--rt-priority 0)'}: "
+             f"RTF {x['rtf']:.3f}, {x['late']:.2f} % late" for k, x in free.items()
+             if k != (False, "auto")]
     rows.append({
-        "what": "multi-process free run at 500 Hz, real_time_factor 1.0, with the UKF "
-                "(tripod-launch --free-run: the loop's processes under SCHED_FIFO)",
-        "measured": f"RTF {f['rtf']:.3f}, {f['late']:.2f} % late ({f['periods']} periods, "
-                    f"{f['outcome']}; threads: {', '.join(f['scheduling']) or '?'})",
-        "baseline": "; ".join(base) if base else "- (--no-baselines)",
-        "target": f"RTF ≥ {TARGETS['free_rtf']} and < {TARGETS['free_late_pct']:g} % late",
+        "what": f"free run at 500 Hz, real_time_factor 1.0, UKF, recorded ({recorded['run']}, "
+                f"{opts.recorded_free_run_s:g} s; judged from the recording: RTF of /clock, "
+                "measurements without a command within one period, periods missing per loop "
+                "topic)",
+        "measured": f"RTF {rr['rtf']:.3f}, {rr['late_pct']:.2f} % late of "
+                    f"{rr.get('measurements', 0)}, {lost} missing ("
+                    + ", ".join(f"{t} {m}" for t, m in rr["missing"].items())
+                    + f"); the simulator counted {recorded['late']:.2f} % late",
+        "baseline": "; ".join(base),
+        "target": f"RTF ≥ {TARGETS['free_rtf']}, < {TARGETS['free_late_pct']:g} % late, "
+                  "0 missing",
         "result": verdict(ok)})
     u, r = inproc[False], inproc[True]
     rows.append({
@@ -659,6 +784,16 @@ def main(argv=None) -> int:
         "baseline": f"one 1 ms mj_step of the nominal model: {ctrl['mj_step_ms']:.3f} ms (wall)",
         "target": f"≤ {TARGETS['controller_ms']} ms",
         "result": verdict(cc["compute"] <= TARGETS["controller_ms"])})
+    if cell is not None:
+        rows.append({
+            "what": "a paper-scenario ClosedLoop cell of the sweep (DHSMC + UKF, 7.3 s, 3650 "
+                    "periods, seed 0; run_cell's process CPU)",
+            "measured": f"{cell['cpu_s']:.2f} s CPU (wall {cell['wall_s']:.2f} s; base RMSE "
+                        f"{cell['rmse_mm']:.3f} mm{', lost: ' + cell['lost'] if cell['lost'] else ''})",
+            "baseline": f"the worker's first cell (reference built, kernels loaded): "
+                        f"{cell['first_cpu_s']:.2f} s",
+            "target": f"≤ {TARGETS['cell_cpu_s']} s",
+            "result": verdict(cell["cpu_s"] <= TARGETS["cell_cpu_s"])})
     print_table(rows)
     print(f"\nController.compute split reproduces compute's torques to {ctrl['max_dtau']:.1e} N m "
           f"over {ctrl['calls']} calls (delay periods compensated: {ctrl['delay_periods']}); "
@@ -678,7 +813,7 @@ def main(argv=None) -> int:
     print(f"\n{'run':<52} {'RTF':>6} {'periods':>8} {'late %':>7} {'p50 ms':>7} {'p99 ms':>7} "
           f"{'wall s':>7}  outcome (latency: the simulator's, measurement to command; in the "
           f"free run its p99 includes the start-up wait for the first answer)")
-    for x in (*inproc.values(), *free.values(), multi):
+    for x in (*inproc.values(), *free.values(), recorded, multi):
         print(f"{x['run']:<52} {fmt(x['rtf'], '6.3f')} {x['periods']:>8d} "
               f"{fmt(x.get('late', math.nan), '7.2f')} {fmt(x.get('p50', math.nan), '7.3f')} "
               f"{fmt(x.get('p99', math.nan), '7.3f')} {x['wall']:7.1f}  {x['outcome']}")
@@ -688,6 +823,11 @@ def main(argv=None) -> int:
                                                x["cpu"].items())
               + " of one core; /clock every " + (f"{tick[0]:.2f} ms (p50), {tick[1]:.2f} ms "
                                                  "(p99)" if tick else "-"))
+    for x in (recorded, multi):
+        r = x["recording"]
+        print(f"  {x['run']}, from the recording: RTF {fmt(r['rtf'], '.3f')}, late "
+              f"{fmt(r['late_pct'], '.2f')} %, missing {r['missing']}; recorder: "
+              f"{r['recorder'] or '-'}; launcher: {' | '.join(x['launcher_tail'])}")
     print(f"\nbench wall time {time.monotonic() - t_start:.0f} s; load average at the end "
           f"{os.getloadavg()[0]:.2f}")
     return 0
