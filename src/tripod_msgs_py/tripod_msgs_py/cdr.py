@@ -13,7 +13,13 @@ the body of a type that is a Header and a fixed block of float64 (sensor_msgs/Im
 geometry_msgs/PoseWithCovarianceStamped). They read plain CDR (XCDR1, the encoding rmw
 writes): 4-byte encapsulation, then fields aligned to their size relative to its end. Arrays
 come as tuples of floats; `tripod_msgs_py.conversions` validates them (``*_from_cdr``) with
-the same rules as the decoded messages (``*_from_msg``).
+the same rules as the decoded messages (``*_from_msg``). The loop's own messages (little-endian,
+the canonical names in order) are read in a few operations (issue 24: `read_joint_state_fields`
+and the fast paths of `_header` and `read_header_doubles`); any other takes the general
+reader, which gives the same result or says why the bytes are no message.
+
+The writers (`JointStateWriter`, `HeaderDoublesWriter`, `clock_bytes`) lay out the messages
+the nodes publish as bytes (issues 10 and 24).
 """
 from __future__ import annotations
 
@@ -40,6 +46,9 @@ def cdr_leading_stamp_ns(data: bytes, *, in_sequence: bool = False) -> int:
     the first element of the sequence the message starts with. Raises ValueError for a buffer
     that is too short (an empty sequence included) or not plain CDR.
     """
+    if not in_sequence and type(data) is bytes and data[0:2] == _LE and len(data) >= 12:
+        sec, nanosec = _STAMP.unpack_from(data, 4)  # (the common case, in a few operations)
+        return max(0, sec * 1_000_000_000 + nanosec)
     offset = 8 if in_sequence else 4
     if len(data) < offset + 8:
         raise ValueError(f"CDR buffer of {len(data)} bytes is too short for a stamp")
@@ -55,6 +64,10 @@ def cdr_leading_stamp_ns(data: bytes, *, in_sequence: bool = False) -> int:
 def cdr_stamp_s(data: bytes) -> float:
     """The leading stamp in seconds, with the arithmetic of `stamps.ns_to_s`; MessageError
     ("stamp") for bytes that hold none (a negative ``sec`` reads as 0: too old anyway)."""
+    if type(data) is bytes and data[0:2] == _LE and len(data) >= 12:
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        if sec >= 0 and 0 <= nanosec < 1_000_000_000:
+            return sec + 1e-9 * nanosec  # (ns_to_s's arithmetic, as below)
     try:
         return ns_to_s(cdr_leading_stamp_ns(data))
     except ValueError as exc:
@@ -116,9 +129,30 @@ def _doubles(data: bytes, offset: int, order: str, n: int | None = None) -> tupl
     return st.unpack_from(data, offset), end
 
 
+_LE = b"\x00\x01"  # CDR_LE: what rmw and our writers produce
+_LE_STAMP_AND_LENGTH = struct.Struct("<iII")  # stamp sec, nanosec, frame_id length
+_LE_U32 = struct.Struct("<I")
+
+
 def _header(data: bytes) -> tuple[str, int, int, int]:
     """(byte order, sec, nanosec, offset after frame_id) of a message that starts with a
     std_msgs/Header."""
+    if type(data) is bytes and data[0:2] == _LE and len(data) >= 16:
+        # the common case in a few operations; anything unusual takes the general path below,
+        # which gives the same result or raises
+        sec, nanosec, n = _LE_STAMP_AND_LENGTH.unpack_from(data, 4)
+        end = 16 + n
+        if n and end <= len(data) and data[end - 1] == 0:
+            try:
+                data[16:end - 1].decode()
+            except UnicodeDecodeError:
+                pass
+            else:
+                return "<", sec, nanosec, end
+    return _header_general(data)
+
+
+def _header_general(data: bytes) -> tuple[str, int, int, int]:
     order = _order(data)
     if len(data) < 16:
         raise ValueError(f"a message of {len(data)} bytes is too short for a header")
@@ -144,12 +178,13 @@ class NameBlock:
             value += bytes(pad)
             mask += bytes(pad)
         self.size = len(value)
+        self._zero_padded = bytes(value)  # as our writers pad: one comparison of bytes
         self._value = int.from_bytes(value, "little")
         self._mask = int.from_bytes(mask, "little")
 
     def at(self, data: bytes, offset: int) -> bool:
         chunk = data[offset:offset + self.size]
-        return len(chunk) == self.size and \
+        return chunk == self._zero_padded or len(chunk) == self.size and \
             int.from_bytes(chunk, "little") & self._mask == self._value
 
 
@@ -168,6 +203,9 @@ class JointStateView:
 
 def read_joint_state(data: bytes, expected: NameBlock | None = None) -> JointStateView:
     """A JointState's fields from its CDR bytes; ValueError for bytes that are not one."""
+    fast = read_joint_state_fields(data, expected) if expected is not None else None
+    if fast is not None:
+        return JointStateView(fast[0], fast[1], None, *fast[2:])
     order, sec, nanosec, offset = _header(data)
     if expected is not None and order == "<" and expected.at(data, _align(offset, 4)):
         names, offset = None, _align(offset, 4) + expected.size
@@ -193,13 +231,73 @@ def read_header_doubles(data: bytes, n: int) -> tuple[int, int, tuple]:
     geometry_msgs/PoseWithCovarianceStamped (43: position, orientation x y z w,
     covariance). ValueError for bytes that are not one."""
     order, sec, nanosec, offset = _header(data)
+    if order == "<":
+        offset = 4 + ((offset + 3) & ~7)  # 8-aligned from the encapsulation's end
+        st = _LE_DOUBLES.get(n)
+        if st is not None and offset + st.size <= len(data):
+            return sec, nanosec, st.unpack_from(data, offset)
     values, _ = _doubles(data, offset, order, n)
     return sec, nanosec, values
 
 
+# the loop's fixed blocks and arrays: sensor_msgs/Imu (37), PoseWithCovarianceStamped (43), the
+# JointStates of the 12 actuated joints and of the 18 coordinates
+_LE_DOUBLES = {n: struct.Struct(f"<{n}d") for n in (12, 18, 37, 43)}
+
+
+def read_joint_state_fields(data: bytes, expected: NameBlock
+                            ) -> tuple[int, int, tuple, tuple, tuple] | None:
+    """(sec, nanosec, position, velocity, effort) of a little-endian JointState that carries
+    exactly the names of ``expected`` in that order, each array empty or of len(names) values
+    (the loop's own messages), read in a few operations; None for any other (valid or not:
+    `read_joint_state` reads it in full, or says why it is not a JointState)."""
+    if type(data) is not bytes or data[0:2] != _LE:
+        return None
+    size = len(data)
+    if size < 16:
+        return None
+    sec, nanosec, n = _LE_STAMP_AND_LENGTH.unpack_from(data, 4)
+    offset = 16 + n
+    if not n or offset > size or data[offset - 1] != 0:
+        return None
+    try:
+        data[16:offset - 1].decode()  # (the general reader's check of the frame_id)
+    except UnicodeDecodeError:
+        return None
+    offset = 4 + ((offset - 1) & ~3)  # 4-aligned from the encapsulation's end
+    if not expected.at(data, offset):
+        return None
+    offset += expected.size
+    count = len(expected.names)
+    st = _LE_DOUBLES.get(count) or struct.Struct(f"<{count}d")
+    arrays = []
+    for _ in range(3):
+        offset = 4 + ((offset - 1) & ~3)
+        if offset + 4 > size:
+            return None
+        k = _LE_U32.unpack_from(data, offset)[0]
+        offset += 4
+        if k == 0:
+            arrays.append(())
+        elif k == count:
+            offset = 4 + ((offset + 3) & ~7)
+            if offset + st.size > size:
+                return None
+            arrays.append(st.unpack_from(data, offset))
+            offset += st.size
+        else:
+            return None
+    return sec, nanosec, arrays[0], arrays[1], arrays[2]
+
+
 # --- writing ---------------------------------------------------------------------------------
+# Our writers lay messages out as rmw does (CDR_LE, XCDR1), with zero padding where rmw leaves
+# whatever its buffer held: rclpy's deserialization, rosbags and the readers above read them as
+# the message rclpy would have serialized. ``Publisher.publish`` sends bytes as they are
+# (issue 10: building a message object and rclpy's serialization of it cost tens of us).
 
 _LE_HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, options 0
+_STAMP = struct.Struct("<iI")
 
 
 def _pad(buf: bytearray, size: int) -> None:
@@ -207,33 +305,104 @@ def _pad(buf: bytearray, size: int) -> None:
     buf += bytes(-(len(buf) - 4) % size)
 
 
+def _cdr_string(text: str) -> bytes:
+    b = text.encode() + b"\0"
+    return struct.pack("<I", len(b)) + b
+
+
+def clock_bytes(sec: int, nanosec: int) -> bytes:
+    """The CDR of a rosgraph_msgs/Clock (a builtin_interfaces/Time: int32 sec, uint32 nanosec)."""
+    return _LE_HEADER + _STAMP.pack(sec, nanosec)
+
+
+class HeaderDoublesWriter:
+    """The CDR of a type whose body is a std_msgs/Header and a fixed block of ``n`` float64 (the
+    layout `read_header_doubles` reads: sensor_msgs/Imu, PoseWithCovarianceStamped).
+
+    A template holds the message: `set` writes the block's constant values once (a sensor's
+    covariances), and `pack` writes each message's stamp and its ``variable`` runs of values
+    (``(index, count)`` into the block) and returns a copy. One writer per publisher: it is
+    not shared between threads.
+    """
+
+    def __init__(self, frame_id: str, n: int, variable: Sequence[tuple[int, int]]):
+        buf = bytearray(_LE_HEADER) + _STAMP.pack(0, 0) + _cdr_string(frame_id)
+        _pad(buf, 8)
+        self.offset = len(buf)  # of the block
+        self.n = n
+        buf += bytes(8 * n)
+        self._buf = buf
+        for index, count in variable:
+            if not (0 <= index and index + count <= n):
+                raise ValueError(f"variable run ({index}, {count}) outside the block of {n}")
+        self._runs = tuple((self.offset + 8 * index, struct.Struct(f"<{count}d"))
+                           for index, count in variable)
+
+    def set(self, index: int, values: Sequence[float]) -> None:
+        """The constant values from ``index`` of the block on."""
+        if not (0 <= index and index + len(values) <= self.n):
+            raise ValueError(f"{len(values)} values at {index} do not fit the block of {self.n}")
+        struct.pack_into(f"<{len(values)}d", self._buf, self.offset + 8 * index, *values)
+
+    def pack(self, sec: int, nanosec: int, *runs: Sequence[float]) -> bytes:
+        """The message's bytes with this stamp and the values of each variable run (floats)."""
+        buf = self._buf
+        _STAMP.pack_into(buf, 4, sec, nanosec)
+        for (offset, st), values in zip(self._runs, runs):
+            st.pack_into(buf, offset, *values)
+        return bytes(buf)
+
+
 def joint_state_prefix(names: Sequence[str], frame_id: str) -> bytes:
     """The CDR of a sensor_msgs/JointState up to its arrays, the stamp zero: encapsulation,
     header (stamp, frame_id), the names (fixed for a publisher: built once)."""
-    buf = bytearray(_LE_HEADER) + struct.pack("<iI", 0, 0)
-    for text in (frame_id,):
-        b = text.encode() + b"\0"
-        buf += struct.pack("<I", len(b)) + b
+    buf = bytearray(_LE_HEADER) + _STAMP.pack(0, 0) + _cdr_string(frame_id)
     _pad(buf, 4)
     buf += struct.pack("<I", len(names))
     for name in names:
         _pad(buf, 4)
-        b = name.encode() + b"\0"
-        buf += struct.pack("<I", len(b)) + b
+        buf += _cdr_string(name)
     return bytes(buf)
 
 
-def joint_state_bytes(prefix: bytes, sec: int, nanosec: int, fields) -> bytes:
-    """A JointState's CDR from `joint_state_prefix` and its three arrays (float64 numpy
-    arrays, None: empty)."""
-    buf = bytearray(prefix)
-    struct.pack_into("<iI", buf, 4, sec, nanosec)
-    for a in fields:
-        _pad(buf, 4)
-        if a is None:
-            buf += b"\0\0\0\0"
-            continue
-        buf += struct.pack("<I", len(a))
-        _pad(buf, 8)
-        buf += a.astype("<f8", copy=False).tobytes()
-    return bytes(buf)
+class JointStateWriter:
+    """The CDR of sensor_msgs/JointStates over fixed ``names``: one template per combination
+    of present arrays (position, velocity, effort; each len(names) values or empty), made
+    once, into which each message's stamp and values are copied. One writer per publisher."""
+
+    def __init__(self, names: Sequence[str], frame_id: str = ""):
+        self.count = len(names)
+        self._prefix = joint_state_prefix(names, frame_id)
+        self._layouts: dict[tuple[bool, bool, bool], tuple[bytearray, tuple[int, ...]]] = {}
+
+    def _layout(self, present: tuple[bool, bool, bool]):
+        buf = bytearray(self._prefix)
+        offsets = []
+        for here in present:
+            _pad(buf, 4)
+            if not here:
+                buf += b"\0\0\0\0"
+                offsets.append(-1)
+                continue
+            buf += struct.pack("<I", self.count)
+            _pad(buf, 8)
+            offsets.append(len(buf))
+            buf += bytes(8 * self.count)
+        layout = (buf, tuple(offsets))
+        self._layouts[present] = layout
+        return layout
+
+    def pack(self, sec: int, nanosec: int, fields) -> bytes:
+        """A JointState's bytes from its three arrays (position, velocity, effort): each a
+        C-contiguous float64 numpy array [len(names)], or None (empty)."""
+        present = (fields[0] is not None, fields[1] is not None, fields[2] is not None)
+        buf, offsets = self._layouts.get(present) or self._layout(present)
+        _STAMP.pack_into(buf, 4, sec, nanosec)
+        size = 8 * self.count
+        for a, offset in zip(fields, offsets):
+            if a is not None:
+                b = a.astype("<f8", copy=False).tobytes()
+                if len(b) != size:
+                    raise ValueError(f"expected {self.count} float64 values, got {a.shape}")
+                buf[offset:offset + size] = b
+        return bytes(buf)

@@ -12,6 +12,12 @@ message.
 and, except in covariances, values beyond `MAX_ABS_INPUT` are refused); names in
 any order are permuted to the canonical order, every returned array is a fresh float64 copy.
 ``*_to_msg`` refuse NaN/Inf (reason ``nonfinite``), so a node can never publish one.
+
+The control loop's messages travel as CDR bytes (issues 10, 11, 24): the publishers write them
+with ``JointStateOut.cdr``, ``ImuOut.cdr``, ``PoseOut.cdr`` and `clock_to_cdr` (the checks and
+values of ``fill`` / ``*_to_msg``), the subscribers read them with ``*_from_cdr`` (the checks
+and values of ``*_from_msg``), or straight into the measurement vectors the estimator takes
+(`imu_measurement_from_cdr`, `pose_measurement_from_cdr`, `encoder_measurement_from_cdr`).
 """
 from __future__ import annotations
 
@@ -80,6 +86,11 @@ def stamp_to_s(stamp: Time) -> float:
 
 def s_to_stamp(t_s: float) -> Time:
     """Stamp of ``t_s`` seconds, rounded to the nearest nanosecond; t_s finite and >= 0."""
+    sec, nanosec = _s_to_sec_nanosec(t_s)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _s_to_sec_nanosec(t_s: float) -> tuple[int, int]:
     t_s = float(t_s)
     if not math.isfinite(t_s) or t_s < 0.0:
         raise MessageError("stamp", f"time must be finite and >= 0 s, got {t_s}",
@@ -88,13 +99,27 @@ def s_to_stamp(t_s: float) -> Time:
     nanosec = round((t_s - sec) * NS_PER_S)
     if nanosec >= NS_PER_S:
         sec, nanosec = sec + 1, nanosec - NS_PER_S
-    return Time(sec=int(sec), nanosec=int(nanosec))
+    return int(sec), int(nanosec)
 
 
 def _stamp(stamp: StampLike) -> Time:
     if isinstance(stamp, Time):
         return Time(sec=stamp.sec, nanosec=stamp.nanosec)
     return s_to_stamp(stamp)
+
+
+def _sec_nanosec(stamp: StampLike) -> tuple[int, int]:
+    """(sec, nanosec) of what `_stamp` makes a stamp of, for the writers of bytes."""
+    if isinstance(stamp, Time):
+        return stamp.sec, stamp.nanosec
+    sec, nanosec = _s_to_sec_nanosec(stamp)
+    if sec >= _INT32_END:  # (a Time message takes it, and its serialization wraps it round)
+        raise MessageError("stamp", f"time {float(stamp)} s is beyond a stamp's int32 seconds",
+                           field="header.stamp")
+    return sec, nanosec
+
+
+_INT32_END = 2 ** 31
 
 
 def check_stamp(t_s: float, now_s: float, *, max_age_s: float, max_future_s: float) -> float:
@@ -151,6 +176,53 @@ def _in_array(field: str, values, n: int | None = None, *,
     return np.array(values, dtype=np.float64)
 
 
+# The loop's own messages are checked in a few operations on Python floats (issue 24: every
+# message of the control loop costs microseconds); whatever those checks cannot pass at once
+# goes through the careful helpers above, which accept it or raise their error. So the fast
+# checks only ever accept what the careful ones accept, and return the same values.
+_F64 = np.dtype(np.float64)
+# |‖q‖ − 1| is taken without the careful check only this far inside QUAT_NORM_TOL: the norm
+# summed in another order differs by a few units of 1e-16, so the decision is the same
+_NORM_MARGIN = 1e-12
+
+
+def _out_floats(field: str, a, n: int) -> list[float]:
+    """`_out_array` (shape (n,), no NaN/Inf) as Python floats."""
+    if type(a) is np.ndarray and a.dtype == _F64 and a.shape == (n,):
+        values = a.tolist()
+        if math.isfinite(sum(values)):  # a NaN or Inf makes the sum so (so may a huge value)
+            return values
+    return _out_array(field, a, (n,)).tolist()
+
+
+def _out_checked(field: str, a, n: int) -> np.ndarray:
+    """`_out_array(field, a, (n,))`: a float64 array of shape (n,) without NaN/Inf."""
+    if type(a) is np.ndarray and a.dtype == _F64 and a.shape == (n,) and \
+            math.isfinite(sum(a.tolist())):
+        return a
+    return _out_array(field, a, (n,))
+
+
+def _out_quat_floats(field: str, quat_wxyz) -> list[float]:
+    """`_out_quat` as Python floats (w, x, y, z)."""
+    q = _out_floats(field, quat_wxyz, 4)
+    w, x, y, z = q
+    if abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) <= QUAT_NORM_TOL - _NORM_MARGIN:
+        return q
+    return _out_quat(field, quat_wxyz).tolist()
+
+
+def _in_values_pass(values, max_abs: float = MAX_ABS_INPUT) -> bool:
+    """Whether every value is finite and within ``max_abs`` (`_in_array`'s checks pass)."""
+    return math.isfinite(sum(values)) and -max_abs <= min(values) and max(values) <= max_abs
+
+
+def _in_quat_passes(w: float, x: float, y: float, z: float) -> bool:
+    """Whether `_in_quat` takes these finite values (clearly inside its norm tolerance)."""
+    return abs(math.sqrt(w * w + x * x + y * y + z * z) - 1.0) <= \
+        QUAT_NORM_TOL - _NORM_MARGIN
+
+
 def _to_doubles(a: np.ndarray) -> array.array:
     out = array.array("d")
     out.frombytes(a.tobytes())
@@ -200,7 +272,7 @@ class JointStateOut:
         self.msg = JointState()
         self.msg.header.frame_id = _check_frame("frame_id", frame_id)
         self.msg.name = list(self.names)
-        self._prefix: bytes | None = None  # the CDR up to the arrays (`cdr`), made once
+        self._writer: cdr.JointStateWriter | None = None  # (`cdr`), made on first use
 
     def fill(self, stamp: StampLike, *, position=None, velocity=None, effort=None) -> JointState:
         """The message with these fields (each [len(names)], None -> empty); refuses NaN."""
@@ -222,17 +294,14 @@ class JointStateOut:
         and rclpy's serialization of it cost about 40 us, these bytes a few). The same checks
         and values: `tripod_msgs_py.cdr.read_joint_state` and rclpy's deserialization read
         them back as `fill`'s message."""
-        if isinstance(stamp, Time):
-            sec, nanosec = stamp.sec, stamp.nanosec
-        else:
-            t = s_to_stamp(stamp)
-            sec, nanosec = t.sec, t.nanosec
+        sec, nanosec = _sec_nanosec(stamp)
         n = len(self.names)
-        if self._prefix is None:
-            self._prefix = cdr.joint_state_prefix(self.names, self.msg.header.frame_id)
-        fields = [None if v is None else _out_array(f, v, (n,))
-                  for f, v in zip(_JOINT_FIELDS, (position, velocity, effort))]
-        return cdr.joint_state_bytes(self._prefix, sec, nanosec, fields)
+        if self._writer is None:
+            self._writer = cdr.JointStateWriter(self.names, self.msg.header.frame_id)
+        return self._writer.pack(sec, nanosec, (
+            None if position is None else _out_checked("position", position, n),
+            None if velocity is None else _out_checked("velocity", velocity, n),
+            None if effort is None else _out_checked("effort", effort, n)))
 
 
 _EMPTY_DOUBLES = array.array("d")
@@ -269,24 +338,49 @@ def joint_state_from_cdr(data: bytes, names: Sequence[str], *,
                          require: Sequence[str] = ("position",)) -> JointArrays:
     """`joint_state_from_msg` of a JointState's CDR bytes, read without deserializing them
     (issue 11); bytes that are no JointState: reason ``value``."""
+    t_s, values = _joint_values_from_cdr(data, names, require)
+    return JointArrays(t_s, *(np.array(v) if v else None for v in values))
+
+
+def _joint_values_from_cdr(data: bytes, names: Sequence[str], require: Sequence[str]
+                           ) -> tuple[float, tuple[tuple, tuple, tuple]]:
+    """(t_s, (position, velocity, effort)) of a JointState's bytes that `joint_state_from_cdr`
+    takes, each a tuple of floats in canonical order (empty: absent, and not required)."""
     _check_require(require)
     names = tuple(names)
     block = _NAME_BLOCKS.get(names) or _NAME_BLOCKS.setdefault(names, cdr.NameBlock(names))
+    fast = cdr.read_joint_state_fields(data, block)
+    if fast is not None:  # the canonical names in order: the values' checks in a few steps
+        sec, nanosec, *values = fast
+        if sec >= 0 and 0 <= nanosec < NS_PER_S and \
+                all(v or f not in require for f, v in zip(_JOINT_FIELDS, values)):
+            present = values[0] + values[1] + values[2]
+            if not present or _in_values_pass(present):
+                return sec + 1e-9 * nanosec, tuple(values)  # (ns_to_s's arithmetic)
     try:
         v = cdr.read_joint_state(data, block)
     except ValueError as exc:
         raise MessageError("value", f"not a JointState: {exc}") from None
     t_s = ns_to_s(_stamp_ns(v.sec, v.nanosec))
-    return _joint_arrays(t_s, v.names, (v.position, v.velocity, v.effort), names, require)
+    arrays = _joint_arrays(t_s, v.names, (v.position, v.velocity, v.effort), names, require)
+    return t_s, tuple(() if a is None else tuple(a.tolist())
+                      for a in (arrays.position, arrays.velocity, arrays.effort))
 
 
 _NAME_BLOCKS: dict[tuple[str, ...], "cdr.NameBlock"] = {}  # canonical names -> their CDR
 
 
 def _check_require(require: Sequence[str]) -> None:
+    if type(require) is tuple and require in _REQUIRES_CHECKED:
+        return
     for field in require:
         if field not in _JOINT_FIELDS:
             raise ValueError(f"require: unknown JointState field {field!r}; use {_JOINT_FIELDS}")
+    if type(require) is tuple and len(_REQUIRES_CHECKED) < 16:
+        _REQUIRES_CHECKED.add(require)
+
+
+_REQUIRES_CHECKED: set[tuple[str, ...]] = set()  # the callers' few require tuples
 
 
 def _joint_arrays(t_s: float, msg_names, values, canonical: tuple[str, ...],
@@ -321,6 +415,15 @@ def encoders_from_cdr(data: bytes) -> JointArrays:
     return joint_state_from_cdr(data, ACTUATED_JOINTS, require=_JOINT_FIELDS)
 
 
+def encoder_measurement_from_cdr(data: bytes) -> tuple[float, np.ndarray, np.ndarray]:
+    """(t_s, z [24] = [position (12), velocity (12)], effort [12]) of /joint_states' bytes:
+    `encoders_from_cdr`'s checks and values, as the estimator takes them (issue 24: a node
+    that stacks position and velocity need not)."""
+    t_s, (position, velocity, effort) = _joint_values_from_cdr(data, ACTUATED_JOINTS,
+                                                              _JOINT_FIELDS)
+    return t_s, np.array(position + velocity), np.array(effort)
+
+
 def effort_command_to_msg(stamp: StampLike, effort) -> JointState:
     """/controller/effort_commands: effort [12]; pass the estimate's stamp to echo it exactly."""
     return joint_state_to_msg(stamp, ACTUATED_JOINTS, effort=effort)
@@ -334,8 +437,11 @@ def effort_command_from_msg(msg: JointState) -> tuple[float, np.ndarray]:
 
 def effort_command_from_cdr(data: bytes) -> tuple[float, np.ndarray]:
     """`effort_command_from_msg` of the CDR bytes."""
-    arrays = joint_state_from_cdr(data, ACTUATED_JOINTS, require=("effort",))
-    return arrays.t_s, arrays.effort
+    t_s, values = _joint_values_from_cdr(data, ACTUATED_JOINTS, _EFFORT)
+    return t_s, np.array(values[2])
+
+
+_EFFORT = ("effort",)
 
 
 def coordinates_to_msg(stamp: StampLike, position=None, velocity=None, effort=None) -> JointState:
@@ -439,6 +545,11 @@ class ImuOut:
                               orientation_cov=orientation_cov,
                               angular_velocity_cov=angular_velocity_cov,
                               linear_acceleration_cov=linear_acceleration_cov, frame_id=frame_id)
+        self._writer = cdr.HeaderDoublesWriter(frame_id, _IMU_DOUBLES, _IMU_SAMPLE_RUNS)
+        for index, cov in ((4, self.msg.orientation_covariance),
+                           (16, self.msg.angular_velocity_covariance),
+                           (28, self.msg.linear_acceleration_covariance)):
+            self._writer.set(index, cov)
 
     def fill(self, stamp: StampLike, quat_wxyz, angular_velocity, linear_acceleration) -> Imu:
         msg = self.msg
@@ -448,6 +559,21 @@ class ImuOut:
         _set_vec3(msg.linear_acceleration,
                   _out_array("linear_acceleration", linear_acceleration, (3,)))
         return msg
+
+    def cdr(self, stamp: StampLike, quat_wxyz, angular_velocity, linear_acceleration) -> bytes:
+        """`fill` as the message's CDR bytes, for ``Publisher.publish`` (issue 24: as
+        `JointStateOut.cdr`): the same checks and values, a few microseconds."""
+        sec, nanosec = _sec_nanosec(stamp)
+        w, x, y, z = _out_quat_floats("orientation", quat_wxyz)
+        return self._writer.pack(sec, nanosec, (x, y, z, w),
+                                 _out_floats("angular_velocity", angular_velocity, 3),
+                                 _out_floats("linear_acceleration", linear_acceleration, 3))
+
+
+# sensor_msgs/Imu after its header: 37 float64, orientation x y z w (0), its covariance (4),
+# angular velocity (13), its covariance (16), linear acceleration (25), its covariance (28)
+_IMU_DOUBLES = 37
+_IMU_SAMPLE_RUNS = ((0, 4), (13, 3), (25, 3))  # what each sample writes
 
 
 def imu_from_msg(msg: Imu) -> ImuSample:
@@ -461,12 +587,38 @@ def imu_from_msg(msg: Imu) -> ImuSample:
 
 def imu_from_cdr(data: bytes) -> ImuSample:
     """`imu_from_msg` of the CDR bytes, read without deserializing them (issue 11)."""
+    t_s, v = _imu_values_from_cdr(data)
+    return ImuSample(t_s=t_s, quat_wxyz=np.array((v[3], v[0], v[1], v[2])),
+                     angular_velocity=np.array(v[13:16]),
+                     linear_acceleration=np.array(v[25:28]),
+                     orientation_cov=np.array(v[4:13]).reshape(3, 3),
+                     angular_velocity_cov=np.array(v[16:25]).reshape(3, 3),
+                     linear_acceleration_cov=np.array(v[28:37]).reshape(3, 3))
+
+
+def imu_measurement_from_cdr(data: bytes) -> tuple[float, np.ndarray]:
+    """(t_s, z [10] = [quaternion w x y z, angular velocity (3), linear acceleration (3)]) of
+    /imu's bytes: `imu_from_cdr`'s checks (the covariances' included) and values, as the
+    estimator takes them (tripod_sim.sensors' layout; issue 24)."""
+    t_s, v = _imu_values_from_cdr(data)
+    return t_s, np.array((v[3], v[0], v[1], v[2], *v[13:16], *v[25:28]))
+
+
+def _imu_values_from_cdr(data: bytes) -> tuple[float, tuple]:
+    """(t_s, the 37 float64 after the header) of an Imu's bytes that pass `_imu_sample`'s
+    checks; its MessageError otherwise."""
     try:
-        sec, nanosec, v = cdr.read_header_doubles(data, 37)
+        sec, nanosec, v = cdr.read_header_doubles(data, _IMU_DOUBLES)
     except ValueError as exc:
         raise MessageError("value", f"not an Imu: {exc}") from None
-    return _imu_sample(ns_to_s(_stamp_ns(sec, nanosec)), (v[3], *v[0:3]), v[13:16], v[25:28],
-                       v[4:13], v[16:25], v[28:37])
+    if sec >= 0 and 0 <= nanosec < NS_PER_S and math.isfinite(sum(v)):
+        ranged = v[0:4] + v[13:16] + v[25:28]  # (the covariances are not bound)
+        if -MAX_ABS_INPUT <= min(ranged) and max(ranged) <= MAX_ABS_INPUT and \
+                _in_quat_passes(v[3], v[0], v[1], v[2]):
+            return sec + 1e-9 * nanosec, v  # (ns_to_s's arithmetic)
+    t_s = ns_to_s(_stamp_ns(sec, nanosec))
+    _imu_sample(t_s, (v[3], *v[0:3]), v[13:16], v[25:28], v[4:13], v[16:25], v[28:37])
+    return t_s, v
 
 
 def _imu_sample(t_s, wxyz, angular_velocity, linear_acceleration, orientation_cov,
@@ -530,6 +682,8 @@ class PoseOut:
 
     def __init__(self, cov, *, frame_id: str = WORLD_FRAME):
         self.msg = pose_to_msg(0.0, np.zeros(3), (1.0, 0.0, 0.0, 0.0), cov, frame_id=frame_id)
+        self._writer = cdr.HeaderDoublesWriter(frame_id, _POSE_DOUBLES, ((0, 3), (3, 4)))
+        self._writer.set(7, self.msg.pose.covariance)
 
     def fill(self, stamp: StampLike, position, quat_wxyz) -> PoseWithCovarianceStamped:
         msg = self.msg
@@ -537,6 +691,18 @@ class PoseOut:
         _set_vec3(msg.pose.pose.position, _out_array("position", position, (3,)))
         _set_quat(msg.pose.pose.orientation, _out_quat("orientation", quat_wxyz))
         return msg
+
+    def cdr(self, stamp: StampLike, position, quat_wxyz) -> bytes:
+        """`fill` as the message's CDR bytes (as `ImuOut.cdr`)."""
+        sec, nanosec = _sec_nanosec(stamp)
+        p = _out_floats("position", position, 3)
+        w, x, y, z = _out_quat_floats("orientation", quat_wxyz)
+        return self._writer.pack(sec, nanosec, p, (x, y, z, w))
+
+
+# geometry_msgs/PoseWithCovarianceStamped after its header: 43 float64, position (0),
+# orientation x y z w (3), covariance (7)
+_POSE_DOUBLES = 43
 
 
 def pose_from_msg(msg: PoseWithCovarianceStamped) -> PoseSample:
@@ -548,13 +714,35 @@ def pose_from_msg(msg: PoseWithCovarianceStamped) -> PoseSample:
 
 def pose_from_cdr(data: bytes) -> PoseSample:
     """`pose_from_msg` of the CDR bytes, read without deserializing them (issue 11)."""
+    t_s, v = _pose_values_from_cdr(data)
+    return PoseSample(t_s=t_s, position=np.array(v[0:3]),
+                      quat_wxyz=np.array((v[6], v[3], v[4], v[5])),
+                      cov=np.array(v[7:43]).reshape(6, 6))
+
+
+def pose_measurement_from_cdr(data: bytes) -> tuple[float, np.ndarray]:
+    """(t_s, z [7] = [position (3), quaternion w x y z]) of /base_pose's bytes:
+    `pose_from_cdr`'s checks (the covariance's included) and values, as the estimator takes
+    them (tripod_sim.sensors' layout; issue 24)."""
+    t_s, v = _pose_values_from_cdr(data)
+    return t_s, np.array((v[0], v[1], v[2], v[6], v[3], v[4], v[5]))
+
+
+def _pose_values_from_cdr(data: bytes) -> tuple[float, tuple]:
+    """(t_s, the 43 float64 after the header) of a PoseWithCovarianceStamped's bytes that
+    pass `_pose_arrays`' checks; its MessageError otherwise."""
     try:
-        sec, nanosec, v = cdr.read_header_doubles(data, 43)
+        sec, nanosec, v = cdr.read_header_doubles(data, _POSE_DOUBLES)
     except ValueError as exc:
         raise MessageError("value", f"not a PoseWithCovarianceStamped: {exc}") from None
+    if sec >= 0 and 0 <= nanosec < NS_PER_S and math.isfinite(sum(v)):
+        ranged = v[0:7]  # (the covariance is not bound)
+        if -MAX_ABS_INPUT <= min(ranged) and max(ranged) <= MAX_ABS_INPUT and \
+                _in_quat_passes(v[6], v[3], v[4], v[5]):
+            return sec + 1e-9 * nanosec, v  # (ns_to_s's arithmetic)
     t_s = ns_to_s(_stamp_ns(sec, nanosec))
-    position, quat, cov = _pose_arrays(v[0:3], (v[6], *v[3:6]), v[7:43])
-    return PoseSample(t_s=t_s, position=position, quat_wxyz=quat, cov=cov)
+    _pose_arrays(v[0:3], (v[6], *v[3:6]), v[7:43])
+    return t_s, v
 
 
 # --- Odometry -----------------------------------------------------------------------------------
@@ -606,6 +794,11 @@ def odom_from_msg(msg: Odometry) -> OdomSample:
 def clock_to_msg(stamp: StampLike) -> Clock:
     """/clock at ``stamp`` (float seconds or a Time; use `ns_to_stamp` for exact sim time)."""
     return Clock(clock=_stamp(stamp))
+
+
+def clock_to_cdr(stamp: StampLike) -> bytes:
+    """`clock_to_msg` as the message's CDR bytes, for ``Publisher.publish`` (issue 24)."""
+    return cdr.clock_bytes(*_sec_nanosec(stamp))
 
 
 def clock_from_msg(msg: Clock) -> float:

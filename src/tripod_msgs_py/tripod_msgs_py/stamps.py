@@ -42,10 +42,10 @@ def check_stamp_order(t_s: float, *, last_s: float | None, now_s: float | None,
     if last_s is not None and (t_s < last_s or (not allow_equal and t_s == last_s)):
         raise MessageError("stamp", f"stamp {t_s:.6f} s is older than the last accepted one "
                            f"({last_s:.6f} s)", field="header.stamp")
-    refs = [r for r in (last_s, now_s) if r is not None]
-    if refs and t_s - max(refs) > max_future_s:
-        raise MessageError("stamp", f"stamp {t_s:.6f} s is {t_s - max(refs):.3f} s ahead of "
-                           f"{max(refs):.6f} s (limit {max_future_s} s)", field="header.stamp")
+    ref = now_s if last_s is None else last_s if now_s is None else max(last_s, now_s)
+    if ref is not None and t_s - ref > max_future_s:
+        raise MessageError("stamp", f"stamp {t_s:.6f} s is {t_s - ref:.3f} s ahead of "
+                           f"{ref:.6f} s (limit {max_future_s} s)", field="header.stamp")
 
 
 
