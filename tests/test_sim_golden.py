@@ -140,3 +140,16 @@ def test_a_reset_replays_the_same_run():
             sim.step(np.full(12, 0.1 * math.sin(k)))
         runs.append(np.concatenate(z + [sim.plant.q]))
     assert runs[0].tobytes() == runs[1].tobytes()
+
+
+def test_the_samples_are_the_same_whichever_path_normalizes_the_quaternions(monkeypatch):
+    # tripod_sim.kernels normalizes the orientations itself only where numpy's dot of four
+    # values is the sequential sum (SEQUENTIAL_DOT, measured at import); elsewhere numpy's
+    # dot does, as before. Where both hold (here), the two paths give the very same run.
+    from tripod_sim import kernels, sensors
+    assert kernels.SEQUENTIAL_DOT == kernels._dot_is_sequential()
+    monkeypatch.setattr(sensors, "SEQUENTIAL_DOT", not kernels.SEQUENTIAL_DOT)
+    name = "seed 3, biases, delay 2"
+    run = golden_run(*RUNS[name])
+    digests = {k: hashlib.sha256(v.tobytes()).hexdigest() for k, v in run.items()}
+    assert digests == GOLDEN_SHA256[name]

@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from tripod_description import LEGS, NQ, NU, RobotModel
+from tripod_sim.kernels import set_inputs, state_ok
 
 # MuJoCo's warnings of a state it found non-finite or huge, and reset (mj_checkPos, mj_checkVel,
 # mj_checkAcc)
@@ -17,6 +18,7 @@ _BAD_STATE_WARNINGS = (("qpos", mujoco.mjtWarning.mjWARN_BADQPOS),
                        ("qvel", mujoco.mjtWarning.mjWARN_BADQVEL),
                        ("qacc", mujoco.mjtWarning.mjWARN_BADQACC))
 _WHAT = {"qpos": "position", "qvel": "velocity", "qacc": "acceleration"}
+_NO_DISTURBANCE = np.zeros(0)  # (`set_inputs`: zeros)
 _PERIOD_NOT_MULTIPLE = ("control_period_s ({}) must be a positive multiple of the physics "
                         "timestep ({} s)")
 
@@ -38,6 +40,10 @@ class Plant:
         self.substeps = n
         self.control_period_s = n * dt
         self.data = robot.make_data()
+        d = self.data  # its arrays' views, fetched once (each attribute read costs)
+        self._views = (robot.mj, d.ctrl, d.qfrc_applied, d.qpos, d.qvel, d.qacc,
+                       d.warning.number)
+        self._bad_warning_kinds = np.array([int(kind) for _, kind in _BAD_STATE_WARNINGS])
         self._foot_geoms = [robot.mj.geom(f"{leg}_foot").id for leg in LEGS]
         self._floor = robot.mj.geom("floor").id
         self.reset(q0)
@@ -75,13 +81,12 @@ class Plant:
         tau = np.asarray(tau, dtype=np.float64)
         if tau.shape != (NU,):
             raise ValueError(f"tau: expected shape ({NU},), got {tau.shape}")
-        self.data.ctrl[:] = tau
-        if disturbance is None:
-            self.data.qfrc_applied[:] = 0.0
-        else:
-            self.data.qfrc_applied[:] = np.asarray(disturbance, dtype=np.float64).reshape(NQ)
+        m, ctrl, qfrc_applied = self._views[:3]
+        set_inputs(ctrl, tau, qfrc_applied, _NO_DISTURBANCE if disturbance is None else
+                   np.asarray(disturbance, dtype=np.float64).reshape(NQ))
+        d = self.data
         for _ in range(self.substeps):
-            mujoco.mj_step(self.robot.mj, self.data)
+            mujoco.mj_step(m, d)
         return self.diverged_quantity()
 
     def diverged_quantity(self) -> str:
@@ -89,6 +94,8 @@ class Plant:
         warnings. MuJoCo checks qpos and qvel before a step and qacc after it, and on a NaN or
         a value beyond 1e10 resets the data (to the model's qpos0, time 0) and counts the
         warning: the state is finite again, and only the warning tells."""
+        if state_ok(*self._views[3:], self._bad_warning_kinds):  # (the same checks, at once)
+            return ""
         for name, v in (("qpos", self.data.qpos), ("qvel", self.data.qvel),
                         ("qacc", self.data.qacc)):
             if not np.isfinite(v).all():

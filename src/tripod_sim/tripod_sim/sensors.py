@@ -19,15 +19,18 @@ The specification (rates, noise, biases) is `tripod_scenario.sensors.SensorSpec`
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from tripod_description import ACTUATED, NU, RobotModel
+from tripod_description import NU, RobotModel
 from tripod_msgs_py.schedule import RateSchedule
 from tripod_scenario.sensors import SensorSpec
+from tripod_sim.kernels import (
+    SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp)
 
 # --- quaternion helpers (w, x, y, z) --------------------------------------------------------
 def quat_multiply(a, b) -> np.ndarray:
@@ -54,18 +57,22 @@ def quat_from_rotvec(v) -> np.ndarray:
 def _perturb_quat(quat, rotvec) -> np.ndarray:
     """[4] quat ⊗ exp(rotvec / 2), normalized, w >= 0: `quat_multiply` and `quat_from_rotvec`
     written out for one quaternion (numpy's per-call overhead on 4-vectors cost 50 us a
-    sample, issue 10)."""
-    w1, x1, y1, z1 = (float(v) for v in quat)
+    sample, issue 10; compiled, issue 24: `kernels.quat_times_exp`)."""
     vx, vy, vz = (float(v) for v in rotvec)
-    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
-    k = math.sin(0.5 * angle) / angle if angle > 1e-8 else 0.5
-    w2, x2, y2, z2 = math.cos(0.5 * angle), k * vx, k * vy, k * vz
-    out = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                    w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                    w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                    w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-    out /= math.sqrt(float(out @ out))
-    return out if out[0] >= 0 else -out  # one hemisphere, w >= 0
+    out = np.empty(4)
+    quat_times_exp(np.asarray(quat, dtype=np.float64), vx, vy, vz, out, 0)
+    _normalize_hemisphere(out)
+    return out
+
+
+def _normalize_hemisphere(q: np.ndarray) -> None:
+    """q [4] (a view) divided by its norm and turned to w >= 0, in place."""
+    # the norm through numpy's dot, as ever: summed in another order (or with fused
+    # multiply-adds) it could differ in the last bit on some machine, and a seed's samples
+    # must not
+    q /= math.sqrt(float(q @ q))
+    if not q[0] >= 0:  # one hemisphere, w >= 0
+        np.negative(q, out=q)
 
 
 @dataclass(frozen=True)
@@ -95,8 +102,14 @@ class SensorSuite:
         self._rng = rng
         self._data = robot.make_data()  # scratch for the IMU's MuJoCo sensors
         m = robot.mj
-        self._imu_adr = {name: (int(m.sensor(name).adr[0]), int(m.sensor(name).dim[0]))
-                         for name in ("imu_orientation", "imu_gyro", "imu_accel")}
+        imu_index = np.concatenate([
+            np.arange(int(m.sensor(name).adr[0]), int(m.sensor(name).adr[0])
+                      + int(m.sensor(name).dim[0]))
+            for name in ("imu_orientation", "imu_gyro", "imu_accel")])
+        # [10] of sensordata: a slice where they are stored in this order (as in the MJCF)
+        start = int(imu_index[0])
+        self._imu_index = slice(start, start + 10) if np.array_equal(
+            imu_index, np.arange(start, start + 10)) else imu_index
         e, i, b = config.encoders, config.imu, config.base_pose
         self.encoder_bias = np.concatenate([rng.normal(0.0, e.position_bias_std_rad, NU),
                                             rng.normal(0.0, e.velocity_bias_std_rad_s, NU)])
@@ -105,8 +118,17 @@ class SensorSuite:
                                              rng.normal(0.0, i.accel_bias_std_m_s2, 3)])
         self.base_position_bias = rng.normal(0.0, b.position_bias_std_m, 3)
         self.base_orientation_bias = rng.normal(0.0, b.orientation_bias_std_rad, 3)
-        self._encoder_std = np.repeat([e.position_std_rad, e.velocity_std_rad_s], NU)
-        self._imu_rate_std = np.repeat([i.gyro_std_rad_s, i.accel_std_m_s2], 3)
+        # the white noise of each sensor, in the order drawn (encoders [24]; IMU orientation
+        # [3], rates [6]; base position [3], orientation [3]): one draw for the sensors due
+        stds = (np.repeat([e.position_std_rad, e.velocity_std_rad_s], NU),
+                np.repeat([i.orientation_std_rad, i.gyro_std_rad_s, i.accel_std_m_s2], 3),
+                np.repeat([b.position_std_m, b.orientation_std_rad], 3))
+        self._noise_std = {due: np.concatenate([std for d, std in zip(due, stds) if d])
+                           for due in itertools.product((False, True), repeat=3) if any(due)}
+        # every bias, in kernels' layout (ENC, IMU_ORIENTATION, ... : the drawing order)
+        self._bias = np.concatenate([self.encoder_bias, self.imu_orientation_bias,
+                                     self.imu_rate_bias, self.base_position_bias,
+                                     self.base_orientation_bias])
         self.reset()
 
     def reset(self) -> None:
@@ -118,42 +140,68 @@ class SensorSuite:
     def sample(self, plant, t_s: float | None = None) -> Measurements:
         """The measurements due at ``t_s`` (default: the plant's time)."""
         t = plant.t_s if t_s is None else t_s
-        enc = self.encoders(plant) if self._schedules["encoders"].due(t) else None
-        imu = self.imu(plant) if self._schedules["imu"].due(t) else None
-        pose = None
-        if self.config.base_pose.enabled and self._schedules["base_pose"].due(t):
-            pose = self.base_pose(plant)
-        return Measurements(t_s=t, encoders=enc, imu=imu, base_pose=pose)
+        schedules = self._schedules
+        enc = schedules["encoders"].due(t)
+        imu = schedules["imu"].due(t)
+        pose = self.config.base_pose.enabled and schedules["base_pose"].due(t)
+        return self._measure(plant, t, enc, imu, pose)
 
     def encoders(self, plant) -> np.ndarray:
         """[24] noisy [q_act, q̇_act] of the 12 actuated joints."""
-        truth = np.concatenate([plant.data.qpos[ACTUATED], plant.data.qvel[ACTUATED]])
-        return truth + self.encoder_bias + self._rng.normal(0.0, self._encoder_std)
+        return self._measure(plant, plant.t_s, True, False, False).encoders
 
     def imu_truth(self, plant) -> np.ndarray:
         """[10] exact IMU reading at the plant's current state (MuJoCo's site sensors)."""
-        d = self._data
-        d.qpos[:] = plant.data.qpos
-        d.qvel[:] = plant.data.qvel
-        d.ctrl[:] = plant.data.ctrl
-        d.qfrc_applied[:] = plant.data.qfrc_applied
+        return self._imu_truth(plant).copy()
+
+    def _imu_truth(self, plant) -> np.ndarray:
+        """`imu_truth`, a view of the scratch data's sensordata (valid until the next)."""
+        d, pd = self._data, plant.data
+        copy_state(d.qpos, d.qvel, d.ctrl, d.qfrc_applied, pd.qpos, pd.qvel, pd.ctrl,
+                   pd.qfrc_applied)
         mujoco.mj_forward(self.robot.mj, d)
-        return np.concatenate([d.sensordata[a:a + n] for a, n in self._imu_adr.values()])
+        return d.sensordata[self._imu_index]
 
     def imu(self, plant) -> np.ndarray:
         """[10] noisy [quaternion (4), gyro (3), accelerometer (3)]."""
-        truth = self.imu_truth(plant)
-        i = self.config.imu
-        dtheta = self.imu_orientation_bias + self._rng.normal(0.0, i.orientation_std_rad, 3)
-        rates = truth[4:] + self.imu_rate_bias + self._rng.normal(0.0, self._imu_rate_std)
-        return np.concatenate([_perturb_quat(truth[:4], dtheta), rates])
+        return self._measure(plant, plant.t_s, False, True, False).imu
 
     def base_pose(self, plant) -> np.ndarray:
         """[7] noisy [position (3), quaternion (4)] of the base."""
-        b = self.config.base_pose
-        q = plant.data.qpos
-        quat = np.zeros(4)
-        mujoco.mju_euler2Quat(quat, q[3:6], "xyz")  # R = Rx(roll) Ry(pitch) Rz(yaw), as the MJCF
-        p = q[0:3] + self.base_position_bias + self._rng.normal(0.0, b.position_std_m, 3)
-        dtheta = self.base_orientation_bias + self._rng.normal(0.0, b.orientation_std_rad, 3)
-        return np.concatenate([p, _perturb_quat(quat, dtheta)])
+        return self._measure(plant, plant.t_s, False, False, True).base_pose
+
+    def _measure(self, plant, t_s: float, enc: bool, imu: bool, pose: bool) -> Measurements:
+        """The sensors flagged, sampled now: truth + bias + white noise (the IMU's and the
+        base pose's orientation noise a rotation, `_perturb_quat`).
+
+        The noise of all of them is one draw of standard normals, scaled in
+        `kernels.noisy_samples`: what the sensors' own draws of ``rng.normal(0, std)``
+        in turn gave (numpy makes each value loc + scale z of the next standard normal z),
+        without a dozen numpy calls (issue 24)."""
+        due = (enc, imu, pose)
+        if not any(due):
+            return Measurements(t_s=t_s)
+        std = self._noise_std[due]
+        z = self._rng.standard_normal(std.size)
+        qpos = plant.data.qpos
+        z_enc = np.empty(24) if enc else _NOTHING
+        z_imu = np.empty(10) if imu else _NOTHING
+        z_pose = np.empty(7) if pose else _NOTHING
+        imu_truth = self._imu_truth(plant) if imu else _NOTHING
+        base_quat = _NOTHING
+        if pose:
+            base_quat = np.zeros(4)
+            # R = Rx(roll) Ry(pitch) Rz(yaw), as the MJCF
+            mujoco.mju_euler2Quat(base_quat, qpos[3:6], "xyz")
+        noisy_samples(qpos, plant.data.qvel, imu_truth, base_quat, z, std, self._bias, enc,
+                      imu, pose, z_enc, z_imu, z_pose, SEQUENTIAL_DOT)
+        if not SEQUENTIAL_DOT:
+            if imu:
+                _normalize_hemisphere(z_imu[:4])
+            if pose:
+                _normalize_hemisphere(z_pose[3:])
+        return Measurements(t_s=t_s, encoders=z_enc if enc else None,
+                            imu=z_imu if imu else None, base_pose=z_pose if pose else None)
+
+
+_NOTHING = np.zeros(10)  # stands for the arrays of a sensor not due (never read or written)

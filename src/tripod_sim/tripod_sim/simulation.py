@@ -109,6 +109,7 @@ class Simulation:
         self.sensors = SensorSuite(self.robot, self.sensor_spec,
                                    np.random.default_rng(self.cfg.seed))
         self.k = 0  # control periods simulated
+        self._t = (0, 0.0)  # (k, t_s of k)
         self.command = np.zeros(NU)  # the latest command given (what "hold" keeps)
         self._in_flight: deque[np.ndarray] = deque()  # given, not yet applied (delay line)
         self.diverged = ""
@@ -119,7 +120,11 @@ class Simulation:
     @property
     def t_s(self) -> float:
         """Sim time of the current period: exactly the stamp its messages carry."""
-        return ns_to_s(self.k * self.period_ns)
+        k, t_s = self._t
+        if k != self.k:  # (computed once a period: read several times in each)
+            t_s = ns_to_s(self.k * self.period_ns)
+            self._t = (self.k, t_s)
+        return t_s
 
     @property
     def finished(self) -> bool:
@@ -142,7 +147,9 @@ class Simulation:
             return ""
         if tau is not None:
             tau = np.asarray(tau, dtype=np.float64)
-            if tau.shape != (NU,) or not np.isfinite(tau).all():
+            # (a NaN or Inf makes the sum so; a huge torque may too: then the full check)
+            if tau.shape != (NU,) or not (math.isfinite(sum(tau.tolist()))
+                                          or np.isfinite(tau).all()):
                 raise ValueError(f"tau: expected {NU} finite torques, got {tau!r}")
             self.command = tau.copy()
         applied = self._delayed(self.command)
