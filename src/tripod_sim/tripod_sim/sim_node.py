@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
@@ -137,17 +136,17 @@ class SimNode(Node):
         disturbance if anybody listens; ``send`` False: only sample them (`_release` sends)."""
         m = self.sim.sample()
         stamp = conv.s_to_stamp(m.t_s)
-        out = []
+        out = []  # the messages as CDR bytes, which rclpy publishes as they are (issue 24)
         if m.imu is not None:
             z = m.imu
-            out.append(("imu", self._imu_out.fill(stamp, z[:4], z[4:7], z[7:10])))
+            out.append(("imu", self._imu_out.cdr(stamp, z[:4], z[4:7], z[7:10])))
         if m.base_pose is not None:
-            out.append(("pose", self._pose_out.fill(stamp, m.base_pose[:3], m.base_pose[3:])))
+            out.append(("pose", self._pose_out.cdr(stamp, m.base_pose[:3], m.base_pose[3:])))
         if m.encoders is not None:
             out.append(("joints", self._joints_out.cdr(
                 stamp, position=m.encoders[:12], velocity=m.encoders[12:],
                 effort=self.sim.plant.applied_torque())))
-        out.append(("clock", Clock(clock=stamp)))
+        out.append(("clock", conv.clock_to_cdr(stamp)))
         self._last_out = (m.t_s, stamp, out)
         self._prepared = not send
         if send:
