@@ -260,34 +260,36 @@ def read_joint_state_fields(data: bytes, expected: NameBlock
     offset = 16 + n
     if not n or offset > size or data[offset - 1] != 0:
         return None
-    try:
-        data[16:offset - 1].decode()  # (the general reader's check of the frame_id)
-    except UnicodeDecodeError:
-        return None
+    if n > 1:
+        try:
+            data[16:offset - 1].decode()  # (the general reader's check of the frame_id)
+        except UnicodeDecodeError:
+            return None
     offset = 4 + ((offset - 1) & ~3)  # 4-aligned from the encapsulation's end
     if not expected.at(data, offset):
         return None
     offset += expected.size
     count = len(expected.names)
     st = _LE_DOUBLES.get(count) or struct.Struct(f"<{count}d")
-    arrays = []
+    nbytes = st.size
+    out = [sec, nanosec]
     for _ in range(3):
         offset = 4 + ((offset - 1) & ~3)
         if offset + 4 > size:
             return None
         k = _LE_U32.unpack_from(data, offset)[0]
-        offset += 4
         if k == 0:
-            arrays.append(())
+            out.append(())
+            offset += 4
         elif k == count:
-            offset = 4 + ((offset + 3) & ~7)
-            if offset + st.size > size:
+            offset = 4 + ((offset + 7) & ~7)  # (the values 8-aligned after the length)
+            if offset + nbytes > size:
                 return None
-            arrays.append(st.unpack_from(data, offset))
-            offset += st.size
+            out.append(st.unpack_from(data, offset))
+            offset += nbytes
         else:
             return None
-    return sec, nanosec, arrays[0], arrays[1], arrays[2]
+    return tuple(out)
 
 
 # --- writing ---------------------------------------------------------------------------------

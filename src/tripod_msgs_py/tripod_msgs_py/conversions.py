@@ -338,49 +338,64 @@ def joint_state_from_cdr(data: bytes, names: Sequence[str], *,
                          require: Sequence[str] = ("position",)) -> JointArrays:
     """`joint_state_from_msg` of a JointState's CDR bytes, read without deserializing them
     (issue 11); bytes that are no JointState: reason ``value``."""
-    t_s, values = _joint_values_from_cdr(data, names, require)
-    return JointArrays(t_s, *(np.array(v) if v else None for v in values))
+    t_s, position, velocity, effort = _joint_reader(names, require).values(data)
+    return JointArrays(t_s, np.array(position) if position else None,
+                       np.array(velocity) if velocity else None,
+                       np.array(effort) if effort else None)
 
 
-def _joint_values_from_cdr(data: bytes, names: Sequence[str], require: Sequence[str]
-                           ) -> tuple[float, tuple[tuple, tuple, tuple]]:
-    """(t_s, (position, velocity, effort)) of a JointState's bytes that `joint_state_from_cdr`
-    takes, each a tuple of floats in canonical order (empty: absent, and not required)."""
-    _check_require(require)
-    names = tuple(names)
-    block = _NAME_BLOCKS.get(names) or _NAME_BLOCKS.setdefault(names, cdr.NameBlock(names))
-    fast = cdr.read_joint_state_fields(data, block)
-    if fast is not None:  # the canonical names in order: the values' checks in a few steps
-        sec, nanosec, *values = fast
-        if sec >= 0 and 0 <= nanosec < NS_PER_S and \
-                all(v or f not in require for f, v in zip(_JOINT_FIELDS, values)):
-            present = values[0] + values[1] + values[2]
-            if not present or _in_values_pass(present):
-                return sec + 1e-9 * nanosec, tuple(values)  # (ns_to_s's arithmetic)
-    try:
-        v = cdr.read_joint_state(data, block)
-    except ValueError as exc:
-        raise MessageError("value", f"not a JointState: {exc}") from None
-    t_s = ns_to_s(_stamp_ns(v.sec, v.nanosec))
-    arrays = _joint_arrays(t_s, v.names, (v.position, v.velocity, v.effort), names, require)
-    return t_s, tuple(() if a is None else tuple(a.tolist())
-                      for a in (arrays.position, arrays.velocity, arrays.effort))
+class _JointStateReader:
+    """`joint_state_from_cdr` for fixed canonical names and required fields."""
+
+    def __init__(self, names: Sequence[str], require: Sequence[str]):
+        _check_require(require)
+        self.names, self.require = tuple(names), tuple(require)
+        self.block = _NAME_BLOCKS.get(self.names) or _NAME_BLOCKS.setdefault(
+            self.names, cdr.NameBlock(self.names))
+        self._required = tuple(f in self.require for f in _JOINT_FIELDS)
+
+    def values(self, data: bytes) -> tuple[float, tuple, tuple, tuple]:
+        """(t_s, position, velocity, effort) of a JointState's bytes that
+        `joint_state_from_cdr` takes, each a tuple of floats in canonical order (empty:
+        absent, and not required); its MessageError otherwise."""
+        fast = cdr.read_joint_state_fields(data, self.block)
+        if fast is not None:  # the canonical names in order: the values' checks in a few steps
+            sec, nanosec, p, v, e = fast
+            need_p, need_v, need_e = self._required
+            if sec >= 0 and 0 <= nanosec < NS_PER_S and (p or not need_p) and \
+                    (v or not need_v) and (e or not need_e):
+                present = p + v + e
+                if not present or _in_values_pass(present):
+                    return sec + 1e-9 * nanosec, p, v, e  # (ns_to_s's arithmetic)
+        try:
+            view = cdr.read_joint_state(data, self.block)
+        except ValueError as exc:
+            raise MessageError("value", f"not a JointState: {exc}") from None
+        t_s = ns_to_s(_stamp_ns(view.sec, view.nanosec))
+        arrays = _joint_arrays(t_s, view.names, (view.position, view.velocity, view.effort),
+                               self.names, self.require)
+        return (t_s, *(() if a is None else tuple(a.tolist())
+                       for a in (arrays.position, arrays.velocity, arrays.effort)))
+
+
+def _joint_reader(names: Sequence[str], require: Sequence[str]) -> _JointStateReader:
+    key = (tuple(names), tuple(require))
+    reader = _JOINT_READERS.get(key)
+    if reader is None:
+        reader = _JointStateReader(*key)  # (raises for a bad require: never cached)
+        if len(_JOINT_READERS) < 64:  # the callers' few; a flood of odd calls is not kept
+            _JOINT_READERS[key] = reader
+    return reader
 
 
 _NAME_BLOCKS: dict[tuple[str, ...], "cdr.NameBlock"] = {}  # canonical names -> their CDR
+_JOINT_READERS: dict[tuple, _JointStateReader] = {}  # (names, require) -> its reader
 
 
 def _check_require(require: Sequence[str]) -> None:
-    if type(require) is tuple and require in _REQUIRES_CHECKED:
-        return
     for field in require:
         if field not in _JOINT_FIELDS:
             raise ValueError(f"require: unknown JointState field {field!r}; use {_JOINT_FIELDS}")
-    if type(require) is tuple and len(_REQUIRES_CHECKED) < 16:
-        _REQUIRES_CHECKED.add(require)
-
-
-_REQUIRES_CHECKED: set[tuple[str, ...]] = set()  # the callers' few require tuples
 
 
 def _joint_arrays(t_s: float, msg_names, values, canonical: tuple[str, ...],
@@ -412,16 +427,19 @@ def encoders_from_msg(msg: JointState) -> JointArrays:
 
 def encoders_from_cdr(data: bytes) -> JointArrays:
     """`encoders_from_msg` of the CDR bytes."""
-    return joint_state_from_cdr(data, ACTUATED_JOINTS, require=_JOINT_FIELDS)
+    t_s, position, velocity, effort = _ENCODERS.values(data)
+    return JointArrays(t_s, np.array(position), np.array(velocity), np.array(effort))
 
 
 def encoder_measurement_from_cdr(data: bytes) -> tuple[float, np.ndarray, np.ndarray]:
     """(t_s, z [24] = [position (12), velocity (12)], effort [12]) of /joint_states' bytes:
     `encoders_from_cdr`'s checks and values, as the estimator takes them (issue 24: a node
     that stacks position and velocity need not)."""
-    t_s, (position, velocity, effort) = _joint_values_from_cdr(data, ACTUATED_JOINTS,
-                                                              _JOINT_FIELDS)
+    t_s, position, velocity, effort = _ENCODERS.values(data)
     return t_s, np.array(position + velocity), np.array(effort)
+
+
+_ENCODERS = _JointStateReader(ACTUATED_JOINTS, _JOINT_FIELDS)
 
 
 def effort_command_to_msg(stamp: StampLike, effort) -> JointState:
@@ -437,11 +455,11 @@ def effort_command_from_msg(msg: JointState) -> tuple[float, np.ndarray]:
 
 def effort_command_from_cdr(data: bytes) -> tuple[float, np.ndarray]:
     """`effort_command_from_msg` of the CDR bytes."""
-    t_s, values = _joint_values_from_cdr(data, ACTUATED_JOINTS, _EFFORT)
-    return t_s, np.array(values[2])
+    t_s, _, _, effort = _COMMAND.values(data)
+    return t_s, np.array(effort)
 
 
-_EFFORT = ("effort",)
+_COMMAND = _JointStateReader(ACTUATED_JOINTS, ("effort",))
 
 
 def coordinates_to_msg(stamp: StampLike, position=None, velocity=None, effort=None) -> JointState:
