@@ -368,43 +368,46 @@ def joint_state_prefix(names: Sequence[str], frame_id: str) -> bytes:
 
 
 class JointStateWriter:
-    """The CDR of sensor_msgs/JointStates over fixed ``names``: one template per combination
-    of present arrays (position, velocity, effort; each len(names) values or empty), made
-    once, into which each message's stamp and values are copied. One writer per publisher."""
+    """The CDR of sensor_msgs/JointStates over fixed ``names``: for each combination of
+    present arrays (position, velocity, effort; each len(names) values or empty) a template,
+    made once, and one Struct that writes the three arrays (their lengths, padding and
+    values) into it. One writer per publisher: it is not shared between threads."""
 
     def __init__(self, names: Sequence[str], frame_id: str = ""):
         self.count = len(names)
         self._prefix = joint_state_prefix(names, frame_id)
-        self._layouts: dict[tuple[bool, bool, bool], tuple[bytearray, tuple[int, ...]]] = {}
+        self._layouts: dict[tuple[bool, bool, bool], tuple[bytearray, int, struct.Struct]] = {}
 
     def _layout(self, present: tuple[bool, bool, bool]):
         buf = bytearray(self._prefix)
-        offsets = []
+        _pad(buf, 4)
+        start, fmt = len(buf), "<"
         for here in present:
             _pad(buf, 4)
-            if not here:
-                buf += b"\0\0\0\0"
-                offsets.append(-1)
-                continue
-            buf += struct.pack("<I", self.count)
-            _pad(buf, 8)
-            offsets.append(len(buf))
-            buf += bytes(8 * self.count)
-        layout = (buf, tuple(offsets))
+            buf += bytes(4)
+            fmt += "I"
+            if here:
+                pad = -(len(buf) - 4) % 8
+                buf += bytes(pad + 8 * self.count)
+                fmt += f"{pad}x{self.count}d"
+        layout = (buf, start, struct.Struct(fmt))  # (its size: len(buf) - start)
         self._layouts[present] = layout
         return layout
 
     def pack(self, sec: int, nanosec: int, fields) -> bytes:
         """A JointState's bytes from its three arrays (position, velocity, effort): each a
-        C-contiguous float64 numpy array [len(names)], or None (empty)."""
+        sequence of len(names) floats, or None (empty)."""
         present = (fields[0] is not None, fields[1] is not None, fields[2] is not None)
-        buf, offsets = self._layouts.get(present) or self._layout(present)
+        buf, start, st = self._layouts.get(present) or self._layout(present)
         _STAMP.pack_into(buf, 4, sec, nanosec)
-        size = 8 * self.count
-        for a, offset in zip(fields, offsets):
-            if a is not None:
-                b = a.astype("<f8", copy=False).tobytes()
-                if len(b) != size:
-                    raise ValueError(f"expected {self.count} float64 values, got {a.shape}")
-                buf[offset:offset + size] = b
+        values = []
+        for a in fields:
+            if a is None:
+                values.append(0)
+            else:
+                if len(a) != self.count:
+                    raise ValueError(f"expected {self.count} values, got {len(a)}")
+                values.append(self.count)
+                values += a
+        st.pack_into(buf, start, *values)
         return bytes(buf)

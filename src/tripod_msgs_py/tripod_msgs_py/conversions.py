@@ -195,14 +195,6 @@ def _out_floats(field: str, a, n: int) -> list[float]:
     return _out_array(field, a, (n,)).tolist()
 
 
-def _out_checked(field: str, a, n: int) -> np.ndarray:
-    """`_out_array(field, a, (n,))`: a float64 array of shape (n,) without NaN/Inf."""
-    if type(a) is np.ndarray and a.dtype == _F64 and a.shape == (n,) and \
-            math.isfinite(sum(a.tolist())):
-        return a
-    return _out_array(field, a, (n,))
-
-
 def _out_quat_floats(field: str, quat_wxyz) -> list[float]:
     """`_out_quat` as Python floats (w, x, y, z)."""
     q = _out_floats(field, quat_wxyz, 4)
@@ -299,9 +291,9 @@ class JointStateOut:
         if self._writer is None:
             self._writer = cdr.JointStateWriter(self.names, self.msg.header.frame_id)
         return self._writer.pack(sec, nanosec, (
-            None if position is None else _out_checked("position", position, n),
-            None if velocity is None else _out_checked("velocity", velocity, n),
-            None if effort is None else _out_checked("effort", effort, n)))
+            None if position is None else _out_floats("position", position, n),
+            None if velocity is None else _out_floats("velocity", velocity, n),
+            None if effort is None else _out_floats("effort", effort, n)))
 
 
 _EMPTY_DOUBLES = array.array("d")
