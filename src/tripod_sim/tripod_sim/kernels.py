@@ -65,10 +65,10 @@ def state_ok(qpos, qvel, qacc, warnings, bad_kinds) -> bool:  # pragma: no cover
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def normalize_hemisphere(q, at):  # pragma: no cover - compiled
     """q[at:at + 4] divided by its norm (summed in order: ((q0² + q1²) + q2²) + q3²) and
-    turned to w >= 0, in place."""
+    turned to w >= 0, in place (a zero quaternion: NaN, as numpy's division gave)."""
     s = math.sqrt(q[at] * q[at] + q[at + 1] * q[at + 1] + q[at + 2] * q[at + 2]
                   + q[at + 3] * q[at + 3])
     for j in range(4):
