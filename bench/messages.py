@@ -22,8 +22,9 @@ a shared machine moves both alike.
   and load), every sample and state checked equal bit for bit.
 - sim_node per period: its command callback (``_on_command``: the command's bytes in, the
   period stepped, sampled, converted and published; lock-step), an old and a new node in one
-  Context, each in a namespace of its own with a subscriber on every loop topic; the CPU
-  beyond its Simulation.step + sample.
+  Context, each in a namespace of its own with a subscriber on every loop topic (and, as a
+  recorder, on /ground_truth/state and /disturbance: the second table); the CPU beyond its
+  Simulation.step + sample.
 
 Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and its own ROS_DOMAIN_ID for the node rows.
 """
@@ -226,9 +227,11 @@ def simulation_costs(old_sim, rounds: int, periods: int) -> dict:
 
 
 # --- sim_node -------------------------------------------------------------------------------------
-def node_costs(old_node_module, rounds: int, periods: int, domain_id: int) -> dict:
+def node_costs(old_node_module, rounds: int, periods: int, domain_id: int, *,
+               recorded: bool) -> dict:
     """{"callback": (old, new), "step+sample": (old, new), "beyond": (old, new)} us per
-    period of sim_node's command callback, lock-step (median round)."""
+    period of sim_node's command callback, lock-step (median round); ``recorded``: the
+    listener takes /ground_truth/state and /disturbance too, as the recorder does."""
     import rclpy
     from rclpy.parameter import Parameter
     from tripod_msgs_py import conversions as conv, qos, topics
@@ -242,14 +245,15 @@ def node_costs(old_node_module, rounds: int, periods: int, domain_id: int) -> di
         listener = rclpy.create_node("bench_messages_listener", context=ctx)
         nodes, core = {}, {}
         for name, module in (("old", old_node_module), ("new", new_node_module)):
-            ns = f"/bench_messages_{name}"
+            ns = f"/bench_messages_{name}{'_recorded' if recorded else ''}"
             rclpy.logging.set_logger_level(f"{ns[1:]}.sim_node",
                                            rclpy.logging.LoggingSeverity.WARN)
             # no re-send nor timeout while the other node is measured
             node = module.SimNode(context=ctx, namespace=ns, parameter_overrides=[
                 Parameter("lock_step_resend_s", value=600.0),
                 Parameter("lock_step_timeout_s", value=1200.0)])
-            for topic in (topics.IMU, topics.BASE_POSE, topics.JOINT_STATES, topics.CLOCK):
+            for topic in (topics.IMU, topics.BASE_POSE, topics.JOINT_STATES, topics.CLOCK) + \
+                    ((topics.GROUND_TRUTH_STATE, topics.DISTURBANCE) if recorded else ()):
                 listener.create_subscription(topics.topic_type(topic),
                                              topics.in_namespace(ns, topic), lambda m: None,
                                              qos.TOPIC_QOS[topic], raw=True)
@@ -268,7 +272,8 @@ def node_costs(old_node_module, rounds: int, periods: int, domain_id: int) -> di
                 setattr(sim, method, timed)
         deadline = time.monotonic() + 30.0
         while any(n._pub[k].get_subscription_count() == 0 for n in nodes.values()
-                  for k in ("imu", "pose", "joints", "clock")):
+                  for k in ("imu", "pose", "joints", "clock")
+                  + (("truth", "dist") if recorded else ())):
             if time.monotonic() > deadline:
                 raise RuntimeError("the listener did not match every loop topic within 30 s")
             time.sleep(0.02)
@@ -342,9 +347,13 @@ def main(argv=None) -> int:
                "and states bit for bit)", sim, TARGETS["step+sample"], ("step + sample",))
     if not args.no_node:
         import baseline_tripod_sim.sim_node as old_node_module
-        node = node_costs(old_node_module, args.rounds, args.periods, args.domain_id)
-        print_rows("sim_node's command callback per period, lock-step", node, TARGETS["node"],
-                   ("beyond step+sample",))
+        for recorded in (False, True):
+            node = node_costs(old_node_module, args.rounds, args.periods, args.domain_id,
+                              recorded=recorded)
+            print_rows("sim_node's command callback per period, lock-step, " + (
+                "recorded (/ground_truth/state and /disturbance subscribed too)" if recorded
+                else "the loop's topics subscribed"), node, TARGETS["node"],
+                ("beyond step+sample",))
     return 0
 
 

@@ -167,10 +167,10 @@ class SimNode(Node):
             self._pub[key].publish(msg)
         p = self.sim.plant
         if self._pub["truth"].get_subscription_count():
-            self._pub["truth"].publish(self._truth_out.fill(stamp, position=p.q, velocity=p.qd))
+            self._pub["truth"].publish(self._truth_out.cdr(stamp, position=p.q, velocity=p.qd))
         if self._pub["dist"].get_subscription_count():
-            self._pub["dist"].publish(self._dist_out.fill(stamp,
-                                                          effort=self.sim.disturbance_now()))
+            self._pub["dist"].publish(self._dist_out.cdr(stamp,
+                                                         effort=self.sim.disturbance_now()))
         if self._markers is not None and self._pub["markers"].get_subscription_count():
             if self._markers.due(t):  # due on the sim time, counted only when sent
                 self._last_markers = (t, self._markers.to_msg(t, p.q))
