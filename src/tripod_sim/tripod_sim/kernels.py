@@ -23,12 +23,14 @@ import math
 import numpy as np
 from numba import njit
 
+from tripod_description import ACTUATED
+
+A0 = ACTUATED.start  # qpos / qvel index of the first actuated joint (12 from there)
 # layout of `SensorSuite`'s bias vector [39] (and of the noise of all sensors due at once):
 ENC, IMU_ORIENTATION, IMU_RATES, BASE_POSITION, BASE_ORIENTATION = 0, 24, 27, 33, 36
-N_NOISE = 39
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def quat_times_exp(quat, vx, vy, vz, out, at):  # pragma: no cover - compiled
     """out[at:at + 4] = quat ⊗ exp(v / 2) (w, x, y, z), not normalized: a rotation vector v
     [3] applied in the body frame (DESIGN.md section 4); sin(a/2)/a -> 1/2 below 1e-8 rad."""
@@ -42,17 +44,17 @@ def quat_times_exp(quat, vx, vy, vz, out, at):  # pragma: no cover - compiled
     out[at + 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def set_inputs(ctrl, tau, qfrc_applied, disturbance):  # pragma: no cover - compiled
-    """ctrl[:] = tau; qfrc_applied[:] = disturbance (zeros: an empty array)."""
-    ctrl[:] = tau
-    if disturbance.size:
-        qfrc_applied[:] = disturbance
-    else:
-        qfrc_applied[:] = 0.0
+    """ctrl[:] = tau; qfrc_applied[:] = disturbance (zeros: an empty array). (Loops, not
+    slice assignments: those take numba seconds to compile.)"""
+    for i in range(ctrl.size):
+        ctrl[i] = tau[i]
+    for i in range(qfrc_applied.size):
+        qfrc_applied[i] = disturbance[i] if disturbance.size else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def state_ok(qpos, qvel, qacc, warnings, bad_kinds) -> bool:  # pragma: no cover - compiled
     """qpos, qvel and qacc finite, and none of MuJoCo's warnings ``bad_kinds`` counted."""
     for a in (qpos, qvel, qacc):
@@ -78,11 +80,6 @@ def normalize_hemisphere(q, at):  # pragma: no cover - compiled
             q[at + j] = -q[at + j]
 
 
-@njit(cache=True, nogil=True)
-def _sequential_squares(v):  # pragma: no cover - compiled
-    return v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]
-
-
 def _dot_is_sequential(trials: int = 2000) -> bool:
     """Whether numpy's ``q @ q`` of a [4] equals the sequential sum of squares on this machine,
     for ``trials`` quaternions of the kind the sensors normalize (unit ones, rotated by a
@@ -95,7 +92,8 @@ def _dot_is_sequential(trials: int = 2000) -> bool:
     q *= 1.0 + 1e-3 * rng.standard_normal((trials, 1))
     for row in q:
         v = np.array(row)  # a fresh [4], as the sensors' quaternion
-        if float(v @ v) != _sequential_squares(v):
+        a, b, c, d = v.tolist()
+        if float(v @ v) != a * a + b * b + c * c + d * d:  # (`normalize_hemisphere`'s sum)
             return False
     return True
 
@@ -103,23 +101,23 @@ def _dot_is_sequential(trials: int = 2000) -> bool:
 SEQUENTIAL_DOT = _dot_is_sequential()
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def copy_state(qpos, qvel, ctrl, qfrc_applied, src_qpos, src_qvel, src_ctrl,
                src_qfrc_applied):  # pragma: no cover - compiled
     """The plant's state and inputs into the IMU's scratch data (four numpy copies' worth)."""
-    qpos[:] = src_qpos
-    qvel[:] = src_qvel
-    ctrl[:] = src_ctrl
-    qfrc_applied[:] = src_qfrc_applied
+    for dst, src in ((qpos, src_qpos), (qvel, src_qvel), (ctrl, src_ctrl),
+                     (qfrc_applied, src_qfrc_applied)):
+        for i in range(dst.size):
+            dst[i] = src[i]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def noisy_samples(qpos, qvel, imu_truth, base_quat, z, std, bias, enc, imu, pose, z_enc,
                   z_imu, z_pose, normalize):  # pragma: no cover - compiled
     """The measurements of the sensors flagged (enc, imu, pose), the orientations normalized
     if ``normalize`` (`SEQUENTIAL_DOT`; else left for the caller):
 
-    - z_enc [24] = [qpos[6:18], qvel[6:18]] + bias[ENC:] + noise;
+    - z_enc [24] = [qpos[ACTUATED], qvel[ACTUATED]] + bias[ENC:] + noise;
     - z_imu [10] = [imu_truth[:4] ⊗ exp(δθ/2), imu_truth[4:10] + bias[IMU_RATES:] + noise],
       δθ = bias[IMU_ORIENTATION:] + noise;
     - z_pose [7] = [qpos[0:3] + bias[BASE_POSITION:] + noise, base_quat ⊗ exp(δθ/2)],
@@ -129,9 +127,9 @@ def noisy_samples(qpos, qvel, imu_truth, base_quat, z, std, bias, enc, imu, pose
     i = 0
     if enc:
         for j in range(12):
-            z_enc[j] = qpos[6 + j] + bias[ENC + j] + (0.0 + std[i + j] * z[i + j])
+            z_enc[j] = qpos[A0 + j] + bias[ENC + j] + (0.0 + std[i + j] * z[i + j])
         for j in range(12):
-            z_enc[12 + j] = qvel[6 + j] + bias[ENC + 12 + j] + \
+            z_enc[12 + j] = qvel[A0 + j] + bias[ENC + 12 + j] + \
                 (0.0 + std[i + 12 + j] * z[i + 12 + j])
         i += 24
     if imu:

@@ -44,6 +44,9 @@ class Plant:
         self._views = (robot.mj, d.ctrl, d.qfrc_applied, d.qpos, d.qvel, d.qacc,
                        d.warning.number)
         self._bad_warning_kinds = np.array([int(kind) for _, kind in _BAD_STATE_WARNINGS])
+        # (compiled now, where a cache is missing: not in a run's first period)
+        set_inputs(d.ctrl, np.zeros(NU), d.qfrc_applied, _NO_DISTURBANCE)
+        state_ok(*self._views[3:], self._bad_warning_kinds)
         self._foot_geoms = [robot.mj.geom(f"{leg}_foot").id for leg in LEGS]
         self._floor = robot.mj.geom("floor").id
         self.reset(q0)
@@ -78,12 +81,12 @@ class Plant:
         Returns "" while the state stays finite, else the name of the quantity that diverged
         (the caller stops stepping: a diverged MuJoCo state does not recover).
         """
-        tau = np.asarray(tau, dtype=np.float64)
+        tau = np.ascontiguousarray(tau, dtype=np.float64)  # (the compiled kernel's layout)
         if tau.shape != (NU,):
             raise ValueError(f"tau: expected shape ({NU},), got {tau.shape}")
         m, ctrl, qfrc_applied = self._views[:3]
         set_inputs(ctrl, tau, qfrc_applied, _NO_DISTURBANCE if disturbance is None else
-                   np.asarray(disturbance, dtype=np.float64).reshape(NQ))
+                   np.ascontiguousarray(disturbance, dtype=np.float64).reshape(NQ))
         d = self.data
         for _ in range(self.substeps):
             mujoco.mj_step(m, d)
