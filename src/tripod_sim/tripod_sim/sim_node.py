@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
@@ -137,17 +136,17 @@ class SimNode(Node):
         disturbance if anybody listens; ``send`` False: only sample them (`_release` sends)."""
         m = self.sim.sample()
         stamp = conv.s_to_stamp(m.t_s)
-        out = []
+        out = []  # the messages as CDR bytes, which rclpy publishes as they are (issue 24)
         if m.imu is not None:
             z = m.imu
-            out.append(("imu", self._imu_out.fill(stamp, z[:4], z[4:7], z[7:10])))
+            out.append(("imu", self._imu_out.cdr(stamp, z[:4], z[4:7], z[7:10])))
         if m.base_pose is not None:
-            out.append(("pose", self._pose_out.fill(stamp, m.base_pose[:3], m.base_pose[3:])))
+            out.append(("pose", self._pose_out.cdr(stamp, m.base_pose[:3], m.base_pose[3:])))
         if m.encoders is not None:
             out.append(("joints", self._joints_out.cdr(
                 stamp, position=m.encoders[:12], velocity=m.encoders[12:],
                 effort=self.sim.plant.applied_torque())))
-        out.append(("clock", Clock(clock=stamp)))
+        out.append(("clock", conv.clock_to_cdr(stamp)))
         self._last_out = (m.t_s, stamp, out)
         self._prepared = not send
         if send:
@@ -168,10 +167,10 @@ class SimNode(Node):
             self._pub[key].publish(msg)
         p = self.sim.plant
         if self._pub["truth"].get_subscription_count():
-            self._pub["truth"].publish(self._truth_out.fill(stamp, position=p.q, velocity=p.qd))
+            self._pub["truth"].publish(self._truth_out.cdr(stamp, position=p.q, velocity=p.qd))
         if self._pub["dist"].get_subscription_count():
-            self._pub["dist"].publish(self._dist_out.fill(stamp,
-                                                          effort=self.sim.disturbance_now()))
+            self._pub["dist"].publish(self._dist_out.cdr(stamp,
+                                                         effort=self.sim.disturbance_now()))
         if self._markers is not None and self._pub["markers"].get_subscription_count():
             if self._markers.due(t):  # due on the sim time, counted only when sent
                 self._last_markers = (t, self._markers.to_msg(t, p.q))
