@@ -38,9 +38,12 @@ def _specs(names):
 
 
 def write_run(path, robot, base_dx_m, *, arm_offset_rad=math.radians(1.0), est_dq=0.01,
-              raw_dq=0.02, est_dqd=0.03, raw_dqd=0.04, run_info=RUN_INFO):
+              raw_dq=0.02, est_dqd=0.03, raw_dqd=0.04, run_info=RUN_INFO, lost=None,
+              skip_estimates=()):
     """A run at the stance: reference q_d = stance; truth = q_d + base_dx_m(t) on base_x and
-    + arm_offset on the three arm joints; estimate/encoders = truth + constant offsets."""
+    + arm_offset on the three arm joints; estimate/encoders = truth + constant offsets.
+    ``lost``: {topic: n} for a ``tripod_recorder`` record (None: no record); the periods
+    ``skip_estimates`` have no estimate (an estimator that skipped them)."""
     q_d = robot.stance_q()
     w = McapRecordingWriter(path, _specs(ALL), run_info=run_info, compression="none")
     wall0 = 1_700_000_000 * 10 ** 9
@@ -65,8 +68,14 @@ def write_run(path, robot, base_dx_m, *, arm_offset_rad=math.radians(1.0), est_d
                 t, np.full(12, TAU_AMPLITUDE * (-1) ** k)), log + 1000 + LATENCY_NS),
         ]
         for topic, msg, log_ns in msgs:
+            if topic == topics.ESTIMATOR_STATE and k in skip_estimates:
+                continue
             w.write(topic, serialize_message(msg), log_time_ns=log_ns,
                     publish_time_ns=int(round(t * 1e9)))
+    if lost is not None:
+        w.add_metadata("tripod_recorder", {
+            **{f"received {t}": str(N) for t in ALL}, **{f"dropped {t}": "0" for t in ALL},
+            **{f"dropped {t}": str(n) for t, n in lost.items()}})
     return w.close()
 
 
@@ -193,3 +202,58 @@ def test_analyze_refuses_bad_files_without_traceback(runs, tmp_path):
         assert r.returncode == 1, (path, r.stderr)
         assert "Traceback" not in r.stderr, r.stderr
         assert r.stderr.startswith("tripod-analyze: error:") and words in r.stderr, r.stderr
+
+
+def test_the_recorders_loss_is_reported_and_told_apart_from_skipped_estimates(robot, tmp_path,
+                                                                             capsys):
+    # the recorder's account (12 lost /joint_states) against the stamps: 3 estimates that
+    # the estimator never published show as missing periods, not as the recorder's loss
+    from tripod_bringup.report import main
+    write_run(tmp_path / "lossy.mcap", robot, lambda t: 0.0,
+              lost={topics.JOINT_STATES: 12}, skip_estimates=(100, 101, 300))
+    write_run(tmp_path / "whole.mcap", robot, lambda t: 0.0, lost={})
+    write_run(tmp_path / "unknown.mcap", robot, lambda t: 0.0)
+    assert main([str(tmp_path / f"{n}.mcap") for n in ("lossy", "whole", "unknown")]
+                + ["--out", str(tmp_path / "out"), "--no-plots"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "tripod-analyze: warning: lossy: the recorder lost 12 messages (/joint_states 12): its "
+        "metrics are computed over a recording with holes",
+        "tripod-analyze: warning: unknown: the recorder's account is missing (the file was not "
+        "closed by tripod's recorder): nothing says it is whole"]
+    lossy, whole, unknown = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert (lossy["recorder_lost"], lossy["recorder_lost_topics"]) == (12, {topics.JOINT_STATES: 12})
+    assert lossy["missing_periods"] == {topics.JOINT_STATES: 0, topics.ESTIMATOR_STATE: 3,
+                                        topics.CONTROLLER_EFFORT_COMMANDS: 0,
+                                        topics.GROUND_TRUTH_STATE: 0}
+    assert (whole["recorder_lost"], whole["recorder_lost_topics"]) == (0, {})
+    assert unknown["recorder_lost"] is None
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "lossy: the recorder lost 12 messages (/joint_states 12)" in report
+
+
+def test_the_demo_refuses_a_recording_with_holes(robot, tmp_path, monkeypatch, capsys):
+    # make demo's step after each run: a recording whose recorder lost messages ends the demo
+    # (exit 1, one line naming the run, the file and the topics) before any analysis
+    from tripod_bringup import demo
+
+    def lossy_launch(argv):  # the run's recording, as a recorder that lost 7 would close it
+        out = Path(argv[argv.index("--record") + 1])
+        write_run(out, robot, lambda t: 0.0, lost={topics.CONTROLLER_EFFORT_COMMANDS: 7,
+                                                   topics.JOINT_STATES: 2})
+        return 0
+    monkeypatch.setattr(demo.launch, "main", lossy_launch)
+    out = tmp_path / "results"
+    assert demo.main(["--out", str(out), "--runs", "id_ukf", "--duration", "1"]) == 1
+    err = capsys.readouterr().err
+    assert (f"tripod-demo: run id_ukf: {out / 'id_ukf.mcap'}: lost 9 of "
+            f"{len(ALL) * N + 9} messages (/controller/effort_commands 7, /joint_states 2); "
+            "refusing to analyse a recording with holes") in err
+    assert not (out / "metrics.json").exists()
+    # a recording without the recorder's account is refused alike; a whole one is not
+    from tripod_bringup.report import LossyRecording, refuse_holes
+    write_run(tmp_path / "unknown.mcap", robot, lambda t: 0.0)
+    with pytest.raises(LossyRecording, match="run u: .*loss unknown"):
+        refuse_holes(tmp_path / "unknown.mcap", "u")
+    write_run(tmp_path / "whole.mcap", robot, lambda t: 0.0, lost={})
+    refuse_holes(tmp_path / "whole.mcap", "w")

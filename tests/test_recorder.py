@@ -18,7 +18,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
 
 import tripod_bringup
 from tripod_bringup.recorder import SequenceGaps, recover
@@ -47,13 +49,36 @@ def test_leading_stamp_is_read_from_cdr(msg):
 
 def test_sequence_gaps_count_what_one_publisher_sent_and_the_subscriber_missed():
     g = SequenceGaps()
-    one = lambda: True  # noqa: E731  (single publisher)
+    one = lambda: 1  # noqa: E731  (the topic's publisher count)
     assert [g.seen("/a", s, one) for s in (5, 6, 7, 10, 11)] == [0, 0, 0, 2, 0]  # 8, 9 lost
-    several = lambda: False  # noqa: E731
-    assert [g.seen("/d", s, several) for s in (1, 1, 2, 4, 2, 3)] == [0] * 6  # not judged
-    assert g.dropped == {"/a": 2} and g.received == {"/a": 5, "/d": 6}
-    assert g.as_metadata() == {"received /a": "5", "received /d": "6", "dropped /a": "2",
-                               "dropped /d": "0"}
+    two = lambda: 2  # noqa: E731
+    # two publishers that nothing in the bytes tells apart: their skips are not judged
+    assert [g.seen("/d", s, two) for s in (1, 1, 2, 4, 2, 3)] == [0] * 6
+    # two publishers told apart by their source: each one's numbers are followed
+    assert [g.seen("/m", s, two, src) for s, src in
+            ((1, "truth"), (1, "estimate"), (2, "truth"), (5, "estimate"), (3, "truth"))] \
+        == [0, 0, 0, 3, 0]  # estimate's 2, 3, 4 lost
+    g.lost("/a", 12, one)  # received, not written: lost, and the numbers go on from it
+    assert g.seen("/a", 13, one) == 0
+    assert g.dropped == {"/a": 3, "/d": 0, "/m": 3} and g.not_judged == {"/d": 1}
+    assert g.received == {"/a": 7, "/d": 6, "/m": 5}
+    assert g.as_metadata() == {
+        "received /a": "7", "received /d": "6", "received /m": "5", "dropped /a": "3",
+        "dropped /d": "0", "dropped /m": "3", "not judged /d": "1"}
+
+
+@pytest.mark.parametrize("msg, source", [
+    (conv.counters_to_msg(0.5, "tripod_estimator", {"a": 1}), "tripod_estimator"),
+    (DiagnosticArray(), ""),
+    (MarkerArray(markers=[Marker(ns="estimate/links"), Marker(ns="other")]), "estimate"),
+    (MarkerArray(), ""),
+])
+def test_publisher_source_is_read_from_cdr(msg, source):
+    from tripod_bringup.recorder import publisher_source
+    name = ros2msg_schema(type(msg)).name
+    assert publisher_source(name, serialize_message(msg)) == source
+    assert publisher_source(name, serialize_message(msg)[:9]) == ""  # cut off: unknown
+    assert publisher_source("sensor_msgs/msg/JointState", serialize_message(msg)) == ""
 
 
 def _joint_msg(k: int) -> JointState:
@@ -257,3 +282,91 @@ def test_sigint_or_sigterm_finishes_the_file(ros_context, tmp_path, stop):
     assert stats.message_count == N_MSGS
     with AnyReader([out]) as ar:
         assert ar.message_count == N_MSGS
+
+
+# --- loss accounting (issue 24): a recorder that cannot keep up says exactly what it lost ----
+BEFORE, BURST, AFTER = 10, 50, 5  # messages published before, during and after the hold
+HELD = 20                          # what the recorder can hold meanwhile (queue or bytes)
+
+
+def _lossy_recording(ros_context, tmp_path, extra_params, hold, release, received_burst):
+    """Publish BEFORE messages, then BURST while ``hold(rec)`` holds the recorder, then AFTER
+    once the recorder, released (``release(rec)``), has taken ``received_burst`` of the burst;
+    returns (the file, every message published)."""
+    from rclpy.parameter import Parameter
+    out = tmp_path / "lossy.mcap"
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("topics", value=[topics.JOINT_STATES]),
+        *extra_params])
+    talker = Node("talker", context=ros_context)
+    # the writer's history holds the whole burst: only the recorder's side can lose it
+    assert qos.WRITER_DEPTH >= BURST
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.offered(qos.SENSOR_QOS))
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    received = lambda: rec.gaps.received.get(topics.JOINT_STATES, 0)  # noqa: E731
+    try:
+        sent = _publish_paced(ex, pub, BEFORE, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        assert _spin_until(ex, lambda: received() == BEFORE, RECORD_TIMEOUT_S), received()
+        assert hold(rec)
+        for k in range(BEFORE, BEFORE + BURST):
+            sent.append(_joint_msg(k))
+            pub.publish(sent[-1])
+        # every sample reached the recorder's middleware (acknowledged): the loss is its own
+        assert pub.wait_for_all_acked(Duration(seconds=RECORD_TIMEOUT_S))
+        release(rec)
+        assert _spin_until(ex, lambda: received() == BEFORE + received_burst,
+                           RECORD_TIMEOUT_S), received()
+        for k in range(BEFORE + BURST, BEFORE + BURST + AFTER):
+            sent.append(_joint_msg(k))
+            pub.publish(sent[-1])
+        assert pub.wait_for_all_acked(Duration(seconds=RECORD_TIMEOUT_S))
+        assert _spin_until(ex, lambda: received() == BEFORE + received_burst + AFTER,
+                           RECORD_TIMEOUT_S), received()
+    finally:
+        rec.destroy_node()
+        talker.destroy_node()
+        ex.shutdown()
+    return out, sent
+
+
+def _kept_and_account(out):
+    rec = open_recording(out)
+    kept = [deserialize_message(m.data, JointState) for m in rec.select([topics.JOINT_STATES])]
+    return kept, rec.recorder_account
+
+
+def test_a_recorder_starved_of_cpu_counts_exactly_what_its_reader_queue_dropped(
+        ros_context, tmp_path):
+    # held, the receive thread takes nothing: the reader queue (queue_depth = HELD) keeps the
+    # newest HELD of the burst and the middleware drops the older BURST - HELD
+    from rclpy.parameter import Parameter
+    out, sent = _lossy_recording(
+        ros_context, tmp_path, [Parameter("queue_depth", value=HELD)],
+        hold=lambda rec: rec.hold_receiving(), release=lambda rec: rec.release_receiving(),
+        received_burst=HELD)
+    kept, account = _kept_and_account(out)
+    want = sent[:BEFORE] + sent[BEFORE + BURST - HELD:]
+    assert kept == want
+    assert account.lost == {topics.JOINT_STATES: BURST - HELD}
+    assert account.received == {topics.JOINT_STATES: len(want)}
+    assert not account.whole and not account.error
+
+
+def test_a_writer_that_cannot_keep_up_counts_exactly_what_its_queue_could_not_hold(
+        ros_context, tmp_path):
+    # held, the writer thread writes nothing: the sink holds HELD messages' bytes and counts
+    # every later one lost; all of them were received
+    from rclpy.parameter import Parameter
+    size = len(serialize_message(_joint_msg(0)))  # every message of the test has this size
+    assert {len(serialize_message(_joint_msg(k))) for k in range(BEFORE + BURST)} == {size}
+    out, sent = _lossy_recording(
+        ros_context, tmp_path, [Parameter("max_queued_mb", value=(HELD + 0.5) * size / 2**20)],
+        hold=lambda rec: rec.sink.hold_writing(), release=lambda rec: rec.sink.release_writing(),
+        received_burst=BURST)
+    kept, account = _kept_and_account(out)
+    want = sent[:BEFORE + HELD] + sent[BEFORE + BURST:]
+    assert kept == want
+    assert account.lost == {topics.JOINT_STATES: BURST - HELD}
+    assert account.received == {topics.JOINT_STATES: BEFORE + BURST + AFTER}

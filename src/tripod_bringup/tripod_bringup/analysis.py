@@ -26,7 +26,8 @@ from tripod_bringup import metrics
 from tripod_bringup.metrics import (  # noqa: F401 (the analysis API re-exports them)
     METRIC_DEFINITIONS, AnalysisConfig, RunArrays, com_path, contact_points, foot_slip,
     json_safe, settling_time)
-from tripod_bringup.recording import Recording, RecordingError, open_recording
+from tripod_bringup.recording import (
+    RecorderAccount, Recording, RecordingError, open_recording)
 from tripod_description import RobotModel
 from tripod_scenario.scenario import ScenarioConfig
 from tripod_msgs_py import conversions as conv
@@ -60,6 +61,9 @@ class RunData:
     scenario_source: str
     streams: Mapping[str, Stream]
     truncated: bool
+    # the recorder's own account of what it lost (``tripod_recorder`` record); unknown where
+    # the file has none
+    recorder: RecorderAccount = field(default_factory=lambda: RecorderAccount.from_metadata(None))
 
     def stream(self, topic: str) -> Stream | None:
         s = self.streams.get(topic)
@@ -146,7 +150,8 @@ def load_run(recording: Recording, name: str | None = None) -> RunData:
     run_info = {**recording.run_info, "namespace": recording.namespace}
     scenario, source = _scenario(run_info)
     return RunData(name=name or recording.path.stem, run_info=run_info, scenario=scenario,
-                   scenario_source=source, streams=streams, truncated=recording.truncated)
+                   scenario_source=source, streams=streams, truncated=recording.truncated,
+                   recorder=recording.recorder_account)
 
 
 def _stack(rows: list) -> Stream:
@@ -260,4 +265,37 @@ def compute_metrics(run: RunData, robot: RobotModel, cfg: AnalysisConfig = Analy
     arrays = run_arrays(run)
     if run.run_info.get("estimator") == "off":  # the raw pass-through is still an estimate
         arrays = replace(arrays, estimator="raw")
-    return {"recording": run.name, **metrics.compute_metrics(arrays, robot, cfg)}
+    return {"recording": run.name, **metrics.compute_metrics(arrays, robot, cfg),
+            **recording_holes(run)}
+
+
+LOOP_TOPICS = (topics.JOINT_STATES, topics.ESTIMATOR_STATE, topics.CONTROLLER_EFFORT_COMMANDS,
+               topics.GROUND_TRUTH_STATE)
+RECORDING_DEFINITIONS: Mapping[str, str] = {
+    "recorder_lost": "messages the recorder lost, by its own account (tripod_recorder record: "
+                     "publisher sequence numbers that never arrived, and messages received but "
+                     "not written); – where the file has no account",
+    "recorder_lost_topics": "the same per topic (only those that lost any)",
+    "missing_periods": "per 500 Hz loop topic, control periods between its first and last "
+                       "stamp without a message: the recorder's losses, or a publisher that "
+                       "skipped a sample (the estimator over a late measurement)",
+}
+
+
+def recording_holes(run: RunData) -> dict:
+    """`RECORDING_DEFINITIONS` of one run: the recorder's account and the stamp holes of the
+    loop topics, a period being the ground truth's median stamp step."""
+    truth = run.stream(topics.GROUND_TRUTH_STATE)
+    steps = np.diff(np.unique(_key(truth.t_s))) if truth is not None else np.zeros(0)
+    missing = {}
+    if len(steps):
+        period = float(np.median(steps))
+        for t in LOOP_TOPICS:
+            s = run.stream(t)
+            if s is not None:
+                k = np.unique(_key(s.t_s))
+                missing[t] = int(round((k[-1] - k[0]) / period)) + 1 - len(k)
+    known = run.recorder.known
+    return {"recorder_lost": run.recorder.total_lost if known else None,
+            "recorder_lost_topics": dict(run.recorder.lost) if known else None,
+            "missing_periods": missing}

@@ -8,7 +8,10 @@ motion-capture base pose sensor off, issue 14), each as separate node processes 
 ``robot_<run>.gif``), and prints the comparison table, each run's wall time and real-time
 factor, and its own wall time (issue 10), also written to ``results/demo_timing.json``.
 ``results/`` is that of the directory it is run from (or ``--out``); the parameter files are
-those installed with the package (or ``--config-dir``).
+those installed with the package (or ``--config-dir``). A run whose recorder lost a message
+(or did not say, its account missing) ends the demo with exit 1 and a line naming the run,
+the file and the topics (`report.refuse_holes`): the comparison is never drawn from a
+recording with holes.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ from typing import NamedTuple
 from tripod_bringup import launch
 from tripod_bringup.recording import RecordingError
 from tripod_bringup.report import (
-    analysis_pool, analyze_one, comparison_table, run_names, write_report)
+    analysis_pool, analyze_one, comparison_table, refuse_holes, run_names, write_report)
 from tripod_bringup.version import add_version_argument
 
 
@@ -125,6 +128,11 @@ def _run_all(runs, opts, config: Path, duration_s: float, out: Path, files: list
             return 1
         print(f"=== run {run.name}: {duration_s:g} sim s in {run_wall[run.name]:.1f} s wall "
               "(start-up included)", flush=True)
+        try:  # the comparison rests on whole recordings (issue 24): a hole stops the demo
+            refuse_holes(path, run.name)
+        except RecordingError as exc:
+            print(f"tripod-demo: {exc}", file=sys.stderr, flush=True)
+            return 1
         files.append(path)
         analyses.append(pool.submit(analyze_one, str(path), names[i - 1], out))
     return 0

@@ -474,12 +474,32 @@ def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
+    print_recording_account(opts)
     if failed and failed != "interrupted":
         print(f"[tripod-launch] stopped early: {failed}", file=sys.stderr)
     if bad:
         print("[tripod-launch] failed: " + ", ".join(f"{n} (exit {c})" for n, c in bad.items()),
               file=sys.stderr)
     return 1 if bad or (failed and failed != "interrupted") else (130 if failed else 0)
+
+
+def print_recording_account(opts) -> None:
+    """With --record: the recorder's own account of the file it closed (issue 24), one line
+    on stdout, on stderr when it lost messages (even with --quiet)."""
+    if not getattr(opts, "record", None):
+        return
+    from tripod_bringup.recording import RecordingError, read_recorder_account
+    try:
+        account = read_recorder_account(opts.record)
+    except RecordingError as exc:
+        print(f"[tripod-launch] recording: {exc}", file=sys.stderr, flush=True)
+        return
+    line = f"[tripod-launch] recording {opts.record}: {account.summary()}"
+    if account.whole:
+        if not opts.quiet:
+            print(line, flush=True)
+    else:
+        print(line, file=sys.stderr, flush=True)
 
 
 def _spin_quietly(executor) -> None:
@@ -539,6 +559,7 @@ def run_in_process(p: LaunchPlan, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
+    print_recording_account(opts)
     return code
 
 

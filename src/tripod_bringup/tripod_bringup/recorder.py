@@ -13,12 +13,24 @@ flushed whenever it exceeds ``chunk_size_bytes`` or ``flush_period_s`` has passe
 flush (checked on each write and by `flush_if_due`, which the node calls from a timer); so a
 SIGKILL loses at most the last ``flush_period_s`` of data. The ``tripod_run`` metadata record is
 written first, so a cut-off file still says what ran.
+
+The recorder is a sink (issue 24): its node only takes the bytes from the middleware and hands
+them to a `RecordingSink`, whose thread does everything else (the stamp, the loss accounting,
+the MCAP writing: chunking, compression, indexes). `SequenceGaps` counts what never arrived
+from the publishers' sequence numbers; what arrived but could not be written (the sink's
+queue full) is counted with it: the ``tripod_recorder`` record says, per topic, what was
+received and what was lost.
 """
 from __future__ import annotations
 
 import math
+import os
+import struct
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
@@ -34,6 +46,7 @@ from tripod_msgs_py.topics import ALL_TOPICS
 ROSBAG2_METADATA_VERSION = 9  # Jazzy
 ROS_DISTRO = "jazzy"
 LIBRARY = "tripod_bringup.recorder (python mcap)"
+SOURCE_HEAD_BYTES = 256  # of a message the sink could not keep: enough for `publisher_source`
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD,
                 "lz4": CompressionType.LZ4}
 @dataclass(frozen=True)
@@ -51,6 +64,12 @@ class RecorderConfig:
     flush_period_s: float = 0.5       # close the chunk and flush at least this often
     chunk_size_bytes: int = 256 * 1024
     compression: str = "zstd"         # none | zstd | lz4 (chunk compression)
+    # the recorder's reader queue per topic (KEEP_LAST): what the middleware holds for it
+    # while its receive thread waits for the CPU (1000: 2 s at 500 Hz)
+    queue_depth: int = 1000
+    # bytes received but not yet written that the sink may hold (a writer that fell behind,
+    # e.g. at low priority on a loaded core); past it a message is counted lost, not queued
+    max_queued_mb: float = 512.0
 
     def __post_init__(self):
         if not isinstance(self.output, str) or not self.output:
@@ -68,6 +87,11 @@ class RecorderConfig:
         if self.compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {sorted(COMPRESSIONS)}, got "
                              f"{self.compression!r}")
+        if self.queue_depth < 1:
+            raise ValueError(f"queue_depth must be >= 1 message, got {self.queue_depth}")
+        if not (math.isfinite(self.max_queued_mb) and self.max_queued_mb > 0):
+            raise ValueError(f"max_queued_mb must be a finite number > 0, got "
+                             f"{self.max_queued_mb!r}")
 
 
 def parse_run_info(items: Sequence[str]) -> dict[str, str]:
@@ -81,36 +105,110 @@ def parse_run_info(items: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def _cdr_string(data: bytes, pos: int, order: str) -> tuple[str, int]:
+    """The CDR string at ``pos`` (aligned to 4 from the body, which starts at byte 4) and the
+    position after it."""
+    pos = 4 + ((pos - 4 + 3) & ~3)
+    (n,) = struct.unpack_from(order + "I", data, pos)
+    if n < 1 or pos + 4 + n > len(data):
+        raise ValueError(f"a CDR string of {n} bytes at {pos} does not fit {len(data)} bytes")
+    return data[pos + 4:pos + 3 + n].decode("utf-8", "replace"), pos + 4 + n
+
+
+def _markers_source(data: bytes, order: str) -> str:
+    # MarkerArray: its length at 4, markers[0] = Header (stamp at 8, frame_id at 16), then ns
+    if not struct.unpack_from(order + "I", data, 4)[0]:
+        return ""
+    _, pos = _cdr_string(data, 16, order)
+    return _cdr_string(data, pos, order)[0].split("/", 1)[0]
+
+
+def _diagnostics_source(data: bytes, order: str) -> str:
+    # DiagnosticArray: Header (stamp at 4, frame_id at 12), status length, status[0].level
+    # (one byte), then status[0].name
+    _, pos = _cdr_string(data, 12, order)
+    pos = 4 + ((pos - 4 + 3) & ~3)
+    if not struct.unpack_from(order + "I", data, pos)[0]:
+        return ""
+    return _cdr_string(data, pos + 5, order)[0]
+
+
+# The contract's topics with several publishers (DESIGN.md section 6), and how to tell them
+# apart from the bytes: the message info names no publisher, but each publisher numbers its
+# own messages 1, 2, 3 ...
+_SOURCE_READERS = {"visualization_msgs/msg/MarkerArray": _markers_source,
+                   "diagnostic_msgs/msg/DiagnosticArray": _diagnostics_source}
+
+
+def publisher_source(schema_name: str, data: bytes) -> str:
+    """Which publisher sent a message of a type several nodes publish: a MarkerArray's first
+    marker namespace up to its first '/' ("truth", "estimate"), a DiagnosticArray's first
+    status name (the node's); "" for every other type and for bytes that do not parse (the
+    gaps of such a message are then judged with the topic's other unnamed ones)."""
+    read = _SOURCE_READERS.get(schema_name)
+    if read is None or len(data) < 8 or data[0] != 0 or data[1] not in (0, 1):
+        return ""
+    try:
+        return read(data, "<" if data[1] == 1 else ">")
+    except (ValueError, struct.error):
+        return ""
+
+
 class SequenceGaps:
     """Messages a subscriber never got, from the publishers' sequence numbers (rmw's
     ``publication_sequence_number``: 1, 2, 3 ... per publisher): the recorder's own drops.
 
-    The message info names no publisher, so a gap is counted only while the topic has one
-    (``single_publisher()`` is asked when a number does not follow the last one); numbers
-    from several publishers interleave and are not judged. Numbers before the first one seen
-    were published before the subscription matched: not a drop."""
+    The message info names no publisher: a topic's numbers are followed per ``source`` (what
+    `publisher_source` reads from the bytes; "" where nothing tells the publishers apart), and
+    a gap is counted as lost only where no two publishers can share a source, i.e. while the
+    topic has at most as many publishers (``publishers()``, asked when a number skips) as
+    sources were seen on it; else its skipped numbers are counted as not judged. A number at
+    or below the last one starts the count anew (a publisher that restarted); numbers before
+    the first one seen were published before the subscription matched: not a drop.
+    `lost` counts a message that was received but not written (`RecordingSink`)."""
 
     def __init__(self):
         self.received: dict[str, int] = {}
         self.dropped: dict[str, int] = {}
-        self._last: dict[str, int] = {}
+        self.not_judged: dict[str, int] = {}
+        self._last: dict[tuple[str, str], int] = {}
+        self._sources: dict[str, set[str]] = {}
 
-    def seen(self, topic: str, seq: int, single_publisher: Callable[[], bool]) -> int:
-        """Record message ``seq`` of ``topic``; the number of messages found missing."""
+    def seen(self, topic: str, seq: int, publishers: Callable[[], int],
+             source: str = "") -> int:
+        """Record message ``seq`` of ``topic`` from ``source``; the number found missing."""
         self.received[topic] = self.received.get(topic, 0) + 1
-        last = self._last.get(topic)
-        self._last[topic] = seq
-        if last is None or seq <= 0 or seq == last + 1 or seq <= last or \
-                not single_publisher():
+        return self._follow(topic, seq, publishers, source)
+
+    def lost(self, topic: str, seq: int, publishers: Callable[[], int],
+             source: str = "") -> None:
+        """Message ``seq`` of ``topic`` was received but will not be in the file."""
+        self.received[topic] = self.received.get(topic, 0) + 1
+        self._follow(topic, seq, publishers, source)
+        self.dropped[topic] = self.dropped.get(topic, 0) + 1
+
+    def _follow(self, topic: str, seq: int, publishers: Callable[[], int], source: str) -> int:
+        self.dropped.setdefault(topic, 0)
+        sources = self._sources.setdefault(topic, set())
+        sources.add(source)
+        track = (topic, source)
+        last = self._last.get(track)
+        self._last[track] = seq
+        if last is None or seq <= 0 or seq <= last + 1:
             return 0
         gap = seq - last - 1
-        self.dropped[topic] = self.dropped.get(topic, 0) + gap
+        if publishers() > len(sources):
+            self.not_judged[topic] = self.not_judged.get(topic, 0) + gap
+            return 0
+        self.dropped[topic] += gap
         return gap
 
     def as_metadata(self) -> dict[str, str]:
-        """The ``tripod_recorder`` metadata record: received and dropped per topic."""
+        """The ``tripod_recorder`` metadata record: received and dropped per topic, and the
+        skipped numbers not judged where there were any."""
         return {**{f"received {t}": str(n) for t, n in sorted(self.received.items())},
-                **{f"dropped {t}": str(self.dropped.get(t, 0)) for t in sorted(self.received)}}
+                **{f"dropped {t}": str(self.dropped.get(t, 0)) for t in sorted(self.received)},
+                **{f"not judged {t}": str(n) for t, n in sorted(self.not_judged.items()) if n}}
 
 
 @dataclass(frozen=True)
@@ -270,6 +368,164 @@ class McapRecordingWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class RecordingSink:
+    """The recorder's writer thread (issue 24): what the receive path hands over (`put`:
+    one append) is written by this thread, off that path: the leading stamp, the publisher's
+    source and sequence number (`SequenceGaps`), the MCAP message, the chunks and their
+    compression and the flush policy (`McapRecordingWriter.flush_if_due`).
+
+    ``in_sequence``: {topic: its stamp is the first sequence element's}; ``schema_names``:
+    {topic: pkg/msg/Name}; ``publishers(topic)``: how many publishers the topic has now (asked
+    when a sequence number skips). ``max_queued_bytes``: bytes handed over and not yet
+    written that the sink holds; a message past it is counted lost (`SequenceGaps.lost`), so
+    a writer that cannot keep up loses counted messages, never memory without bound.
+    ``on_gap(topic, lost so far)``, ``on_reject(topic, exc)`` (a message without a readable
+    stamp: written with its receive time) and ``on_error(exc)`` (a write that failed: every
+    later message is counted lost) run on the writer thread. ``poll_s``: how long the thread
+    waits for a `wake` before it flushes anyway.
+
+    The thread drops itself to normal scheduling when it finds itself real-time (the node
+    process's priority, `ros_runtime.realtime_scheduling`, reaches every thread): its work is
+    the bulk of the recorder's CPU and can wait, while the receive path and the middleware's
+    threads must run as soon as a message is there.
+
+    `hold_writing` is a test hook: a writer that cannot keep up."""
+
+    def __init__(self, writer: McapRecordingWriter, *, schema_names: Mapping[str, str],
+                 in_sequence: Mapping[str, bool], publishers: Callable[[str], int],
+                 max_queued_bytes: int, on_gap: Callable[[str, int], None] = lambda t, n: None,
+                 on_reject: Callable[[str, Exception], None] = lambda t, e: None,
+                 on_error: Callable[[Exception], None] = lambda e: None, poll_s: float = 0.1):
+        from tripod_msgs_py.cdr import cdr_leading_stamp_ns
+        self.writer = writer
+        self.gaps = SequenceGaps()
+        self.error: Exception | None = None
+        self._writing = threading.Event()  # cleared: hold (`hold_writing`)
+        self._writing.set()
+        self._write_held = threading.Event()
+        self._stamp_ns = cdr_leading_stamp_ns
+        self._schema_names = dict(schema_names)
+        self._in_sequence = dict(in_sequence)
+        self._publishers = publishers
+        self._max_queued = int(max_queued_bytes)
+        self._on_gap, self._on_reject, self._on_error = on_gap, on_reject, on_error
+        self._poll_s = float(poll_s)
+        self._queue: deque = deque()
+        self._wake = threading.Event()
+        self._bytes_in = 0   # written by the receive path only
+        self._bytes_out = 0  # written by this thread only
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+
+    def put(self, topic: str, data: bytes, info: Mapping) -> None:
+        """Hand over one message as the middleware gave it (CDR bytes, rclpy's message info
+        with ``received_timestamp`` and ``publication_sequence_number``); the receive path's
+        only work per message. Call `wake` after a batch."""
+        n = len(data)
+        if self._bytes_in + n - self._bytes_out > self._max_queued:
+            # counted lost by the writer thread; the head still tells the publisher apart
+            self._queue.append((topic, data[:SOURCE_HEAD_BYTES], info, False))
+            return
+        self._bytes_in += n
+        self._queue.append((topic, data, info, True))
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    @property
+    def queued(self) -> int:
+        """Messages handed over and not yet written."""
+        return len(self._queue)
+
+    def _run(self) -> None:
+        while True:
+            self._wake.wait(self._poll_s)
+            self._wake.clear()
+            self._leave_realtime()
+            if not self._writing.is_set():
+                self._write_held.set()
+                self._writing.wait()
+                self._write_held.clear()
+            queue, write = self._queue, self._write
+            while queue:
+                item = queue.popleft()
+                try:
+                    write(*item)
+                except Exception as exc:  # noqa: BLE001 (never a silent end of the thread)
+                    self._failed(exc)
+                    self.gaps.lost(item[0], 0, lambda: 0)
+            if self.error is None:
+                try:
+                    self.writer.flush_if_due()
+                except Exception as exc:  # noqa: BLE001 (a full disk: said, counted)
+                    self._failed(exc)
+            if self._closing and not queue:
+                return
+
+    def _write(self, topic: str, data: bytes, info: Mapping, kept: bool) -> None:
+        received_ns = int(info.get("received_timestamp") or 0) or time.time_ns()
+        seq = int(info.get("publication_sequence_number") or 0)
+        publishers = partial(self._publishers, topic)
+        source = publisher_source(self._schema_names.get(topic, ""), data)
+        if kept:
+            self._bytes_out += len(data)  # (it leaves the queue)
+        if not kept or self.error is not None:
+            self.gaps.lost(topic, seq, publishers, source)
+            self._on_gap(topic, self.gaps.dropped[topic])
+            return
+        if self.gaps.seen(topic, seq, publishers, source):
+            self._on_gap(topic, self.gaps.dropped[topic])
+        try:
+            stamp_ns = self._stamp_ns(data, in_sequence=self._in_sequence.get(topic, False))
+        except ValueError as exc:  # recorded anyway, stamped with its receive time
+            self._on_reject(topic, exc)
+            stamp_ns = received_ns
+        try:
+            self.writer.write(topic, data, log_time_ns=received_ns, publish_time_ns=stamp_ns,
+                              sequence=seq & 0xFFFFFFFF)
+        except Exception as exc:  # noqa: BLE001
+            self._failed(exc)
+            self.gaps.dropped[topic] += 1  # (received, seen: not in the file)
+
+    def hold_writing(self, timeout_s: float = 10.0) -> bool:
+        """Test hook: the thread writes nothing until `release_writing`; True once it holds
+        (everything handed over before the call may still be written)."""
+        self._writing.clear()
+        self._wake.set()
+        return self._write_held.wait(timeout_s)
+
+    def release_writing(self) -> None:
+        self._writing.set()
+
+    def _failed(self, exc: Exception) -> None:
+        if self.error is None:
+            self.error = exc
+            self._on_error(exc)
+
+    def _leave_realtime(self) -> None:
+        if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+            try:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
+
+    def close(self, metadata_name: str, error: str = "") -> RecordingSummary:
+        """Write what is queued, then ``metadata_name`` (the `SequenceGaps` record, with
+        ``error``: why the receive path stopped, or the failed write), the rosbag2 record and
+        the summary; the thread ends. Idempotent."""
+        if not self.writer.closed:
+            self._closing = True
+            self._writing.set()
+            self._wake.set()
+            self._thread.join()
+            errors = [e for e in (error, self.error and f"{type(self.error).__name__}: "
+                                  f"{self.error}") if e]
+            self.writer.add_metadata(metadata_name, {
+                **self.gaps.as_metadata(), **({"error": "; ".join(errors)} if errors else {})})
+        return self.writer.close()
 
 
 def recover(src: str | Path, dst: str | Path, *, compression: str = "zstd") -> RecordingSummary:

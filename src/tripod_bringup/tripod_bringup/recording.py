@@ -14,6 +14,12 @@ Metadata records the recorder writes (the keys are documented in `RUN_INFO_KEYS`
 - ``rosbag2``: key ``serialized_metadata``, the YAML of rosbag2's BagMetadata, version 9, as
   rosbag2_storage_mcap writes it at close (``ros2 bag info`` reads it).
 - ``tripod_run``: run information written at start, so it survives a SIGKILL.
+- ``tripod_recorder``: the recorder's account, written at close: ``received <topic>`` (taken
+  from the middleware), ``dropped <topic>`` (lost: publisher sequence numbers that never
+  arrived, and messages received but not written), ``not judged <topic>`` (skipped numbers
+  that two publishers could share; absent when none), ``error`` (why the recorder stopped
+  receiving or writing, when it did). `RecorderAccount` reads it; a recording without it (cut
+  off, or not made by tripod's recorder) has an unknown loss.
 """
 from __future__ import annotations
 
@@ -32,6 +38,7 @@ PROFILE = "ros2"
 ROSBAG2_METADATA = "rosbag2"
 ROSBAG2_METADATA_KEY = "serialized_metadata"
 RUN_INFO_METADATA = "tripod_run"
+RECORDER_METADATA = "tripod_recorder"  # the recorder's account: received and lost per topic
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 # Keys of the ``tripod_run`` metadata record (all values are strings, as MCAP requires).
@@ -57,6 +64,68 @@ RUN_INFO_KEYS: Mapping[str, str] = {
 
 class RecordingError(RuntimeError):
     """A file that is not a readable tripod recording; the message says what and why."""
+
+
+@dataclass(frozen=True)
+class RecorderAccount:
+    """The ``tripod_recorder`` record of a recording: received and lost messages per topic
+    (``lost``: only the topics that lost any), skipped numbers not judged, and the error that
+    stopped the recorder ("" for none). ``known`` is False where the file has no such record
+    (a recorder killed before its close, or another recorder): then nothing says it is whole."""
+
+    received: Mapping[str, int]
+    lost: Mapping[str, int]
+    not_judged: Mapping[str, int]
+    error: str = ""
+    known: bool = True
+
+    @classmethod
+    def from_metadata(cls, record: Mapping[str, str] | None) -> "RecorderAccount":
+        if record is None:
+            return cls({}, {}, {}, known=False)
+
+        def per_topic(prefix: str) -> dict[str, int]:
+            return {k[len(prefix):]: int(v) for k, v in record.items() if k.startswith(prefix)}
+        return cls(per_topic("received "), {t: n for t, n in per_topic("dropped ").items() if n},
+                   per_topic("not judged "), record.get("error", ""))
+
+    @property
+    def total_lost(self) -> int:
+        return sum(self.lost.values())
+
+    @property
+    def whole(self) -> bool:
+        """The recorder says it lost nothing and kept receiving to the end."""
+        return self.known and not self.lost and not self.error
+
+    def summary(self) -> str:
+        """One line: "lost none", "lost N (topic n, ...)", or why the loss is unknown."""
+        if not self.known:
+            return "loss unknown (no tripod_recorder record: the recorder did not close the file)"
+        text = "lost none" if not self.lost else (
+            f"lost {self.total_lost} of {sum(self.received.values()) + self.total_lost} "
+            "messages (" + ", ".join(f"{t} {n}" for t, n in sorted(self.lost.items())) + ")")
+        if self.not_judged:
+            text += "; not judged: " + ", ".join(
+                f"{t} {n}" for t, n in sorted(self.not_judged.items()))
+        return text + (f"; recorder error: {self.error}" if self.error else "")
+
+
+def read_recorder_account(path: str | Path) -> RecorderAccount:
+    """The `RecorderAccount` of the file at ``path``, from its summary's metadata index (the
+    messages are not read); of a file without a summary (cut off), an unknown one."""
+    from mcap.reader import make_reader
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            for m in make_reader(f).iter_metadata():
+                if m.name == RECORDER_METADATA:
+                    return RecorderAccount.from_metadata(m.metadata)
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except _READ_ERRORS:
+        pass
+    return RecorderAccount.from_metadata(None)
 
 
 @dataclass(frozen=True)
@@ -91,6 +160,11 @@ class Recording:
     def run_info(self) -> dict[str, str]:
         """The ``tripod_run`` record ({} if the recorder was not given any)."""
         return dict(self.metadata.get(RUN_INFO_METADATA, {}))
+
+    @property
+    def recorder_account(self) -> RecorderAccount:
+        """The recorder's own account of what it lost (``tripod_recorder`` record)."""
+        return RecorderAccount.from_metadata(self.metadata.get(RECORDER_METADATA))
 
     @property
     def topics(self) -> dict[str, str]:

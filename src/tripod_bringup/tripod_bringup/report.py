@@ -33,7 +33,7 @@ TABLE_COLUMNS = (
     ("est_base_xy_rmse_mm", "est base RMSE (mm)", "{:.2f}"),
     ("latency_p50_ms", "latency p50 (ms)", "{:.2f}"),
     ("latency_p99_ms", "latency p99 (ms)", "{:.2f}"), ("real_time_factor", "RTF", "{:.2f}"),
-    ("duration_s", "duration (s)", "{:.2f}"),
+    ("duration_s", "duration (s)", "{:.2f}"), ("recorder_lost", "lost msgs", "{}"),
 )
 
 
@@ -57,13 +57,41 @@ def comparison_table(metrics: Sequence[dict]) -> str:
 
 def definitions_table() -> str:
     lines = ["| metric | definition |", "|---|---|"]
-    lines += [f"| `{k}` | {v} |" for k, v in an.METRIC_DEFINITIONS.items()]
+    lines += [f"| `{k}` | {v} |" for k, v in {**an.METRIC_DEFINITIONS,
+                                              **an.RECORDING_DEFINITIONS}.items()]
     return "\n".join(lines)
+
+
+def loss_note(m: dict) -> str:
+    """What a recording's metrics rest on when it has holes: "" for a whole recording."""
+    if m.get("recorder_lost") is None:
+        return (f"{m['recording']}: the recorder's account is missing (the file was not closed "
+                "by tripod's recorder): nothing says it is whole")
+    if m["recorder_lost"]:
+        topics_lost = ", ".join(f"{t} {n}" for t, n in sorted(m["recorder_lost_topics"].items()))
+        return (f"{m['recording']}: the recorder lost {m['recorder_lost']} messages "
+                f"({topics_lost}): its metrics are computed over a recording with holes")
+    return ""
+
+
+class LossyRecording(RecordingError):
+    """A recording whose recorder lost messages, or did not say whether it did."""
+
+
+def refuse_holes(path: str | Path, run: str) -> None:
+    """Raise `LossyRecording`, naming ``run``, the file and the topics, unless the recorder
+    of ``path`` says it lost nothing (its ``tripod_recorder`` record)."""
+    from tripod_bringup.recording import read_recorder_account
+    account = read_recorder_account(path)
+    if not account.whole:
+        raise LossyRecording(f"run {run}: {path}: {account.summary()}; refusing to analyse a "
+                             "recording with holes")
 
 
 def report_markdown(metrics: Sequence[dict], plots: Sequence[Path]) -> str:
     notes = [f"- {m['recording']}: scenario timing from {m['scenario_source']}"
              for m in metrics if m["scenario_source"] != "run_info"]
+    notes += [f"- {loss_note(m)}" for m in metrics if loss_note(m)]
     parts = ["# Comparison of the recorded runs", "", comparison_table(metrics), ""]
     if notes:
         parts += ["Notes:", *notes, ""]
@@ -145,6 +173,9 @@ def main(argv=None) -> int:
         print(f"tripod-analyze: error: {exc}", file=sys.stderr)
         return 1
     print(comparison_table(metrics))
+    for m in metrics:
+        if loss_note(m):
+            print(f"tripod-analyze: warning: {loss_note(m)}", file=sys.stderr)
     print(f"\nwrote {Path(a.out) / 'metrics.json'} and {Path(a.out) / 'report.md'}")
     return 0
 
