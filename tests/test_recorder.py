@@ -67,6 +67,41 @@ def test_sequence_gaps_count_what_one_publisher_sent_and_the_subscriber_missed()
         "dropped /d": "0", "dropped /m": "3", "not judged /d": "1"}
 
 
+def test_the_publishers_counts_close_the_end_of_a_stream():
+    # no later number shows the end of a stream lost: the publishers' own counts do
+    g = SequenceGaps()
+    one = lambda: 1  # noqa: E731
+    for seq in (1, 2, 3):
+        g.seen("/a", seq, one)
+    g.published("tripod_sim", "/a", 2, matched=True)
+    g.published("tripod_sim", "/a", 5, matched=True)  # 4 and 5 never arrived
+    g.published("tripod_sim", "/b", 4, matched=False)  # before the match: not judged by
+    g.published("tripod_sim", "/b", 9, matched=True)   # from here on: 9 .. 12 published,
+    g.published("tripod_sim", "/b", 12, matched=True)  # none of /b ever arrived
+    g.published("tripod_est", "/c", 7, matched=True)   # 7 counted, 7 arrived
+    for seq in range(1, 8):
+        g.seen("/c", seq, one)
+    g.settle()
+    g.settle()  # once
+    assert g.dropped == {"/a": 2, "/c": 0} and g.by_counters == {"/a": 2}
+    assert g.silent == {"/b": 3}
+    assert g.as_metadata() == {"received /a": "3", "received /c": "7", "dropped /a": "2",
+                               "dropped /c": "0", "by counters /a": "2", "silent /b": "3"}
+
+
+def test_diagnostics_published_reads_every_nodes_counts_from_cdr():
+    from tripod_bringup.recorder import diagnostics_published
+    msg = conv.diagnostics_to_msg(1.5, [
+        conv.diagnostic_status("tripod_sim", {"published /clock": 12, "late": 3,
+                                              "published /imu": 0}, message="ok"),
+        conv.diagnostic_status("tripod_estimator", {"published /estimator/state": 7},
+                               hardware_id="x")])
+    data = serialize_message(msg)
+    assert diagnostics_published(data) == {"tripod_sim": {"/clock": 12, "/imu": 0},
+                                           "tripod_estimator": {"/estimator/state": 7}}
+    assert diagnostics_published(data[:-3]) == {}  # cut off: nothing
+
+
 @pytest.mark.parametrize("msg, source", [
     (conv.counters_to_msg(0.5, "tripod_estimator", {"a": 1}), "tripod_estimator"),
     (DiagnosticArray(), ""),
@@ -289,10 +324,12 @@ BEFORE, BURST, AFTER = 10, 50, 5  # messages published before, during and after 
 HELD = 20                          # what the recorder can hold meanwhile (queue or bytes)
 
 
-def _lossy_recording(ros_context, tmp_path, extra_params, hold, release, received_burst):
-    """Publish BEFORE messages, then BURST while ``hold(rec)`` holds the recorder, then AFTER
-    once the recorder, released (``release(rec)``), has taken ``received_burst`` of the burst;
-    returns (the file, every message published)."""
+def _lossy_recording(ros_context, tmp_path, extra_params, hold, release, received_burst,
+                     queued_in_hold):
+    """Publish BEFORE messages, then BURST while ``hold(rec)`` holds the recorder (until the
+    sink holds ``queued_in_hold`` of them), then AFTER once the recorder, released
+    (``release(rec)``), has taken ``received_burst`` of the burst; returns (the file, every
+    message published)."""
     from rclpy.parameter import Parameter
     out = tmp_path / "lossy.mcap"
     rec = RecorderNode(context=ros_context, parameter_overrides=[
@@ -315,6 +352,7 @@ def _lossy_recording(ros_context, tmp_path, extra_params, hold, release, receive
             pub.publish(sent[-1])
         # every sample reached the recorder's middleware (acknowledged): the loss is its own
         assert pub.wait_for_all_acked(Duration(seconds=RECORD_TIMEOUT_S))
+        assert _spin_until(ex, lambda: rec.sink.queued == queued_in_hold, RECORD_TIMEOUT_S)
         release(rec)
         assert _spin_until(ex, lambda: received() == BEFORE + received_burst,
                            RECORD_TIMEOUT_S), received()
@@ -345,7 +383,7 @@ def test_a_recorder_starved_of_cpu_counts_exactly_what_its_reader_queue_dropped(
     out, sent = _lossy_recording(
         ros_context, tmp_path, [Parameter("queue_depth", value=HELD)],
         hold=lambda rec: rec.hold_receiving(), release=lambda rec: rec.release_receiving(),
-        received_burst=HELD)
+        received_burst=HELD, queued_in_hold=0)
     kept, account = _kept_and_account(out)
     want = sent[:BEFORE] + sent[BEFORE + BURST - HELD:]
     assert kept == want
@@ -364,9 +402,48 @@ def test_a_writer_that_cannot_keep_up_counts_exactly_what_its_queue_could_not_ho
     out, sent = _lossy_recording(
         ros_context, tmp_path, [Parameter("max_queued_mb", value=(HELD + 0.5) * size / 2**20)],
         hold=lambda rec: rec.sink.hold_writing(), release=lambda rec: rec.sink.release_writing(),
-        received_burst=BURST)
+        received_burst=BURST, queued_in_hold=BURST)
     kept, account = _kept_and_account(out)
     want = sent[:BEFORE + HELD] + sent[BEFORE + BURST:]
     assert kept == want
     assert account.lost == {topics.JOINT_STATES: BURST - HELD}
     assert account.received == {topics.JOINT_STATES: BEFORE + BURST + AFTER}
+
+
+def test_the_end_of_a_stream_lost_is_found_by_its_publishers_counts(ros_context, tmp_path):
+    # a publisher that says on /diagnostics it sent 3 /joint_states more than the recorder
+    # got, and 4 /imu of which none arrived: the recorder counts them lost and silent
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Imu
+    out = tmp_path / "counted.mcap"
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)),
+        Parameter("topics", value=[topics.JOINT_STATES, topics.IMU, topics.DIAGNOSTICS])])
+    talker = Node("talker", context=ros_context)
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.offered(qos.SENSOR_QOS))
+    imu = talker.create_publisher(Imu, topics.IMU, qos.offered(qos.SENSOR_QOS))
+    diag = talker.create_publisher(type(conv.counters_to_msg(0.0, "x", {})), topics.DIAGNOSTICS,
+                                   qos.offered(qos.DIAGNOSTICS_QOS))
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    got = lambda t: rec.gaps.received.get(t, 0)  # noqa: E731
+    try:
+        assert _spin_until(ex, lambda: all(_subscribed(rec, t)() for t in (
+            topics.IMU, topics.DIAGNOSTICS)) and imu.get_subscription_count() > 0
+            and diag.get_subscription_count() > 0, DISCOVERY_TIMEOUT_S)
+        _publish_paced(ex, pub, N_MSGS, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        for k, counts in enumerate(({"published /joint_states": N_MSGS, "published /imu": 0},
+                                    {"published /joint_states": N_MSGS + 3,
+                                     "published /imu": 4})):
+            diag.publish(conv.counters_to_msg(k, "talker", counts))
+            assert _spin_until(ex, lambda: got(topics.DIAGNOSTICS) == k + 1, RECORD_TIMEOUT_S)
+        assert got(topics.JOINT_STATES) == N_MSGS
+    finally:
+        rec.destroy_node()
+        talker.destroy_node()
+        ex.shutdown()
+    account = open_recording(out).recorder_account
+    assert account.lost == {topics.JOINT_STATES: 3} and account.silent == {topics.IMU: 4}
+    assert account.received == {topics.JOINT_STATES: N_MSGS, topics.DIAGNOSTICS: 2}
+    assert not account.whole and "never received: /imu (4 published" in account.summary()

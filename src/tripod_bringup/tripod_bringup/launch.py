@@ -12,8 +12,8 @@ A free run paced at a real-time factor runs the simulator, estimator and control
 under SCHED_FIFO (``--rt-priority``, default 10 there; $TRIPOD_RT_PRIORITY tells each node,
 `ros_runtime.realtime_scheduling`), as a ros2_control node runs its control thread: on a
 machine shared with other work, a loop at normal priority waits behind it (issue 10); the
-recorder runs below them (`recorder_priority`). Where that is not permitted each node says so
-once and runs at normal priority.
+recorder's receive path runs just above them (`recorder_priority`). Where that is not
+permitted each node says so once and runs at normal priority.
 
 Runs are isolated by namespace (issue 18): every node of a run gets ``-r __ns:=NS``, NS being
 ``--namespace``, else $TRIPOD_NAMESPACE, else a fresh one of the run's own (`run_namespace`),
@@ -65,7 +65,7 @@ NODES = {  # node name -> module with main()
 }
 LOOP_NODES = ("sim_node", "estimator_node", "controller_node")
 DEFAULT_RT_PRIORITY = 10  # above every normal process, below the kernel's threaded IRQs (50)
-RECORDER_PRIORITY_BELOW = 5  # the recorder's SCHED_FIFO priority: the loop's less this
+RECORDER_PRIORITY_ABOVE = 1  # the recorder's SCHED_FIFO priority: the loop's plus this
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
 STOP_GRACE_S = 10.0     # after SIGTERM, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
@@ -164,10 +164,15 @@ class LaunchPlan:
 
 
 def recorder_priority(loop_priority: int) -> int:
-    """The recorder's SCHED_FIFO priority beside a real-time loop: below it (the loop first),
-    above every normal process. At normal priority it fell behind the real-time loop and lost
-    13 % of a 1x free run's messages on this 2-core machine; here it lost none."""
-    return max(1, loop_priority - RECORDER_PRIORITY_BELOW) if loop_priority else 0
+    """The recorder's SCHED_FIFO priority beside a real-time loop: just above it (issue 24).
+    Only its receive path runs there (a few microseconds per message, taken in 2 ms batches;
+    its writer thread drops to normal scheduling, `recorder.RecordingSink`): below the loop,
+    on one core (`taskset -c 0`), a loop that could not keep up starved it and a run lost
+    every message after the start; at the loop's own priority it still lost /clock (its
+    writers keep one sample); above it, none. At normal priority it lost 13 % of a 1x free
+    run on 2 cores."""
+    top = os.sched_get_priority_max(os.SCHED_FIFO) if hasattr(os, "SCHED_FIFO") else 99
+    return min(top, loop_priority + RECORDER_PRIORITY_ABOVE) if loop_priority else 0
 
 
 def rt_priority(opts: argparse.Namespace) -> int:
@@ -231,7 +236,7 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
             args += ["--params-file", str(f)]
         p.args[name] = args
         # the loop's processes real-time (`ros_runtime.realtime_scheduling`), the recorder
-        # below them (`recorder_priority`)
+        # just above them (`recorder_priority`)
         prio = rt_priority(opts)
         p.env[name] = {RT_PRIORITY_ENV: str(prio if name in LOOP_NODES else
                                             recorder_priority(prio))}
@@ -586,7 +591,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--rt-priority", default="auto", type=_rt_priority_argument,
                     metavar="N|auto",
                     help="SCHED_FIFO priority (1-99) of the simulator, estimator and controller "
-                    f"processes (the recorder's {RECORDER_PRIORITY_BELOW} below), 0 for normal "
+                    f"processes (the recorder's {RECORDER_PRIORITY_ABOVE} above), 0 for normal "
                     "scheduling; default auto: "
                     f"{DEFAULT_RT_PRIORITY} in a free run paced at a real-time factor > 0, else 0 "
                     "(needs root, CAP_SYS_NICE or an rtprio limit; otherwise each node says "

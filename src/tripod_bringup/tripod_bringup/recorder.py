@@ -133,6 +133,37 @@ def _diagnostics_source(data: bytes, order: str) -> str:
     return _cdr_string(data, pos + 5, order)[0]
 
 
+def diagnostics_published(data: bytes) -> dict[str, dict[str, int]]:
+    """{status name: {topic: n}} of the ``published <topic>`` counters of a DiagnosticArray
+    (CDR), each node's count of the messages it published (ros_runtime.PublishCounts); {} for
+    bytes that do not parse."""
+    if len(data) < 8 or data[0] != 0 or data[1] not in (0, 1):
+        return {}
+    order = "<" if data[1] == 1 else ">"
+    out: dict[str, dict[str, int]] = {}
+    try:
+        _, pos = _cdr_string(data, 12, order)  # header.frame_id
+        pos = 4 + ((pos - 4 + 3) & ~3)
+        (n_status,) = struct.unpack_from(order + "I", data, pos)
+        pos += 4
+        for _ in range(n_status):
+            name, pos = _cdr_string(data, pos + 1, order)  # after the level byte
+            _, pos = _cdr_string(data, pos, order)  # message
+            _, pos = _cdr_string(data, pos, order)  # hardware_id
+            pos = 4 + ((pos - 4 + 3) & ~3)
+            (n_values,) = struct.unpack_from(order + "I", data, pos)
+            pos += 4
+            counts = out.setdefault(name, {})
+            for _ in range(n_values):
+                key, pos = _cdr_string(data, pos, order)
+                value, pos = _cdr_string(data, pos, order)
+                if key.startswith("published ") and value.isdigit():
+                    counts[key[len("published "):]] = int(value)
+    except (ValueError, struct.error):
+        return {}
+    return out
+
+
 # The contract's topics with several publishers (DESIGN.md section 6), and how to tell them
 # apart from the bytes: the message info names no publisher, but each publisher numbers its
 # own messages 1, 2, 3 ...
@@ -165,14 +196,53 @@ class SequenceGaps:
     sources were seen on it; else its skipped numbers are counted as not judged. A number at
     or below the last one starts the count anew (a publisher that restarted); numbers before
     the first one seen were published before the subscription matched: not a drop.
-    `lost` counts a message that was received but not written (`RecordingSink`)."""
+    `lost` counts a message that was received but not written (`RecordingSink`).
+
+    The end of a stream has no later number to show a gap: the publishers' own counts
+    (``published <topic>`` on /diagnostics, `published`) close it at `settle`. Where a topic's
+    publishers (as many as its sources) say they published more than the last numbers
+    received, the difference is lost too (``by counters``); where none of a topic's messages
+    ever arrived though its publishers counted some published while it was matched, the
+    topic is ``silent`` (how many: the counts' rise since the first one seen matched)."""
 
     def __init__(self):
         self.received: dict[str, int] = {}
         self.dropped: dict[str, int] = {}
         self.not_judged: dict[str, int] = {}
+        self.by_counters: dict[str, int] = {}
+        self.silent: dict[str, int] = {}
         self._last: dict[tuple[str, str], int] = {}
         self._sources: dict[str, set[str]] = {}
+        self._counts: dict[str, dict[str, list[int]]] = {}  # topic -> status -> [first, last]
+        self._settled = False
+
+    def published(self, status: str, topic: str, count: int, matched: bool) -> None:
+        """Node ``status`` says it published ``count`` messages of ``topic`` so far;
+        ``matched``: the recorder's subscription to it has a publisher now."""
+        per_status = self._counts.setdefault(topic, {})
+        entry = per_status.get(status)
+        if entry is None or count < entry[1]:  # (a restarted node counts anew)
+            if matched:
+                per_status[status] = [count, count]
+            return
+        entry[1] = count
+
+    def settle(self) -> None:
+        """Close every stream with its publishers' last counts (class docstring); once."""
+        if self._settled:
+            return
+        self._settled = True
+        for topic, per_status in self._counts.items():
+            tracks = [seq for (t, _), seq in self._last.items() if t == topic]
+            if not tracks:
+                rise = sum(last - first for first, last in per_status.values())
+                if rise > 0:
+                    self.silent[topic] = rise
+            elif len(tracks) == len(per_status):
+                tail = sum(last for _, last in per_status.values()) - sum(tracks)
+                if tail > 0:
+                    self.by_counters[topic] = tail
+                    self.dropped[topic] = self.dropped.get(topic, 0) + tail
 
     def seen(self, topic: str, seq: int, publishers: Callable[[], int],
              source: str = "") -> int:
@@ -204,11 +274,16 @@ class SequenceGaps:
         return gap
 
     def as_metadata(self) -> dict[str, str]:
-        """The ``tripod_recorder`` metadata record: received and dropped per topic, and the
-        skipped numbers not judged where there were any."""
-        return {**{f"received {t}": str(n) for t, n in sorted(self.received.items())},
-                **{f"dropped {t}": str(self.dropped.get(t, 0)) for t in sorted(self.received)},
-                **{f"not judged {t}": str(n) for t, n in sorted(self.not_judged.items()) if n}}
+        """The ``tripod_recorder`` metadata record: received and dropped per topic, and where
+        there were any the skipped numbers not judged, the losses found by the publishers'
+        counts (included in dropped) and the silent topics (`settle` first)."""
+        def each(prefix, counts):
+            return {f"{prefix} {t}": str(n) for t, n in sorted(counts.items()) if n}
+        topics_seen = sorted(set(self.received) | set(self.dropped))
+        return {**{f"received {t}": str(self.received.get(t, 0)) for t in topics_seen},
+                **{f"dropped {t}": str(self.dropped.get(t, 0)) for t in topics_seen},
+                **each("not judged", self.not_judged), **each("by counters", self.by_counters),
+                **each("silent", self.silent)}
 
 
 @dataclass(frozen=True)
@@ -381,6 +456,8 @@ class RecordingSink:
     when a sequence number skips). ``max_queued_bytes``: bytes handed over and not yet
     written that the sink holds; a message past it is counted lost (`SequenceGaps.lost`), so
     a writer that cannot keep up loses counted messages, never memory without bound.
+    ``diagnostics_topic``: where the publishers' ``published <topic>`` counts come (read from
+    the bytes, `diagnostics_published`, for `SequenceGaps.published`).
     ``on_gap(topic, lost so far)``, ``on_reject(topic, exc)`` (a message without a readable
     stamp: written with its receive time) and ``on_error(exc)`` (a write that failed: every
     later message is counted lost) run on the writer thread. ``poll_s``: how long the thread
@@ -397,7 +474,8 @@ class RecordingSink:
                  in_sequence: Mapping[str, bool], publishers: Callable[[str], int],
                  max_queued_bytes: int, on_gap: Callable[[str, int], None] = lambda t, n: None,
                  on_reject: Callable[[str, Exception], None] = lambda t, e: None,
-                 on_error: Callable[[Exception], None] = lambda e: None, poll_s: float = 0.1):
+                 on_error: Callable[[Exception], None] = lambda e: None, poll_s: float = 0.1,
+                 diagnostics_topic: str = "/diagnostics"):
         from tripod_msgs_py.cdr import cdr_leading_stamp_ns
         self.writer = writer
         self.gaps = SequenceGaps()
@@ -412,6 +490,7 @@ class RecordingSink:
         self._max_queued = int(max_queued_bytes)
         self._on_gap, self._on_reject, self._on_error = on_gap, on_reject, on_error
         self._poll_s = float(poll_s)
+        self._diagnostics = diagnostics_topic
         self._queue: deque = deque()
         self._wake = threading.Event()
         self._bytes_in = 0   # written by the receive path only
@@ -478,6 +557,10 @@ class RecordingSink:
             return
         if self.gaps.seen(topic, seq, publishers, source):
             self._on_gap(topic, self.gaps.dropped[topic])
+        if topic == self._diagnostics:
+            for status, counts in diagnostics_published(data).items():
+                for name, n in counts.items():
+                    self.gaps.published(status, name, n, self._publishers(name) > 0)
         try:
             stamp_ns = self._stamp_ns(data, in_sequence=self._in_sequence.get(topic, False))
         except ValueError as exc:  # recorded anyway, stamped with its receive time
@@ -521,6 +604,7 @@ class RecordingSink:
             self._writing.set()
             self._wake.set()
             self._thread.join()
+            self.gaps.settle()
             errors = [e for e in (error, self.error and f"{type(self.error).__name__}: "
                                   f"{self.error}") if e]
             self.writer.add_metadata(metadata_name, {

@@ -116,7 +116,8 @@ class RecorderNode(Node):
             publishers=self._publisher_count,
             max_queued_bytes=int(self.cfg.max_queued_mb * 1024 * 1024),
             on_gap=self._warn_lost, on_reject=self.rejections.reject,
-            on_error=self._write_failed, poll_s=WRITE_POLL_S)
+            on_error=self._write_failed, poll_s=WRITE_POLL_S,
+            diagnostics_topic=topics.DIAGNOSTICS)
         self._taking = threading.Event()  # cleared: hold (`hold_receiving`)
         self._taking.set()
         self._receive_held = threading.Event()
@@ -269,7 +270,9 @@ class RecorderNode(Node):
             summary = self.sink.close(RECORDER_METADATA, error or "")
             lost = {t: n for t, n in self.gaps.dropped.items() if n}
             text = f"wrote {summary.message_count} messages to {summary.path}" + (
-                f"; lost {sum(lost.values())} ({lost})" if lost else "; lost none")
+                f"; lost {sum(lost.values())} ({lost})" if lost else "; lost none") + (
+                f"; never received {self.gaps.silent} (published after the match, by their "
+                "publishers' counts)" if self.gaps.silent else "")
             if self.context.ok():
                 self.get_logger().info(text)
             else:  # after SIGINT/SIGTERM /rosout is gone; the console still is not

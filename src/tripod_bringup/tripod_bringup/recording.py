@@ -17,14 +17,17 @@ Metadata records the recorder writes (the keys are documented in `RUN_INFO_KEYS`
 - ``tripod_recorder``: the recorder's account, written at close: ``received <topic>`` (taken
   from the middleware), ``dropped <topic>`` (lost: publisher sequence numbers that never
   arrived, and messages received but not written), ``not judged <topic>`` (skipped numbers
-  that two publishers could share; absent when none), ``error`` (why the recorder stopped
+  that two publishers could share; absent when none), ``by counters <topic>`` (of dropped:
+  the end of a stream that never came, by its publishers' own ``published`` counts on
+  /diagnostics), ``silent <topic>`` (no message ever arrived, though its publishers counted
+  this many published while it was matched), ``error`` (why the recorder stopped
   receiving or writing, when it did). `RecorderAccount` reads it; a recording without it (cut
   off, or not made by tripod's recorder) has an unknown loss.
 """
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
@@ -78,6 +81,7 @@ class RecorderAccount:
     not_judged: Mapping[str, int]
     error: str = ""
     known: bool = True
+    silent: Mapping[str, int] = field(default_factory=dict)
 
     @classmethod
     def from_metadata(cls, record: Mapping[str, str] | None) -> "RecorderAccount":
@@ -87,7 +91,8 @@ class RecorderAccount:
         def per_topic(prefix: str) -> dict[str, int]:
             return {k[len(prefix):]: int(v) for k, v in record.items() if k.startswith(prefix)}
         return cls(per_topic("received "), {t: n for t, n in per_topic("dropped ").items() if n},
-                   per_topic("not judged "), record.get("error", ""))
+                   per_topic("not judged "), record.get("error", ""),
+                   silent=per_topic("silent "))
 
     @property
     def total_lost(self) -> int:
@@ -96,7 +101,7 @@ class RecorderAccount:
     @property
     def whole(self) -> bool:
         """The recorder says it lost nothing and kept receiving to the end."""
-        return self.known and not self.lost and not self.error
+        return self.known and not self.lost and not self.silent and not self.error
 
     def summary(self) -> str:
         """One line: "lost none", "lost N (topic n, ...)", or why the loss is unknown."""
@@ -105,6 +110,9 @@ class RecorderAccount:
         text = "lost none" if not self.lost else (
             f"lost {self.total_lost} of {sum(self.received.values()) + self.total_lost} "
             "messages (" + ", ".join(f"{t} {n}" for t, n in sorted(self.lost.items())) + ")")
+        if self.silent:
+            text += "; never received: " + ", ".join(
+                f"{t} ({n} published while matched)" for t, n in sorted(self.silent.items()))
         if self.not_judged:
             text += "; not judged: " + ", ".join(
                 f"{t} {n}" for t, n in sorted(self.not_judged.items()))
