@@ -40,16 +40,13 @@ def test_the_launcher_asks_for_it_in_a_paced_free_run_only():
     free = _env("--free-run")
     assert {n: free[n][RT_PRIORITY_ENV] for n in LOOP_NODES} == \
         dict.fromkeys(LOOP_NODES, str(DEFAULT_RT_PRIORITY))
-    # the recorder's receive path just above the loop (below it, a loop that could not keep
-    # up on one core starved it and it lost messages)
+    # the recorder below the loop (at normal priority it fell behind and lost messages)
     recorded = _env("--free-run", "--record", "/tmp/x.mcap")
-    assert recorded["recorder_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY + 1)
+    assert recorded["recorder_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY - 5)
     assert recorded["sim_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY)
     assert _env("--record", "/tmp/x.mcap")["recorder_node"][RT_PRIORITY_ENV] == "0"
     assert _env("--rt-priority", "3", "--record", "/tmp/x.mcap")[
-        "recorder_node"][RT_PRIORITY_ENV] == "4"
-    assert _env("--rt-priority", "99", "--record", "/tmp/x.mcap")[
-        "recorder_node"][RT_PRIORITY_ENV] == "99"  # (the top SCHED_FIFO priority on Linux)
+        "recorder_node"][RT_PRIORITY_ENV] == "1"
     for argv in ((), ("--free-run", "--real-time-factor", "0"),  # lock-step; never sleeps
                  ("--free-run", "--rt-priority", "0")):
         assert {e[RT_PRIORITY_ENV] for e in _env(*argv).values()} == {"0"}, argv

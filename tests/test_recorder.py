@@ -64,7 +64,8 @@ def test_sequence_gaps_count_what_one_publisher_sent_and_the_subscriber_missed()
     assert g.received == {"/a": 7, "/d": 6, "/m": 5}
     assert g.as_metadata() == {
         "received /a": "7", "received /d": "6", "received /m": "5", "dropped /a": "3",
-        "dropped /d": "0", "dropped /m": "3", "not judged /d": "1"}
+        "dropped /d": "0", "dropped /m": "3", "not judged /d": "1",
+        "last /a": "13", "last /d": "3"}  # (/m: two sources, no one last number)
 
 
 def test_the_publishers_counts_close_the_end_of_a_stream():
@@ -86,7 +87,14 @@ def test_the_publishers_counts_close_the_end_of_a_stream():
     assert g.dropped == {"/a": 2, "/c": 0} and g.by_counters == {"/a": 2}
     assert g.silent == {"/b": 3}
     assert g.as_metadata() == {"received /a": "3", "received /c": "7", "dropped /a": "2",
-                               "dropped /c": "0", "by counters /a": "2", "silent /b": "3"}
+                               "dropped /c": "0", "by counters /a": "2", "silent /b": "3",
+                               "last /a": "3", "last /c": "7"}
+    # what a publisher's count says beyond the last number received (tripod-launch's check
+    # with the simulator's counts)
+    from tripod_bringup.recording import RecorderAccount
+    account = RecorderAccount.from_metadata(g.as_metadata())
+    assert account.unaccounted({"/a": 5, "/c": 7, "/b": 12, "/x": 3}) == {}  # (counted)
+    assert account.unaccounted({"/a": 6, "/c": 9}) == {"/a": 1, "/c": 2}
 
 
 def test_diagnostics_published_reads_every_nodes_counts_from_cdr():

@@ -12,8 +12,8 @@ A free run paced at a real-time factor runs the simulator, estimator and control
 under SCHED_FIFO (``--rt-priority``, default 10 there; $TRIPOD_RT_PRIORITY tells each node,
 `ros_runtime.realtime_scheduling`), as a ros2_control node runs its control thread: on a
 machine shared with other work, a loop at normal priority waits behind it (issue 10); the
-recorder's receive path runs just above them (`recorder_priority`). Where that is not
-permitted each node says so once and runs at normal priority.
+recorder runs below them (`recorder_priority`). Where that is not permitted each node says so
+once and runs at normal priority.
 
 Runs are isolated by namespace (issue 18): every node of a run gets ``-r __ns:=NS``, NS being
 ``--namespace``, else $TRIPOD_NAMESPACE, else a fresh one of the run's own (`run_namespace`),
@@ -65,7 +65,7 @@ NODES = {  # node name -> module with main()
 }
 LOOP_NODES = ("sim_node", "estimator_node", "controller_node")
 DEFAULT_RT_PRIORITY = 10  # above every normal process, below the kernel's threaded IRQs (50)
-RECORDER_PRIORITY_ABOVE = 1  # the recorder's SCHED_FIFO priority: the loop's plus this
+RECORDER_PRIORITY_BELOW = 5  # the recorder's SCHED_FIFO priority: the loop's less this
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
 STOP_GRACE_S = 10.0     # after SIGTERM, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
@@ -164,15 +164,13 @@ class LaunchPlan:
 
 
 def recorder_priority(loop_priority: int) -> int:
-    """The recorder's SCHED_FIFO priority beside a real-time loop: just above it (issue 24).
-    Only its receive path runs there (a few microseconds per message, taken in 2 ms batches;
-    its writer thread drops to normal scheduling, `recorder.RecordingSink`): below the loop,
-    on one core (`taskset -c 0`), a loop that could not keep up starved it and a run lost
-    every message after the start; at the loop's own priority it still lost /clock (its
-    writers keep one sample); above it, none. At normal priority it lost 13 % of a 1x free
-    run on 2 cores."""
-    top = os.sched_get_priority_max(os.SCHED_FIFO) if hasattr(os, "SCHED_FIFO") else 99
-    return min(top, loop_priority + RECORDER_PRIORITY_ABOVE) if loop_priority else 0
+    """The recorder's SCHED_FIFO priority beside a real-time loop: below it (the loop first),
+    above every normal process. At normal priority it fell behind the real-time loop and lost
+    13 % of a 1x free run's messages on this 2-core machine; here it lost none. Issue 24,
+    free runs at 1x on 2 cores, same session: with the recorder at the loop's priority the
+    loop was late 36-40 % of its periods, above it 66-78 %, here 23 %; none lost a message.
+    What a loop that takes every cycle of a core costs it is counted (`recording`)."""
+    return max(1, loop_priority - RECORDER_PRIORITY_BELOW) if loop_priority else 0
 
 
 def rt_priority(opts: argparse.Namespace) -> int:
@@ -236,7 +234,7 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
             args += ["--params-file", str(f)]
         p.args[name] = args
         # the loop's processes real-time (`ros_runtime.realtime_scheduling`), the recorder
-        # just above them (`recorder_priority`)
+        # below them (`recorder_priority`)
         prio = rt_priority(opts)
         p.env[name] = {RT_PRIORITY_ENV: str(prio if name in LOOP_NODES else
                                             recorder_priority(prio))}
@@ -479,7 +477,7 @@ def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
-    print_recording_account(opts)
+    print_recording_account(opts, progress)
     if failed and failed != "interrupted":
         print(f"[tripod-launch] stopped early: {failed}", file=sys.stderr)
     if bad:
@@ -488,9 +486,10 @@ def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
     return 1 if bad or (failed and failed != "interrupted") else (130 if failed else 0)
 
 
-def print_recording_account(opts) -> None:
-    """With --record: the recorder's own account of the file it closed (issue 24), one line
-    on stdout, on stderr when it lost messages (even with --quiet)."""
+def print_recording_account(opts, progress) -> None:
+    """With --record: the recorder's own account of the file it closed (issue 24), checked
+    against the simulator's own counts of what it published (its last /diagnostics), one line
+    on stdout, on stderr when messages are missing (even with --quiet)."""
     if not getattr(opts, "record", None):
         return
     from tripod_bringup.recording import RecordingError, read_recorder_account
@@ -499,8 +498,13 @@ def print_recording_account(opts) -> None:
     except RecordingError as exc:
         print(f"[tripod-launch] recording: {exc}", file=sys.stderr, flush=True)
         return
-    line = f"[tripod-launch] recording {opts.record}: {account.summary()}"
-    if account.whole:
+    published = {k[len("published "):]: int(v) for k, v in progress.sim_diagnostics.items()
+                 if k.startswith("published ") and str(v).isdigit()}
+    unseen = account.unaccounted(published)
+    line = f"[tripod-launch] recording {opts.record}: {account.summary()}" + (
+        "; by the simulator's counts, never received after the last one recorded: "
+        + ", ".join(f"{t} {n}" for t, n in sorted(unseen.items())) if unseen else "")
+    if account.whole and not unseen:
         if not opts.quiet:
             print(line, flush=True)
     else:
@@ -564,7 +568,7 @@ def run_in_process(p: LaunchPlan, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
-    print_recording_account(opts)
+    print_recording_account(opts, progress)
     return code
 
 
@@ -591,7 +595,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--rt-priority", default="auto", type=_rt_priority_argument,
                     metavar="N|auto",
                     help="SCHED_FIFO priority (1-99) of the simulator, estimator and controller "
-                    f"processes (the recorder's {RECORDER_PRIORITY_ABOVE} above), 0 for normal "
+                    f"processes (the recorder's {RECORDER_PRIORITY_BELOW} below), 0 for normal "
                     "scheduling; default auto: "
                     f"{DEFAULT_RT_PRIORITY} in a free run paced at a real-time factor > 0, else 0 "
                     "(needs root, CAP_SYS_NICE or an rtprio limit; otherwise each node says "

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+import sys
 import threading
 import time
 from collections import deque
@@ -276,14 +277,21 @@ class SequenceGaps:
     def as_metadata(self) -> dict[str, str]:
         """The ``tripod_recorder`` metadata record: received and dropped per topic, and where
         there were any the skipped numbers not judged, the losses found by the publishers'
-        counts (included in dropped) and the silent topics (`settle` first)."""
+        counts (included in dropped), the silent topics (`settle` first) and the last number
+        received of each topic with one source."""
         def each(prefix, counts):
             return {f"{prefix} {t}": str(n) for t, n in sorted(counts.items()) if n}
         topics_seen = sorted(set(self.received) | set(self.dropped))
         return {**{f"received {t}": str(self.received.get(t, 0)) for t in topics_seen},
                 **{f"dropped {t}": str(self.dropped.get(t, 0)) for t in topics_seen},
                 **each("not judged", self.not_judged), **each("by counters", self.by_counters),
-                **each("silent", self.silent)}
+                **each("silent", self.silent), **each("last", self.last_numbers())}
+
+    def last_numbers(self) -> dict[str, int]:
+        """{topic: the last sequence number received} of the topics with one source (what a
+        publisher's own count is compared with, `recording.RecorderAccount.unaccounted`)."""
+        return {t: seq for (t, source), seq in self._last.items()
+                if self._sources.get(t) == {source}}
 
 
 @dataclass(frozen=True)
@@ -445,6 +453,17 @@ class McapRecordingWriter:
         self.close()
 
 
+def name_os_thread(name: str) -> None:
+    """Give the calling thread ``name`` (at most 15 bytes) where the kernel shows it (top -H,
+    /proc/PID/task/TID/comm); nothing where that is not Linux."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        try:
+            ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+        except (OSError, AttributeError):
+            pass
+
+
 class RecordingSink:
     """The recorder's writer thread (issue 24): what the receive path hands over (`put`:
     one append) is written by this thread, off that path: the leading stamp, the publisher's
@@ -463,10 +482,11 @@ class RecordingSink:
     later message is counted lost) run on the writer thread. ``poll_s``: how long the thread
     waits for a `wake` before it flushes anyway.
 
-    The thread drops itself to normal scheduling when it finds itself real-time (the node
-    process's priority, `ros_runtime.realtime_scheduling`, reaches every thread): its work is
-    the bulk of the recorder's CPU and can wait, while the receive path and the middleware's
-    threads must run as soon as a message is there.
+    The thread puts itself at SCHED_FIFO ``writer_priority`` (0: normal scheduling) whenever
+    it finds itself elsewhere (the node process's priority, `ros_runtime.realtime_scheduling`,
+    reaches every thread): its work is the bulk of the recorder's CPU and can wait, while the
+    receive path and the middleware's threads must run as soon as a message is there; above
+    every normal process, it is not preempted by them while it holds the interpreter lock.
 
     `hold_writing` is a test hook: a writer that cannot keep up."""
 
@@ -475,7 +495,7 @@ class RecordingSink:
                  max_queued_bytes: int, on_gap: Callable[[str, int], None] = lambda t, n: None,
                  on_reject: Callable[[str, Exception], None] = lambda t, e: None,
                  on_error: Callable[[Exception], None] = lambda e: None, poll_s: float = 0.1,
-                 diagnostics_topic: str = "/diagnostics"):
+                 diagnostics_topic: str = "/diagnostics", writer_priority: int = 0):
         from tripod_msgs_py.cdr import cdr_leading_stamp_ns
         self.writer = writer
         self.gaps = SequenceGaps()
@@ -491,6 +511,7 @@ class RecordingSink:
         self._on_gap, self._on_reject, self._on_error = on_gap, on_reject, on_error
         self._poll_s = float(poll_s)
         self._diagnostics = diagnostics_topic
+        self._priority = int(writer_priority)
         self._queue: deque = deque()
         self._wake = threading.Event()
         self._bytes_in = 0   # written by the receive path only
@@ -520,6 +541,7 @@ class RecordingSink:
         return len(self._queue)
 
     def _run(self) -> None:
+        name_os_thread("rec.writer")
         while True:
             self._wake.wait(self._poll_s)
             self._wake.clear()
@@ -589,11 +611,15 @@ class RecordingSink:
             self._on_error(exc)
 
     def _leave_realtime(self) -> None:
-        if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
-            try:
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            except OSError:
-                pass
+        if not hasattr(os, "sched_getscheduler"):
+            return
+        policy = os.SCHED_FIFO if self._priority else os.SCHED_OTHER
+        try:
+            if os.sched_getscheduler(0) != policy or \
+                    os.sched_getparam(0).sched_priority != self._priority:
+                os.sched_setscheduler(0, policy, os.sched_param(self._priority))
+        except OSError:
+            self._priority = 0
 
     def close(self, metadata_name: str, error: str = "") -> RecordingSummary:
         """Write what is queued, then ``metadata_name`` (the `SequenceGaps` record, with

@@ -28,6 +28,7 @@ writes the namespace into the ``tripod_run`` record (``namespace``).
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -38,12 +39,14 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from tripod_bringup.recorder import (
-    ChannelSpec, McapRecordingWriter, RecorderConfig, RecordingSink, parse_run_info)
+    ChannelSpec, McapRecordingWriter, RecorderConfig, RecordingSink, name_os_thread,
+    parse_run_info)
 from tripod_bringup.recording import RECORDER_METADATA
 from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.mcap_schema import ros2msg_schema
-from tripod_msgs_py.ros_runtime import Rejections, declare_config, node_options, run
+from tripod_msgs_py.ros_runtime import (
+    Rejections, declare_config, node_options, realtime_priority_from_env, run)
 
 DRAIN_QUIET_S = 0.3  # on SIGINT/SIGTERM: take what is queued until nothing came for this long
 TAKE_WAIT_NS = 50_000_000  # the receive thread looks for new subscriptions and a stop this often
@@ -59,6 +62,18 @@ def _recorder_qos(topic: str, depth: int) -> QoSProfile:
     offered = qos.TOPIC_QOS[topic]
     return QoSProfile(history=offered.history, depth=depth,
                       reliability=offered.reliability, durability=offered.durability)
+
+
+def _writer_priority() -> int:
+    """The writer thread's SCHED_FIFO priority: one below the process's ($TRIPOD_RT_PRIORITY,
+    tripod-launch's `recorder_priority`), so that it never delays the receive path or the
+    middleware's threads, yet no normal process preempts it while it holds the interpreter
+    lock the receive thread waits for; 0 (normal scheduling) below 2."""
+    try:
+        priority = realtime_priority_from_env()
+    except ValueError:  # (ros_runtime.run refuses it before the node is built)
+        return 0
+    return priority - 1 if priority > 1 else 0
 
 
 class _TakenByTheNode(CallbackGroup):
@@ -117,7 +132,7 @@ class RecorderNode(Node):
             max_queued_bytes=int(self.cfg.max_queued_mb * 1024 * 1024),
             on_gap=self._warn_lost, on_reject=self.rejections.reject,
             on_error=self._write_failed, poll_s=WRITE_POLL_S,
-            diagnostics_topic=topics.DIAGNOSTICS)
+            diagnostics_topic=topics.DIAGNOSTICS, writer_priority=_writer_priority())
         self._taking = threading.Event()  # cleared: hold (`hold_receiving`)
         self._taking.set()
         self._receive_held = threading.Event()
@@ -157,6 +172,7 @@ class RecorderNode(Node):
     def _take_loop(self) -> None:
         """The receive path: wait on every subscription, take all that is there, hand it to
         the sink; per message one take and one append."""
+        name_os_thread("rec.receive")
         put = self.sink.put
         taken, wait_set = None, None
         try:

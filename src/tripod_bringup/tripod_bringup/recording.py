@@ -20,7 +20,8 @@ Metadata records the recorder writes (the keys are documented in `RUN_INFO_KEYS`
   that two publishers could share; absent when none), ``by counters <topic>`` (of dropped:
   the end of a stream that never came, by its publishers' own ``published`` counts on
   /diagnostics), ``silent <topic>`` (no message ever arrived, though its publishers counted
-  this many published while it was matched), ``error`` (why the recorder stopped
+  this many published while it was matched), ``last <topic>`` (the last publisher sequence
+  number received, of a topic with one publisher), ``error`` (why the recorder stopped
   receiving or writing, when it did). `RecorderAccount` reads it; a recording without it (cut
   off, or not made by tripod's recorder) has an unknown loss.
 """
@@ -82,6 +83,8 @@ class RecorderAccount:
     error: str = ""
     known: bool = True
     silent: Mapping[str, int] = field(default_factory=dict)
+    last_sequence: Mapping[str, int] = field(default_factory=dict)
+    by_counters: Mapping[str, int] = field(default_factory=dict)  # (of ``lost``)
 
     @classmethod
     def from_metadata(cls, record: Mapping[str, str] | None) -> "RecorderAccount":
@@ -92,7 +95,8 @@ class RecorderAccount:
             return {k[len(prefix):]: int(v) for k, v in record.items() if k.startswith(prefix)}
         return cls(per_topic("received "), {t: n for t, n in per_topic("dropped ").items() if n},
                    per_topic("not judged "), record.get("error", ""),
-                   silent=per_topic("silent "))
+                   silent=per_topic("silent "), last_sequence=per_topic("last "),
+                   by_counters=per_topic("by counters "))
 
     @property
     def total_lost(self) -> int:
@@ -102,6 +106,15 @@ class RecorderAccount:
     def whole(self) -> bool:
         """The recorder says it lost nothing and kept receiving to the end."""
         return self.known and not self.lost and not self.silent and not self.error
+
+    def unaccounted(self, published: Mapping[str, int]) -> dict[str, int]:
+        """{topic: messages its publisher counts (``published``: {topic: n}, one publisher's
+        own count, e.g. the simulator's last /diagnostics) after the last one received}: the
+        end of a stream that the recorder never saw nor counted (a recorder starved until its
+        publishers were gone), beyond what the recorder itself counted so (``by counters``).
+        Only topics with one source and a received message."""
+        seen = {t: n + self.by_counters.get(t, 0) for t, n in self.last_sequence.items()}
+        return {t: n - seen[t] for t, n in published.items() if t in seen and n > seen[t]}
 
     def summary(self) -> str:
         """One line: "lost none", "lost N (topic n, ...)", or why the loss is unknown."""

@@ -53,7 +53,7 @@ MARKERS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=MARKERS_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
-WRITER_DEPTH = 200  # samples a publisher keeps for a reliable reader that fell behind
+WRITER_DEPTH = 1000  # samples a publisher keeps for a reliable reader that fell behind (2 s)
 
 
 def offered(profile: QoSProfile) -> QoSProfile:
