@@ -455,3 +455,36 @@ def test_the_end_of_a_stream_lost_is_found_by_its_publishers_counts(ros_context,
     assert account.lost == {topics.JOINT_STATES: 3} and account.silent == {topics.IMU: 4}
     assert account.received == {topics.JOINT_STATES: N_MSGS, topics.DIAGNOSTICS: 2}
     assert not account.whole and "never received: /imu (4 published" in account.summary()
+
+
+def test_a_recorder_that_could_not_run_until_its_publishers_were_gone_says_so(
+        ros_context, tmp_path):
+    # starved until the end of a run, a recorder cannot count what it never saw: it says
+    # that it did not run and took nothing more of the topic after it (stall_s 0: the hold
+    # is the stall)
+    from rclpy.parameter import Parameter
+    out = tmp_path / "starved.mcap"
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("topics", value=[topics.JOINT_STATES]),
+        Parameter("stall_s", value=0.0)])
+    talker = Node("talker", context=ros_context)
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.offered(qos.SENSOR_QOS))
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    try:
+        _publish_paced(ex, pub, BEFORE, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        assert _spin_until(ex, lambda: rec.gaps.received.get(topics.JOINT_STATES) == BEFORE,
+                           RECORD_TIMEOUT_S)
+        assert rec.hold_receiving()
+        ex.remove_node(talker)
+        talker.destroy_node()
+        assert _spin_until(ex, lambda: rec._publisher_count(topics.JOINT_STATES) == 0,
+                           DISCOVERY_TIMEOUT_S)
+        rec.release_receiving()
+    finally:
+        rec.destroy_node()
+        ex.shutdown()
+    account = open_recording(out).recorder_account
+    assert not account.lost and not account.whole
+    assert "could not run" in account.error and topics.JOINT_STATES in account.error

@@ -71,6 +71,10 @@ class RecorderConfig:
     # bytes received but not yet written that the sink may hold (a writer that fell behind,
     # e.g. at low priority on a loaded core); past it a message is counted lost, not queued
     max_queued_mb: float = 512.0
+    # a receive thread that did not run this long and took nothing more of a topic after it
+    # may have missed that topic's last messages uncounted (a recorder starved until the end
+    # of a run): said in the tripod_recorder record (its ``error``)
+    stall_s: float = 1.0
 
     def __post_init__(self):
         if not isinstance(self.output, str) or not self.output:
@@ -90,6 +94,8 @@ class RecorderConfig:
                              f"{self.compression!r}")
         if self.queue_depth < 1:
             raise ValueError(f"queue_depth must be >= 1 message, got {self.queue_depth}")
+        if not (math.isfinite(self.stall_s) and self.stall_s >= 0):
+            raise ValueError(f"stall_s must be a finite number >= 0, got {self.stall_s!r}")
         if not (math.isfinite(self.max_queued_mb) and self.max_queued_mb > 0):
             raise ValueError(f"max_queued_mb must be a finite number > 0, got "
                              f"{self.max_queued_mb!r}")

@@ -138,6 +138,7 @@ class RecorderNode(Node):
         self._receive_held = threading.Event()
         self._stop_taking = threading.Event()
         self._take_error: Exception | None = None
+        self._stalled: dict[str, float] = {}  # `_starved`
         self._receiver = threading.Thread(target=self._take_loop, name="recorder-receive",
                                           daemon=True)
         self._receiver.start()
@@ -175,8 +176,15 @@ class RecorderNode(Node):
         name_os_thread("rec.receive")
         put = self.sink.put
         taken, wait_set = None, None
+        last_turn = time.monotonic()
+        fed = set()  # the topics it took messages of
+        stalled = self._stalled  # topic -> the stall after which nothing of it came yet
         try:
             while not self._stop_taking.is_set():
+                now = time.monotonic()
+                if now - last_turn > self.cfg.stall_s:
+                    stalled.update(dict.fromkeys(fed, now - last_turn))
+                last_turn = now
                 if not self._taking.is_set():
                     self._receive_held.set()
                     self._taking.wait()
@@ -197,6 +205,10 @@ class RecorderNode(Node):
                     while (got := handle.take_message(msg_type, True)) is not None:
                         put(topic, got[0], got[1])
                         msg = got
+                    if msg is not None:
+                        fed.add(topic)
+                        if stalled:
+                            stalled.pop(topic, None)
                 if msg is not None:
                     self._last_received = time.monotonic()
                     if self._stop_ns is not None and \
@@ -207,6 +219,17 @@ class RecorderNode(Node):
                 self._take_error = exc
                 self.get_logger().error(f"the recorder stopped receiving: "
                                         f"{type(exc).__name__}: {exc}")
+
+    def _starved(self) -> str:
+        """What the tripod_recorder record says of a receive thread that did not run for
+        more than ``stall_s`` and took nothing more of some topics afterwards: a recorder
+        starved until its publishers stopped (their last messages, in the transport or
+        waiting for a repeat, die with them) cannot count what it never saw; "" if none."""
+        if not self._stalled:
+            return ""
+        return (f"the recorder could not run for {max(self._stalled.values()):.1f} s and "
+                f"received nothing more of {' '.join(sorted(self._stalled))}: what was "
+                "published meanwhile may be missing, uncounted")
 
     def _take_rest(self) -> None:
         """What the reader queues still hold when the node is destroyed (in-process: nobody
@@ -283,7 +306,11 @@ class RecorderNode(Node):
             self._take_rest()
             error = self._take_error and (f"receiving stopped: {type(self._take_error).__name__}:"
                                           f" {self._take_error}")
-            summary = self.sink.close(RECORDER_METADATA, error or "")
+            starved = self._starved()
+            if starved:
+                self.get_logger().error(starved)
+            summary = self.sink.close(RECORDER_METADATA, "; ".join(
+                e for e in (error, starved) if e))
             lost = {t: n for t, n in self.gaps.dropped.items() if n}
             text = f"wrote {summary.message_count} messages to {summary.path}" + (
                 f"; lost {sum(lost.values())} ({lost})" if lost else "; lost none") + (
