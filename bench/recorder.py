@@ -1,6 +1,6 @@
 """The recorder's CPU per message (issue 24): the sink beside the old callback path, one run.
 
-Usage: .venv/bin/python bench/recorder.py [--periods 2500] [--rtf 1.0] [--priority 11]
+Usage: .venv/bin/python bench/recorder.py [--periods 2500] [--rtf 1.0] [--priority 5]
        [--taskset CPUS] [--stall-ms MS] [--writer-depth N ...] [--only sink] [--domain-id N]
 
 A publisher in this process replays the loop's traffic of a recorded free run: eleven topics
@@ -8,7 +8,7 @@ at 500 Hz (/clock, the sensors, the truth, the disturbance, the estimate, the od
 reference, the commands, the sliding surface), /robot/markers at about 30 Hz, /diagnostics
 at 1 Hz, as CDR bytes of the contract's messages, each publisher offering the contract's QoS
 (`qos.offered`). Two recorders take it in turn, each in a process of its own (under
-SCHED_FIFO ``--priority`` where permitted, as tripod-launch runs it beside a loop at 10):
+SCHED_FIFO ``--priority`` where permitted: 5, as tripod-launch runs it below a loop at 10):
 
 - baseline: the recorder before issue 24, the messages taken by a SingleThreadedExecutor, each
   callback reading the stamp, following the sequence numbers and writing the MCAP message
@@ -26,7 +26,9 @@ file holds is compared with what was sent: the messages lost.
 traffic, as a recorder the kernel does not run (every thread, the middleware's included);
 what it then loses depends on the writers' history (``--writer-depth``, each value a run of
 its own; default `qos.WRITER_DEPTH`): a reliable writer repairs only what it still keeps. The
-publisher's resident memory is printed beside it (the history's cost).
+publisher's resident memory when the traffic ends is printed beside it (the history costs
+only while samples wait for a reader; compare runs of one depth each: a process's memory
+does not shrink after the first).
 """
 from __future__ import annotations
 
@@ -228,7 +230,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--periods", type=int, default=2500, help="control periods sent (2 ms)")
     ap.add_argument("--rtf", type=float, default=1.0, help="pace (1: 500 periods a second)")
-    ap.add_argument("--priority", type=int, default=11,
+    ap.add_argument("--priority", type=int, default=5,
                     help="the recorders' SCHED_FIFO priority (0: normal)")
     ap.add_argument("--taskset", default="", help="CPUs of the recorders (taskset -c)")
     ap.add_argument("--stall-ms", type=float, default=0.0,

@@ -177,13 +177,14 @@ class RecorderNode(Node):
         put = self.sink.put
         taken, wait_set = None, None
         last_turn = time.monotonic()
-        fed = set()  # the topics it took messages of
+        fed: dict[str, float] = {}  # topic -> when the thread last took a message of it
         stalled = self._stalled  # topic -> the stall after which nothing of it came yet
         try:
             while not self._stop_taking.is_set():
                 now = time.monotonic()
-                if now - last_turn > self.cfg.stall_s:
-                    stalled.update(dict.fromkeys(fed, now - last_turn))
+                if now - last_turn > self.cfg.stall_s:  # (the topics that were coming then)
+                    stalled.update({t: now - last_turn for t, at in fed.items()
+                                    if at >= last_turn - max(self.cfg.stall_s, 1.0)})
                 last_turn = now
                 if not self._taking.is_set():
                     self._receive_held.set()
@@ -202,11 +203,12 @@ class RecorderNode(Node):
                 time.sleep(TAKE_BATCH_S)
                 msg = None
                 for topic, handle, msg_type in handles:
+                    first = msg
                     while (got := handle.take_message(msg_type, True)) is not None:
                         put(topic, got[0], got[1])
                         msg = got
-                    if msg is not None:
-                        fed.add(topic)
+                    if msg is not first:
+                        fed[topic] = now
                         if stalled:
                             stalled.pop(topic, None)
                 if msg is not None:
