@@ -222,11 +222,10 @@ def test_the_recorders_loss_is_reported_and_told_apart_from_skipped_estimates(ro
         "tripod-analyze: warning: unknown: the recorder's account is missing (the file was not "
         "closed by tripod's recorder): nothing says it is whole"]
     lossy, whole, unknown = json.loads((tmp_path / "out" / "metrics.json").read_text())
-    assert (lossy["recorder_lost"], lossy["recorder_lost_topics"]) == (12, {topics.JOINT_STATES: 12})
-    assert lossy["missing_periods"] == {topics.JOINT_STATES: 0, topics.ESTIMATOR_STATE: 3,
-                                        topics.CONTROLLER_EFFORT_COMMANDS: 0,
-                                        topics.GROUND_TRUTH_STATE: 0}
-    assert (whole["recorder_lost"], whole["recorder_lost_topics"]) == (0, {})
+    assert (lossy["recorder_lost"], lossy["recorder_lost_topics"]) == (12, "/joint_states 12")
+    assert [lossy[k] for k in ("missing_measurements", "missing_estimates", "missing_commands",
+                               "missing_truth")] == [0, 3, 0, 0]
+    assert (whole["recorder_lost"], whole["recorder_lost_topics"]) == (0, "")
     assert unknown["recorder_lost"] is None
     report = (tmp_path / "out" / "report.md").read_text()
     assert "lossy: the recorder lost 12 messages (/joint_states 12)" in report
@@ -257,3 +256,30 @@ def test_the_demo_refuses_a_recording_with_holes(robot, tmp_path, monkeypatch, c
         refuse_holes(tmp_path / "unknown.mcap", "u")
     write_run(tmp_path / "whole.mcap", robot, lambda t: 0.0, lost={})
     refuse_holes(tmp_path / "whole.mcap", "w")
+
+
+def test_tripod_launch_prints_the_recorders_account_beside_the_simulators_counts(
+        robot, tmp_path, capsys):
+    # the end of a run: the account of the file, on stderr when anything is missing, and
+    # what the simulator says it published beyond the last message recorded
+    from types import SimpleNamespace
+    from tripod_bringup.launch import print_recording_account
+    lossy, whole = tmp_path / "lossy.mcap", tmp_path / "whole.mcap"
+    write_run(lossy, robot, lambda t: 0.0, lost={topics.CLOCK: 4})
+    write_run(whole, robot, lambda t: 0.0, lost={})
+    last = {f"last {t}": str(N) for t in ALL}  # the recorder received numbers up to N
+    w = McapRecordingWriter(tmp_path / "tail.mcap", _specs(ALL), run_info=RUN_INFO)
+    w.add_metadata("tripod_recorder", {**{f"received {t}": str(N) for t in ALL},
+                                       **{f"dropped {t}": "0" for t in ALL}, **last})
+    w.close()
+    sim = {"published /joint_states": N + 6, "published /clock": N, "periods": N}
+    for path, quiet in ((lossy, True), (whole, False), (tmp_path / "tail.mcap", True)):
+        print_recording_account(SimpleNamespace(record=str(path), quiet=quiet),
+                                SimpleNamespace(sim_diagnostics=sim))
+    out, err = capsys.readouterr()
+    assert out == f"[tripod-launch] recording {whole}: lost none\n"
+    assert err.splitlines() == [
+        f"[tripod-launch] recording {lossy}: lost 4 of {len(ALL) * N + 4} messages "
+        "(/clock 4)",
+        f"[tripod-launch] recording {tmp_path / 'tail.mcap'}: lost none; by the simulator's "
+        "counts, never received after the last one recorded: /joint_states 6"]

@@ -269,33 +269,35 @@ def compute_metrics(run: RunData, robot: RobotModel, cfg: AnalysisConfig = Analy
             **recording_holes(run)}
 
 
-LOOP_TOPICS = (topics.JOINT_STATES, topics.ESTIMATOR_STATE, topics.CONTROLLER_EFFORT_COMMANDS,
-               topics.GROUND_TRUTH_STATE)
+MISSING_KEYS: Mapping[str, str] = {  # loop topic -> its metric of periods without a message
+    topics.JOINT_STATES: "missing_measurements", topics.ESTIMATOR_STATE: "missing_estimates",
+    topics.CONTROLLER_EFFORT_COMMANDS: "missing_commands",
+    topics.GROUND_TRUTH_STATE: "missing_truth"}
 RECORDING_DEFINITIONS: Mapping[str, str] = {
     "recorder_lost": "messages the recorder lost, by its own account (tripod_recorder record: "
                      "publisher sequence numbers that never arrived, and messages received but "
                      "not written); – where the file has no account",
-    "recorder_lost_topics": "the same per topic (only those that lost any)",
-    "missing_periods": "per 500 Hz loop topic, control periods between its first and last "
-                       "stamp without a message: the recorder's losses, or a publisher that "
-                       "skipped a sample (the estimator over a late measurement)",
+    "recorder_lost_topics": "the same per topic, as 'topic n, ...' ('' for none)",
+    **{key: f"control periods between the first and last stamp of {topic} without one: the "
+            "recorder's losses, or a publisher that skipped a sample (the estimator over a "
+            "late measurement)" for topic, key in MISSING_KEYS.items()},
 }
 
 
 def recording_holes(run: RunData) -> dict:
     """`RECORDING_DEFINITIONS` of one run: the recorder's account and the stamp holes of the
-    loop topics, a period being the ground truth's median stamp step."""
+    loop topics, a period being the ground truth's median stamp step (None where undefined)."""
     truth = run.stream(topics.GROUND_TRUTH_STATE)
     steps = np.diff(np.unique(_key(truth.t_s))) if truth is not None else np.zeros(0)
-    missing = {}
+    out = dict.fromkeys(MISSING_KEYS.values())
     if len(steps):
         period = float(np.median(steps))
-        for t in LOOP_TOPICS:
+        for t, key in MISSING_KEYS.items():
             s = run.stream(t)
             if s is not None:
                 k = np.unique(_key(s.t_s))
-                missing[t] = int(round((k[-1] - k[0]) / period)) + 1 - len(k)
-    known = run.recorder.known
-    return {"recorder_lost": run.recorder.total_lost if known else None,
-            "recorder_lost_topics": dict(run.recorder.lost) if known else None,
-            "missing_periods": missing}
+                out[key] = int(round((k[-1] - k[0]) / period)) + 1 - len(k)
+    account = run.recorder
+    lost = ", ".join(f"{t} {n}" for t, n in sorted(account.lost.items()))
+    return {"recorder_lost": account.total_lost if account.known else None,
+            "recorder_lost_topics": lost if account.known else None, **out}

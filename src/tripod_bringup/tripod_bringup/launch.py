@@ -168,8 +168,9 @@ def recorder_priority(loop_priority: int) -> int:
     above every normal process. At normal priority it fell behind the real-time loop and lost
     13 % of a 1x free run's messages on this 2-core machine; here it lost none. Issue 24,
     free runs at 1x on 2 cores, same session: with the recorder at the loop's priority the
-    loop was late 36-40 % of its periods, above it 66-78 %, here 23 %; none lost a message.
-    What a loop that takes every cycle of a core costs it is counted (`recording`)."""
+    loop was late in 36-40 % of its periods, above it 78 %, here 18-24 %, and no run here
+    lost a message (one above it lost 293). What a loop that takes every cycle of a core
+    costs the recorder is counted, or said (`recording.RecorderAccount`)."""
     return max(1, loop_priority - RECORDER_PRIORITY_BELOW) if loop_priority else 0
 
 

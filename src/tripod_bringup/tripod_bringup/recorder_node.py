@@ -3,21 +3,23 @@
 A sink (issue 24): it subscribes with ``raw=True`` (the CDR bytes as they arrived, nothing
 deserialized or re-serialized) to every topic of the ``topics`` parameter, each with the
 contract's reliability and durability and a deep reader queue (``queue_depth``), and takes
-the messages itself: a receive thread waits on the subscriptions (one wait set, built once)
-and takes every message that is there, handing bytes and message info to a `RecordingSink`,
-whose writer thread does the rest (stamp, loss accounting, MCAP chunks, compression,
-indexes). The executor the node is spun by never sees these subscriptions (`_TakenByTheNode`):
-it runs the node's timers only. Measured (`bench/recorder.py`): the whole recorder process,
-middleware threads included, costs a fraction of what the executor's callback path did per
-message, and the receive path alone stays well below it.
+the messages itself: a receive thread waits on the subscriptions (one rcl wait set) and
+takes every message that is there in 2 ms batches, handing bytes and message info to a
+`RecordingSink`, whose writer thread does the rest (stamp, loss accounting, MCAP chunks,
+compression, indexes). The executor the node is spun by never sees these subscriptions
+(`_TakenByTheNode`): it runs the node's timers only. Measured (`bench/recorder.py`, the
+loop's traffic at 1x): the whole process, middleware threads included, about 48 us of CPU
+per message (receive thread 11, writer 15), where the executor's callbacks writing the file
+took about 143.
 
 Log time: the middleware's receive time (system clock, ns); publish time: the stamp the
 message starts with. Each channel carries its type hash (``topic_type_hash``, as rosbag2
 writes it). Gaps in a publisher's sequence numbers are the recorder's own losses
 (`SequenceGaps`); with the messages it received but could not write (its writer far behind,
-``max_queued_mb``) they are warned, throttled, and written at the end with the count
-received per topic (``tripod_recorder`` metadata record, `recording.recorder_losses`), and
-said on stderr when the node stops. On SIGINT or SIGTERM it first takes what is still queued
+``max_queued_mb``), the end of a stream its publishers counted on /diagnostics but that
+never came, and a receive thread that could not run (``stall_s``) they are warned, throttled,
+and written at the end with the count received per topic (``tripod_recorder`` metadata
+record, read back as `recording.RecorderAccount`), and said on stderr when the node stops. On SIGINT or SIGTERM it first takes what is still queued
 for it (until nothing came for DRAIN_QUIET_S, at most DRAIN_MAX_S), then finishes the file
 (`destroy_node`, also on shutdown): every message handed to the writer is written first.
 
@@ -28,7 +30,6 @@ writes the namespace into the ``tripod_run`` record (``namespace``).
 """
 from __future__ import annotations
 
-import os
 import sys
 import threading
 import time

@@ -68,9 +68,9 @@ def loss_note(m: dict) -> str:
         return (f"{m['recording']}: the recorder's account is missing (the file was not closed "
                 "by tripod's recorder): nothing says it is whole")
     if m["recorder_lost"]:
-        topics_lost = ", ".join(f"{t} {n}" for t, n in sorted(m["recorder_lost_topics"].items()))
         return (f"{m['recording']}: the recorder lost {m['recorder_lost']} messages "
-                f"({topics_lost}): its metrics are computed over a recording with holes")
+                f"({m['recorder_lost_topics']}): its metrics are computed over a recording "
+                "with holes")
     return ""
 
 
