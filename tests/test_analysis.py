@@ -206,11 +206,12 @@ def test_analyze_refuses_bad_files_without_traceback(runs, tmp_path):
 
 def test_the_recorders_loss_is_reported_and_told_apart_from_skipped_estimates(robot, tmp_path,
                                                                              capsys):
-    # the recorder's account (12 lost /joint_states) against the stamps: 3 estimates that
-    # the estimator never published show as missing periods, not as the recorder's loss
+    # the recorder's account (12 lost /joint_states) against the stamps: 5 estimates that
+    # the estimator never published (2 of them before its first) show as missing periods,
+    # not as the recorder's loss
     from tripod_bringup.report import main
     write_run(tmp_path / "lossy.mcap", robot, lambda t: 0.0,
-              lost={topics.JOINT_STATES: 12}, skip_estimates=(100, 101, 300))
+              lost={topics.JOINT_STATES: 12}, skip_estimates=(0, 1, 100, 101, 300))
     write_run(tmp_path / "whole.mcap", robot, lambda t: 0.0, lost={})
     write_run(tmp_path / "unknown.mcap", robot, lambda t: 0.0)
     assert main([str(tmp_path / f"{n}.mcap") for n in ("lossy", "whole", "unknown")]
@@ -224,7 +225,7 @@ def test_the_recorders_loss_is_reported_and_told_apart_from_skipped_estimates(ro
     lossy, whole, unknown = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert (lossy["recorder_lost"], lossy["recorder_lost_topics"]) == (12, "/joint_states 12")
     assert [lossy[k] for k in ("missing_measurements", "missing_estimates", "missing_commands",
-                               "missing_truth")] == [0, 3, 0, 0]
+                               "missing_truth")] == [0, 5, 0, 0]
     assert (whole["recorder_lost"], whole["recorder_lost_topics"]) == (0, "")
     assert unknown["recorder_lost"] is None
     report = (tmp_path / "out" / "report.md").read_text()

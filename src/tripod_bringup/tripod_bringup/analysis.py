@@ -278,9 +278,10 @@ RECORDING_DEFINITIONS: Mapping[str, str] = {
                      "publisher sequence numbers that never arrived, and messages received but "
                      "not written); – where the file has no account",
     "recorder_lost_topics": "the same per topic, as 'topic n, ...' ('' for none)",
-    **{key: f"control periods between the first and last stamp of {topic} without one: the "
-            "recorder's losses, or a publisher that skipped a sample (the estimator over a "
-            "late measurement)" for topic, key in MISSING_KEYS.items()},
+    **{key: f"control periods of the run (the first to the last stamp of the ground truth or "
+            f"of {topic}) without a {topic} message: the recorder's losses, a publisher that "
+            "skipped a sample (the estimator over a late measurement), or one whose stream "
+            "began after the recording did" for topic, key in MISSING_KEYS.items()},
 }
 
 
@@ -288,7 +289,8 @@ def recording_holes(run: RunData) -> dict:
     """`RECORDING_DEFINITIONS` of one run: the recorder's account and the stamp holes of the
     loop topics, a period being the ground truth's median stamp step (None where undefined)."""
     truth = run.stream(topics.GROUND_TRUTH_STATE)
-    steps = np.diff(np.unique(_key(truth.t_s))) if truth is not None else np.zeros(0)
+    run_keys = np.unique(_key(truth.t_s)) if truth is not None else np.zeros(0)
+    steps = np.diff(run_keys)
     out = dict.fromkeys(MISSING_KEYS.values())
     if len(steps):
         period = float(np.median(steps))
@@ -296,7 +298,8 @@ def recording_holes(run: RunData) -> dict:
             s = run.stream(t)
             if s is not None:
                 k = np.unique(_key(s.t_s))
-                out[key] = int(round((k[-1] - k[0]) / period)) + 1 - len(k)
+                first, last = min(k[0], run_keys[0]), max(k[-1], run_keys[-1])
+                out[key] = int(round((last - first) / period)) + 1 - len(k)
     account = run.recorder
     lost = ", ".join(f"{t} {n}" for t, n in sorted(account.lost.items()))
     return {"recorder_lost": account.total_lost if account.known else None,
