@@ -485,8 +485,8 @@ class RecordingSink:
     the bytes, `diagnostics_published`, for `SequenceGaps.published`).
     ``on_gap(topic, lost so far)``, ``on_reject(topic, exc)`` (a message without a readable
     stamp: written with its receive time) and ``on_error(exc)`` (a write that failed: every
-    later message is counted lost) run on the writer thread. ``poll_s``: how long the thread
-    waits for a `wake` before it flushes anyway.
+    later message is counted lost) run on the writer thread. ``poll_s``: the thread writes
+    what was handed over (and keeps the flush policy) this often, or at a `wake`.
 
     The thread puts itself at SCHED_FIFO ``writer_priority`` (0: normal scheduling) whenever
     it finds itself elsewhere (the node process's priority, `ros_runtime.realtime_scheduling`,
