@@ -8,9 +8,9 @@ takes every message that is there in 2 ms batches, handing bytes and message inf
 `RecordingSink`, whose writer thread does the rest (stamp, loss accounting, MCAP chunks,
 compression, indexes). The executor the node is spun by never sees these subscriptions
 (`_TakenByTheNode`): it runs the node's timers only. Measured (`bench/recorder.py`, the
-loop's traffic at 1x): the whole process, middleware threads included, about 48 us of CPU
+loop's traffic at 1x): the whole process, middleware threads included, about 46 us of CPU
 per message (receive thread 11, writer 15), where the executor's callbacks writing the file
-took about 143.
+took about 126.
 
 Log time: the middleware's receive time (system clock, ns); publish time: the stamp the
 message starts with. Each channel carries its type hash (``topic_type_hash``, as rosbag2
