@@ -441,12 +441,13 @@ def test_the_end_of_a_stream_lost_is_found_by_its_publishers_counts(ros_context,
             topics.IMU, topics.DIAGNOSTICS)) and imu.get_subscription_count() > 0
             and diag.get_subscription_count() > 0, DISCOVERY_TIMEOUT_S)
         _publish_paced(ex, pub, N_MSGS, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        # (topics are not ordered among themselves: every /joint_states first, then the counts)
+        assert _spin_until(ex, lambda: got(topics.JOINT_STATES) == N_MSGS, RECORD_TIMEOUT_S)
         for k, counts in enumerate(({"published /joint_states": N_MSGS, "published /imu": 0},
                                     {"published /joint_states": N_MSGS + 3,
                                      "published /imu": 4})):
             diag.publish(conv.counters_to_msg(k, "talker", counts))
             assert _spin_until(ex, lambda: got(topics.DIAGNOSTICS) == k + 1, RECORD_TIMEOUT_S)
-        assert got(topics.JOINT_STATES) == N_MSGS
     finally:
         rec.destroy_node()
         talker.destroy_node()
