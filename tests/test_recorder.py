@@ -18,7 +18,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
 
 import tripod_bringup
 from tripod_bringup.recorder import SequenceGaps, recover
@@ -47,13 +49,79 @@ def test_leading_stamp_is_read_from_cdr(msg):
 
 def test_sequence_gaps_count_what_one_publisher_sent_and_the_subscriber_missed():
     g = SequenceGaps()
-    one = lambda: True  # noqa: E731  (single publisher)
+    one = lambda: 1  # noqa: E731  (the topic's publisher count)
     assert [g.seen("/a", s, one) for s in (5, 6, 7, 10, 11)] == [0, 0, 0, 2, 0]  # 8, 9 lost
-    several = lambda: False  # noqa: E731
-    assert [g.seen("/d", s, several) for s in (1, 1, 2, 4, 2, 3)] == [0] * 6  # not judged
-    assert g.dropped == {"/a": 2} and g.received == {"/a": 5, "/d": 6}
-    assert g.as_metadata() == {"received /a": "5", "received /d": "6", "dropped /a": "2",
-                               "dropped /d": "0"}
+    two = lambda: 2  # noqa: E731
+    # two publishers that nothing in the bytes tells apart: their skips are not judged
+    assert [g.seen("/d", s, two) for s in (1, 1, 2, 4, 2, 3)] == [0] * 6
+    # two publishers told apart by their source: each one's numbers are followed
+    assert [g.seen("/m", s, two, src) for s, src in
+            ((1, "truth"), (1, "estimate"), (2, "truth"), (5, "estimate"), (3, "truth"))] \
+        == [0, 0, 0, 3, 0]  # estimate's 2, 3, 4 lost
+    g.lost("/a", 12, one)  # received, not written: lost, and the numbers go on from it
+    assert g.seen("/a", 13, one) == 0
+    assert g.dropped == {"/a": 3, "/d": 0, "/m": 3} and g.not_judged == {"/d": 1}
+    assert g.received == {"/a": 7, "/d": 6, "/m": 5}
+    assert g.as_metadata() == {
+        "received /a": "7", "received /d": "6", "received /m": "5", "dropped /a": "3",
+        "dropped /d": "0", "dropped /m": "3", "not judged /d": "1",
+        "last /a": "13", "last /d": "3"}  # (/m: two sources, no one last number)
+
+
+def test_the_publishers_counts_close_the_end_of_a_stream():
+    # no later number shows the end of a stream lost: the publishers' own counts do
+    g = SequenceGaps()
+    one = lambda: 1  # noqa: E731
+    for seq in (1, 2, 3):
+        g.seen("/a", seq, one)
+    g.published("tripod_sim", "/a", 2, matched=True)
+    g.published("tripod_sim", "/a", 5, matched=True)  # 4 and 5 never arrived
+    g.published("tripod_sim", "/b", 4, matched=False)  # before the match: not judged by
+    g.published("tripod_sim", "/b", 9, matched=True)   # from here on: 9 .. 12 published,
+    g.published("tripod_sim", "/b", 12, matched=True)  # none of /b ever arrived
+    g.published("tripod_est", "/c", 7, matched=True)   # 7 counted, 7 arrived
+    for seq in range(1, 8):
+        g.seen("/c", seq, one)
+    g.settle()
+    g.settle()  # once
+    assert g.dropped == {"/a": 2, "/c": 0} and g.by_counters == {"/a": 2}
+    assert g.silent == {"/b": 3}
+    assert g.as_metadata() == {"received /a": "3", "received /c": "7", "dropped /a": "2",
+                               "dropped /c": "0", "by counters /a": "2", "silent /b": "3",
+                               "last /a": "3", "last /c": "7"}
+    # what a publisher's count says beyond the last number received (tripod-launch's check
+    # with the simulator's counts)
+    from tripod_bringup.recording import RecorderAccount
+    account = RecorderAccount.from_metadata(g.as_metadata())
+    assert account.unaccounted({"/a": 5, "/c": 7, "/b": 12, "/x": 3}) == {}  # (counted)
+    assert account.unaccounted({"/a": 6, "/c": 9}) == {"/a": 1, "/c": 2}
+
+
+def test_diagnostics_published_reads_every_nodes_counts_from_cdr():
+    from tripod_bringup.recorder import diagnostics_published
+    msg = conv.diagnostics_to_msg(1.5, [
+        conv.diagnostic_status("tripod_sim", {"published /clock": 12, "late": 3,
+                                              "published /imu": 0}, message="ok"),
+        conv.diagnostic_status("tripod_estimator", {"published /estimator/state": 7},
+                               hardware_id="x")])
+    data = serialize_message(msg)
+    assert diagnostics_published(data) == {"tripod_sim": {"/clock": 12, "/imu": 0},
+                                           "tripod_estimator": {"/estimator/state": 7}}
+    assert diagnostics_published(data[:-3]) == {}  # cut off: nothing
+
+
+@pytest.mark.parametrize("msg, source", [
+    (conv.counters_to_msg(0.5, "tripod_estimator", {"a": 1}), "tripod_estimator"),
+    (DiagnosticArray(), ""),
+    (MarkerArray(markers=[Marker(ns="estimate/links"), Marker(ns="other")]), "estimate"),
+    (MarkerArray(), ""),
+])
+def test_publisher_source_is_read_from_cdr(msg, source):
+    from tripod_bringup.recorder import publisher_source
+    name = ros2msg_schema(type(msg)).name
+    assert publisher_source(name, serialize_message(msg)) == source
+    assert publisher_source(name, serialize_message(msg)[:9]) == ""  # cut off: unknown
+    assert publisher_source("sensor_msgs/msg/JointState", serialize_message(msg)) == ""
 
 
 def _joint_msg(k: int) -> JointState:
@@ -257,3 +325,167 @@ def test_sigint_or_sigterm_finishes_the_file(ros_context, tmp_path, stop):
     assert stats.message_count == N_MSGS
     with AnyReader([out]) as ar:
         assert ar.message_count == N_MSGS
+
+
+# --- loss accounting (issue 24): a recorder that cannot keep up says exactly what it lost ----
+BEFORE, BURST, AFTER = 10, 50, 5  # messages published before, during and after the hold
+HELD = 20                          # what the recorder can hold meanwhile (queue or bytes)
+
+
+def _lossy_recording(ros_context, tmp_path, extra_params, hold, release, received_burst,
+                     queued_in_hold):
+    """Publish BEFORE messages, then BURST while ``hold(rec)`` holds the recorder (until the
+    sink holds ``queued_in_hold`` of them), then AFTER once the recorder, released
+    (``release(rec)``), has taken ``received_burst`` of the burst; returns (the file, every
+    message published)."""
+    from rclpy.parameter import Parameter
+    out = tmp_path / "lossy.mcap"
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("topics", value=[topics.JOINT_STATES]),
+        *extra_params])
+    talker = Node("talker", context=ros_context)
+    # the writer's history holds the whole burst: only the recorder's side can lose it
+    assert qos.WRITER_DEPTH >= BURST
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.offered(qos.SENSOR_QOS))
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    received = lambda: rec.gaps.received.get(topics.JOINT_STATES, 0)  # noqa: E731
+    try:
+        sent = _publish_paced(ex, pub, BEFORE, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        assert _spin_until(ex, lambda: received() == BEFORE, RECORD_TIMEOUT_S), received()
+        assert hold(rec)
+        for k in range(BEFORE, BEFORE + BURST):
+            sent.append(_joint_msg(k))
+            pub.publish(sent[-1])
+        # every sample reached the recorder's middleware (acknowledged): the loss is its own
+        assert pub.wait_for_all_acked(Duration(seconds=RECORD_TIMEOUT_S))
+        assert _spin_until(ex, lambda: rec.sink.queued == queued_in_hold, RECORD_TIMEOUT_S)
+        release(rec)
+        assert _spin_until(ex, lambda: received() == BEFORE + received_burst,
+                           RECORD_TIMEOUT_S), received()
+        for k in range(BEFORE + BURST, BEFORE + BURST + AFTER):
+            sent.append(_joint_msg(k))
+            pub.publish(sent[-1])
+        assert pub.wait_for_all_acked(Duration(seconds=RECORD_TIMEOUT_S))
+        assert _spin_until(ex, lambda: received() == BEFORE + received_burst + AFTER,
+                           RECORD_TIMEOUT_S), received()
+    finally:
+        rec.destroy_node()
+        talker.destroy_node()
+        ex.shutdown()
+    return out, sent
+
+
+def _kept_and_account(out):
+    rec = open_recording(out)
+    kept = [deserialize_message(m.data, JointState) for m in rec.select([topics.JOINT_STATES])]
+    return kept, rec.recorder_account
+
+
+def test_a_recorder_starved_of_cpu_counts_exactly_what_its_reader_queue_dropped(
+        ros_context, tmp_path):
+    # held, the receive thread takes nothing: the reader queue (queue_depth = HELD) keeps the
+    # newest HELD of the burst and the middleware drops the older BURST - HELD
+    from rclpy.parameter import Parameter
+    out, sent = _lossy_recording(
+        ros_context, tmp_path, [Parameter("queue_depth", value=HELD)],
+        hold=lambda rec: rec.hold_receiving(), release=lambda rec: rec.release_receiving(),
+        received_burst=HELD, queued_in_hold=0)
+    kept, account = _kept_and_account(out)
+    want = sent[:BEFORE] + sent[BEFORE + BURST - HELD:]
+    assert kept == want
+    assert account.lost == {topics.JOINT_STATES: BURST - HELD}
+    assert account.received == {topics.JOINT_STATES: len(want)}
+    assert not account.whole and not account.error
+
+
+def test_a_writer_that_cannot_keep_up_counts_exactly_what_its_queue_could_not_hold(
+        ros_context, tmp_path):
+    # held, the writer thread writes nothing: the sink holds HELD messages' bytes and counts
+    # every later one lost; all of them were received
+    from rclpy.parameter import Parameter
+    size = len(serialize_message(_joint_msg(0)))  # every message of the test has this size
+    assert {len(serialize_message(_joint_msg(k))) for k in range(BEFORE + BURST)} == {size}
+    out, sent = _lossy_recording(
+        ros_context, tmp_path, [Parameter("max_queued_mb", value=(HELD + 0.5) * size / 2**20)],
+        hold=lambda rec: rec.sink.hold_writing(), release=lambda rec: rec.sink.release_writing(),
+        received_burst=BURST, queued_in_hold=BURST)
+    kept, account = _kept_and_account(out)
+    want = sent[:BEFORE + HELD] + sent[BEFORE + BURST:]
+    assert kept == want
+    assert account.lost == {topics.JOINT_STATES: BURST - HELD}
+    assert account.received == {topics.JOINT_STATES: BEFORE + BURST + AFTER}
+
+
+def test_the_end_of_a_stream_lost_is_found_by_its_publishers_counts(ros_context, tmp_path):
+    # a publisher that says on /diagnostics it sent 3 /joint_states more than the recorder
+    # got, and 4 /imu of which none arrived: the recorder counts them lost and silent
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Imu
+    out = tmp_path / "counted.mcap"
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)),
+        Parameter("topics", value=[topics.JOINT_STATES, topics.IMU, topics.DIAGNOSTICS])])
+    talker = Node("talker", context=ros_context)
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.offered(qos.SENSOR_QOS))
+    imu = talker.create_publisher(Imu, topics.IMU, qos.offered(qos.SENSOR_QOS))
+    diag = talker.create_publisher(type(conv.counters_to_msg(0.0, "x", {})), topics.DIAGNOSTICS,
+                                   qos.offered(qos.DIAGNOSTICS_QOS))
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    got = lambda t: rec.gaps.received.get(t, 0)  # noqa: E731
+    try:
+        assert _spin_until(ex, lambda: all(_subscribed(rec, t)() for t in (
+            topics.IMU, topics.DIAGNOSTICS)) and imu.get_subscription_count() > 0
+            and diag.get_subscription_count() > 0, DISCOVERY_TIMEOUT_S)
+        _publish_paced(ex, pub, N_MSGS, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        # (topics are not ordered among themselves: every /joint_states first, then the counts)
+        assert _spin_until(ex, lambda: got(topics.JOINT_STATES) == N_MSGS, RECORD_TIMEOUT_S)
+        for k, counts in enumerate(({"published /joint_states": N_MSGS, "published /imu": 0},
+                                    {"published /joint_states": N_MSGS + 3,
+                                     "published /imu": 4})):
+            diag.publish(conv.counters_to_msg(k, "talker", counts))
+            assert _spin_until(ex, lambda: got(topics.DIAGNOSTICS) == k + 1, RECORD_TIMEOUT_S)
+    finally:
+        rec.destroy_node()
+        talker.destroy_node()
+        ex.shutdown()
+    account = open_recording(out).recorder_account
+    assert account.lost == {topics.JOINT_STATES: 3} and account.silent == {topics.IMU: 4}
+    assert account.received == {topics.JOINT_STATES: N_MSGS, topics.DIAGNOSTICS: 2}
+    assert not account.whole and "never received: /imu (4 published" in account.summary()
+
+
+def test_a_recorder_that_could_not_run_until_its_publishers_were_gone_says_so(
+        ros_context, tmp_path):
+    # starved until the end of a run, a recorder cannot count what it never saw: it says
+    # that it did not run and took nothing more of the topic after it (stall_s 0: the hold
+    # is the stall)
+    from rclpy.parameter import Parameter
+    out = tmp_path / "starved.mcap"
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("topics", value=[topics.JOINT_STATES]),
+        Parameter("stall_s", value=0.0)])
+    talker = Node("talker", context=ros_context)
+    pub = talker.create_publisher(JointState, topics.JOINT_STATES, qos.offered(qos.SENSOR_QOS))
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(rec)
+    ex.add_node(talker)
+    try:
+        _publish_paced(ex, pub, BEFORE, reader_matched=_subscribed(rec, topics.JOINT_STATES))
+        assert _spin_until(ex, lambda: rec.gaps.received.get(topics.JOINT_STATES) == BEFORE,
+                           RECORD_TIMEOUT_S)
+        assert rec.hold_receiving()
+        ex.remove_node(talker)
+        talker.destroy_node()
+        assert _spin_until(ex, lambda: rec._publisher_count(topics.JOINT_STATES) == 0,
+                           DISCOVERY_TIMEOUT_S)
+        rec.release_receiving()
+    finally:
+        rec.destroy_node()
+        ex.shutdown()
+    account = open_recording(out).recorder_account
+    assert not account.lost and not account.whole
+    assert "could not run" in account.error and topics.JOINT_STATES in account.error

@@ -166,7 +166,11 @@ class LaunchPlan:
 def recorder_priority(loop_priority: int) -> int:
     """The recorder's SCHED_FIFO priority beside a real-time loop: below it (the loop first),
     above every normal process. At normal priority it fell behind the real-time loop and lost
-    13 % of a 1x free run's messages on this 2-core machine; here it lost none."""
+    13 % of a 1x free run's messages on this 2-core machine; here it lost none. Issue 24,
+    free runs at 1x on 2 cores, same session: with the recorder at the loop's priority the
+    loop was late in 36-40 % of its periods, above it 78 %, here 18-24 %, and no run here
+    lost a message (one above it lost 293). What a loop that takes every cycle of a core
+    costs the recorder is counted, or said (`recording.RecorderAccount`)."""
     return max(1, loop_priority - RECORDER_PRIORITY_BELOW) if loop_priority else 0
 
 
@@ -474,12 +478,38 @@ def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
+    print_recording_account(opts, progress)
     if failed and failed != "interrupted":
         print(f"[tripod-launch] stopped early: {failed}", file=sys.stderr)
     if bad:
         print("[tripod-launch] failed: " + ", ".join(f"{n} (exit {c})" for n, c in bad.items()),
               file=sys.stderr)
     return 1 if bad or (failed and failed != "interrupted") else (130 if failed else 0)
+
+
+def print_recording_account(opts, progress) -> None:
+    """With --record: the recorder's own account of the file it closed (issue 24), checked
+    against the simulator's own counts of what it published (its last /diagnostics), one line
+    on stdout, on stderr when messages are missing (even with --quiet)."""
+    if not getattr(opts, "record", None):
+        return
+    from tripod_bringup.recording import RecordingError, read_recorder_account
+    try:
+        account = read_recorder_account(opts.record)
+    except RecordingError as exc:
+        print(f"[tripod-launch] recording: {exc}", file=sys.stderr, flush=True)
+        return
+    published = {k[len("published "):]: int(v) for k, v in progress.sim_diagnostics.items()
+                 if k.startswith("published ") and str(v).isdigit()}
+    unseen = account.unaccounted(published)
+    line = f"[tripod-launch] recording {opts.record}: {account.summary()}" + (
+        "; by the simulator's counts, never received after the last one recorded: "
+        + ", ".join(f"{t} {n}" for t, n in sorted(unseen.items())) if unseen else "")
+    if account.whole and not unseen:
+        if not opts.quiet:
+            print(line, flush=True)
+    else:
+        print(line, file=sys.stderr, flush=True)
 
 
 def _spin_quietly(executor) -> None:
@@ -539,6 +569,7 @@ def run_in_process(p: LaunchPlan, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
+    print_recording_account(opts, progress)
     return code
 
 
