@@ -123,10 +123,11 @@ def test_qos_profiles_and_yaml():
         entries = yaml.safe_load(qos.topic_offered_qos_yaml(topic))
         assert isinstance(entries, list) and len(entries) == 1
         e = entries[0]
-        # publishers keep a deep history for a reader that fell behind (the recorder); the
-        # latest-only topics keep one sample
+        # publishers keep a deep history for a reader that fell behind (the recorder), /clock
+        # too (a recorder on a loaded machine lost 858 clocks of a 10 s run with a writer
+        # history of one); only the latched announcement keeps its newest sample alone
         assert e["history"] == "keep_last" and \
-            e["depth"] == (1 if profile.depth == 1 else qos.WRITER_DEPTH)
+            e["depth"] == (1 if latched else qos.WRITER_DEPTH)
         assert e["reliability"] == "reliable"
         assert e["durability"] == ("transient_local" if latched else "volatile")
         assert e["deadline"] == {"sec": 0, "nsec": 0}

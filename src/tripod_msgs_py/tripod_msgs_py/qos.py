@@ -57,12 +57,16 @@ WRITER_DEPTH = 1000  # samples a publisher keeps for a reliable reader that fell
 
 
 def offered(profile: QoSProfile) -> QoSProfile:
-    """The profile a publisher offers: ``profile`` with a history of WRITER_DEPTH (0.4 s at
-    500 Hz) unless it keeps only the newest sample (/clock, /sim/run). A RELIABLE KEEP_LAST
-    writer drops what its history no longer holds: a reader held up for more than its depth
-    (the recorder, on a busy machine) would lose messages; the small depth of the readers
-    (the nodes' input queues, bounded against floods) stays as it is."""
-    if profile.history != HistoryPolicy.KEEP_LAST or profile.depth <= 1:
+    """The profile a publisher offers: ``profile`` with a history of WRITER_DEPTH (2 s at
+    500 Hz) unless it is latched (TRANSIENT_LOCAL, /sim/run: a late joiner gets the newest
+    announcement only). A RELIABLE KEEP_LAST writer drops what its history no longer holds:
+    a reader held up for more than its depth (the recorder, on a busy machine) would lose
+    messages. /clock too: its readers keep only the newest sample (depth 1, rclpy's
+    TimeSource subscribes BEST_EFFORT, so no writer resends to them), but with a writer
+    history of one the recorder lost 858 clocks of a loaded 10 s run. The small depth of the
+    readers (the nodes' input queues, bounded against floods) stays as it is."""
+    if profile.history != HistoryPolicy.KEEP_LAST or \
+            profile.durability == DurabilityPolicy.TRANSIENT_LOCAL:
         return profile
     return QoSProfile(history=profile.history, depth=max(profile.depth, WRITER_DEPTH),
                       reliability=profile.reliability, durability=profile.durability)
