@@ -135,3 +135,87 @@ def test_terms_depend_on_the_state_only_not_on_the_scratch_data(robot):
     for name in ("M", "h", "J_c", "Jdot_qdot", "contact_points", "com"):
         np.testing.assert_allclose(getattr(again, name), getattr(fresh, name), rtol=1e-12,
                                    atol=1e-12, err_msg=name)
+
+
+# --- the compiled terms against MuJoCo's functions and the numpy formulas (issue 24) ------
+def _mujoco_terms(robot, d, q, qd):
+    """M, h, J_c, J̇_c q̇ written out with MuJoCo's own functions (mj_jac, mj_jacDot per foot)
+    and numpy, as robot_model computed them before its kernels."""
+    import mujoco
+    m, r = robot.mj, robot.foot_radius
+    d.qpos[:], d.qvel[:] = q, qd
+    for stage in (mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_crb):
+        stage(m, d)
+    M = np.empty((NQ, NQ))
+    mujoco.mj_fullM(m, d, M)
+    mujoco.mj_comVel(m, d)
+    bias = np.empty(NQ)
+    mujoco.mj_rne(m, d, 0, bias)
+    mujoco.mj_passive(m, d)
+    P, W, Pd, Wd = (np.empty((9, NQ)) for _ in range(4))
+    for i, (site, body) in enumerate(robot.feet):
+        rows = slice(3 * i, 3 * i + 3)
+        mujoco.mj_jac(m, d, P[rows], W[rows], d.site_xpos[site], body)
+        mujoco.mj_jacDot(m, d, Pd[rows], Wd[rows], d.site_xpos[site], body)
+    J = P.copy()
+    J[0::3] -= r * W[1::3]
+    J[1::3] += r * W[0::3]
+    Jd_qd, Jr_qd = Pd @ d.qvel, Wd @ d.qvel
+    Jd_qd[0::3] -= r * Jr_qd[1::3]
+    Jd_qd[1::3] += r * Jr_qd[0::3]
+    return M, bias - d.qfrc_passive, J, Jd_qd
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_terms_are_mujocos_jacobians_bit_for_bit(robot, seed):
+    # the contact Jacobian's kernel writes mj_jac's and mj_jacDot's products in their order:
+    # the same bits (any slip in a cross product or a chain would be O(1), not 1 ulp); at
+    # large, moving states so that every dof of each chain contributes
+    q, qd = _moving_state(robot, seed=10 + seed)
+    mine = robot.terms(robot.make_data(), q, qd)
+    theirs = _mujoco_terms(robot, robot.make_data(), q, qd)
+    for name, expected in zip(("M", "h", "J_c", "Jdot_qdot"), theirs):
+        np.testing.assert_array_equal(getattr(mine, name), expected, err_msg=name)
+    d = robot.make_data()
+    robot.set_state(d, q, qd)
+    np.testing.assert_array_equal(robot.contact_jacobian(d), theirs[2])  # without J̇ too
+    J, Jd_qd = robot.contact_jacobian(d, with_dot=True)
+    np.testing.assert_array_equal(J, theirs[2])
+    np.testing.assert_array_equal(Jd_qd, theirs[3])
+
+
+def _kkt_numpy(terms, f):
+    """The KKT system of constrained_acceleration assembled and solved by numpy (LAPACK)."""
+    M, J = terms.M, terms.J_c
+    A = np.block([[M, -J.T], [J, np.zeros((9, 9))]])
+    sol = np.linalg.solve(A, np.concatenate([f - terms.h, -terms.Jdot_qdot]))
+    return sol[:NQ], sol[NQ:]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_constrained_acceleration_is_numpys_kkt_solution(robot, seed):
+    # the compiled solve is LAPACK's dgesv as numpy's; measured bit for bit on the pinned
+    # wheels. The tolerance (1e-12 relative) leaves room for another BLAS build's rounding
+    # while any error in assembling the system (a sign, a transposed block) is O(1)
+    q, qd = _moving_state(robot, seed=20 + seed)
+    terms = robot.terms(robot.make_data(), q, qd)
+    f = np.random.default_rng(seed).normal(scale=5.0, size=NQ)
+    for got, expected in zip(constrained_acceleration(terms, f), _kkt_numpy(terms, f)):
+        np.testing.assert_allclose(got, expected, rtol=1e-12,
+                                   atol=1e-12 * np.abs(expected).max())
+
+
+def test_constrained_acceleration_keeps_numpys_answers_to_bad_systems(robot):
+    # a NaN in the terms gives NaN (as numpy's solve did, not numba's ValueError): the
+    # estimator's process model treats that prediction as failed; a singular system raises
+    # LinAlgError, which it catches
+    from dataclasses import replace
+    q, qd = _moving_state(robot, seed=7)
+    terms = robot.terms(robot.make_data(), q, qd)
+    M = terms.M.copy()
+    M[0, 0] = np.nan
+    qdd, lam = constrained_acceleration(replace(terms, M=M), np.zeros(NQ))
+    assert np.isnan(qdd).any() and qdd.shape == (NQ,) and lam.shape == (9,)
+    with pytest.raises(np.linalg.LinAlgError):
+        constrained_acceleration(replace(terms, M=np.zeros((NQ, NQ)),
+                                         J_c=np.zeros((9, NQ))), np.zeros(NQ))

@@ -21,6 +21,7 @@ from importlib import resources
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from tripod_description.geometry import LegGeometry, rpy_matrix
 
@@ -51,7 +52,12 @@ GEOM_KINDS = {int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
               int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
               int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
               int(mujoco.mjtGeom.mjGEOM_BOX): "box"}
+_HINGE_OR_SLIDE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _MASS_SCALE_MUST_BE_POSITIVE = "mass_scale must be a finite number > 0, got {!r}"
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _check_vector(name: str, a, n: int) -> np.ndarray:
@@ -59,6 +65,76 @@ def _check_vector(name: str, a, n: int) -> np.ndarray:
     if a.shape != (n,):
         raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
     return a
+
+
+@njit(cache=True, nogil=True)
+def _foot_jacobians(cdof, cdof_dot, cvel, subtree_com, site_xpos, chains, sites, bodies, roots,
+                    jac):  # pragma: no cover - compiled
+    """MuJoCo's mj_jac (and, if jac has four layers, mj_jacDot) of the foot centres, by their
+    definition: jac [2 or 4 x 9 x 18] = J_p, J_r (, J̇_p, J̇_r), rows 3f..3f+2 foot f.
+
+    A point p attached to a body moves with v = v_c + ω × (p − c) in MuJoCo's com-based
+    frame (origin c = subtree_com of the root body), and a dof i of the body's chain
+    contributes its motion axis cdof[i] = (ω, v_c) per unit rate: J_r column i = ω_i, J_p
+    column i = v_c,i + ω_i × (p − c). Differentiated with the frame's origin fixed (as
+    MuJoCo's cdof_dot = cvel × cdof is): J̇_r column i = ω̇_i, J̇_p column i = v̇_c,i +
+    ω̇_i × (p − c) + ω_i × v_p, v_p = v_c + ω × (p − c) of the body's cvel. Valid for hinge
+    and slide joints (`RobotModel` checks that the chains have no other); the products are
+    written in MuJoCo's order, so the numbers are mj_jac's and mj_jacDot's (a test compares
+    them bit for bit). One call for six bindings' calls, whose Python cost 10 us (issue 24).
+    """
+    jac[:] = 0.0
+    with_dot = jac.shape[0] == 4
+    for f in range(sites.shape[0]):
+        p, c = site_xpos[sites[f]], subtree_com[roots[f]]
+        o0, o1, o2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+        if with_dot:
+            w = cvel[bodies[f]]
+            v0 = w[3] - (o1 * w[2] - o2 * w[1])
+            v1 = w[4] - (o2 * w[0] - o0 * w[2])
+            v2 = w[5] - (o0 * w[1] - o1 * w[0])
+        r = 3 * f
+        for i in chains[f]:
+            if i < 0:
+                break
+            a = cdof[i]
+            jac[1, r, i], jac[1, r + 1, i], jac[1, r + 2, i] = a[0], a[1], a[2]
+            jac[0, r, i] = a[3] + (a[1] * o2 - a[2] * o1)
+            jac[0, r + 1, i] = a[4] + (a[2] * o0 - a[0] * o2)
+            jac[0, r + 2, i] = a[5] + (a[0] * o1 - a[1] * o0)
+            if with_dot:
+                b = cdof_dot[i]
+                jac[3, r, i], jac[3, r + 1, i], jac[3, r + 2, i] = b[0], b[1], b[2]
+                jac[2, r, i] = b[3] + (b[1] * o2 - b[2] * o1) + (a[1] * v2 - a[2] * v1)
+                jac[2, r + 1, i] = b[4] + (b[2] * o0 - b[0] * o2) + (a[2] * v0 - a[0] * v2)
+                jac[2, r + 2, i] = b[5] + (b[0] * o1 - b[1] * o0) + (a[0] * v1 - a[1] * v0)
+
+
+@njit(cache=True, nogil=True)
+def _contact_jacobian_into(jac, r, J):  # pragma: no cover - compiled
+    """J [9x18] ← J_p + r [ẑ]× J_r of jac = J_p, J_r, ... (`RobotModel.contact_jacobian`):
+    the x rows take −r J_r,y, the y rows +r J_r,x."""
+    J[:] = jac[0]
+    for f in range(0, J.shape[0], 3):
+        for j in range(J.shape[1]):
+            J[f, j] -= r * jac[1, f + 1, j]
+            J[f + 1, j] += r * jac[1, f, j]
+
+
+@njit(cache=True, nogil=True)
+def _contact_terms_into(cdof, cdof_dot, cvel, subtree_com, site_xpos, qvel, chains, sites,
+                        bodies, roots, r, J, Jd_qd):  # pragma: no cover - compiled
+    """J_c [9x18] and J̇_c q̇ [9] = J̇_p q̇ + r ẑ × J̇_r q̇ into J, Jd_qd (np.dot is the BLAS
+    product numpy's ``@`` makes, so the numbers are those of the numpy formulas)."""
+    jac = np.empty((4, J.shape[0], J.shape[1]))
+    _foot_jacobians(cdof, cdof_dot, cvel, subtree_com, site_xpos, chains, sites, bodies, roots,
+                    jac)
+    _contact_jacobian_into(jac, r, J)
+    Jd_qd[:] = np.dot(jac[2], qvel)   # J̇_p q̇
+    Jr_qd = np.dot(jac[3], qvel)      # J̇_r q̇
+    for f in range(0, Jd_qd.shape[0], 3):
+        Jd_qd[f] -= r * Jr_qd[f + 1]
+        Jd_qd[f + 1] += r * Jr_qd[f]
 
 
 @dataclass(frozen=True)
@@ -195,10 +271,33 @@ class RobotModel:
         bias = np.empty(NQ)
         mujoco.mj_rne(m, data, 0, bias)
         mujoco.mj_passive(m, data)
-        J_c, Jdot_qdot = self.contact_jacobian(data, with_dot=True)
+        J_c, Jdot_qdot = np.empty((N_CONTACT, NQ)), np.empty(N_CONTACT)
+        _contact_terms_into(data.cdof, data.cdof_dot, data.cvel, data.subtree_com,
+                            data.site_xpos, data.qvel, *self._foot_chains, self.foot_radius,
+                            J_c, Jdot_qdot)
         return RigidBodyTerms(M=M, h=bias - data.qfrc_passive, J_c=J_c, Jdot_qdot=Jdot_qdot,
                               contact_points=self.contact_points(data) if geometry else None,
                               com=self.com(data) if geometry else None)
+
+    @cached_property
+    def _foot_chains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(chains [3 x 18]: the dofs moving each foot, from its own back to the base, −1
+        after; sites [3], bodies [3], root bodies [3]) for `_foot_jacobians`, read once."""
+        m = self.mj
+        chains = np.full((len(self.feet), NQ), -1, dtype=np.intp)
+        for f, (_, body) in enumerate(self.feet):
+            while body and not m.body_dofnum[body]:  # a fixed body moves with its parent
+                body = m.body_parentid[body]
+            i, k = (m.body_dofadr[body] + m.body_dofnum[body] - 1 if body else -1), 0
+            while i >= 0:
+                if m.jnt_type[m.dof_jntid[i]] not in _HINGE_OR_SLIDE:
+                    raise RuntimeError(f"{MJCF_FILE}: dof {i} moving a foot is of joint type "
+                                       f"{int(m.jnt_type[m.dof_jntid[i]])}; the contact "
+                                       f"Jacobian's kernel takes hinge and slide joints")
+                chains[f, k], i, k = i, m.dof_parentid[i], k + 1
+        sites = np.array([site for site, _ in self.feet], dtype=np.intp)
+        bodies = np.array([body for _, body in self.feet], dtype=np.intp)
+        return chains, sites, bodies, m.body_rootid[bodies].astype(np.intp)
 
     def contact_jacobian(self, data: mujoco.MjData, *, with_dot: bool = False):
         r"""[9x18] Jacobian of the rolling feet's contact points (and J̇_c q̇ [9]).
@@ -208,27 +307,22 @@ class RobotModel:
         = v_c + r\,\hat z \times \omega`, so :math:`J_c = J_p + r [\hat z]_\times J_r`
         (issue 2); [ẑ]× J_r has the rows (−J_r,y, J_r,x, 0). With ẑ fixed in the world,
         :math:`\dot J_c \dot q = \dot J_p \dot q + r\,\hat z \times \dot J_r \dot q`.
-        Needs the kinematics (and, with ``with_dot``, the velocities) of ``data``.
+        Needs the kinematics (and, with ``with_dot``, the velocities) of ``data``; J_p, J_r
+        and their derivatives are MuJoCo's mj_jac and mj_jacDot of the foot centres
+        (`_foot_jacobians`).
         """
-        r, m = self.foot_radius, self.mj
-        P, W = np.empty((N_CONTACT, NQ)), np.empty((N_CONTACT, NQ))  # translation, rotation
-        for i, (site, body) in enumerate(self.feet):
-            mujoco.mj_jac(m, data, P[3 * i:3 * i + 3], W[3 * i:3 * i + 3], data.site_xpos[site],
-                          body)
-        J = P
-        J[0::3] -= r * W[1::3]
-        J[1::3] += r * W[0::3]
-        if not with_dot:
-            return J
-        Wd = np.empty((N_CONTACT, NQ))
-        for i, (site, body) in enumerate(self.feet):  # W reused: J holds what it needs
-            mujoco.mj_jacDot(m, data, W[3 * i:3 * i + 3], Wd[3 * i:3 * i + 3],
-                             data.site_xpos[site], body)
-        Jd_qd = W @ data.qvel                        # J̇_p q̇
-        Jr_qd = Wd @ data.qvel                       # J̇_r q̇
-        Jd_qd[0::3] -= r * Jr_qd[1::3]
-        Jd_qd[1::3] += r * Jr_qd[0::3]
-        return J, Jd_qd
+        J = np.empty((N_CONTACT, NQ))
+        if with_dot:
+            Jd_qd = np.empty(N_CONTACT)
+            _contact_terms_into(data.cdof, data.cdof_dot, data.cvel, data.subtree_com,
+                                data.site_xpos, data.qvel, *self._foot_chains,
+                                self.foot_radius, J, Jd_qd)
+            return J, Jd_qd
+        jac = np.empty((2, N_CONTACT, NQ))
+        _foot_jacobians(data.cdof, data.cdof, data.cvel, data.subtree_com, data.site_xpos,
+                        *self._foot_chains, jac)  # two layers: cdof_dot, cvel not read
+        _contact_jacobian_into(jac, self.foot_radius, J)
+        return J
 
     # --- kinematics -------------------------------------------------------------------
     @cached_property
@@ -270,15 +364,26 @@ class RobotModel:
 
     def foot_centres(self, data: mujoco.MjData) -> np.ndarray:
         """[3x3] world positions of the foot sphere centres (after `set_state`)."""
-        return data.site_xpos[[site for site, _ in self.feet]].copy()
+        return data.site_xpos[self._foot_chains[1]]  # fancy indexing: a copy
+
+    @cached_property
+    def _foot_drop(self) -> np.ndarray:
+        """[3] (0, 0, r): from a foot centre down to the point touching flat ground."""
+        drop = np.array([0.0, 0.0, self.foot_radius])
+        drop.setflags(write=False)
+        return drop
+
+    @cached_property
+    def _base_body(self) -> int:
+        return self.mj.body("base").id
 
     def contact_points(self, data: mujoco.MjData) -> np.ndarray:
         """[3x3] the points of the feet that touch flat ground: the centres moved down by r."""
-        return self.foot_centres(data) - np.array([0.0, 0.0, self.foot_radius])
+        return self.foot_centres(data) - self._foot_drop
 
     def com(self, data: mujoco.MjData) -> np.ndarray:
         """[3] whole-body centre of mass (after `set_state`)."""
-        return data.subtree_com[self.mj.body("base").id].copy()
+        return data.subtree_com[self._base_body].copy()
 
     def feet_fk(self, q) -> np.ndarray:
         """[3x3] analytic world positions of the foot centres at q (no MjData needed)."""
@@ -289,7 +394,7 @@ class RobotModel:
     def contact_points_fk(self, q) -> np.ndarray:
         """[3x3] analytic contact points at q: the foot centres moved down by the radius (the
         points of the rolling feet that touch flat ground)."""
-        return self.feet_fk(q) - np.array([0.0, 0.0, self.foot_radius])
+        return self.feet_fk(q) - self._foot_drop
 
     def feet_ik(self, base_pose, foot_centres) -> np.ndarray:
         """[9] leg joint angles placing the foot centres [3x3, world] for a base pose [6].
@@ -314,13 +419,44 @@ def constrained_acceleration(terms: RigidBodyTerms, force) -> tuple[np.ndarray, 
     solved as one KKT system (f = Sᵀτ + d). The estimator's process model and the
     controller's delay compensation use it on the nominal model, so both predict alike.
     """
-    M, J = terms.M, terms.J_c
+    M, J = _f64(terms.M), _f64(terms.J_c)
+    force, h, Jd_qd = _f64(force), _f64(terms.h), _f64(terms.Jdot_qdot)
+    n, m = M.shape[0], J.shape[0]
+    if M.shape != (n, n) or J.shape != (m, n) or force.shape != (n,) or h.shape != (n,) or \
+            Jd_qd.shape != (m,):
+        raise ValueError(f"constrained_acceleration: expected M [n x n], J_c [m x n], h and "
+                         f"force [n], Jdot_qdot [m], got {M.shape}, {J.shape}, {h.shape}, "
+                         f"{force.shape}, {Jd_qd.shape}")
+    sol = _kkt_solve(M, J, force - h, Jd_qd)
+    if sol is None:  # a NaN or Inf in the system: LAPACK through numpy, as it always was
+        A = np.zeros((n + m, n + m))
+        A[:n, :n], A[:n, n:], A[n:, :n] = M, -J.T, J
+        sol = np.linalg.solve(A, np.concatenate([force - h, -Jd_qd]))
+    return sol[:n], sol[n:]
+
+
+@njit(cache=True, nogil=True)
+def _kkt_solve(M, J, rhs, Jd_qd):  # pragma: no cover - compiled
+    """[q̈; λ] of [[M, −J_cᵀ], [J_c, 0]] [q̈; λ] = [rhs; −J̇_c q̇] (`constrained_acceleration`),
+    or None when the system holds a NaN or Inf (numba's solve would raise on it).
+
+    np.linalg.solve in numba calls LAPACK's dgesv as numpy's does (on this project's pinned
+    wheels the very numbers); the 27 x 27 system costs less than the Python around it did."""
     n, m = M.shape[0], J.shape[0]
     A = np.zeros((n + m, n + m))
-    A[:n, :n], A[:n, n:], A[n:, :n] = M, -J.T, J
-    b = np.concatenate([np.asarray(force, dtype=np.float64) - terms.h, -terms.Jdot_qdot])
-    sol = np.linalg.solve(A, b)
-    return sol[:n], sol[n:]
+    b = np.empty(n + m)
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = M[i, j]
+        b[i] = rhs[i]
+    for i in range(m):
+        for j in range(n):
+            A[j, n + i] = -J[i, j]
+            A[n + i, j] = J[i, j]
+        b[n + i] = -Jd_qd[i]
+    if not (np.isfinite(A).all() and np.isfinite(b).all()):
+        return None
+    return np.linalg.solve(A, b)
 
 
 def _cross2(a, b) -> float:
