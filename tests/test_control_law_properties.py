@@ -130,3 +130,40 @@ def test_a_config_object_passes_through_unless_it_is_for_another_controller():
     ismc = load_law_params({"ki": 3.0}, controller="ismc")
     assert isinstance(ismc, IsmcConfig)
     np.testing.assert_array_equal(ismc.ki, 3.0)
+
+
+def test_the_compiled_laws_are_their_numpy_formulas_bit_for_bit():
+    # issue 24: each law's kernel does its numpy expression element by element in the same
+    # order (np.tanh kept numpy's), so the numbers are the very bits of the formulas below,
+    # which are the laws as they were written in numpy; q = 3 exercises pow
+    rng = np.random.default_rng(23)
+    for _ in range(20):
+        ref, q, qd = _ref(rng), rng.normal(size=18), rng.normal(scale=3.0, size=18)
+        e, ed = q - ref.q, qd - ref.qd
+        for cfg in (DhsmcConfig(), DhsmcConfig(q=3)):
+            out = DhsmcLaw(cfg).compute(0.0, q, qd, ref)
+            s = ed + cfg.lambda_ * e
+            reaching = -cfg.k1 * np.tanh(cfg.a * s) - cfg.k2 * np.abs(s) * np.arcsinh(
+                cfg.b * s ** cfg.q)
+            np.testing.assert_array_equal(out.s, s)
+            np.testing.assert_array_equal(out.qdd_star, ref.qdd - cfg.lambda_ * ed + reaching)
+        c = IdConfig()
+        out = IdLaw(c).compute(0.0, q, qd, ref)
+        np.testing.assert_array_equal(out.qdd_star, ref.qdd - c.kd * ed - c.kp * e)
+        np.testing.assert_array_equal(out.s, ed + 0.5 * c.kd * e)
+        c = IsmcConfig()
+        law = IsmcLaw(c)
+        law.compute(0.0, q, qd, ref)
+        out = law.compute(0.01, q, qd, ref)
+        integral = 0.01 * e
+        s = ed + c.lambda_ * e + c.ki * integral
+        np.testing.assert_array_equal(out.s, s)
+        np.testing.assert_array_equal(
+            out.qdd_star, ref.qdd - c.lambda_ * ed - c.ki * e - c.k * np.clip(s / c.phi, -1, 1))
+
+
+@pytest.mark.parametrize("law", [IdLaw(), IsmcLaw(), DhsmcLaw()], ids=lambda l: l.name)
+def test_a_state_of_the_wrong_shape_is_refused_naming_it(law):
+    ref = _ref(np.random.default_rng(4))
+    with pytest.raises(ValueError, match=r"^qd: expected shape \(18,\), got \(17,\)"):
+        law.compute(0.0, np.zeros(18), np.zeros(17), ref)

@@ -124,3 +124,29 @@ def test_default_friction_coefficient_is_the_mjcfs_sliding_friction(robot):
     floor = root.find(".//geom[@name='floor']").get("friction")
     mu = min(float(foot.split()[0]), float(floor.split()[0]))
     assert ConstrainedInverseDynamics(robot).mu == mu
+
+
+def test_the_compiled_saturation_and_cone_report_are_numpys_nan_included():
+    # id_kernel._saturate_into against np.clip, np.hypot, np.maximum and max: the same
+    # numbers and flags on forces inside, outside and on the cone, with a clipped torque,
+    # and with a NaN force (the ratio NaN, the cone False: nothing claims a NaN is feasible)
+    from tripod_controller.id_kernel import saturate_and_check_cone
+    rng = np.random.default_rng(8)
+    limits = np.full(12, 2.0)
+    for case in range(40):
+        tau = rng.normal(scale=1.5, size=12)
+        lam = rng.normal(size=9)
+        lam[2::3] = rng.uniform(-0.1, 3.0, 3)
+        if case == 0:
+            lam[4] = np.nan
+        got_tau, ratio, in_cone, saturated = saturate_and_check_cone(tau, lam, limits, 0.8,
+                                                                     0.05)
+        forces = lam.reshape(3, 3)
+        expected_ratio = float((np.hypot(forces[:, 0], forces[:, 1])
+                                / np.maximum(forces[:, 2], 1e-12)).max())
+        clipped = np.clip(tau, -limits, limits)
+        np.testing.assert_array_equal(got_tau, clipped)
+        np.testing.assert_array_equal(ratio, expected_ratio)  # NaN equals NaN here
+        assert in_cone == (bool((forces[:, 2] >= 0.05).all()) and expected_ratio <= 0.8)
+        assert saturated == bool((clipped != tau).any())
+    assert np.isnan(saturate_and_check_cone(tau, np.full(9, np.nan), limits, 0.8, 0.0)[1])

@@ -154,3 +154,13 @@ def test_mass_scale_keeps_the_centre_of_mass():
         robot.set_state(data, robot.stance_q(), np.zeros(18))
         coms.append(robot.com(data))
     np.testing.assert_allclose(coms[1], coms[0], atol=1e-12)
+
+
+def test_a_grid_lookup_hands_out_read_only_rows_of_the_table(ref):
+    # issue 24: `at` returns the table's rows, not copies; a caller writing into one would
+    # change the plan for every later caller, so the rows refuse it
+    r = ref.at(1.0)
+    for a in (r.q, r.qd, r.qdd):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 0.0
+    np.testing.assert_array_equal(ref.at(1.0).q, r.q)

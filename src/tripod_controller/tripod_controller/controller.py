@@ -12,10 +12,12 @@ t_{k+d}. Without a delay (the default) it acts on the state it is given.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from tripod_description import NQ, NU, RobotModel
 from tripod_description.stance import NV
@@ -53,9 +55,18 @@ def _state(name, a) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=np.float64)
     if a.shape != (NQ,):
         raise ValueError(f"{name}: expected shape ({NQ},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not _all_finite(a):
         raise ValueError(f"{name}: contains NaN or Inf")
     return a
+
+
+@njit(cache=True, nogil=True)
+def _all_finite(a) -> bool:  # pragma: no cover - compiled
+    """np.isfinite(a).all() without its temporary (a fifth of the cost on 18 values)."""
+    for x in a:
+        if not math.isfinite(x):
+            return False
+    return True
 
 
 class DelayPredictor:

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.linalg.lapack import dgeqrf, dorgqr, dposv, dtrtri
 
 from tripod_controller import id_kernel
-from tripod_description import NQ, NU, RigidBodyTerms, RobotModel
+from tripod_description import N_CONTACT, NQ, NU, RigidBodyTerms, RobotModel
 
 RCOND = 1e-8  # singular values of P Sᵀ are about 1 or about 1e-15 (issue 3); 1e-15 kept one
 TANGENTIAL_ROWS = np.array([0, 1, 3, 4, 6, 7])  # x, y of each foot in λ [9]
@@ -60,6 +60,10 @@ class IdResult:
     in_friction_cone: bool
     friction_ratio_max: float
     saturated: bool
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _rank(sv: np.ndarray, rcond: float) -> int:
@@ -123,26 +127,22 @@ class ConstrainedInverseDynamics:
     def compute(self, terms: RigidBodyTerms, qdd_star, qd=None) -> IdResult:
         """terms at the current (q, q̇) of the nominal model; qdd_star [18] (``qd`` is
         unused: J̇_c q̇ comes with ``terms``)."""
-        qdd_star = np.asarray(qdd_star, dtype=np.float64)
+        qdd_star = np.ascontiguousarray(qdd_star, dtype=np.float64)
         if qdd_star.shape != (NQ,):
             raise ValueError(f"qdd_star: expected shape ({NQ},), got {qdd_star.shape}")
-        tau, qdd_c, lam, ok = id_kernel.constrained_inverse_dynamics(
-            *(np.ascontiguousarray(a, dtype=np.float64)
-              for a in (terms.M, terms.h, terms.J_c, terms.Jdot_qdot, qdd_star)),
-            NQ - NU, self.rcond, TANGENTIAL_ROWS, self.minimise_tangential)
+        tau, qdd_c, lam, tau_sat = np.empty(NU), np.empty(NQ), np.empty(N_CONTACT), np.empty(NU)
+        ok, ratio_max, in_cone, saturated = id_kernel.inverse_dynamics_step(
+            _f64(terms.M), _f64(terms.h), _f64(terms.J_c), _f64(terms.Jdot_qdot), qdd_star,
+            NQ - NU, self.rcond, TANGENTIAL_ROWS, self.minimise_tangential, self.tau_max,
+            self.mu, self.min_normal_force_n, tau, qdd_c, lam, tau_sat)
         if not ok:  # short of full rank, or degenerate normal equations: numpy's way
             tau, qdd_c, lam = self._steps(terms, qdd_star)
-        # (5) saturation
-        tau_sat = np.clip(tau, -self.tau_max, self.tau_max)
-        forces = lam.reshape(3, 3)
-        normal = forces[:, 2]
-        tangential = np.hypot(forces[:, 0], forces[:, 1])
-        ratio = tangential / np.maximum(normal, 1e-12)
-        ratio_max = float(ratio.max())
-        in_cone = bool((normal >= self.min_normal_force_n).all()) and ratio_max <= self.mu
-        return IdResult(tau=tau_sat, tau_unsaturated=tau, qdd_c=qdd_c, foot_forces=forces,
-                        in_friction_cone=in_cone, friction_ratio_max=ratio_max,
-                        saturated=bool((tau_sat != tau).any()))
+            # (5) saturation, and the friction cone of the forces
+            tau_sat, ratio_max, in_cone, saturated = id_kernel.saturate_and_check_cone(
+                tau, lam, self.tau_max, self.mu, self.min_normal_force_n)
+        return IdResult(tau=tau_sat, tau_unsaturated=tau, qdd_c=qdd_c,
+                        foot_forces=lam.reshape(3, 3), in_friction_cone=in_cone,
+                        friction_ratio_max=ratio_max, saturated=saturated)
 
     def _steps(self, terms: RigidBodyTerms, qdd_star: np.ndarray):
         """Steps (1)-(4) in numpy, with the SVD where a matrix is short of full row rank and

@@ -17,9 +17,11 @@ Gains are per coordinate (arrays of 18, in COORDINATES order; a scalar is broadc
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numba import njit
 
 from tripod_description import NQ
 
@@ -129,6 +131,69 @@ class LawOutput:
     s: np.ndarray
 
 
+# --- the laws' arithmetic, compiled (issue 24) ---------------------------------------------
+# Each kernel does the numpy expression written beside it element by element, in the same
+# order, so the numbers are numpy's (some eight numpy calls on 18 values cost ten times the
+# arithmetic); the kernels write into arrays the caller made (numba's boxing of an array it
+# returns costs more than making one). np.tanh stays numpy's: its vectorized tanh is not
+# libm's, so a compiled one would differ in the last bit; arcsinh and pow are libm's in both.
+
+def _vector(name: str, a) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.shape != (NQ,):
+        raise ValueError(f"{name}: expected shape ({NQ},), got {a.shape}")
+    return a
+
+
+def _outputs(q, qd):
+    """(q, q̇ checked [18]; e, ė, s, q̈* [18] to be filled)."""
+    return (_vector("q", q), _vector("qd", qd), np.empty(NQ), np.empty(NQ), np.empty(NQ),
+            np.empty(NQ))
+
+
+@njit(cache=True, nogil=True)
+def _id_law_kernel(q, qd, ref_q, ref_qd, ref_qdd, kp, kd, e, ed, s, qdd):  # pragma: no cover
+    """e = q − q_d, ė = q̇ − q̇_d, q̈* = q̈_d − K_d ė − K_p e, s = ė + (K_d/2) e."""
+    for i in range(q.shape[0]):
+        e[i] = q[i] - ref_q[i]
+        ed[i] = qd[i] - ref_qd[i]
+        qdd[i] = ref_qdd[i] - kd[i] * ed[i] - kp[i] * e[i]
+        s[i] = ed[i] + 0.5 * kd[i] * e[i]
+
+
+@njit(cache=True, nogil=True)
+def _ismc_kernel(q, qd, ref_q, ref_qd, ref_qdd, integral, lam, ki, k, phi, e, ed, s,
+                 qdd):  # pragma: no cover - compiled
+    """e, ė; s = ė + Λe + K_i ∫e; q̈* = q̈_d − Λė − K_i e − K clip(s/φ, −1, 1)."""
+    for i in range(q.shape[0]):
+        e[i] = q[i] - ref_q[i]
+        ed[i] = qd[i] - ref_qd[i]
+        s[i] = ed[i] + lam[i] * e[i] + ki[i] * integral[i]
+        x = s[i] / phi[i]
+        sat = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)  # NaN goes through, as np.clip
+        qdd[i] = ref_qdd[i] - lam[i] * ed[i] - ki[i] * e[i] - k[i] * sat
+
+
+@njit(cache=True, nogil=True)
+def _dhsmc_surface(q, qd, ref_q, ref_qd, ref_qdd, lam, a, e, ed, s, qdd_r,
+                   a_s):  # pragma: no cover - compiled
+    """e, ė; s = ė + Λe (eq. 3), q̈_r = q̈_d − Λė (eq. 4) and a s, the argument of tanh."""
+    for i in range(q.shape[0]):
+        e[i] = q[i] - ref_q[i]
+        ed[i] = qd[i] - ref_qd[i]
+        s[i] = ed[i] + lam[i] * e[i]
+        qdd_r[i] = ref_qdd[i] - lam[i] * ed[i]
+        a_s[i] = a[i] * s[i]
+
+
+@njit(cache=True, nogil=True)
+def _add_dhsmc_reaching(s, tanh_a_s, k1, k2, b, q, qdd):  # pragma: no cover - compiled
+    """qdd += ṡ = −K₁ tanh(a s) − K₂ |s| asinh(b s^q) (eq. 2), tanh(a s) given; q a float
+    (libm's pow, as numpy's s ** q; exact for q = 1)."""
+    for i in range(s.shape[0]):
+        qdd[i] += -k1[i] * tanh_a_s[i] - k2[i] * abs(s[i]) * math.asinh(b[i] * math.pow(s[i], q))
+
+
 class IdLaw:
     """Inverse dynamics (computed torque) feedback: q̈* = q̈_d − K_d ė − K_p e."""
 
@@ -144,10 +209,9 @@ class IdLaw:
         pass
 
     def compute(self, t_s: float, q, qd, ref: Reference) -> LawOutput:
-        e, ed = q - ref.q, qd - ref.qd
-        c = self.cfg
-        return LawOutput(qdd_star=ref.qdd - c.kd * ed - c.kp * e, e=e, ed=ed,
-                         s=ed + 0.5 * c.kd * e)
+        q, qd, e, ed, s, qdd = _outputs(q, qd)
+        _id_law_kernel(q, qd, ref.q, ref.qd, ref.qdd, self.cfg.kp, self.cfg.kd, e, ed, s, qdd)
+        return LawOutput(qdd_star=qdd, e=e, ed=ed, s=s)
 
 
 class IsmcLaw:
@@ -174,16 +238,16 @@ class IsmcLaw:
         self._t_prev = None
 
     def compute(self, t_s: float, q, qd, ref: Reference) -> LawOutput:
-        e, ed = q - ref.q, qd - ref.qd
+        q, qd, e, ed, s, qdd = _outputs(q, qd)
         if self._t_prev is not None:
             dt = t_s - self._t_prev
             if dt < 0:
                 raise ValueError(f"t_s went backwards: {t_s} after {self._t_prev}; call reset()")
             self._integral = self._integral + dt * self._e_prev
-        self._t_prev, self._e_prev = float(t_s), e
         c = self.cfg
-        s = ed + c.lambda_ * e + c.ki * self._integral
-        qdd = ref.qdd - c.lambda_ * ed - c.ki * e - c.k * np.clip(s / c.phi, -1.0, 1.0)
+        _ismc_kernel(q, qd, ref.q, ref.qd, ref.qdd, self._integral, c.lambda_, c.ki, c.k, c.phi,
+                     e, ed, s, qdd)
+        self._t_prev, self._e_prev = float(t_s), e
         return LawOutput(qdd_star=qdd, e=e, ed=ed, s=s)
 
 
@@ -207,10 +271,12 @@ class DhsmcLaw:
         pass
 
     def compute(self, t_s: float, q, qd, ref: Reference) -> LawOutput:
-        e, ed = q - ref.q, qd - ref.qd
-        s = ed + self.cfg.lambda_ * e                       # eq. (3)
-        qdd_r = ref.qdd - self.cfg.lambda_ * ed              # d/dt of q̇_r, eq. (4)
-        return LawOutput(qdd_star=qdd_r + dhsmc_reaching(s, self.cfg), e=e, ed=ed, s=s)
+        c = self.cfg
+        q, qd, e, ed, s, qdd = _outputs(q, qd)
+        a_s = np.empty(NQ)
+        _dhsmc_surface(q, qd, ref.q, ref.qd, ref.qdd, c.lambda_, c.a, e, ed, s, qdd, a_s)
+        _add_dhsmc_reaching(s, np.tanh(a_s, out=a_s), c.k1, c.k2, c.b, float(c.q), qdd)
+        return LawOutput(qdd_star=qdd, e=e, ed=ed, s=s)
 
 
 LAWS = {"dhsmc": DhsmcLaw, "ismc": IsmcLaw, "id": IdLaw}

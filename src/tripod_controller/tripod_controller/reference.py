@@ -83,6 +83,8 @@ class ReferenceTrajectory:
             self._build_feet_grid(grid_step_s)
         self._period_s = scenario.control_period_s
         self._table = self._tabulate(np.arange(scenario.n_steps + 1) * self._period_s)
+        for a in self._table:  # `at` hands out its rows, not copies: nobody may write them
+            a.setflags(write=False)
 
     # --- the analytic parts, for many times at once -------------------------------------
     def _base_arm(self, t: np.ndarray):
@@ -186,13 +188,13 @@ class ReferenceTrajectory:
         return q, qd, qdd
 
     def at(self, t_s: float) -> Reference:
-        """The reference at time t_s (clamped to [0, duration_s]); a table lookup on the
-        control grid."""
-        t = float(np.clip(t_s, 0.0, self.duration_s))
+        """The reference at time t_s (clamped to [0, duration_s]); on the control grid a table
+        lookup, whose arrays are read-only rows of the table."""
+        t = min(max(float(t_s), 0.0), self.duration_s)  # np.clip costs 5 us on a scalar
         k = int(round(t / self._period_s))
         q, qd, qdd = self._table
         if k < len(q) and abs(t - k * self._period_s) < STAMP_EPS_S:
-            return Reference(q=q[k].copy(), qd=qd[k].copy(), qdd=qdd[k].copy())
+            return Reference(q=q[k], qd=qd[k], qdd=qdd[k])
         q, qd, qdd = self._tabulate(np.array([t]))
         return Reference(q=q[0], qd=qd[0], qdd=qdd[0])
 
