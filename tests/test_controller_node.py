@@ -5,7 +5,8 @@ and /estimator/state with chosen stamps and collects /controller/effort_commands
 waits for its effect (a command of a stamp, a counter), never for a fixed time.
 
 - estimates already stale on arrival are ignored (`stale_estimates_ignored`), and do not end
-  the safe hold;
+  the safe hold; fresh ones end it only ``resume_after_estimates`` in a row (supervisor.py),
+  answered with the hold until then;
 - an estimate with its joints in another order gives the very command of the canonical one;
 - an estimate stamped just inside the 0.5 s future limit is used, just outside it is refused;
 - a /clock just inside the 0.5 s jump limit is taken, just outside it is refused before
@@ -82,7 +83,7 @@ def controller(ros_context):
 def _clock(ex, ctrl, feeder, t_s):
     """Publish /clock t_s and wait until the controller has taken it."""
     feeder.clock.publish(conv.clock_to_msg(t_s))
-    assert spin_until(ex, lambda: ctrl._clock_s == t_s, WAIT_S), (t_s, ctrl._clock_s)
+    assert spin_until(ex, lambda: ctrl.supervisor.clock_s == t_s, WAIT_S), (t_s, ctrl.supervisor.clock_s)
 
 
 def _estimate(feeder, t_s, q, qd, order=None):
@@ -104,24 +105,31 @@ def test_an_estimate_stale_on_arrival_is_ignored_and_the_hold_goes_on(controller
     # stamped with the clock
     t_stale = T0_S + 2 * STALE_TIMEOUT_S
     _clock(ex, ctrl, feeder, t_stale)
-    assert spin_until(ex, lambda: feeder.answered(t_stale), WAIT_S) and ctrl._stale
+    assert spin_until(ex, lambda: feeder.answered(t_stale), WAIT_S) and ctrl.supervisor.holding
     # an estimate 1.5 timeouts older than the clock when it arrives: neither used nor
     # resumed on
     late = t_stale - 1.5 * STALE_TIMEOUT_S
     _estimate(feeder, late, q, qd)
-    assert spin_until(ex, lambda: ctrl._stale_estimates == 1, WAIT_S)
-    # one just within the timeout is used: the law resumes on it
-    fresh = t_stale - 0.8 * STALE_TIMEOUT_S
-    _estimate(feeder, fresh, q, qd)
-    assert spin_until(ex, lambda: feeder.answered(fresh), WAIT_S)
+    assert spin_until(ex, lambda: ctrl.supervisor.counters.stale_estimates_ignored == 1, WAIT_S)
+    # fresh ones (within the timeout of the clock) are answered, with the hold until
+    # `resume_after_estimates` of them came in a row; the last of those resumes the law
+    n = ctrl.cfg.resume_after_estimates
+    fresh = [t_stale - 0.8 * STALE_TIMEOUT_S + k * 1e-4 for k in range(n)]  # newer each
+    for k, t in enumerate(fresh):
+        _estimate(feeder, t, q, qd)
+        assert spin_until(ex, lambda: feeder.answered(t), WAIT_S)
+        assert ctrl.supervisor.holding == (k < n - 1), k
     assert not feeder.answered(late)
-    assert not ctrl._stale and ctrl._last_estimate_s == fresh
+    held, resumed = feeder.answered(fresh[0])[0], feeder.answered(fresh[-1])[0]
+    assert not np.array_equal(held, resumed)  # the hold's torque, then the law's (blended)
+    assert ctrl.supervisor.last_estimate_s == fresh[-1]
     assert ctrl.rejections.total == 0  # ignored is not rejected: the estimate was valid
     probe.diagnostics.clear()  # published each wall second
     assert spin_until(ex, lambda: "tripod_controller" in probe.diagnostics, WAIT_S)
     diag = probe.diagnostics["tripod_controller"]
     assert diag["stale_estimates_ignored"] == 1 and diag["stale"] == "false"
     assert diag["stale_periods"] == 1  # the one clock past the timeout
+    assert (diag["hold_entries"], diag["resumes"], diag["estimates_held"]) == (1, 1, n - 1)
 
 
 def test_reordered_joint_names_give_the_same_command(controller):
@@ -176,7 +184,7 @@ def test_the_jump_limit_of_the_clock(controller):
     outside = T0_S + STAMP_MAX_FUTURE_S + EPS_S
     feeder.clock.publish(conv.clock_to_msg(outside))
     assert spin_until(ex, lambda: ctrl.rejections.counts[key] == 1, WAIT_S)
-    assert ctrl._clock_s == T0_S
+    assert ctrl.supervisor.clock_s == T0_S
     # refused before rclpy's TimeSource saw it: the node's ROS time did not move there
     assert ctrl.get_clock().now().nanoseconds == round(T0_S * 1e9)
     inside = T0_S + STAMP_MAX_FUTURE_S - EPS_S

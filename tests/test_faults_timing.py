@@ -45,8 +45,8 @@ def test_stale_estimate_commands_the_safe_hold_once_and_resumes(ros_context, saf
         assert spin_until(ex, lambda: probe.sim_time_s() >= 0.3, 60.0)
         ex.remove_node(est)  # the estimator stops publishing
         # what it already sent arrives; the controller sees the estimate go stale
-        assert spin_until(ex, lambda: ctrl._stale, 60.0)
-        t_lost = ctrl._last_estimate_s  # the newest estimate the controller used
+        assert spin_until(ex, lambda: ctrl.supervisor.holding, 60.0)
+        t_lost = ctrl.supervisor.last_estimate_s  # the newest estimate the controller used
         assert spin_until(ex, lambda: probe.sim_time_s() >= t_lost + 0.1, 60.0)
         t_back = probe.sim_time_s()
         n_during = len(probe.messages[topics.CONTROLLER_EFFORT_COMMANDS])
@@ -54,7 +54,8 @@ def test_stale_estimate_commands_the_safe_hold_once_and_resumes(ros_context, saf
         ex.add_node(est)  # back: it catches up with the measurements its queue kept
         # 50 periods on, and 25 estimates answered since it came back (while it catches up
         # it may lapse again briefly), the controller follows the estimate again
-        assert spin_until(ex, lambda: probe.sim_time_s() >= t_back + 0.1 and not ctrl._stale
+        assert spin_until(ex, lambda: probe.sim_time_s() >= t_back + 0.1
+                          and not ctrl.supervisor.holding
                           and est.published.counts[topics.ESTIMATOR_STATE] >= n_back + 25, 60.0)
         probe.diagnostics.clear()  # the controller's counters, published each wall second
         assert spin_until(ex, lambda: probe.diagnostics.get("tripod_controller", {}).get(

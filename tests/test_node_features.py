@@ -124,7 +124,7 @@ def test_a_past_clock_from_another_node_restarts_nothing(ros_context):
     assert est.rejections.counts[key] == ctrl.rejections.counts[key] == 5
     assert est.stream.restarts == 0
     assert est.clock_guard.resets == ctrl.clock_guard.resets == 0
-    assert est.clock_guard.last_s >= t_attack and ctrl._clock_s >= t_attack
+    assert est.clock_guard.last_s >= t_attack and ctrl.supervisor.clock_s >= t_attack
     assert sim.sim.counters.lock_step_timeouts == 0
 
 

@@ -57,3 +57,24 @@ class StanceHold:
                 self.kd * (ref.qd[ACTUATED] - enc[NU:])
         limits = self.robot.torque_limits
         return np.clip(tau, -limits, limits)
+
+
+class SafeAction:
+    """The configured safe action: `StanceHold` for ``stance_hold``, else `safe_torque` on
+    the joint rates of the last estimate."""
+
+    def __init__(self, mode: str, robot: RobotModel, inverse_dynamics, reference, *,
+                 kp_nm_rad: float, kd_nms_rad: float, damping_nms: float):
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe_mode must be one of {SAFE_MODES}, got {mode!r}")
+        self.mode, self.damping_nms, self.limits = mode, float(damping_nms), robot.torque_limits
+        self.stance = StanceHold(robot, inverse_dynamics, reference, kp_nm_rad=kp_nm_rad,
+                                 kd_nms_rad=kd_nms_rad) if mode == "stance_hold" else None
+
+    def torque(self, t_s: float, qd_last, encoders=None) -> np.ndarray:
+        """[12] at time t_s; qd_last [18] the last estimate's rates; encoders [24] or None
+        (fresh raw encoders, for stance_hold)."""
+        if self.stance is not None:
+            return self.stance.torque(t_s, encoders)
+        return safe_torque(self.mode, np.asarray(qd_last)[ACTUATED], self.damping_nms,
+                           self.limits)

@@ -1,0 +1,182 @@
+"""The controller's supervisor: when to hold safely and when to give the law back (issue 24 §3).
+
+Pure, so it is tested without ROS (STYLE.md convention 17): controller_node feeds it the
+simulation time of every /clock and the stamp of every estimate and does what it answers.
+
+- The hold starts on the first clock more than ``stale_timeout_s`` after the newest estimate
+  (never before the first estimate: the pipeline is starting). Every clock of an outage
+  commands the safe action, stamped with the clock.
+- An estimate older than ``stale_timeout_s`` when it arrives (a queue catching up) is
+  ignored, and counted.
+- The law resumes only on a sustained fresh stream: ``resume_after_estimates`` fresh
+  estimates in a row, with no clock finding the stream stale and no estimate ignored in
+  between (either starts the count again). Until then each fresh estimate is answered with
+  the safe action, so the simulator still gets one command per period.
+- On resuming, the step from the hold's last torque to the law's is faded out over
+  ``resume_blend_periods`` commands (`ResumeBlend`).
+
+An overloaded loop whose estimates lapse past the timeout every few periods therefore stays
+in the hold, instead of switching between the law and the hold every few periods as it did.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class Command(enum.Enum):
+    """What the node does with the message it just fed in."""
+
+    NOTHING = "nothing"          # a clock while the estimate is fresh (or none came yet)
+    HOLD = "hold"                # command the safe action
+    START_HOLD = "start_hold"    # the same, the first of an outage (say so)
+    CONTROL = "control"          # compute the law on this estimate
+    RESUME = "resume"            # the same, the first after a hold (law.resume(), say so)
+    IGNORE = "ignore"            # an estimate stale on arrival: neither used nor resumed on
+
+
+@dataclass
+class SupervisorCounters:
+    """The /diagnostics counters: holds entered, law resumed, clock periods commanded in the
+    hold, fresh estimates answered with the hold while the stream was proving itself, and
+    estimates ignored as stale on arrival."""
+
+    hold_entries: int = 0
+    resumes: int = 0
+    hold_periods: int = 0
+    estimates_held: int = 0
+    stale_estimates_ignored: int = 0
+
+    def as_counters(self) -> dict:
+        """The diagnostics' names: ``stale_periods`` (the clocks commanded in the hold) as the
+        node has always called it."""
+        return {"stale_periods": self.hold_periods, "hold_entries": self.hold_entries,
+                "resumes": self.resumes, "estimates_held": self.estimates_held,
+                "stale_estimates_ignored": self.stale_estimates_ignored}
+
+
+class Supervisor:
+    """Mode CONTROL or HOLD from the clock and the estimates' stamps (sim seconds)."""
+
+    def __init__(self, *, stale_timeout_s: float, resume_after_estimates: int):
+        if not (math.isfinite(stale_timeout_s) and stale_timeout_s > 0):
+            raise ValueError(f"stale_timeout_s must be a finite number > 0, "
+                             f"got {stale_timeout_s!r}")
+        if isinstance(resume_after_estimates, bool) or not isinstance(
+                resume_after_estimates, (int, np.integer)) or resume_after_estimates < 1:
+            raise ValueError(f"resume_after_estimates must be an integer >= 1, "
+                             f"got {resume_after_estimates!r}")
+        self.stale_timeout_s = float(stale_timeout_s)
+        self.resume_after_estimates = int(resume_after_estimates)
+        self.counters = SupervisorCounters()
+        self.reset()
+
+    def reset(self) -> None:
+        """The simulation went back to t = 0: nothing estimated yet, the law in charge (the
+        counters go on: they count over the node's life)."""
+        self.holding = False
+        self.clock_s: float | None = None     # newest clock fed in
+        self.last_estimate_s = -math.inf      # newest estimate taken (used or held on)
+        self.fresh_in_a_row = 0               # fresh estimates since the hold's last lapse
+
+    @property
+    def mode(self) -> str:
+        return "hold" if self.holding else "control"
+
+    def on_clock(self, t_s: float) -> Command:
+        """A /clock of sim time t_s: HOLD / START_HOLD when the newest estimate is more than
+        the timeout old, else NOTHING."""
+        self.clock_s = t_s
+        if not math.isfinite(self.last_estimate_s) or \
+                t_s - self.last_estimate_s <= self.stale_timeout_s:
+            return Command.NOTHING
+        self.fresh_in_a_row = 0  # the stream lapsed: a resume must start counting again
+        self.counters.hold_periods += 1
+        if self.holding:
+            return Command.HOLD
+        self.holding = True
+        self.counters.hold_entries += 1
+        return Command.START_HOLD
+
+    def is_stale(self, t_s: float) -> bool:
+        """Whether an estimate stamped t_s is already stale on arrival (judged before the
+        message is decoded)."""
+        return self.clock_s is not None and self.clock_s - t_s > self.stale_timeout_s
+
+    def on_estimate(self, t_s: float) -> Command:
+        """An estimate stamped t_s (its stamp order already checked): IGNORE if stale on
+        arrival; CONTROL, or RESUME for the ``resume_after_estimates``-th fresh one in a row
+        after a hold; HOLD for the fresh ones before it."""
+        if self.is_stale(t_s):
+            self.counters.stale_estimates_ignored += 1
+            self.fresh_in_a_row = 0
+            return Command.IGNORE
+        self.last_estimate_s = t_s
+        if not self.holding:
+            return Command.CONTROL
+        self.fresh_in_a_row += 1
+        if self.fresh_in_a_row < self.resume_after_estimates:
+            self.counters.estimates_held += 1
+            return Command.HOLD
+        self.holding = False
+        self.fresh_in_a_row = 0
+        self.counters.resumes += 1
+        return Command.RESUME
+
+
+class ResumeBlend:
+    """The law's torques after a resume, with the step from the hold's last torque faded out
+    linearly over ``periods`` commands: τ_k = τ_law,k + (1 − k/periods) (τ_hold − τ_law,0),
+    k = 0 .. periods (k = 0 is the hold's torque itself).
+
+    Why: while the estimate was missing the hold servoed the plan on the raw encoders; the law
+    takes over on an estimate that may have been re-initialized and carry an error the law's
+    gains (Λ = 25 1/s, switching gains up to 375 rad/s²) turn into a torque step at once,
+    which in normal running, where consecutive estimates differ by a period's motion, the law
+    never makes. Spread over 10 periods (20 ms, half the law's 40 ms error time constant 1/Λ)
+    the step is a tenth of itself per period, while the law's own feedback acts from the
+    first period on."""
+
+    def __init__(self, periods: int):
+        if isinstance(periods, bool) or not isinstance(periods, (int, np.integer)) or \
+                periods < 0:
+            raise ValueError(f"resume_blend_periods must be an integer >= 0, got {periods!r}")
+        self.periods = int(periods)
+        self._offset: np.ndarray | None = None
+        self._k = 0
+        self.last_hold: np.ndarray | None = None  # the hold's last torque (`held`)
+
+    def held(self, tau_hold: np.ndarray) -> np.ndarray:
+        """The hold commanded τ_hold [12] (kept for `start`); returns it."""
+        self.last_hold = tau_hold
+        return tau_hold
+
+    @property
+    def active(self) -> bool:
+        return self._offset is not None
+
+    def start(self, tau_hold, tau_law) -> None:
+        """The law resumes with τ_law [12] where the hold last commanded τ_hold [12] (None:
+        no blend)."""
+        if self.periods == 0 or tau_hold is None:
+            self._offset = None
+            return
+        self._offset = np.asarray(tau_hold, dtype=np.float64) - np.asarray(tau_law)
+        self._k = 0
+
+    def stop(self) -> None:
+        """No blend (a new outage or a reset); the hold's torque forgotten."""
+        self._offset = self.last_hold = None
+
+    def apply(self, tau_law: np.ndarray, limits: np.ndarray) -> np.ndarray:
+        """[12] the torque to command for the law's τ_law (unchanged when no blend runs)."""
+        if self._offset is None:
+            return tau_law
+        tau = np.clip(tau_law + (1.0 - self._k / self.periods) * self._offset, -limits, limits)
+        self._k += 1
+        if self._k > self.periods:
+            self._offset = None
+        return tau
