@@ -219,3 +219,17 @@ def test_constrained_acceleration_keeps_numpys_answers_to_bad_systems(robot):
     with pytest.raises(np.linalg.LinAlgError):
         constrained_acceleration(replace(terms, M=np.zeros((NQ, NQ)),
                                          J_c=np.zeros((9, NQ))), np.zeros(NQ))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_feet_fk_is_the_numpy_composition_of_the_leg_geometry_bit_for_bit(robot, seed):
+    # the compiled feet_fk against geometry.rpy_matrix and LegGeometry.fk composed in numpy,
+    # as feet_fk computed it before: the same bits, at large base angles and joint angles
+    from tripod_description.geometry import rpy_matrix
+    from tripod_description.robot_model import LEG_SLICES
+    rng = np.random.default_rng(30 + seed)
+    for _ in range(50):
+        q = robot.stance_q() + rng.normal(0.0, 0.4, NQ)
+        R = rpy_matrix(q[3:6])
+        expected = np.array([q[0:3] + R @ g.fk(q[s]) for g, s in zip(robot.legs, LEG_SLICES)])
+        np.testing.assert_array_equal(robot.feet_fk(q), expected)

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
 
+import math
+
 import mujoco
 import numpy as np
 from numba import njit
@@ -135,6 +137,34 @@ def _contact_terms_into(cdof, cdof_dot, cvel, subtree_com, site_xpos, qvel, chai
     for f in range(0, Jd_qd.shape[0], 3):
         Jd_qd[f] -= r * Jr_qd[f + 1]
         Jd_qd[f + 1] += r * Jr_qd[f]
+
+
+@njit(cache=True, nogil=True)
+def _rot_z(a):  # pragma: no cover - compiled
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@njit(cache=True, nogil=True)
+def _feet_fk(q, legs, out):  # pragma: no cover - compiled
+    """out [3x3] ← the foot centres at q [18]: p_b + R(rpy) (hip + R_z(yaw0 + θ₁) [ρ, 0, z]),
+    ρ = l0 + l1 cos β + l2 cos(β − γ), z = l1 sin β + l2 sin(β − γ); legs [3 x 7] = hip (3),
+    yaw0, l0, l1, l2 of each leg. `geometry.rpy_matrix` and `LegGeometry.fk` step by step
+    (np.dot is numpy's BLAS product, cos and sin libm's), so the very numbers of the numpy
+    composition at a sixteenth of its cost (issue 24; a test compares them bit for bit)."""
+    cr, sr, cp, sp = math.cos(q[3]), math.sin(q[3]), math.cos(q[4]), math.sin(q[4])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    R = np.dot(np.dot(Rx, Ry), _rot_z(q[5]))
+    for f in range(3):
+        yaw, b, g = q[6 + 3 * f], q[7 + 3 * f], q[8 + 3 * f]
+        leg = legs[f]
+        rho = leg[4] + leg[5] * math.cos(b) + leg[6] * math.cos(b - g)
+        z = leg[5] * math.sin(b) + leg[6] * math.sin(b - g)
+        in_base = leg[0:3] + np.dot(_rot_z(leg[3] + yaw), np.array([rho, 0.0, z]))
+        world = np.dot(R, in_base)
+        for i in range(3):
+            out[f, i] = q[i] + world[i]
 
 
 @dataclass(frozen=True)
@@ -386,10 +416,16 @@ class RobotModel:
         return data.subtree_com[self._base_body].copy()
 
     def feet_fk(self, q) -> np.ndarray:
-        """[3x3] analytic world positions of the foot centres at q (no MjData needed)."""
-        q = _check_vector("q", q, NQ)
-        R = rpy_matrix(q[3:6])
-        return np.array([q[0:3] + R @ g.fk(q[s]) for g, s in zip(self.legs, LEG_SLICES)])
+        """[3x3] analytic world positions of the foot centres at q (no MjData needed):
+        q[0:3] + R(rpy) LegGeometry.fk of each leg, compiled (`_feet_fk`)."""
+        out = np.empty((3, 3))
+        _feet_fk(_check_vector("q", q, NQ), self._leg_params, out)
+        return out
+
+    @cached_property
+    def _leg_params(self) -> np.ndarray:
+        """[3 x 7] hip (3), yaw0, l0, l1, l2 of each leg, for `_feet_fk`."""
+        return np.array([[*g.hip, g.yaw0, g.l0, g.l1, g.l2] for g in self.legs])
 
     def contact_points_fk(self, q) -> np.ndarray:
         """[3x3] analytic contact points at q: the foot centres moved down by the radius (the
