@@ -1,0 +1,178 @@
+"""Controller.compute and its parts, this tree beside a baseline revision, in the same run.
+
+Usage: .venv/bin/python bench/controller_cost.py [--baseline 51be05b] [--seconds 1.0]
+       [--delay 2] [--repeats 5]
+
+The baseline's tripod_description and tripod_controller are taken from git (``git archive``)
+into a temporary directory under the names old_tripod_description and old_tripod_controller,
+so both implementations run in one process, call by call interleaved (the machine's load
+falls on both alike). 51be05b is the tree before issue 24's work on the controller.
+
+States: the true states of a lock-step ClosedLoop run of the paper scenario (DHSMC on the
+truth, config/*.yaml) of ``--seconds``. For each law (config/<law>.yaml), without delay
+compensation and with ``--delay`` periods compensated, prints the CPU median per call
+(time.thread_time, over ``--repeats`` passes) of:
+
+- Controller.compute, old and new, and their ratio;
+- its parts in compute's order (reference lookup, law, robot terms, inverse dynamics; with a
+  delay, the prediction first), each timed alone on the same inputs;
+- RobotModel.terms with the geometry (the estimator's and analysis' call),
+  constrained_acceleration and RobotModel.feet_fk, the other callers' pieces;
+- the largest relative difference of the torques of the two implementations (bit for bit
+  where the arithmetic is unchanged; the inverse dynamics' reflections changed its order).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+LAWS = ("dhsmc", "ismc", "id")
+PACKAGES = ("tripod_description", "tripod_controller")
+
+
+def load_baseline(rev: str, into: Path):
+    """The baseline's packages, imported as old_<name> (their own imports renamed alike)."""
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev] +
+                             [f"src/{p}/{p}" for p in PACKAGES], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    pattern = re.compile(r"\btripod_(description|controller)\b")
+    for p in PACKAGES:
+        src = into / "src" / p / p
+        dst = into / f"old_{p}"
+        src.rename(dst)
+        for f in dst.rglob("*.py"):
+            f.write_text(pattern.sub(r"old_tripod_\1", f.read_text()))
+    sys.path.insert(0, str(into))
+    return (importlib.import_module("old_tripod_description"),
+            importlib.import_module("old_tripod_controller.controller"),
+            importlib.import_module("old_tripod_description.robot_model"))
+
+
+def recorded_states(seconds: float):
+    from tripod_bringup.closed_loop import ClosedLoop
+    from tripod_scenario import SensorSpec, load_scenario
+    scenario = load_scenario(CONFIG / "scenario.yaml")
+    loop = ClosedLoop(scenario, controller="dhsmc", law_params=CONFIG / "dhsmc.yaml",
+                      estimator="truth", sensors=SensorSpec.from_yaml(CONFIG / "noise.yaml"))
+    log = loop.run(seconds)
+    loop.close()
+    return scenario, np.asarray(log["t"]), np.asarray(log["q"]), np.asarray(log["qd"])
+
+
+def cpu_median(fn, n: int, repeats: int, reset=None) -> float:
+    """Median over repeats of the CPU per call (us) of fn(k), k = 0 .. n-1 (``reset()``, not
+    timed, before each pass: the ISMC integral and the commands in flight start over)."""
+    tt, runs = time.thread_time, []
+    for _ in range(repeats):
+        if reset is not None:
+            reset()
+        t0 = tt()
+        for k in range(n):
+            fn(k)
+        runs.append((tt() - t0) / n)
+    return float(np.median(runs)) * 1e6
+
+
+def parts(ctrl, t, q, qd, data):
+    """Callables of k for each part of compute, on its own inputs (the law's and the inverse
+    dynamics' inputs computed once beforehand)."""
+    n = len(t)
+    ctrl.reset()
+    act, taus = [], []
+    for k in range(n):  # the states compute acts on, and the torques it sends
+        act.append(ctrl.predictor.predict(t[k], q[k], qd[k]) if ctrl.delay_periods
+                   else (q[k], qd[k]))
+        taus.append(ctrl.compute(t[k], q[k], qd[k]).tau)
+    t_act = t + ctrl.delay_periods * ctrl.period_s
+    refs = [ctrl.reference.at(s) for s in t_act]
+    ctrl.reset()
+    laws = [ctrl.law.compute(t_act[k], *act[k], refs[k]) for k in range(n)]
+    terms = [ctrl.robot.terms(data, *act[k], geometry=False) for k in range(n)]
+    out = {}
+    if ctrl.delay_periods:  # with the torques in flight that compute sent
+        def predict(k):
+            ctrl.predictor.predict(t[k], q[k], qd[k])
+            ctrl.predictor.commanded(t[k], taus[k])
+        out["delay prediction"] = predict
+    out.update({
+        "reference lookup": lambda k: ctrl.reference.at(t_act[k]),
+        "law": lambda k: ctrl.law.compute(t_act[k], *act[k], refs[k]),
+        "robot terms": lambda k: ctrl.robot.terms(data, *act[k], geometry=False),
+        "inverse dynamics": lambda k: ctrl.inverse_dynamics.compute(terms[k],
+                                                                    laws[k].qdd_star)})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--baseline", default="51be05b", help="git revision of the old code")
+    ap.add_argument("--seconds", type=float, default=1.0, help="recorded seconds of states")
+    ap.add_argument("--delay", type=int, default=2, help="compensated delay (periods)")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args(argv)
+    from tripod_controller.controller import make_controller
+    from tripod_description import RobotModel
+    from tripod_description.robot_model import constrained_acceleration
+    with tempfile.TemporaryDirectory(prefix="controller_cost_") as tmp:
+        old_desc, old_ctrl, old_rm = load_baseline(args.baseline, Path(tmp))
+        scenario, t, q, qd = recorded_states(args.seconds)
+        n = len(t)
+        print(f"{n} recorded true states; CPU medians per call (us) over {args.repeats} "
+              f"passes; old = {args.baseline}, new = this tree\n")
+        robots = {"old": old_desc.RobotModel.load(mass_scale=scenario.nominal_mass_scale),
+                  "new": RobotModel.load(mass_scale=scenario.nominal_mass_scale)}
+        makers = {"old": old_ctrl.make_controller, "new": make_controller}
+        print(f"{'':40s}{'old':>10s}{'new':>10s}{'new/old':>9s}")
+        row = lambda name, a, b: print(f"{name:40s}{a:10.1f}{b:10.1f}{b / a:9.2f}")  # noqa
+        for delay in (0, args.delay):
+            sc = replace(scenario, command_delay_periods=delay)
+            for law in LAWS:
+                ctrls = {v: makers[v](law, robots[v], sc, CONFIG / f"{law}.yaml")
+                         for v in ("old", "new")}
+                dtau = 0.0
+                for c in ctrls.values():
+                    c.reset()
+                for k in range(n):  # the torques of both, and the warm-up of both
+                    a, b = (ctrls[v].compute(t[k], q[k], qd[k]).tau for v in ("old", "new"))
+                    dtau = max(dtau, float(np.max(np.abs(a - b)) / np.max(np.abs(a))))
+                cost = {}
+                for v, c in ctrls.items():
+                    cost[v] = cpu_median(lambda k, c=c: c.compute(t[k], q[k], qd[k]), n,
+                                         args.repeats, reset=c.reset)
+                row(f"{law} compute, delay {delay}", cost["old"], cost["new"])
+                split = {v: parts(ctrls[v], t, q, qd, robots[v].make_data())
+                         for v in ("old", "new")}
+                for name in split["new"]:
+                    row(f"  {name}", *(cpu_median(split[v][name], n, args.repeats,
+                                                  reset=ctrls[v].reset)
+                                       for v in ("old", "new")))
+                print(f"  torques: largest relative difference {dtau:.1e}")
+        print("\nthe other callers' pieces")
+        data = {v: robots[v].make_data() for v in robots}
+        row("RobotModel.terms (with geometry)",
+            *(cpu_median(lambda k, v=v: robots[v].terms(data[v], q[k], qd[k]), n,
+                         args.repeats) for v in ("old", "new")))
+        terms = [robots["new"].terms(data["new"], q[k], qd[k]) for k in range(n)]
+        force = np.zeros(18)
+        row("constrained_acceleration",
+            *(cpu_median(lambda k, f=f: f(terms[k], force), n, args.repeats)
+              for f in (old_rm.constrained_acceleration, constrained_acceleration)))
+        row("RobotModel.feet_fk", *(cpu_median(lambda k, v=v: robots[v].feet_fk(q[k]), n,
+                                                args.repeats) for v in ("old", "new")))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
