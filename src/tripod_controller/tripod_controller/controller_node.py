@@ -36,7 +36,6 @@ from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
-HOLDS = (Command.HOLD, Command.START_HOLD)
 
 
 class ControllerNode(Node):
@@ -126,19 +125,19 @@ class ControllerNode(Node):
         self._infeasible += not out.in_friction_cone
         if command is Command.RESUME:
             self.blend.start(self.blend.last_hold, out.tau)
-        tau = self.blend.apply(out.tau, self.ctrl.robot.torque_limits)
+        tau = self.blend.apply(out.tau, self.safe.limits)
         try:
             cmd = self._cmd_out.cdr(stamp, effort=tau)
         except MessageError as exc:  # nothing NaN goes out: hold safely instead
             self.get_logger().error(f"control output rejected ({exc}); safe hold",
                                     throttle_duration_sec=2.0)
             return self._publish_safe(stamp, est.t_s)
-        self._effort_pub.publish(cmd)  # the command first: the analysis topics after it
-        if self._ref_pub.get_subscription_count():
-            self._ref_pub.publish(self._ref_out.fill(stamp, position=out.ref_now.q,
-                                                     velocity=out.ref_now.qd))
+        self._effort_pub.publish(cmd)  # the command first, then the analysis topics, as CDR
+        if self._ref_pub.get_subscription_count():  # bytes: rclpy's serializing costs more
+            self._ref_pub.publish(self._ref_out.cdr(stamp, position=out.ref_now.q,
+                                                    velocity=out.ref_now.qd))
         if self._s_pub.get_subscription_count():
-            self._s_pub.publish(self._s_out.fill(stamp, position=out.s))
+            self._s_pub.publish(self._s_out.cdr(stamp, position=out.s))
 
     def _on_encoders(self, data: bytes) -> None:
         """Keep the newest raw encoder sample (cheap: read only when it is needed)."""
@@ -152,7 +151,7 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f"estimate stale at t = {now:.3f} s (last {self.supervisor.last_estimate_s:.3f}"
                 f" s, timeout {self.cfg.stale_timeout_s} s): {self.cfg.safe_mode}")
-        if command in HOLDS:
+        if command is Command.HOLD or command is Command.START_HOLD:
             self._publish_safe(conv.s_to_stamp(now), now)
 
     def _restart(self) -> None:
@@ -178,7 +177,7 @@ class ControllerNode(Node):
         self._effort_pub.publish(self._cmd_out.cdr(stamp, effort=tau))
         if self.safe.stance is not None and self._ref_pub.get_subscription_count():
             ref = self.ctrl.reference.at(t_s)  # the plan the hold servoes
-            self._ref_pub.publish(self._ref_out.fill(stamp, position=ref.q, velocity=ref.qd))
+            self._ref_pub.publish(self._ref_out.cdr(stamp, position=ref.q, velocity=ref.qd))
 
     def _publish_diagnostics(self) -> None:
         sup, holding = self.supervisor, self.supervisor.holding
