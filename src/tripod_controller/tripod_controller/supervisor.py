@@ -136,9 +136,11 @@ class ResumeBlend:
     takes over on an estimate that may have been re-initialized and carry an error the law's
     gains (Λ = 25 1/s, switching gains up to 375 rad/s²) turn into a torque step at once,
     which in normal running, where consecutive estimates differ by a period's motion, the law
-    never makes. Spread over 10 periods (20 ms, half the law's 40 ms error time constant 1/Λ)
-    the step is a tenth of itself per period, while the law's own feedback acts from the
-    first period on."""
+    never makes. Measured after a 2 s outage (the faults test's scenario): a step of 3.5 N m
+    (DHSMC; ISMC 3.0, ID 0.65) where the law's own largest change in a period was 1.4 (1.1,
+    0.35). Spread over 10 periods (20 ms, half the law's 40 ms error time constant 1/Λ) the
+    largest step of the next 10 periods was 0.38 N m (0.33, 0.11), while the law's own
+    feedback acts from the first period on."""
 
     def __init__(self, periods: int):
         if isinstance(periods, bool) or not isinstance(periods, (int, np.integer)) or \
