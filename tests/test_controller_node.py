@@ -120,8 +120,12 @@ def test_an_estimate_stale_on_arrival_is_ignored_and_the_hold_goes_on(controller
         assert spin_until(ex, lambda: feeder.answered(t), WAIT_S)
         assert ctrl.supervisor.holding == (k < n - 1), k
     assert not feeder.answered(late)
-    held, resumed = feeder.answered(fresh[0])[0], feeder.answered(fresh[-1])[0]
-    assert not np.array_equal(held, resumed)  # the hold's torque, then the law's (blended)
+    # the law's first command starts the blend from the hold's last torque (to rounding:
+    # τ_law + (τ_hold − τ_law)), not the law's own, which differs from it by newtons here
+    last_held, resumed = feeder.answered(fresh[-2])[0], feeder.answered(fresh[-1])[0]
+    np.testing.assert_allclose(resumed, last_held, rtol=0, atol=1e-12)
+    law_tau = ctrl.ctrl.compute(fresh[-1], q, qd).tau
+    assert np.abs(law_tau - last_held).max() > 0.1
     assert ctrl.supervisor.last_estimate_s == fresh[-1]
     assert ctrl.rejections.total == 0  # ignored is not rejected: the estimate was valid
     probe.diagnostics.clear()  # published each wall second
