@@ -181,16 +181,22 @@ def test_the_blend_fades_the_step_from_the_hold_to_the_law_linearly():
     limits = np.full(12, 10.0)
     blend = ResumeBlend(4)
     hold, law = np.full(12, 2.0), np.full(12, -2.0)
-    blend.start(hold, law)
+    assert blend.held(hold) is hold
+    blend.start(law)
     got = [blend.apply(law, limits)[0] for _ in range(6)]
     # k = 0 is the hold's torque, k = 4 the law's; the step is a quarter per command
     np.testing.assert_allclose(got, [2.0, 1.0, 0.0, -1.0, -2.0, -2.0], atol=1e-15)
     assert not blend.active
     # clipped to the motor limits; no blend without a hold torque or with 0 periods
-    blend.start(np.full(12, 30.0), law)
+    blend.held(np.full(12, 30.0))
+    blend.start(law)
     np.testing.assert_array_equal(blend.apply(law, limits), limits)
-    for b, held in ((ResumeBlend(0), hold), (ResumeBlend(4), None)):
-        b.start(held, law)
-        assert b.apply(law, limits) is law
+    blend.stop()  # a new outage or a reset: no hold torque to start from
+    blend.start(law)
+    assert blend.apply(law, limits) is law
+    never = ResumeBlend(0)
+    never.held(hold)
+    never.start(law)
+    assert never.apply(law, limits) is law
     with pytest.raises(ValueError, match="resume_blend_periods"):
         ResumeBlend(-1)

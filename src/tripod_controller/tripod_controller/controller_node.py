@@ -32,7 +32,7 @@ from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_msgs_py.ros_runtime import (
     MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, guard_sim_clock,
     node_options, run, steady_timer)
-from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
+from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
@@ -92,12 +92,11 @@ class ControllerNode(Node):
     def _on_estimate(self, data: bytes) -> None:
         """An estimate's CDR bytes: its stamp is judged first (a stale or early one costs that
         read, issue 11), then the message read, then what the supervisor says is done."""
-        sup, last = self.supervisor, self.supervisor.last_estimate_s
+        sup = self.supervisor
         try:
             t_s = cdr_stamp_s(data)
-            check_stamp_order(t_s, last_s=last - 1e-9 if math.isfinite(last) else None,
-                              now_s=sup.clock_s, max_future_s=RESET_MAX_LEAD_S
-                              if self._after_reset else STAMP_MAX_FUTURE_S)
+            sup.check_stamp(t_s, max_future_s=RESET_MAX_LEAD_S if self._after_reset
+                            else STAMP_MAX_FUTURE_S)
             if sup.is_stale(t_s):  # a late (catching-up) estimate: counted (IGNORE), not read
                 sup.on_estimate(t_s)
                 return
@@ -124,7 +123,7 @@ class ControllerNode(Node):
         self._last_qd = est.velocity
         self._infeasible += not out.in_friction_cone
         if command is Command.RESUME:
-            self.blend.start(self.blend.last_hold, out.tau)
+            self.blend.start(out.tau)
         tau = self.blend.apply(out.tau, self.safe.limits)
         try:
             cmd = self._cmd_out.cdr(stamp, effort=tau)

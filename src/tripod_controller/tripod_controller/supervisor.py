@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripod_msgs_py.stamps import check_stamp_order
+
 
 class Command(enum.Enum):
     """What the node does with the message it just fed in."""
@@ -101,6 +103,13 @@ class Supervisor:
         self.counters.hold_entries += 1
         return Command.START_HOLD
 
+    def check_stamp(self, t_s: float, *, max_future_s: float) -> None:
+        """Raise MessageError ("stamp") for an estimate older than the newest taken or more
+        than max_future_s ahead of it and of the clock (`tripod_msgs_py.stamps`)."""
+        last = self.last_estimate_s
+        check_stamp_order(t_s, last_s=last - 1e-9 if math.isfinite(last) else None,
+                          now_s=self.clock_s, max_future_s=max_future_s)
+
     def is_stale(self, t_s: float) -> bool:
         """Whether an estimate stamped t_s is already stale on arrival (judged before the
         message is decoded)."""
@@ -160,13 +169,13 @@ class ResumeBlend:
     def active(self) -> bool:
         return self._offset is not None
 
-    def start(self, tau_hold, tau_law) -> None:
-        """The law resumes with τ_law [12] where the hold last commanded τ_hold [12] (None:
-        no blend)."""
-        if self.periods == 0 or tau_hold is None:
+    def start(self, tau_law) -> None:
+        """The law resumes with τ_law [12] where the hold last commanded `last_hold` (none
+        held since the last `stop`: no blend)."""
+        if self.periods == 0 or self.last_hold is None:
             self._offset = None
             return
-        self._offset = np.asarray(tau_hold, dtype=np.float64) - np.asarray(tau_law)
+        self._offset = np.asarray(self.last_hold, dtype=np.float64) - np.asarray(tau_law)
         self._k = 0
 
     def stop(self) -> None:
