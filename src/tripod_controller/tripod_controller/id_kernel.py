@@ -157,19 +157,25 @@ def inverse_dynamics_into(M, h, J, Jdot_qdot, qdd_star, n_unactuated, rcond, tan
     nf = nq - nc  # allowed motions, 9
     s = np.empty(nq)  # the reflections' scratch
     # J_cᵀ = Q [R; 0]
-    Jt = np.ascontiguousarray(J.T)
+    Jt = np.empty((nq, nc))
+    for i in range(nc):
+        for j in range(nq):
+            Jt[j, i] = J[i, j]
     V1, f1 = np.empty((nq, nc)), np.empty(nc)
     _reflectors(Jt, V1, f1)
     if not _full_rank(Jt, nc, 1e-15):  # numpy's pinv cut for J_c
         return False
     # (1) q̈*_c
-    y = qdd_star.copy()
+    y = np.empty(nq)
+    for i in range(nq):
+        y[i] = qdd_star[i]
     _qt_vector(V1, f1, y)
     for i in range(nc):
         y[i] = -Jdot_qdot[i]
     _solve_rt(Jt, y, nc)
     _q_vector(V1, f1, y)
-    qdd_c[:] = y
+    for i in range(nq):
+        qdd_c[i] = y[i]
     b = np.empty(nq)
     for i in range(nq):
         d = 0.0
@@ -181,27 +187,34 @@ def inverse_dynamics_into(M, h, J, Jdot_qdot, qdd_star, n_unactuated, rcond, tan
     for c in range(nf):
         Q0[nc + c, c] = 1.0
     _apply_q(V1, f1, Q0, s)
-    At = np.ascontiguousarray(Q0[n_unactuated:])
+    At = np.empty((nu, nf))
+    for i in range(nu):
+        for c in range(nf):
+            At[i, c] = Q0[n_unactuated + i, c]
     V2, f2 = np.empty((nu, nf)), np.empty(nf)
     _reflectors(At, V2, f2)
     if not _full_rank(At, nf, rcond):
         return False
     # (2) τ₀ = A⁺ Q₀ᵀ b = Q' [R'⁻ᵀ (Qᵀb)₀; 0]
-    qb = b.copy()
+    qb = np.empty(nq)
+    for i in range(nq):
+        qb[i] = b[i]
     _qt_vector(V1, f1, qb)
     t = np.zeros(nu)
     for i in range(nf):
         t[i] = qb[nc + i]
     _solve_rt(At, t, nf)
     _q_vector(V2, f2, t)
-    tau[:] = t
+    for i in range(nu):
+        tau[i] = t[i]
     # (4) λ = R⁻¹ (Qᵀ (b − Sᵀτ))₁
     u = b
     for i in range(nu):
         u[n_unactuated + i] -= tau[i]
     _qt_vector(V1, f1, u)
     _solve_r(Jt, u, nc)
-    lam[:] = u[:nc]
+    for i in range(nc):
+        lam[i] = u[i]
     n_null = nu - nf
     if not minimise_tangential or n_null == 0:
         return True
@@ -211,7 +224,9 @@ def inverse_dynamics_into(M, h, J, Jdot_qdot, qdd_star, n_unactuated, rcond, tan
         N[nf + c, c] = 1.0
     _apply_q(V2, f2, N, s)
     SN = np.zeros((nq, n_null))
-    SN[n_unactuated:] = N
+    for i in range(nu):
+        for c in range(n_null):
+            SN[n_unactuated + i, c] = N[i, c]
     _apply_qt(V1, f1, SN, s)
     G = np.empty((nc, n_null))
     col = np.empty(nc)
@@ -230,7 +245,7 @@ def inverse_dynamics_into(M, h, J, Jdot_qdot, qdd_star, n_unactuated, rcond, tan
         for c in range(n_null):
             for r in range(nt):
                 H[a, c] += G[tangential_rows[r], a] * G[tangential_rows[r], c]
-    L = np.zeros_like(H)  # Cholesky of the normal equations
+    L = np.zeros((n_null, n_null))  # Cholesky of the normal equations
     for j in range(n_null):
         d = H[j, j]
         for i in range(j):
@@ -305,7 +320,7 @@ def _saturate_into(tau, lam, tau_max, mu, min_normal_force, tau_sat):  # pragma:
 @njit(cache=True, nogil=True)
 def saturate_and_check_cone(tau, lam, tau_max, mu, min_normal_force):  # pragma: no cover
     """(τ clipped [12], ratio, in cone, saturated) of `_saturate_into`."""
-    tau_sat = np.empty_like(tau)
+    tau_sat = np.empty(tau.shape[0])
     ratio_max, in_cone, saturated = _saturate_into(tau, lam, tau_max, mu, min_normal_force,
                                                    tau_sat)
     return tau_sat, ratio_max, in_cone, saturated

@@ -24,6 +24,7 @@ import math
 import mujoco
 import numpy as np
 from numba import njit
+from scipy.linalg.lapack import dgesv
 
 from tripod_description.geometry import LegGeometry, rpy_matrix
 
@@ -70,6 +71,12 @@ def _check_vector(name: str, a, n: int) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
+def _zero(a):  # pragma: no cover - compiled
+    for i in range(a.shape[0]):
+        a[i] = 0.0
+
+
+@njit(cache=True, nogil=True)
 def _foot_jacobians(cdof, cdof_dot, cvel, subtree_com, site_xpos, chains, sites, bodies, roots,
                     jac):  # pragma: no cover - compiled
     """MuJoCo's mj_jac (and, if jac has four layers, mj_jacDot) of the foot centres, by their
@@ -85,7 +92,7 @@ def _foot_jacobians(cdof, cdof_dot, cvel, subtree_com, site_xpos, chains, sites,
     written in MuJoCo's order, so the numbers are mj_jac's and mj_jacDot's (a test compares
     them bit for bit). One call for six bindings' calls, whose Python cost 10 us (issue 24).
     """
-    jac[:] = 0.0
+    _zero(jac.reshape(-1))
     with_dot = jac.shape[0] == 4
     for f in range(sites.shape[0]):
         p, c = site_xpos[sites[f]], subtree_com[roots[f]]
@@ -116,7 +123,9 @@ def _foot_jacobians(cdof, cdof_dot, cvel, subtree_com, site_xpos, chains, sites,
 def _contact_jacobian_into(jac, r, J):  # pragma: no cover - compiled
     """J [9x18] ← J_p + r [ẑ]× J_r of jac = J_p, J_r, ... (`RobotModel.contact_jacobian`):
     the x rows take −r J_r,y, the y rows +r J_r,x."""
-    J[:] = jac[0]
+    for i in range(J.shape[0]):  # loops, not J[:] = jac[0]: numba compiles those 10x faster
+        for j in range(J.shape[1]):
+            J[i, j] = jac[0, i, j]
     for f in range(0, J.shape[0], 3):
         for j in range(J.shape[1]):
             J[f, j] -= r * jac[1, f + 1, j]
@@ -132,17 +141,29 @@ def _contact_terms_into(cdof, cdof_dot, cvel, subtree_com, site_xpos, qvel, chai
     _foot_jacobians(cdof, cdof_dot, cvel, subtree_com, site_xpos, chains, sites, bodies, roots,
                     jac)
     _contact_jacobian_into(jac, r, J)
-    Jd_qd[:] = np.dot(jac[2], qvel)   # J̇_p q̇
+    Jp_qd = np.dot(jac[2], qvel)      # J̇_p q̇
     Jr_qd = np.dot(jac[3], qvel)      # J̇_r q̇
+    for i in range(Jd_qd.shape[0]):
+        Jd_qd[i] = Jp_qd[i]
     for f in range(0, Jd_qd.shape[0], 3):
         Jd_qd[f] -= r * Jr_qd[f + 1]
         Jd_qd[f + 1] += r * Jr_qd[f]
 
 
 @njit(cache=True, nogil=True)
+def _matrix3(a00, a01, a02, a10, a11, a12, a20, a21, a22):  # pragma: no cover - compiled
+    """A 3x3 matrix from its rows (a nested np.array literal costs numba seconds to compile)."""
+    m = np.empty((3, 3))
+    m[0, 0], m[0, 1], m[0, 2] = a00, a01, a02
+    m[1, 0], m[1, 1], m[1, 2] = a10, a11, a12
+    m[2, 0], m[2, 1], m[2, 2] = a20, a21, a22
+    return m
+
+
+@njit(cache=True, nogil=True)
 def _rot_z(a):  # pragma: no cover - compiled
     c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return _matrix3(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 
 
 @njit(cache=True, nogil=True)
@@ -153,16 +174,20 @@ def _feet_fk(q, legs, out):  # pragma: no cover - compiled
     (np.dot is numpy's BLAS product, cos and sin libm's), so the very numbers of the numpy
     composition at a sixteenth of its cost (issue 24; a test compares them bit for bit)."""
     cr, sr, cp, sp = math.cos(q[3]), math.sin(q[3]), math.cos(q[4]), math.sin(q[4])
-    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    Rx = _matrix3(1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr)
+    Ry = _matrix3(cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp)
     R = np.dot(np.dot(Rx, Ry), _rot_z(q[5]))
+    v = np.empty(3)
     for f in range(3):
         yaw, b, g = q[6 + 3 * f], q[7 + 3 * f], q[8 + 3 * f]
         leg = legs[f]
         rho = leg[4] + leg[5] * math.cos(b) + leg[6] * math.cos(b - g)
         z = leg[5] * math.sin(b) + leg[6] * math.sin(b - g)
-        in_base = leg[0:3] + np.dot(_rot_z(leg[3] + yaw), np.array([rho, 0.0, z]))
-        world = np.dot(R, in_base)
+        v[0], v[1], v[2] = rho, 0.0, z
+        in_leg = np.dot(_rot_z(leg[3] + yaw), v)
+        for i in range(3):
+            in_leg[i] = leg[i] + in_leg[i]  # hip + R_z [ρ, 0, z]
+        world = np.dot(R, in_leg)
         for i in range(3):
             out[f, i] = q[i] + world[i]
 
@@ -463,36 +488,33 @@ def constrained_acceleration(terms: RigidBodyTerms, force) -> tuple[np.ndarray, 
         raise ValueError(f"constrained_acceleration: expected M [n x n], J_c [m x n], h and "
                          f"force [n], Jdot_qdot [m], got {M.shape}, {J.shape}, {h.shape}, "
                          f"{force.shape}, {Jd_qd.shape}")
-    sol = _kkt_solve(M, J, force - h, Jd_qd)
-    if sol is None:  # a NaN or Inf in the system: LAPACK through numpy, as it always was
-        A = np.zeros((n + m, n + m))
-        A[:n, :n], A[:n, n:], A[n:, :n] = M, -J.T, J
-        sol = np.linalg.solve(A, np.concatenate([force - h, -Jd_qd]))
+    At, b = np.empty((n + m, n + m)), np.empty(n + m)
+    _kkt_system(M, J, force - h, Jd_qd, At, b)
+    # LAPACK's dgesv, the routine np.linalg.solve calls (the same numbers on this project's
+    # pinned wheels), without numpy's wrapping, which cost more than the solve
+    sol, info = dgesv(At.T, b, overwrite_a=1, overwrite_b=1)[2:]
+    if info > 0:
+        raise np.linalg.LinAlgError("Singular matrix")
     return sol[:n], sol[n:]
 
 
 @njit(cache=True, nogil=True)
-def _kkt_solve(M, J, rhs, Jd_qd):  # pragma: no cover - compiled
-    """[q̈; λ] of [[M, −J_cᵀ], [J_c, 0]] [q̈; λ] = [rhs; −J̇_c q̇] (`constrained_acceleration`),
-    or None when the system holds a NaN or Inf (numba's solve would raise on it).
-
-    np.linalg.solve in numba calls LAPACK's dgesv as numpy's does (on this project's pinned
-    wheels the very numbers); the 27 x 27 system costs less than the Python around it did."""
+def _kkt_system(M, J, rhs, Jd_qd, At, b):  # pragma: no cover - compiled
+    """At [(n+m)²] ← the KKT matrix [[M, −J_cᵀ], [J_c, 0]] transposed (so At.T is it in
+    column-major order, what LAPACK reads without a copy); b ← [rhs; −J̇_c q̇]."""
     n, m = M.shape[0], J.shape[0]
-    A = np.zeros((n + m, n + m))
-    b = np.empty(n + m)
+    for i in range(n + m):
+        for j in range(n + m):
+            At[i, j] = 0.0
     for i in range(n):
         for j in range(n):
-            A[i, j] = M[i, j]
+            At[j, i] = M[i, j]
         b[i] = rhs[i]
     for i in range(m):
         for j in range(n):
-            A[j, n + i] = -J[i, j]
-            A[n + i, j] = J[i, j]
+            At[n + i, j] = -J[i, j]
+            At[j, n + i] = J[i, j]
         b[n + i] = -Jd_qd[i]
-    if not (np.isfinite(A).all() and np.isfinite(b).all()):
-        return None
-    return np.linalg.solve(A, b)
 
 
 def _cross2(a, b) -> float:
