@@ -194,8 +194,8 @@ def _kkt_numpy(terms, f):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_constrained_acceleration_is_numpys_kkt_solution(robot, seed):
-    # the compiled solve is LAPACK's dgesv as numpy's; measured bit for bit on the pinned
-    # wheels. The tolerance (1e-12 relative) leaves room for another BLAS build's rounding
+    # the solve is LAPACK's dgesv (scipy's), the routine numpy's solve calls; measured bit
+    # for bit on the pinned wheels. The tolerance (1e-12 relative) leaves room for another BLAS build's rounding
     # while any error in assembling the system (a sign, a transposed block) is O(1)
     q, qd = _moving_state(robot, seed=20 + seed)
     terms = robot.terms(robot.make_data(), q, qd)
@@ -206,9 +206,9 @@ def test_constrained_acceleration_is_numpys_kkt_solution(robot, seed):
 
 
 def test_constrained_acceleration_keeps_numpys_answers_to_bad_systems(robot):
-    # a NaN in the terms gives NaN (as numpy's solve did, not numba's ValueError): the
-    # estimator's process model treats that prediction as failed; a singular system raises
-    # LinAlgError, which it catches
+    # a NaN in the terms gives NaN (as numpy's solve did): the estimator's process model
+    # treats that prediction as failed; a singular system raises LinAlgError, which it
+    # catches
     from dataclasses import replace
     q, qd = _moving_state(robot, seed=7)
     terms = robot.terms(robot.make_data(), q, qd)
