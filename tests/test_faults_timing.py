@@ -5,7 +5,8 @@ stale estimate within ``stale_timeout_s`` of sim time, commands its safe behavio
 once, and resumes with the law when the estimator is back.
 Case 4: the controller stops: in lock-step the simulator waits ``lock_step_timeout_s``, holds
 the last command, warns and moves the clock on; in free run it applies the zero-order hold
-and counts every period without an answer as late, and the answered ones on time. A stand-in
+for the drives' ``command_timeout_s``, then the drives hold the stance (issue 25), and it
+counts every period without an answer as late, and the answered ones on time. A stand-in
 controller of the test answers each measurement with a known torque, so the held torque is
 checked exactly.
 """
@@ -200,11 +201,15 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
         assert spin_until(ex, lambda: node._commands_received >= ctrl.answered, 60.0), \
             (node._commands_received, ctrl.answered)
         t_stop = probe.sim_time_s()
+        last_stamp_s = sim.stepping.held_stamp_s  # the newest command the simulator took
         before = (sim.counters.periods, sim.counters.late_commands)
         # free run keeps stepping without answers: 150 periods (0.3 s of sim time)
         assert spin_until(ex, lambda: sim.counters.periods >= before[0] + 150, 60.0)
         periods = sim.counters.periods - before[0]
         late = sim.counters.late_commands - before[1]
+        probe.diagnostics.clear()
+        assert spin_until(ex, lambda: "tripod_sim" in probe.diagnostics, 60.0)
+        diag = probe.diagnostics["tripod_sim"]
     finally:
         pipe.close()
     print(f"answered: {answered_late} late of {answered_periods} periods ({answers} answers); "
@@ -220,11 +225,22 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
         (answered_late, answered_periods)
     # every period without an answer is late (the first may still be answered in flight)
     assert periods - 1 <= late <= periods, (late, periods)
-    # zero-order hold: the last command stays applied
-    held = [m for m in probe.messages[topics.JOINT_STATES] if _stamp_s(m) > t_stop + 0.01]
-    assert len(held) >= 40
-    for m in held:
-        np.testing.assert_array_equal(conv.encoders_from_msg(m).effort, TAU)
+    # zero-order hold: the last command stays applied while it is fresh, command_timeout_s
+    # (5 periods) after its measurement; then the drives hold the stance. A sample's effort is
+    # the torque of the period that ended at its stamp, so the periods that started at most
+    # the timeout after the command's stamp show it.
+    timeout_s = pipe.nodes["sim_node"].sim.drives.cfg.command_timeout_s
+    after = [(_stamp_s(m), conv.encoders_from_msg(m).effort)
+             for m in probe.messages[topics.JOINT_STATES] if _stamp_s(m) > last_stamp_s]
+    zoh = [e for t, e in after if t - PERIOD_S <= last_stamp_s + timeout_s + 1e-7]
+    hold = [e for t, e in after if t - PERIOD_S > last_stamp_s + timeout_s + 1e-7]
+    assert len(zoh) == round(timeout_s / PERIOD_S) + 1 and len(hold) >= 100
+    for e in zoh:
+        np.testing.assert_array_equal(e, TAU)
+    for e in hold:  # the hold law carries the robot's weight: not the stand-in's small torque
+        assert np.abs(e - TAU).max() > 0.5
+    assert (diag["command_timeouts"], diag["drive_hold"]) == (1, "true"), diag
+    assert float(diag["drive_hold_s"]) >= len(hold) * PERIOD_S - 1e-9, diag
 
 
 OUTAGE_FROM_S, OUTAGE_S, AFTER_S = 1.6, 2.0, 0.8  # mid-run: the load is on, a side is driven

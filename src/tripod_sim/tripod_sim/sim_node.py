@@ -3,9 +3,11 @@
 Publishes /clock, the run it simulates (/sim/run: at start and at every ~/reset, the only
 way the other nodes take time going back), the noisy sensors, the ground truth and the
 disturbance; applies
-/controller/effort_commands with a zero-order hold. Lock-step: one control period is simulated
-only when the command answering the latest measurement arrived (a measurement left unanswered
-is sent again; after the timeout the period is stepped on the held command, with a warning).
+/controller/effort_commands with a zero-order hold (in a free run, once no fresh command has
+come for ``drives.command_timeout_s``, the drives hold the stance instead: drives.py).
+Lock-step: one control period is simulated only when the command answering the latest
+measurement arrived (a measurement left unanswered is sent again; after the timeout the
+period is stepped on the held command, with a warning).
 Free run: a wall timer paced by real_time_factor; the period is stepped as soon as the command
 answering the last measurement arrives and its measurements are sent at the tick (so only the
 sending stands between the tick and the estimator; the physics is that of stepping at the
@@ -40,10 +42,11 @@ from tripod_msgs_py.ros_runtime import (
     node_options, refuse_second_simulator, run, steady_timer)
 from tripod_msgs_py.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_sim.drives import DrivesConfig
 from tripod_sim.simulation import Action, SimConfig, Simulation
 
 SECTIONS = {"": SimConfig, "sensors": SensorSpec, "scenario": ScenarioConfig,
-            "markers": MarkersConfig, "graph": GraphConfig}
+            "markers": MarkersConfig, "graph": GraphConfig, "drives": DrivesConfig}
 RTF_WINDOW_S = 2.0  # wall seconds over which the real-time factor is measured
 
 
@@ -53,7 +56,8 @@ class SimNode(Node):
         c = declare_config(self, SECTIONS)
         refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
         self.cfg, self.sensors = c[""], c["sensors"]
-        self.sim = Simulation(self.cfg, self.sensors, c["scenario"])
+        self.sim = Simulation(self.cfg, self.sensors, c["scenario"], c["drives"])
+        self._drives_holding = False  # the drives' hold as last said (`_say_drives`)
         self.rejections = Rejections(self)
         self._mujoco = MujocoReport(self)  # MuJoCo's warnings: counted, not printed
         self.exit_code = 0
@@ -128,7 +132,24 @@ class SimNode(Node):
             self.exit_code = 1
             self._publish_diagnostics()
             return
+        if self.sim.drives.holding != self._drives_holding:
+            self._say_drives()
         self._publish_measurements(send=send)
+
+    def _say_drives(self) -> None:
+        """The drives' hold began or ended: said once per episode (throttled)."""
+        d = self.sim.drives
+        self._drives_holding = d.holding
+        if d.holding:
+            self.get_logger().warning(
+                f"no fresh command for {d.cfg.command_timeout_s:g} s at t = "
+                f"{d.hold_started_s:.3f} s: the drives hold the stance "
+                f"[{d.command_timeouts} command timeouts]", throttle_duration_sec=2.0)
+        else:
+            self.get_logger().info(
+                f"fresh command at t = {self.sim.t_s - self.sim.scenario.control_period_s:.3f}"
+                f" s: the drives' hold ended ({d.hold_s:.3f} s held in all)",
+                throttle_duration_sec=2.0)
 
     def _publish_measurements(self, *, send: bool = True) -> None:
         """Sample the sensors due now and publish them (IMU and pose before /joint_states,
@@ -289,6 +310,7 @@ class SimNode(Node):
 
     def _on_reset(self, request, response):
         self.sim.reset()
+        self._drives_holding = False
         self._prepared = False
         self._overrun_said = False
         self._announce_run()
@@ -325,6 +347,9 @@ class SimNode(Node):
             "sim_time_s": round(self.sim.t_s, 6), "periods": c.periods, "paused": self._paused,
             "late_commands": c.late_commands, "lock_step_resends": c.lock_step_resends,
             "lock_step_timeouts": c.lock_step_timeouts,
+            "command_timeouts": self.sim.drives.command_timeouts,  # the drives' holds
+            "drive_hold": self.sim.drives.holding,
+            "drive_hold_s": round(self.sim.drives.hold_s, 6),
             "rejected_commands": self.rejections.total,
             "rejected_messages": self.rejections.total, "commands_received": self._commands_received,
             "real_time_factor": round(rtf, 4) if rtf == rtf else -1.0,  # NaN before a window
@@ -337,10 +362,12 @@ class SimNode(Node):
         }
         second = self.sources.check()
         values.update(self.sources.as_counters())
+        holding = self.sim.drives.holding
         level = conv.DIAG_ERROR if self.sim.diverged or second else \
-            conv.DIAG_WARN if overrun else conv.DIAG_OK
+            conv.DIAG_WARN if overrun or holding else conv.DIAG_OK
         message = ("plant diverged" if self.sim.diverged else self.sources.last if second else
-                   "cannot keep the real-time factor" if overrun else "")
+                   "cannot keep the real-time factor" if overrun else
+                   "no fresh command: the drives hold the stance" if holding else "")
         self._pub["diag"].publish(conv.counters_to_msg(self.sim.t_s, "tripod_sim", values,
                                                        level=level, message=message))
 

@@ -20,6 +20,7 @@ from tripod_description import NU, RobotModel
 from tripod_msgs_py.params import finite_positive
 from tripod_msgs_py.stamps import check_stamp_order, ns_to_s
 from tripod_scenario import DisturbanceSchedule, ScenarioConfig, SensorSpec
+from tripod_sim.drives import CommandWatchdog, DrivesConfig
 from tripod_sim.plant import Plant
 from tripod_sim.sensors import Measurements, SensorSuite
 
@@ -91,10 +92,14 @@ class Simulation:
     ``command_delay_periods`` d, the command given at period k is applied during period
     k + d (until then the first command is held): a transport delay, deterministic in
     lock-step. After the plant diverges it refuses to step; ``diverged`` names the quantity
-    and ``diverged_at_s`` the sim time at the start of the period it diverged in.
+    and ``diverged_at_s`` the sim time at the start of the period it diverged in. In a free
+    run (``lock_step`` False) the drives' command watchdog (`drives`, tripod_sim.drives)
+    holds the stance in place of a command older than its timeout, judged by the stamp of
+    the newest command (``stepping.held_stamp_s``).
     """
 
-    def __init__(self, cfg: SimConfig, sensors: SensorSpec, scenario: ScenarioConfig):
+    def __init__(self, cfg: SimConfig, sensors: SensorSpec, scenario: ScenarioConfig,
+                 drives: DrivesConfig | None = None):
         self.cfg = cfg
         self.sensor_spec = sensors
         self.scenario = scenario
@@ -102,6 +107,12 @@ class Simulation:
         self.robot = RobotModel.load(mass_scale=scenario.plant_mass_scale)
         self.plant = Plant(self.robot, control_period_s=scenario.control_period_s)
         self.disturbance = DisturbanceSchedule(scenario, enabled=cfg.disturbance_enabled)
+        # the drives' command watchdog (free run only), on the nominal model
+        nominal = self.robot if scenario.nominal_mass_scale == scenario.plant_mass_scale \
+            else RobotModel.load(mass_scale=scenario.nominal_mass_scale)
+        self.drives = CommandWatchdog(nominal, drives or DrivesConfig(),
+                                      period_s=scenario.control_period_s,
+                                      enabled=not cfg.lock_step)
         self.reset()
 
     def reset(self) -> None:
@@ -115,6 +126,7 @@ class Simulation:
         self.diverged_at_s = math.nan
         self.counters = SimCounters()
         self.stepping = Stepping(self.cfg, self.counters)
+        self.drives.reset()
 
     @property
     def t_s(self) -> float:
@@ -146,6 +158,9 @@ class Simulation:
                 raise ValueError(f"tau: expected {NU} finite torques, got {tau!r}")
             self.command = tau.copy()
         applied = self._delayed(self.command)
+        # free run: a command older than the drives' timeout gives way to their stance hold
+        applied = self.drives.torque(self.t_s, applied, self.stepping.held_stamp_s,
+                                     self.plant.data.qpos, self.plant.data.qvel)
         d = self.disturbance_now()
         t_before = self.t_s
         self.diverged = self.plant.step(applied, d)
