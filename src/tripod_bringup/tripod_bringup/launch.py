@@ -15,6 +15,13 @@ machine shared with other work, a loop at normal priority waits behind it (issue
 recorder runs below them (`recorder_priority`). Where that is not permitted each node says so
 once and runs at normal priority.
 
+Before it starts any process it checks every parameter file it will pass (issue 25): YAML
+syntax, then each node's own rules, built by the node's config dataclasses and
+`params.build_sections` as the node itself would; a file that breaks one stops it with one
+line naming the file, the line or key and the rule (exit 2). With ``--respawn`` it restarts the
+estimator or the controller when its process dies (counted, and said at the end); the
+simulator and the recorder are never restarted: their end stops the run (exit 1, naming them).
+
 Runs are isolated by namespace (issue 18): every node of a run gets ``-r __ns:=NS``, NS being
 ``--namespace``, else $TRIPOD_NAMESPACE, else a fresh one of the run's own (`run_namespace`),
 so that two runs started at once on one machine never see each other. In a namespace that
@@ -29,12 +36,14 @@ import argparse
 import contextlib
 import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -54,7 +63,10 @@ from tripod_msgs_py.ros_runtime import (
     EXIT_SECOND_RUN, PARENT_ENV, RT_PRIORITY_ENV, freeze_start_up_objects, make_executor,
     node_options, observe_publishers, realtime_priority_from_env, spin_while, wait_for_graph,
     wait_for_publishers)
-from tripod_msgs_py.sources import GraphConfig, SecondSimulator, second_sources
+from tripod_msgs_py.params import (
+    ROS_BUILTIN_PARAMETERS, ParameterError, build_sections, read_params)
+from tripod_msgs_py.sources import (
+    UNKNOWN_NODE, GraphConfig, SecondSimulator, node_fqn, second_sources)
 from tripod_scenario.scenario import load_scenario
 
 NODES = {  # node name -> module with main()
@@ -64,6 +76,12 @@ NODES = {  # node name -> module with main()
     "recorder_node": "tripod_bringup.recorder_node",
 }
 LOOP_NODES = ("sim_node", "estimator_node", "controller_node")
+RESPAWNABLE = ("estimator_node", "controller_node")  # never the simulator or the recorder
+RESPAWN_LIMIT = 10  # restarts of one node in a run; a node that keeps dying stops the run
+# after a restart, the graph may show the killed process's endpoints beside the new ones until
+# the middleware's lease on the dead participant runs out (Fast DDS: 20 s)
+GHOST_S = 30.0
+EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 1, 2, 130
 DEFAULT_RT_PRIORITY = 10  # above every normal process, below the kernel's threaded IRQs (50)
 RECORDER_PRIORITY_BELOW = 5  # the recorder's SCHED_FIFO priority: the loop's less this
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
@@ -157,10 +175,13 @@ def check_node_keys(path: Path, node: str, namespace: str | None) -> None:
 @dataclass
 class LaunchPlan:
     """Each node's ROS arguments (``--ros-args ...``) and the environment variables it gets
-    besides the launcher's own, built from the command line."""
+    besides the launcher's own, built from the command line; ``files`` the parameter files
+    each is given, in order, the last of them the launcher's own (``own``)."""
 
     args: dict[str, list[str]] = field(default_factory=dict)
     env: dict[str, dict[str, str]] = field(default_factory=dict)
+    files: dict[str, list[Path]] = field(default_factory=dict)
+    own: dict[str, Path] = field(default_factory=dict)
 
 
 def recorder_priority(loop_priority: int) -> int:
@@ -226,7 +247,8 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
         args = ["--ros-args"]
         if opts.namespace is not None:
             args += ["-r", f"__ns:={opts.namespace}"]
-        for f in [*(cfg / f for f in node_files), own]:
+        p.files[name], p.own[name] = [*(cfg / f for f in node_files), own], own
+        for f in p.files[name]:
             check_node_keys(f, name, opts.namespace)
             args += ["--params-file", str(f)]
         p.args[name] = args
@@ -236,6 +258,151 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
         p.env[name] = {RT_PRIORITY_ENV: str(prio if name in LOOP_NODES else
                                             recorder_priority(prio))}
     return p
+
+
+# --- the parameter files, checked before any process starts (issue 25) -------------------------
+
+class _ParamsLoader(yaml.SafeLoader):
+    """YAML as rcl reads a parameter file: a number with an exponent and no point (1e-3) is a
+    float there, where YAML 1.1 (PyYAML) would read a string."""
+
+
+_ParamsLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def _check_controller(params: dict) -> None:
+    """controller_node's own checks: ControllerNodeConfig and the scenario, then the law's
+    gains (the parameters of neither) by `make_law`, as ControllerNode.__init__ splits them."""
+    from tripod_controller.controller_node import ControllerNodeConfig
+    from tripod_controller.laws import make_law
+    from tripod_scenario import ScenarioConfig
+    own = {k: v for k, v in params.items()
+           if k.startswith("scenario.") or k in ControllerNodeConfig.__dataclass_fields__
+           or k in ROS_BUILTIN_PARAMETERS}
+    c = build_sections("controller_node", {"": ControllerNodeConfig, "scenario": ScenarioConfig},
+                       own)
+    gains = {k: v for k, v in params.items() if k not in own}
+    try:
+        make_law(c[""].controller, gains or None)
+    except ValueError as exc:
+        raise ParameterError(f"controller_node: {exc}") from exc
+
+
+def node_check(name: str):
+    """The check a node makes of its parameters at start, as a function of the flat
+    ``{name: value}`` dict: its config sections built by `build_sections` (the node's own
+    SECTIONS), raising ParameterError."""
+    if name == "controller_node":
+        return _check_controller
+    if name == "sim_node":
+        from tripod_sim.sim_node import SECTIONS
+    elif name == "estimator_node":
+        from tripod_estimator.estimator_node import SECTIONS
+    elif name == "recorder_node":
+        from tripod_bringup.recorder import RecorderConfig
+        SECTIONS = {"": RecorderConfig}  # recorder_node's declare_config
+    else:
+        raise ValueError(f"no parameter check for {name}")
+    return lambda params: build_sections(name, SECTIONS, params)
+
+
+def _yaml_document(path: Path, where: str):
+    """The parsed file and its composed node tree (for the lines of its keys); a
+    ParameterError of one line for a file that is missing or not YAML."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ParameterError(f"{where}: cannot read the parameter file ({exc.strerror})") from None
+    try:
+        return yaml.load(text, Loader=_ParamsLoader) or {}, yaml.compose(text, Loader=_ParamsLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        at = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        context, since = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+        if context and since is not None and since is not mark:
+            context += f" from line {since.line + 1}"
+        raise ParameterError(f"{where}{at}: not valid YAML: {problem}"
+                             + (f" ({context})" if context else "")) from None
+
+
+def _key_lines(node, prefix: str | None = None, out=None) -> dict[str, int]:
+    """{dotted parameter name: line} of a composed params file: the keys under every
+    ``ros__parameters``, flattened as `read_params` flattens them (``prefix`` None: above
+    them)."""
+    out = {} if out is None else out
+    if not isinstance(node, yaml.MappingNode):
+        return out
+    for k, v in node.value:
+        key = str(k.value)
+        if prefix is None:
+            _key_lines(v, "" if key == "ros__parameters" else None, out)
+        else:
+            name = f"{prefix}.{key}" if prefix else key
+            out[name] = k.start_mark.line + 1
+            _key_lines(v, name, out)
+    return out
+
+
+def _named_key(message: str, keys) -> str:
+    """The one of ``keys`` (dotted names) the message names first (a rule names its
+    parameter before any list of the known ones), each by the longest tail of its dotted
+    name the message has (a nested section's rule names it within its section); "" if
+    none."""
+    best = None
+    for key in keys:
+        parts = key.split(".")
+        for n in range(len(parts), 0, -1):  # its longest dotted tail the message names
+            m = re.search(rf"(?<![\w.]){re.escape('.'.join(parts[-n:]))}(?![\w])", message)
+            if m:
+                score = (m.start(), -n, key)
+                best = score if best is None or score < best else best
+                break
+    return best[2] if best else ""
+
+
+def check_parameter_files(p: LaunchPlan) -> None:
+    """Every file each node of ``p`` will get, checked as the node will check it (issue 25):
+    YAML syntax, then the node's rules on what the files give it, merged as rcl merges them
+    (the ``/**`` entries, then the node's own; a later file wins). Raises ParameterError of
+    one line naming the file (``--set`` for the launcher's own values), the line or the key,
+    and the rule."""
+    parsed: dict[Path, tuple] = {}
+    for name, files in p.files.items():
+        per_file = []
+        for path in files:
+            where = f"tripod-launch's own values for {name} (its options and --set)" \
+                if path == p.own[name] else str(path)
+            if path not in parsed:
+                parsed[path] = _yaml_document(path, where)
+            doc, tree = parsed[path]
+            try:
+                per_file.append((where, read_params(doc, name), tree))
+            except ParameterError as exc:
+                raise ParameterError(f"{where}: {exc}") from None
+        check, merged = node_check(name), {}
+        for params in (f[1] for f in per_file):
+            merged.update(params)
+        try:
+            check(merged)
+            continue
+        except ParameterError as exc:
+            error = exc
+        # the file that breaks it: the first after which the merged parameters fail
+        merged = {}
+        for where, params, tree in per_file:
+            merged.update(params)
+            try:
+                check(merged)
+            except ParameterError:
+                break
+        key = _named_key(str(error), list(params))
+        line = _key_lines(tree).get(key) if key and tree is not None else None
+        at = f":{line}" if line and not where.startswith("tripod-launch") else ""
+        said = f" (key '{key}')" if key else ""
+        raise ParameterError(f"{where}{at}{said}: {' '.join(str(error).split())}")
 
 
 def launcher_node(namespace: str | None):
@@ -289,13 +456,59 @@ def last_look(node, progress: Progress) -> None:
     report (discovery slower than ``--discovery-wait``) still makes the run fail."""
     if not progress.stop_on_second_source:
         return
-    found = [] if progress.conflict else second_sources(observe_publishers(node, WATCHED))
+    found = [] if progress.conflict else \
+        second_sources_but_ghosts(node, WATCHED, progress.restarts)
     if found:
         progress.conflict = "tripod-launch sees " + "; ".join(str(f) for f in found)
 
 
+def second_sources_but_ghosts(node, inputs, restarts: "Restarts") -> list:
+    """The second sources the launcher's own view of the graph shows on ``inputs``, but for
+    the killed processes of nodes restarted within GHOST_S (--respawn): their endpoints stay
+    on the graph, under the same node name, until the middleware's lease on the dead
+    participant runs out (measured here: 20 s), beside the new process's (which the graph may
+    know for a moment before its node's name: `UNKNOWN_NODE`)."""
+    recent = restarts.recent(time.monotonic())
+    ghosts = {node_fqn(n, node.get_namespace()) for n in recent} | {UNKNOWN_NODE}
+    return [f for f in second_sources(observe_publishers(node, inputs))
+            if not (recent and set(f.publishers) <= ghosts)]
+
+
 def stopped_for(conflict: str) -> int:
     return conflict_exit(f"{conflict}; stopped the run (give each run a namespace of its own)")
+
+
+class Restarts:
+    """--respawn (issue 25): whether a node process that ended is started again, and the
+    restarts counted per node. Only the nodes asked for (the estimator and the controller at
+    most) are restarted, each at most ``limit`` times in a run; anything else that ends stops
+    the run (`stop_reason`), the simulator and the recorder always."""
+
+    def __init__(self, nodes=(), *, limit: int = RESPAWN_LIMIT):
+        self.nodes = frozenset(nodes)
+        self.limit = limit
+        self.counts: Counter[str] = Counter()
+        self.wall_s: dict[str, float] = {}  # each node's last restart (steady clock)
+
+    def stop_reason(self, name: str, code: int, *, wall_s: float) -> str:
+        """"" and counted: restart it; else why the run stops."""
+        if name not in self.nodes:
+            never = self.nodes and name not in RESPAWNABLE
+            return f"{name} exited with {code}" + (
+                " (the simulator and the recorder are never restarted)" if never else "")
+        if self.counts[name] >= self.limit:
+            return f"{name} exited with {code} after {self.limit} restarts"
+        self.counts[name] += 1
+        self.wall_s[name] = wall_s
+        return ""
+
+    def recent(self, wall_s: float) -> set[str]:
+        """The nodes restarted within GHOST_S: the graph may still show their old process."""
+        return {n for n, w in self.wall_s.items() if wall_s - w < GHOST_S}
+
+    def summary(self) -> str:
+        return "[tripod-launch] restarts: " + ", ".join(
+            f"{n} {self.counts[n]}" for n in sorted(self.nodes))
 
 
 class Progress:
@@ -303,8 +516,11 @@ class Progress:
     simulator's latest /diagnostics for the summary at the end, and the first second source
     any node reports (issue 18) in ``conflict``."""
 
-    def __init__(self, node, duration_s: float, quiet: bool, *, stop_on_second_source=True):
+    def __init__(self, node, duration_s: float, quiet: bool, *, stop_on_second_source=True,
+                 restarts: Restarts | None = None):
         self.stop_on_second_source = stop_on_second_source
+        self._node = node
+        self.restarts = restarts or Restarts()
         self.reported = ""  # --second-source report: the first one, said once, run goes on
         self.t_s = 0.0
         self._duration, self._quiet = duration_s, quiet
@@ -323,7 +539,7 @@ class Progress:
         if sim is not None:
             self.sim_diagnostics = sim
         for name, values in statuses.items():
-            if not self.conflict and values.get("source_conflicts", 0):
+            if not self.conflict and values.get("source_conflicts", 0) and self._confirmed():
                 found = f"{name} reports {values.get('source_conflict', '')}"
                 if self.stop_on_second_source:
                     self.conflict = found
@@ -331,6 +547,16 @@ class Progress:
                     self.reported = found
                     print(f"[tripod-launch] warning: {found} (--second-source report: the run "
                           "goes on)", file=sys.stderr, flush=True)
+
+    def _confirmed(self) -> bool:
+        """After a restart (--respawn) a node's report of a second source is checked against
+        the launcher's own view of the graph, without the restarted nodes' killed processes
+        (`second_sources_but_ghosts`): the nodes' counts of them stay in every later report.
+        Without a restart, a report is taken as it comes."""
+        if not self.restarts.counts:
+            return True
+        return bool(second_sources_but_ghosts(self._node, tuple(topics.PRODUCERS),
+                                              self.restarts))
 
     def summary(self) -> str:
         """One line on the simulator's timing (issue 15: an overrun is said at the end)."""
@@ -396,8 +622,9 @@ def run_processes(p: LaunchPlan, opts) -> int:
         env = {**os.environ, PARENT_ENV: str(os.getpid()), **p.env[name]}
         procs[name] = subprocess.Popen(cmd, start_new_session=True, env=env)
 
+    restarts = Restarts(opts.respawn)
     progress = Progress(node, opts.duration, opts.quiet,
-                        stop_on_second_source=opts.second_source == "stop")
+                        stop_on_second_source=opts.second_source == "stop", restarts=restarts)
     failed = ""
     try:  # from the first process on: whatever stops the launcher stops them all
         if "recorder_node" in p.args:  # the recorder first, so that it sees the run from t = 0
@@ -420,9 +647,15 @@ def run_processes(p: LaunchPlan, opts) -> int:
                 progress.conflict = (f"sim_node refused to start: another simulator already "
                                      f"publishes {node.resolve_topic_name(topics.CLOCK)}")
                 break
-            if dead:
-                failed = ", ".join(f"{n} exited with {c}" for n, c in dead.items())
+            stops = [why for n, c in dead.items()
+                     if (why := restarts.stop_reason(n, c, wall_s=time.monotonic()))]
+            if stops:
+                failed = ", ".join(stops)
                 break
+            for n, c in dead.items():  # --respawn: started again
+                print(f"[tripod-launch] {n} exited with {c} at t = {progress.t_s:.3f} s: "
+                      f"restarted ({restarts.counts[n]} so far)", file=sys.stderr, flush=True)
+                start(n)
         if progress.done:
             last_look(node, progress)
     except KeyboardInterrupt:
@@ -474,12 +707,27 @@ def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
         print(progress.line(), flush=True)
         if progress.summary():
             print(progress.summary(), flush=True)
+    if progress.restarts.nodes:  # --respawn: said even with --quiet
+        print(progress.restarts.summary(), flush=True)
     if failed and failed != "interrupted":
         print(f"[tripod-launch] stopped early: {failed}", file=sys.stderr)
     if bad:
         print("[tripod-launch] failed: " + ", ".join(f"{n} (exit {c})" for n, c in bad.items()),
               file=sys.stderr)
-    return 1 if bad or (failed and failed != "interrupted") else (130 if failed else 0)
+    return exit_code(bad, failed)
+
+
+def exit_code(bad: dict[str, int], failed: str) -> int:
+    """What the launcher promises (README): 2 when a node refused its parameters (a node
+    exits 2 for nothing else; the launcher's own check comes first and should have said it),
+    1 when a node failed, 130 when interrupted, else 0; a conflict with another run (3) is
+    decided before. ``bad``: the nodes' non-zero exit codes; ``failed``: why the run stopped
+    early ("interrupted" for Ctrl-C or SIGTERM)."""
+    if EXIT_BAD_PARAMETERS in bad.values():
+        return EXIT_BAD_PARAMETERS
+    if bad or (failed and failed != "interrupted"):
+        return EXIT_FAILED
+    return EXIT_INTERRUPTED if failed else 0
 
 
 def _spin_quietly(executor) -> None:
@@ -586,6 +834,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                          "commands does: stop the run (exit 3, default), or only report it "
                          "(the nodes still count it on /diagnostics; e.g. a deliberate fault "
                          "injection, as bench/faults.py does)")
+    ap.add_argument("--respawn", nargs="*", metavar="NODE", default=None,
+                    help="restart the estimator or the controller when its process dies (each "
+                    f"at most {RESPAWN_LIMIT} times; the restarts are said at the end); with "
+                    f"names, only those ({', '.join(RESPAWNABLE)}); the simulator and the "
+                    "recorder are never restarted: their end stops the run (exit 1)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--set", nargs=2, action="append", default=[], metavar=("NODE", "NAME:=VALUE"),
                     help="set a parameter of one node, e.g. --set sim_node lock_step_timeout_s:=2.0 "
@@ -614,6 +867,16 @@ def parse_args(argv=None) -> argparse.Namespace:
         except yaml.YAMLError as exc:
             ap.error(f"--set {node} {name}: the value is not YAML: {exc}")
     opts.set = sets
+    if opts.respawn is not None:
+        never = [n for n in opts.respawn if n not in RESPAWNABLE]
+        if never:
+            ap.error(f"--respawn: {', '.join(never)} cannot be restarted (only "
+                     f"{', '.join(RESPAWNABLE)}: a new simulator or recorder would be a new run)")
+        if opts.in_process:
+            ap.error("--respawn needs separate processes (not --in-process)")
+        opts.respawn = tuple(opts.respawn or RESPAWNABLE)
+    else:
+        opts.respawn = ()
     opts.config_dir = opts.config_dir or str(default_config_dir())
     return opts
 
@@ -631,9 +894,10 @@ def main(argv=None) -> int:
               f"__ns:={opts.namespace})", flush=True)
     try:
         p = plan(opts)
+        check_parameter_files(p)  # before any process: one line, exit 2
     except ValueError as exc:  # a malformed parameter file (ParameterError): no traceback
         print(f"tripod-launch: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_PARAMETERS
     return run_in_process(p, opts) if opts.in_process else run_processes(p, opts)
 
 

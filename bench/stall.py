@@ -1,0 +1,179 @@
+"""A stalled or crashed node never drops the robot (issue 25): the judged runs, once each.
+
+Usage:
+  .venv/bin/python bench/stall.py pause [--laws dhsmc ismc id] [--factors 0.25 1]
+                                        [--pauses 0.1 0.5 2] [--at 1.6]
+  .venv/bin/python bench/stall.py kill  [--laws dhsmc] [--nodes estimator_node controller_node]
+                                        [--modes free lock] [--at 1.0] [--no-respawn]
+
+``pause``: a recorded free run (``tripod-launch --free-run --real-time-factor F --record``)
+whose controller process is stopped (SIGSTOP) at sim time ``--at`` for P seconds of wall
+time, then continued (SIGCONT). ``kill``: a recorded run (free run at 0.25x or lock-step)
+with ``--respawn`` whose estimator or controller is killed (SIGKILL) at sim time ``--at``.
+Each run is judged from its recording alone (tripod_bringup.analysis, as ``tripod-analyze``):
+kept_footing (CoM inside the support triangle, no foot slipping 3 mm), the CoM margin
+(target > 50 mm) and the largest slip (target < 3 mm), and the simulator's last
+/diagnostics in the recording (``command_timeouts``, ``drive_hold_s``); with the launcher's
+exit code and its restart line.
+
+Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py, bench/soak.py
+from domains import bench_domain_id  # noqa: E402
+from soak import Follower, node_pids  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+AFTER_S = 1.5  # sim seconds the run goes on after the controller is back (or restarted)
+STARTUP_DEADLINE_S = 120.0
+_namespaces = (f"/stall_{os.getpid()}_{k}" for k in range(1_000_000))
+
+
+def launch(args: list[str], record: Path, log: Path, namespace: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "tripod_bringup.launch", "--quiet", "--config-dir",
+           str(CONFIG), "--namespace", namespace, "--discovery-wait", "0", "--record",
+           str(record), *args]
+    return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+
+def judge(record: Path, until_s: float) -> dict:
+    """The footing and the simulator's counters, from the recording alone; ``held_*``: the
+    footing up to ``until_s`` (sim time of the SIGCONT or the restart: through the hold)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    from tripod_bringup import analysis as an
+    from tripod_bringup.recording import open_recording
+    from tripod_description import RobotModel
+    from tripod_msgs_py import conversions as conv, topics
+    from tripod_description import support_margin
+    robot = RobotModel.load()
+    run = an.load_file(record)
+    m = an.compute_metrics(run, robot)
+    a = an.run_arrays(run)
+    upto = a.q[a.t <= until_s]
+    margin = [support_margin(c, p) for c, p in zip(an.com_path(robot, upto),
+                                                   an.contact_points(robot, upto))]
+    sim = {}
+    for msg in open_recording(record).select([topics.DIAGNOSTICS]):
+        sim = conv.counters_from_msg(deserialize_message(msg.data, DiagnosticArray)).get(
+            "tripod_sim", sim)
+    return {"kept_footing": m["kept_footing"], "margin_mm": m["com_margin_min_mm"],
+            "slip_mm": m["foot_slip_max_mm"], "duration_s": m["duration_s"],
+            "held_margin_mm": 1e3 * min(margin), "held_slip_mm": 1e3 * an.foot_slip(robot, upto).max(),
+            "command_timeouts": sim.get("command_timeouts", "-"),
+            "drive_hold_s": sim.get("drive_hold_s", "-"),
+            "late_commands": sim.get("late_commands", "-"),
+            "lock_step_timeouts": sim.get("lock_step_timeouts", "-")}
+
+
+def one_run(domain_id: int, out: Path, name: str, args: list[str], at_s: float, act) -> dict:
+    """A recorded run; ``act(pids)`` at sim time ``at_s``; the launcher's exit and verdict."""
+    ns = next(_namespaces)
+    record, log = out / f"{name}.mcap", out / f"{name}.log"
+    f = Follower(domain_id, ns)
+    proc = launch(args, record, log, ns)
+    try:
+        if not f.spin(STARTUP_DEADLINE_S, lambda: f.t_s >= at_s or proc.poll() is not None):
+            raise SystemExit(f"{name}: the run did not reach t = {at_s} s; see {log}")
+        act(node_pids(proc.pid))
+        f.spin(0.05)  # the clocks sent meanwhile: the sim time at the end of the act
+        t_back = f.t_s
+        code = proc.wait(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        f.close()
+    text = log.read_text()
+    restarts = [ln for ln in text.splitlines() if "restart" in ln]
+    return {"exit": code, "restarts": restarts[-1] if restarts else "", "t_back": t_back,
+            **judge(record, t_back)}
+
+
+def pause(opts, domain_id: int, out: Path) -> None:
+    print(f"{'law':<6} {'factor':>6} {'pause s':>7} {'exit':>4} {'footing':>7} "
+          f"{'margin mm':>9} {'slip mm':>7} {'timeouts':>8} {'hold s':>7} {'late':>6}  "
+          "through the hold: margin mm, slip mm (to t s)")
+    for law in opts.laws:
+        for rtf in opts.factors:
+            for p in opts.pauses:
+                def act(pids, p=p):
+                    pid = pids["controller_node"]
+                    os.kill(pid, signal.SIGSTOP)
+                    time.sleep(p)
+                    os.kill(pid, signal.SIGCONT)
+                duration = opts.at + p * rtf + AFTER_S
+                r = one_run(domain_id, out, f"pause_{law}_{rtf:g}_{p:g}",
+                            ["--controller", law, "--free-run", "--real-time-factor", f"{rtf:g}",
+                             "--duration", f"{duration:.3f}", *opts.extra], opts.at, act)
+                print(f"{law:<6} {rtf:>6g} {p:>7g} {r['exit']:>4} {str(r['kept_footing']):>7} "
+                      f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
+                      f"{r['drive_hold_s']:>7} {r['late_commands']:>6}  {r['held_margin_mm']:.1f}, "
+                      f"{r['held_slip_mm']:.2f} (to {r['t_back']:.3f})", flush=True)
+
+
+def kill(opts, domain_id: int, out: Path) -> None:
+    print(f"{'law':<6} {'mode':<5} {'killed':<16} {'exit':>4} {'footing':>7} {'margin mm':>9} "
+          f"{'slip mm':>7} {'timeouts':>8} {'hold s':>7}  restarts")
+    for law in opts.laws:
+        for mode in opts.modes:
+            for node in opts.nodes:
+                def act(pids, node=node):
+                    os.kill(pids[node], signal.SIGKILL)
+                run_args = ["--controller", law, "--duration", f"{opts.at + opts.after:.3f}"]
+                run_args += ["--free-run", "--real-time-factor", "0.25"] if mode == "free" else []
+                run_args += [] if opts.no_respawn else ["--respawn"]
+                run_args += opts.extra
+                r = one_run(domain_id, out, f"kill_{law}_{mode}_{node}", run_args, opts.at, act)
+                print(f"{law:<6} {mode:<5} {node:<16} {r['exit']:>4} {str(r['kept_footing']):>7} "
+                      f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
+                      f"{r['drive_hold_s']:>7}  {r['restarts']}", flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    p = sub.add_parser("pause", help="stop the controller process for a while (SIGSTOP)")
+    p.add_argument("--laws", nargs="+", default=["dhsmc", "ismc", "id"])
+    p.add_argument("--factors", nargs="+", type=float, default=[0.25, 1.0])
+    p.add_argument("--pauses", nargs="+", type=float, default=[0.1, 0.5, 2.0],
+                   help="wall seconds stopped")
+    p.add_argument("--at", type=float, default=1.6, help="sim time of the stop")
+    k = sub.add_parser("kill", help="kill a node (SIGKILL) in a run with --respawn")
+    k.add_argument("--laws", nargs="+", default=["dhsmc"])
+    k.add_argument("--nodes", nargs="+", default=["estimator_node", "controller_node"])
+    k.add_argument("--modes", nargs="+", choices=("free", "lock"), default=["free", "lock"])
+    k.add_argument("--at", type=float, default=1.0, help="sim time of the kill")
+    k.add_argument("--after", type=float, default=2.0, help="sim seconds after the kill")
+    k.add_argument("--no-respawn", action="store_true")
+    for a in (p, k):
+        a.add_argument("--domain-id", type=int, default=bench_domain_id())
+        a.add_argument("--out", default=None, help="directory of the recordings and logs")
+        a.add_argument("--command-timeout", type=float, default=None, metavar="S",
+                       help="the drives' command_timeout_s (default: the simulator's)")
+    opts = ap.parse_args(argv)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = str(opts.domain_id)
+    out = Path(opts.out) if opts.out else Path(tempfile.mkdtemp(prefix="tripod_stall_"))
+    out.mkdir(parents=True, exist_ok=True)
+    opts.extra = [] if opts.command_timeout is None else \
+        ["--set", "sim_node", f"drives.command_timeout_s:={opts.command_timeout:g}"]
+    print(f"tripod stall ({opts.what}): load average {os.getloadavg()[0]:.2f}, "
+          f"ROS_DOMAIN_ID={opts.domain_id}, recordings in {out}", flush=True)
+    (pause if opts.what == "pause" else kill)(opts, domain_id=opts.domain_id, out=out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
