@@ -1,22 +1,27 @@
 """A long recorded run of the multi-process stack loses nothing (issue 11).
 
-Usage: .venv/bin/python bench/soak.py [--minutes 10] [--real-time-factor 1.0] [--domain-id N]
+Usage: .venv/bin/python bench/soak.py [--minutes 10] [--real-time-factor F | auto]
+                                     [--domain-id N]
 
-1. The rate this machine sustains: short recorded free runs of ``tripod-launch --free-run
-   --record`` at the real-time factor given (default 1.0), halved until one holds it (the
-   simulator's own /diagnostics: no overrun, under 2 % of the periods late, measured factor
-   within 5 %).
+1. The factor: ``--real-time-factor F`` soaks at F as given (issue 25: the factor the machine
+   holds now, measured beforehand); ``auto`` (the default) finds the rate this machine
+   sustains: short recorded free runs of ``tripod-launch --free-run --record`` from 1x,
+   halved until one holds it (the simulator's own /diagnostics: no overrun, under 2 % of
+   the periods late, measured factor within 5 %).
 2. The soak: ``tripod-launch --free-run --record`` at that factor, for ``--minutes`` of wall
    time (the simulator stops at the sim time that makes; the launcher is stopped with
    SIGINT once every node has reported its final counters). Meanwhile this process follows
-   /diagnostics and reads each node process's resident memory from /proc, once the run has
-   settled (``--settle-s`` after the first /clock) and at the end.
+   /diagnostics and reads the resident memory of every process of the run (the launcher,
+   the three nodes, the recorder) from /proc: once the run has settled (``--settle-s``
+   after the first /clock, default the first minute), every ``--sample-s`` after it and
+   at the end.
 3. It prints, per topic, the messages the nodes say they published (``published <topic>``
    of each node's last /diagnostics in the recording; a node's own /diagnostics count one
    more, the message that carries them) against the messages in the recording (target: none
    missing), the recorder's own account (``tripod_recorder`` record: received, and gaps in
    the publishers' sequence numbers), each node's resident memory at start and end (target:
-   growth under 5 %), the rejected and late counters, and whether every node stayed alive.
+   growth under 2 % after the first minute, at the end and at its highest), the rejected, late
+   and drive-hold counters, and whether every node stayed alive.
 
 Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own.
 """
@@ -42,7 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 NODE_STATUS = {"sim_node": "tripod_sim", "estimator_node": "tripod_estimator",
                "controller_node": "tripod_controller"}
-RSS_GROWTH_LIMIT = 0.05
+RSS_GROWTH_LIMIT = 0.02  # issue 25: memory flat after the first minute, every process
+RSS_SAMPLE_S = 30.0
 CALIBRATE_S = 25.0        # wall seconds per calibration run
 STARTUP_DEADLINE_S = 120.0
 FINAL_DIAGNOSTICS_S = 3.0  # after the sim's end: every node publishes its final counters
@@ -196,12 +202,29 @@ def recording_counts(path: Path):
     return counts, last, diag_n, meta.get("tripod_recorder", {})
 
 
+def _factor(text: str) -> float | None:
+    """``--real-time-factor``: a factor > 0, or "auto" (None: found by short runs)."""
+    if text == "auto":
+        return None
+    try:
+        rtf = float(text)
+    except ValueError:
+        rtf = math.nan
+    if not (math.isfinite(rtf) and rtf > 0):
+        raise argparse.ArgumentTypeError(f"expected a factor > 0 or auto, got {text!r}")
+    return rtf
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0, help="wall minutes of the soak")
-    ap.add_argument("--real-time-factor", type=float, default=1.0, help="the factor to try first")
-    ap.add_argument("--settle-s", type=float, default=30.0,
+    ap.add_argument("--real-time-factor", default="auto", type=_factor, metavar="F|auto",
+                    help="the soak's factor; auto (default): the highest of 1, 1/2, 1/4, ... "
+                    "that short recorded runs hold")
+    ap.add_argument("--settle-s", type=float, default=60.0,
                     help="wall seconds after the first /clock before the start's memory")
+    ap.add_argument("--sample-s", type=float, default=RSS_SAMPLE_S,
+                    help="wall seconds between memory samples")
     ap.add_argument("--calibrate-s", type=float, default=CALIBRATE_S,
                     help="wall seconds of each short free run that finds the factor")
     ap.add_argument("--domain-id", type=int, default=bench_domain_id())
@@ -215,9 +238,9 @@ def main(argv=None) -> int:
           f"{os.getloadavg()[0]:.2f}, ROS_DOMAIN_ID={opts.domain_id}, logs in {log_dir}",
           flush=True)
 
-    # 1. the real-time factor this machine holds
-    rtf, tried = opts.real_time_factor, []
-    while True:
+    # 1. the real-time factor this machine holds (or the one given)
+    rtf, tried = opts.real_time_factor or 1.0, []
+    while opts.real_time_factor is None:
         ok, info = holds(rtf, opts.domain_id, log_dir, opts.calibrate_s)
         tried.append(info)
         print(f"  free run at {rtf:g}x for {opts.calibrate_s:g} s: measured {info['measured']:.3f}x, "
@@ -237,15 +260,24 @@ def main(argv=None) -> int:
         if not f.spin(STARTUP_DEADLINE_S, lambda: f.first_clock_wall is not None):
             raise SystemExit(f"the stack did not start; see {log_dir / 'soak.log'}")
         f.spin(opts.settle_s)
-        pids = node_pids(proc.pid)
+        pids = {"tripod-launch": proc.pid, **node_pids(proc.pid)}
         rss0 = {n: rss_kb(p) for n, p in pids.items()}
+        peak = dict(rss0)
         t0 = (time.monotonic(), f.t_s)
-        deadline = opts.minutes * 60.0 * 1.5 + 120.0
-        f.spin(deadline, lambda: f.diag.get("tripod_sim", {}).get("sim_time_s", 0.0)
-               >= end_s - 1e-6 or proc.poll() is not None)
+        deadline = time.monotonic() + opts.minutes * 60.0 * 1.5 + 120.0
+
+        def ended() -> bool:
+            return f.diag.get("tripod_sim", {}).get("sim_time_s", 0.0) >= end_s - 1e-6 or \
+                proc.poll() is not None
+        while not ended() and time.monotonic() < deadline:
+            f.spin(opts.sample_s, ended)
+            for n, p in pids.items():
+                peak[n] = max(peak[n], rss_kb(p))
         wall = (time.monotonic() - t0[0], f.t_s - t0[1])
         f.spin(FINAL_DIAGNOSTICS_S)
         rss1 = {n: rss_kb(p) for n, p in pids.items()}
+        for n in pids:
+            peak[n] = max(peak[n], rss1[n])
         alive_at_end = {n: Path(f"/proc/{p}").exists() and proc.poll() is None
                         for n, p in pids.items()}
         diag = {k: dict(v) for k, v in f.diag.items()}
@@ -266,8 +298,9 @@ def main(argv=None) -> int:
     published["/diagnostics"] = sum(int(last.get(s, {}).get("published /diagnostics", -1)) + 1
                                     for s in NODE_STATUS.values())
     recorded_diag = sum(diag_n.get(s, 0) for s in NODE_STATUS.values())
-    tried_text = ", ".join(f"{t['rtf']:g}" for t in tried)
-    print(f"\nsoak: free run at {rtf:g}x real time (tried {tried_text}), "
+    factors = ", ".join(f"{t['rtf']:g}" for t in tried)
+    tried_text = f"tried {factors}" if tried else "as given"
+    print(f"\nsoak: free run at {rtf:g}x real time ({tried_text}), "
           f"{wall[0] / 60:.1f} min of wall time, {wall[1]:.1f} s of sim time measured "
           f"after the first {opts.settle_s:g} s ({wall[1] / wall[0]:.3f}x), recording "
           f"{out.stat().st_size / 1e6:.1f} MB")
@@ -289,16 +322,18 @@ def main(argv=None) -> int:
     print(f"  target none missing: {'PASS' if missing_total == 0 else 'FAIL'} "
           f"({missing_total} missing)")
 
-    print(f"\n  {'node':<16} {'RSS start MB':>12} {'RSS end MB':>11} {'growth':>8}  alive")
+    print(f"\n  {'process':<16} {'RSS start MB':>12} {'RSS end MB':>11} {'growth':>8} "
+          f"{'peak MB':>8} {'peak growth':>11}  alive")
     growth_ok = True
     for n in sorted(pids):
         g = (rss1[n] - rss0[n]) / rss0[n] if rss0[n] else math.nan
+        gp = (peak[n] - rss0[n]) / rss0[n] if rss0[n] else math.nan
         growth_ok &= g < RSS_GROWTH_LIMIT
-        print(f"  {n:<16} {rss0[n] / 1024:12.1f} {rss1[n] / 1024:11.1f} {100 * g:7.2f} %  "
-              f"{'yes' if alive_at_end.get(n) else 'NO'}")
-    print(f"  target growth under {100 * RSS_GROWTH_LIMIT:.0f} %: "
-          f"{'PASS' if growth_ok else 'FAIL'}")
-    all_alive = bool(alive_at_end) and all(alive_at_end.values()) and len(pids) == 4
+        print(f"  {n:<16} {rss0[n] / 1024:12.1f} {rss1[n] / 1024:11.1f} {100 * g:7.2f} % "
+              f"{peak[n] / 1024:8.1f} {100 * gp:9.2f} %  {'yes' if alive_at_end.get(n) else 'NO'}")
+    print(f"  target growth after the first {opts.settle_s:g} s under "
+          f"{100 * RSS_GROWTH_LIMIT:.0f} %: {'PASS' if growth_ok else 'FAIL'}")
+    all_alive = bool(alive_at_end) and all(alive_at_end.values()) and len(pids) == 5
     print(f"  every node alive to the end and stopped cleanly: "
           f"{'yes' if all_alive and codes_ok else 'NO'} (launcher exit {code})")
 
@@ -307,7 +342,9 @@ def main(argv=None) -> int:
     print(f"  sim_node: periods {sim.get('periods')}, late_commands {sim.get('late_commands')}, "
           f"late share (last 0.5 s) {sim.get('late_share')}, real_time_factor "
           f"{sim.get('real_time_factor')}, rejected {sim.get('rejected_messages')}, "
-          f"overrun {sim.get('overrun')}, mujoco_warnings {sim.get('mujoco_warnings')}")
+          f"overrun {sim.get('overrun')}, mujoco_warnings {sim.get('mujoco_warnings')}, "
+          f"command_timeouts {sim.get('command_timeouts')} (drives held "
+          f"{sim.get('drive_hold_s')} s)")
     print(f"  estimator_node: rejected {est.get('rejected_messages')}, duplicate_samples "
           f"{est.get('duplicate_samples')}, gap_restarts {est.get('gap_restarts')}, "
           f"filter recoveries {est.get('covariance_resets')} covariance resets / "

@@ -3,7 +3,9 @@
 A broken YAML, an unknown key and a bad value in each shipped parameter file: exit 2, one
 line naming the file, the line (or the key) and the rule, and no node started. The rules are
 the nodes' own (their config dataclasses through `build_sections`, the controller's law
-through `make_law`): each expected rule text below is what the node itself says.
+through `make_law`): each expected rule text below is what the node itself says. Then the
+launcher's own small rules, without processes: which node --respawn restarts, and the exit
+code of a run's end.
 """
 from __future__ import annotations
 
@@ -127,3 +129,52 @@ def test_the_command_line_says_one_line_and_starts_no_node(tmp_path):
     assert done.returncode == 2, done.stderr
     assert done.stdout == "" and done.stderr.count("\n") == 1, done.stderr
     assert done.stderr.startswith(f"tripod-launch: {path}:") and "not valid YAML" in done.stderr
+
+
+@pytest.mark.core
+def test_respawn_restarts_only_the_estimator_and_the_controller_and_at_most_the_limit():
+    r = launch.Restarts(launch.RESPAWNABLE, limit=2)
+    assert r.stop_reason("estimator_node", -9, wall_s=0.0) == ""  # restarted, counted
+    assert r.stop_reason("estimator_node", -9, wall_s=1.0) == ""
+    assert r.stop_reason("estimator_node", -9, wall_s=2.0) == \
+        "estimator_node exited with -9 after 2 restarts"  # one that keeps dying stops the run
+    assert r.stop_reason("sim_node", -9, wall_s=2.0) == \
+        "sim_node exited with -9 (the simulator and the recorder are never restarted)"
+    assert r.stop_reason("recorder_node", 1, wall_s=2.0).endswith("never restarted)")
+    assert r.counts == {"estimator_node": 2}
+    # the killed process may stay on the graph for the middleware's lease (20 s)
+    assert r.recent(1.0 + launch.GHOST_S - 0.1) == {"estimator_node"}
+    assert r.recent(1.0 + launch.GHOST_S + 0.1) == set()
+    assert r.summary() == "[tripod-launch] restarts: controller_node 0, estimator_node 2"
+    only = launch.Restarts(("controller_node",))  # --respawn controller_node
+    assert only.stop_reason("estimator_node", -9, wall_s=0.0) == "estimator_node exited with -9"
+    none = launch.Restarts()  # no --respawn: as before, any end stops the run
+    assert none.stop_reason("sim_node", 1, wall_s=0.0) == "sim_node exited with 1"
+
+
+@pytest.mark.core
+@pytest.mark.parametrize("bad, failed, code", [
+    ({}, "", 0), ({}, "interrupted", 130), ({"controller_node": -9}, "controller_node exited "
+                                             "with -9", 1),
+    ({"estimator_node": -15, "controller_node": 2}, "controller_node exited with 2", 2),
+    ({"sim_node": 1}, "", 1)])
+def test_exit_codes_as_the_readme_promises(bad, failed, code):
+    # the issue's case: a node refusing its parameters (2) while the others were stopped
+    assert launch.exit_code(bad, failed) == code
+
+
+@pytest.mark.core
+@pytest.mark.parametrize("argv, says", [
+    (["--respawn", "sim_node"], "sim_node cannot be restarted"),
+    (["--respawn", "--in-process"], "needs separate processes")])
+def test_respawn_refuses_what_it_cannot_do(capsys, argv, says):
+    with pytest.raises(SystemExit) as exc:
+        launch.parse_args(argv)
+    assert exc.value.code == 2 and says in capsys.readouterr().err
+
+
+@pytest.mark.core
+def test_respawn_without_names_is_the_estimator_and_the_controller():
+    assert launch.parse_args(["--respawn"]).respawn == launch.RESPAWNABLE
+    assert launch.parse_args(["--respawn", "controller_node"]).respawn == ("controller_node",)
+    assert launch.parse_args([]).respawn == ()
