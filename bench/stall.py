@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -97,6 +98,11 @@ def one_run(domain_id: int, out: Path, name: str, args: list[str], at_s: float, 
         f.close()
     text = log.read_text()
     restarts = [ln for ln in text.splitlines() if "restart" in ln]
+    # the end of the drives' hold that began after the act (sim_node says it), else the
+    # clock just after the act
+    ends = [float(t) for t in re.findall(r"fresh command at t = (\S+) s: the drives' hold "
+                                         r"ended", text) if float(t) > at_s]
+    t_back = ends[0] if ends else t_back
     return {"exit": code, "restarts": restarts[-1] if restarts else "", "t_back": t_back,
             **judge(record, t_back)}
 

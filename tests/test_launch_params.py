@@ -178,3 +178,15 @@ def test_respawn_without_names_is_the_estimator_and_the_controller():
     assert launch.parse_args(["--respawn"]).respawn == launch.RESPAWNABLE
     assert launch.parse_args(["--respawn", "controller_node"]).respawn == ("controller_node",)
     assert launch.parse_args([]).respawn == ()
+
+
+@pytest.mark.core
+def test_a_node_still_starting_when_the_run_stops_is_stopped_not_failed():
+    """A process that dies of the launcher's own SIGTERM before its handler is installed (a
+    node restarted near the end, a run stopped at once) stopped as asked: 0, not a failure
+    (it made a run with --respawn exit 1: 'failed: estimator_node (exit -15)')."""
+    starting = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    done = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    done.wait(timeout=60)
+    assert launch.stop({"estimator_node": starting, "controller_node": done}) == \
+        {"estimator_node": 0, "controller_node": 3}  # (one that had ended keeps its code)

@@ -568,6 +568,9 @@ class Progress:
         text = (f"[tripod-launch] simulator: {periods} periods, {late} late commands, "
                 f"{d.get('lock_step_resends', 0)} re-sends, {d.get('lock_step_timeouts', 0)} "
                 f"timeouts, latency p50 {d.get('latency_p50_ms', -1):.2f} ms")
+        if d.get("command_timeouts", 0):  # issue 25: the drives' holds
+            text += (f"; the drives held the stance {d['command_timeouts']} times "
+                     f"({float(d.get('drive_hold_s', 0)):.3f} s) for want of a fresh command")
         if d.get("overrun") in (True, "true"):
             text += (f"; OVERRUN: {100 * float(d.get('late_share', 0)):.0f} % of the last "
                      f"periods stepped before their command arrived, real-time factor "
@@ -680,17 +683,22 @@ def stop(procs: dict) -> dict[str, int]:
     """SIGTERM the pipeline, then the recorder (so it records to the end), then SIGKILL any
     node that ignores SIGTERM for STOP_GRACE_S. A running node stops on SIGTERM as on SIGINT
     (ros_runtime.run); one still importing its modules (a run stopped in its first seconds,
-    issue 18) dies quietly instead of printing a KeyboardInterrupt traceback."""
+    issue 18, or a node restarted near the end) dies quietly of that SIGTERM instead of
+    printing a KeyboardInterrupt traceback, and counts as stopped (0), as asked."""
     codes = {}
     groups = [[n for n in procs if n != "recorder_node"], [n for n in procs if n == "recorder_node"]]
     for group in groups:
+        asked = set()
         for name in group:
             if procs[name].poll() is None:
                 procs[name].send_signal(signal.SIGTERM)
+                asked.add(name)
         deadline = time.monotonic() + STOP_GRACE_S
         for name in group:
             try:
                 codes[name] = procs[name].wait(timeout=max(0.1, deadline - time.monotonic()))
+                if name in asked and codes[name] == -signal.SIGTERM:
+                    codes[name] = 0  # still starting (a restarted node): stopped as asked
             except subprocess.TimeoutExpired:
                 procs[name].kill()
                 codes[name] = procs[name].wait()
