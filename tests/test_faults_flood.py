@@ -220,15 +220,20 @@ def test_command_flood_into_the_sim(ros_context):
           f"{refused:.0f} flood commands refused; stepping rate kept {rate_kept:.2f}; "
           f"sent {sent}; after the flood {received_after} beyond the answers")
     # it was a flood, and every command of it was refused by its stamp (older than the held
-    # one): the flood never drove the robot, the held torque stayed the stand-in's
+    # one): the flood never drove the robot, the torque applied stayed the stand-in's, or,
+    # while its answers were pushed out of the queue for longer than the drives' command
+    # timeout, the drives' own stance hold (issue 25; never the flood's zero torque)
     assert refused >= FLOODED_MESSAGES, refused
     assert set(node.rejections.counts) == {f"{topics.CONTROLLER_EFFORT_COMMANDS}:stamp"}, \
         node.rejections.counts
     held = [m for m in probe.messages[topics.JOINT_STATES]
             if any(a < conv.stamp_to_s(m.header.stamp) <= b for a, b in flood_stamps)]
     assert len(held) >= PAIRS * BLOCK_PERIODS // 2
-    for m in held:
-        np.testing.assert_array_equal(conv.encoders_from_msg(m).effort, TAU)
+    efforts = np.array([conv.encoders_from_msg(m).effort for m in held])
+    by_drives = ~(efforts == TAU).all(axis=1)
+    print(f"flooded periods on the drives' hold: {by_drives.sum()} of {len(held)} sent")
+    assert by_drives.sum() <= sim.drives.hold_periods
+    assert np.abs(efforts[by_drives]).max(axis=1).min(initial=1.0) > 0.5  # weight carried
     # the free run kept its pace under the flood: periods per wall second against the quiet
     # phases' (the share of periods whose answer came in time is printed, not bounded: the
     # flood's 20 commands a period push the stand-in's answer out of the keep-last-10 queue:

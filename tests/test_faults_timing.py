@@ -202,11 +202,13 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
             (node._commands_received, ctrl.answered)
         t_stop = probe.sim_time_s()
         last_stamp_s = sim.stepping.held_stamp_s  # the newest command the simulator took
+        timeouts0 = sim.drives.command_timeouts  # (a loaded machine may have held before)
         before = (sim.counters.periods, sim.counters.late_commands)
         # free run keeps stepping without answers: 150 periods (0.3 s of sim time)
         assert spin_until(ex, lambda: sim.counters.periods >= before[0] + 150, 60.0)
         periods = sim.counters.periods - before[0]
         late = sim.counters.late_commands - before[1]
+        timeouts = sim.drives.command_timeouts - timeouts0
         probe.diagnostics.clear()
         assert spin_until(ex, lambda: "tripod_sim" in probe.diagnostics, 60.0)
         diag = probe.diagnostics["tripod_sim"]
@@ -232,14 +234,15 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
     timeout_s = pipe.nodes["sim_node"].sim.drives.cfg.command_timeout_s
     after = [(_stamp_s(m), conv.encoders_from_msg(m).effort)
              for m in probe.messages[topics.JOINT_STATES] if _stamp_s(m) > last_stamp_s]
+    # (every sample the probe took is judged: a loaded machine's probe may miss a few)
     zoh = [e for t, e in after if t - PERIOD_S <= last_stamp_s + timeout_s + 1e-7]
     hold = [e for t, e in after if t - PERIOD_S > last_stamp_s + timeout_s + 1e-7]
-    assert len(zoh) == round(timeout_s / PERIOD_S) + 1 and len(hold) >= 100
+    assert 1 <= len(zoh) <= round(timeout_s / PERIOD_S) + 1 and len(hold) >= 100
     for e in zoh:
         np.testing.assert_array_equal(e, TAU)
     for e in hold:  # the hold law carries the robot's weight: not the stand-in's small torque
         assert np.abs(e - TAU).max() > 0.5
-    assert (diag["command_timeouts"], diag["drive_hold"]) == (1, "true"), diag
+    assert timeouts == 1 and diag["drive_hold"] == "true", (timeouts, diag)
     assert float(diag["drive_hold_s"]) >= len(hold) * PERIOD_S - 1e-9, diag
 
 

@@ -148,7 +148,9 @@ def test_disabled_estimator_passes_the_encoders_through(ros_context):
     close(ex, [*nodes.values(), probe])
 
 
-def test_launcher_exits_non_zero_when_a_node_fails(tmp_path):
+def test_launcher_exits_2_for_a_parameter_a_node_would_refuse(tmp_path):
+    """Issue 25: the README's exit 2 for a bad parameter file, said by the launcher itself
+    before any node starts (it used to start them and exit 1 when the controller refused)."""
     cfg = tmp_path / "config"
     shutil.copytree(CONFIG, cfg)
     (cfg / "dhsmc.yaml").write_text("/**/controller_node:\n  ros__parameters:\n"
@@ -156,8 +158,8 @@ def test_launcher_exits_non_zero_when_a_node_fails(tmp_path):
     r = subprocess.run([sys.executable, "-m", "tripod_bringup.launch", "--duration", "1",
                         "--config-dir", str(cfg), "--quiet"], capture_output=True, text=True,
                        timeout=120)
-    assert r.returncode == 1
-    assert "controller_node" in r.stderr and "k1" in r.stderr
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "controller_node" in r.stderr and "k1" in r.stderr
 
 
 def _nodes_of(launcher_pid: int) -> list[int]:
