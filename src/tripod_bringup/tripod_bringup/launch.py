@@ -64,7 +64,7 @@ from tripod_msgs_py.ros_runtime import (
     node_options, observe_publishers, realtime_priority_from_env, spin_while, wait_for_graph,
     wait_for_publishers)
 from tripod_msgs_py.params import (
-    ROS_BUILTIN_PARAMETERS, ParameterError, build_sections, read_params)
+    ParameterError, build_sections, read_params)
 from tripod_msgs_py.sources import (
     UNKNOWN_NODE, GraphConfig, SecondSimulator, node_fqn, second_sources)
 from tripod_scenario.scenario import load_scenario
@@ -277,21 +277,10 @@ _ParamsLoader.add_implicit_resolver(
 
 
 def _check_controller(params: dict) -> None:
-    """controller_node's own checks: ControllerNodeConfig and the scenario, then the law's
-    gains (the parameters of neither) by `make_law`, as ControllerNode.__init__ splits them."""
-    from tripod_controller.controller_node import ControllerNodeConfig
-    from tripod_controller.laws import make_law
-    from tripod_scenario import ScenarioConfig
-    own = {k: v for k, v in params.items()
-           if k.startswith("scenario.") or k in ControllerNodeConfig.__dataclass_fields__
-           or k in ROS_BUILTIN_PARAMETERS}
-    c = build_sections("controller_node", {"": ControllerNodeConfig, "scenario": ScenarioConfig},
-                       own)
-    gains = {k: v for k, v in params.items() if k not in own}
-    try:
-        make_law(c[""].controller, gains or None)
-    except ValueError as exc:
-        raise ParameterError(f"controller_node: {exc}") from exc
+    """controller_node's own checks: its config, the scenario and the law's gains, split as
+    the node splits them (tripod_controller.config.node_parameters)."""
+    from tripod_controller.config import node_parameters
+    node_parameters("controller_node", params)
 
 
 def node_check(name: str):
