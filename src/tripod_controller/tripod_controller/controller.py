@@ -19,14 +19,20 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from tripod_description import NQ, NU, RobotModel
+from tripod_description import ACTUATED, NQ, NU, RobotModel
 from tripod_description.stance import NV
 from tripod_description.stance_dynamics import A, V, StanceDynamics
 
 from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics
 from tripod_controller.laws import DISTURBANCE_BOUND, make_law
 from tripod_controller.reference import Reference, ReferenceTrajectory
+from tripod_controller.supervisor import PlanClock
 from tripod_scenario import ScenarioConfig
+
+
+# A command stream that lapsed this long (5 periods at 500 Hz: the simulated drives' command
+# timeout, after which they hold the stance) re-synchronizes the plan (`PlanClock`).
+DEFAULT_LAPSE_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -158,11 +164,14 @@ class Controller:
 
     def __init__(self, law, robot: RobotModel, reference: ReferenceTrajectory, *,
                  inverse_dynamics: ConstrainedInverseDynamics | None = None,
-                 delay_periods: int = 0, compensate_delay: bool = True):
+                 delay_periods: int = 0, compensate_delay: bool = True,
+                 lapse_s: float = DEFAULT_LAPSE_S):
         self.law = law
         self.name = law.name
         self.robot = robot
         self.reference = reference
+        # the plan's time: the simulation's, re-synchronized after a lapse of the commands
+        self.plan = PlanClock(reference, gap_s=lapse_s)
         self.inverse_dynamics = inverse_dynamics or ConstrainedInverseDynamics(robot)
         self.period_s = reference.scenario.control_period_s
         self.delay_periods = int(delay_periods) if compensate_delay else 0
@@ -171,28 +180,37 @@ class Controller:
         self._data = robot.make_data()
 
     def reset(self) -> None:
-        """Clear the law's memory (the ISMC integral) and the commands in flight."""
+        """Clear the law's memory (the ISMC integral), the commands in flight and the plan's
+        offset (a new run)."""
         self.law.reset()
         self.predictor.reset()
+        self.plan.reset()
 
     def compute(self, t_s: float, q, qd) -> ControlOutput:
+        """One control step on the state (q, q̇) [18] at sim time t_s: the command for it
+        (counted as sent, `PlanClock.commanded`)."""
         q, qd = _state("q", q), _state("qd", qd)
+        if self.plan.lapsed(t_s):  # after a pause or a restart: the plan waits for the robot
+            self.plan.resync(t_s, q[ACTUATED])
+            self.predictor.reset()  # what was in flight is long applied
+        t_plan = self.plan.plan_time(t_s)
         t_act = t_s
         if self.delay_periods:
             q, qd = self.predictor.predict(t_s, q, qd)
             t_act = t_s + self.delay_periods * self.period_s
-        ref = self.reference.at(t_act)
+        ref = self.reference.at(t_plan + (t_act - t_s))
         law_out = self.law.compute(t_act, q, qd, ref)
         terms = self.robot.terms(self._data, q, qd, geometry=False)
         r = self.inverse_dynamics.compute(terms, law_out.qdd_star)
         if self.delay_periods:
             self.predictor.commanded(t_s, r.tau)
+        self.plan.commanded(t_s)
         return ControlOutput(tau=r.tau, qdd_des=law_out.qdd_star, qdd_c=r.qdd_c, e=law_out.e,
                              s=law_out.s, ref=ref, foot_forces=r.foot_forces,
                              in_friction_cone=r.in_friction_cone,
                              friction_ratio_max=r.friction_ratio_max, saturated=r.saturated,
                              t_applied_s=t_act,
-                             ref_now=self.reference.at(t_s) if t_act != t_s else ref)
+                             ref_now=self.reference.at(t_plan) if t_act != t_s else ref)
 
 
 def make_controller(name: str, robot: RobotModel, scenario: ScenarioConfig, params=None, *,

@@ -23,7 +23,7 @@ from tripod_controller.controller import Controller
 from tripod_controller.reference import ReferenceTrajectory
 from tripod_controller.safe_hold import SafeAction
 from tripod_controller.supervisor import Command, ResumeBlend, Supervisor
-from tripod_description import RobotModel
+from tripod_description import ACTUATED, NU, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
@@ -47,7 +47,8 @@ class ControllerNode(Node):
         robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
         self.ctrl = Controller(law, robot, ReferenceTrajectory(robot, scenario),
                                delay_periods=scenario.command_delay_periods,
-                               compensate_delay=cfg.compensate_delay)
+                               compensate_delay=cfg.compensate_delay,
+                               lapse_s=cfg.stale_timeout_s)
         self.safe = SafeAction(cfg.safe_mode, robot, self.ctrl.inverse_dynamics,
                                self.ctrl.reference, kp_nm_rad=cfg.safe_kp_nm_rad,
                                kd_nms_rad=cfg.safe_kd_nms_rad, damping_nms=cfg.safe_damping_nms)
@@ -57,6 +58,7 @@ class ControllerNode(Node):
         self.rejections = Rejections(self)
         self._mujoco = MujocoReport(self)  # MuJoCo's warnings: counted, not printed
         self._after_reset = False  # no estimate taken since the sim clock jumped back
+        self._last_q = robot.stance_q()  # q of the last estimate: the plan's re-sync
         self._last_qd = np.zeros(robot.mj.nv)  # q̇ of the last estimate, for the damping hold
         self._encoders = None  # CDR bytes of the newest /joint_states, for stance_hold
         self._infeasible = self._control_failures = 0
@@ -107,12 +109,13 @@ class ControllerNode(Node):
         stamp = conv.ns_to_stamp(cdr_leading_stamp_ns(data))  # echoed exactly
         command = sup.on_estimate(est.t_s)
         if command is Command.HOLD:  # the stream has not proved itself yet
-            self._last_qd = est.velocity
+            self._last_q, self._last_qd = est.position, est.velocity
             return self._publish_safe(stamp, est.t_s)
         if command is Command.RESUME:
             self.ctrl.law.resume()
             self.get_logger().info(f"{self.cfg.resume_after_estimates} fresh estimates in a "
                                    f"row at t = {est.t_s:.3f} s: control resumed")
+        resyncs = self.ctrl.plan.resyncs
         try:
             out = self.ctrl.compute(est.t_s, est.position, est.velocity)
         except (ValueError, np.linalg.LinAlgError) as exc:  # a state the model cannot take
@@ -120,7 +123,8 @@ class ControllerNode(Node):
             self.get_logger().error(f"control law failed at t = {est.t_s:.3f} s ({exc}); "
                                     f"{self.cfg.safe_mode}", throttle_duration_sec=2.0)
             return self._publish_safe(stamp, est.t_s)
-        self._last_qd = est.velocity
+        self._say_resync(resyncs, est.t_s)
+        self._last_q, self._last_qd = est.position, est.velocity
         self._infeasible += not out.in_friction_cone
         if command is Command.RESUME:
             self.blend.start(out.tau)
@@ -172,11 +176,26 @@ class ControllerNode(Node):
                     enc = np.concatenate([a.position, a.velocity])
             except MessageError as exc:
                 self.rejections.reject(topics.JOINT_STATES, exc)
-        tau = self.blend.held(self.safe.torque(t_s, self._last_qd, enc))
+        plan = self.ctrl.plan
+        if plan.lapsed(t_s):  # back from a pause: the plan waits where the robot stands
+            plan.resync(t_s, self._last_q[ACTUATED] if enc is None else enc[:NU])
+            self._say_resync(plan.resyncs - 1, t_s)
+        t_plan = plan.plan_time(t_s)
+        tau = self.blend.held(self.safe.torque(t_plan, self._last_qd, enc))
         self._effort_pub.publish(self._cmd_out.cdr(stamp, effort=tau))
+        plan.commanded(t_s)
         if self.safe.stance is not None and self._ref_pub.get_subscription_count():
-            ref = self.ctrl.reference.at(t_s)  # the plan the hold servoes
+            ref = self.ctrl.reference.at(t_plan)  # the plan the hold servoes
             self._ref_pub.publish(self._ref_out.cdr(stamp, position=ref.q, velocity=ref.qd))
+
+    def _say_resync(self, resyncs: int, t_s: float) -> None:
+        """Log a re-synchronization of the plan that the last command made (`PlanClock`)."""
+        if self.ctrl.plan.resyncs > resyncs:
+            self.get_logger().warning(
+                f"commands lapsed before t = {t_s:.3f} s (paused or restarted): the plan "
+                f"re-synchronized to where the robot stands, "
+                f"{self.ctrl.plan.offset_periods * self.ctrl.period_s:.3f} s behind the clock",
+                throttle_duration_sec=2.0)
 
     def _publish_diagnostics(self) -> None:
         sup, holding = self.supervisor, self.supervisor.holding
@@ -185,6 +204,8 @@ class ControllerNode(Node):
                   "outside_friction_cone": self._infeasible,
                   "control_failures": self._control_failures,
                   "compensated_delay_periods": self.ctrl.delay_periods,
+                  "plan_resyncs": self.ctrl.plan.resyncs,
+                  "plan_offset_s": round(self.ctrl.plan.offset_periods * self.ctrl.period_s, 6),
                   "rejected_messages": self.rejections.total, **self.rejections.as_counters(),
                   **self._mujoco.counters(), **self.published.as_counters()}
         level = conv.DIAG_WARN if holding else conv.DIAG_OK

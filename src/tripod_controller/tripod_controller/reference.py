@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from tripod_description import ARM, NQ, RobotModel
+from tripod_description import ACTUATED, ARM, NQ, RobotModel
 from tripod_description.stance import FEET, StanceKinematics
 from tripod_scenario import ScenarioConfig
 
@@ -197,6 +197,24 @@ class ReferenceTrajectory:
             return Reference(q=q[k], qd=qd[k], qdd=qdd[k])
         q, qd, qdd = self._tabulate(np.array([t]))
         return Reference(q=q[0], qd=qd[0], qdd=qdd[0])
+
+    def nearest_period(self, joints, first: int, last: int) -> int:
+        """The control period k in [first, last] whose planned actuated joint angles are
+        nearest to ``joints`` [12] (least squares, rad); of periods within 1e-8 rad² of the
+        nearest, the latest (the plan dwells at rest at its corners: the robot waited there,
+        it did not go back)."""
+        q = self._table[0]
+        first, last = max(0, int(first)), min(len(q) - 1, int(last))
+        if last <= first:
+            return max(first, min(last, len(q) - 1))
+        d2 = np.sum((q[first:last + 1, ACTUATED] - np.asarray(joints, dtype=np.float64)) ** 2,
+                    axis=1)
+        return first + int(np.flatnonzero(d2 <= d2.min() + 1e-8)[-1])
+
+    def period_of(self, t_s: float) -> int:
+        """The control period of time t_s (clamped to the plan)."""
+        t = min(max(float(t_s), 0.0), self.duration_s)
+        return int(round(t / self._period_s))
 
     def planned_contact_points(self, t_s: float) -> np.ndarray:
         """[3x3] contact points of the reference: the feet's planned positions with rolling."""

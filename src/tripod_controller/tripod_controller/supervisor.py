@@ -191,3 +191,62 @@ class ResumeBlend:
         if self._k > self.periods:
             self._offset = None
         return tau
+
+
+class PlanClock:
+    """The plan's time: the simulation's, less the time the controller did not command the
+    robot (issue 25: a paused or restarted controller must not drop the robot).
+
+    While no command comes the simulated drives hold the stance where it stood (tripod_sim's
+    drive watchdog, as servo drives do); the plan, meanwhile, would run on, so that a
+    controller coming back after a 2 s pause found its reference centimetres ahead of a robot
+    at rest and answered with saturated torques (every law fell). So a command stream that
+    lapsed (the next command more than ``gap_s`` after the last one, or the first command of
+    a controller started mid-run) re-synchronizes the plan: its time becomes the control
+    period, between the plan's time at the last command and now, whose planned joint angles
+    are nearest the robot's measured ones (`ReferenceTrajectory.nearest_period`), and the plan
+    goes on from there. In a run without a lapse (lock-step, ClosedLoop, a paced free run
+    that keeps up) the plan's time is the simulation's, exactly. The offset is whole control
+    periods, so the plan's time stays on the reference's table.
+    """
+
+    def __init__(self, reference, *, gap_s: float):
+        if not (math.isfinite(gap_s) and gap_s > 0):
+            raise ValueError(f"gap_s must be a finite number > 0, got {gap_s!r}")
+        self.reference = reference
+        self.gap_s = float(gap_s)
+        self.period_s = reference.scenario.control_period_s
+        self.resyncs = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """A new run (t = 0): the plan's time is the simulation's."""
+        self.offset_periods = 0
+        self.last_command_s: float | None = None  # sim time of the last command sent
+
+    def plan_time(self, t_s: float) -> float:
+        """The plan's time at sim time t_s."""
+        return t_s - self.offset_periods * self.period_s if self.offset_periods else t_s
+
+    def lapsed(self, t_s: float) -> bool:
+        """Whether a command at t_s follows a lapse of the command stream (or is the first
+        one of a controller started after the run's first period)."""
+        if self.last_command_s is None:
+            return t_s > 0.5 * self.period_s
+        return t_s - self.last_command_s > self.gap_s
+
+    def resync(self, t_s: float, joints) -> int:
+        """Re-synchronize at t_s on the measured actuated joint angles ``joints`` [12];
+        returns the periods the plan was set back by."""
+        ref = self.reference
+        now = ref.period_of(self.plan_time(t_s))
+        first = 0 if self.last_command_s is None else ref.period_of(
+            self.plan_time(self.last_command_s))
+        k = ref.nearest_period(joints, first, now)
+        self.offset_periods += now - k
+        self.resyncs += 1
+        return now - k
+
+    def commanded(self, t_s: float) -> None:
+        """A command for sim time t_s went out."""
+        self.last_command_s = t_s
