@@ -34,6 +34,13 @@ METRIC_DEFINITIONS: Mapping[str, str] = {
                        "at the end",
     "torque_tv_per_s": "total variation of the commanded torques, Σ_k Σ_j |τ_j(k) − τ_j(k−1)| "
                        "divided by their time span, N m/s",
+    "torque_hf_power_nm2": "chattering as the power of the commanded torque above the cutoff "
+                           "hf_cutoff_hz (default 50 Hz): Σ_j (1/T)∫ τ_hp,j(t)² dt, τ_hp,j the "
+                           "part of joint j's torque above the cutoff (its Fourier components "
+                           "over the run, after removing the line through its end points), "
+                           "i.e. the high-pass energy per second, the averaged power of "
+                           "Pérez-Ventura and Fridman (arXiv:1705.09711) of the torque's "
+                           "high-frequency part; summed over the 12 joints, (N m)²",
     "torque_rms_nm": "RMS of the commanded torques over the 12 joints and the run, N m",
     "com_margin_min_mm": "min over the run of the signed distance of the true CoM's ground "
                          "projection to the nearest edge of the triangle of the true contact "
@@ -64,11 +71,18 @@ METRIC_DEFINITIONS: Mapping[str, str] = {
 @dataclass(frozen=True)
 class AnalysisConfig:
     settle_band_mm: float = 1.0   # band of the settling time
+    # cutoff of the chattering power: 3 times the boundary layer's 100 1/s (16 Hz), so the
+    # closed loop's own response (Λ = 25 rad/s, 4 Hz) and the square's minimum-jerk segments
+    # (under 5 Hz) stay below it, and well under the 250 Hz Nyquist rate of the 2 ms commands,
+    # where a discrete sliding mode chatters
+    hf_cutoff_hz: float = 50.0
 
     def __post_init__(self):
-        if not (math.isfinite(self.settle_band_mm) and self.settle_band_mm > 0):
-            raise ValueError(f"settle_band_mm must be a finite number > 0, got "
-                             f"{self.settle_band_mm!r}")
+        for name in ("settle_band_mm", "hf_cutoff_hz"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                    not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -138,6 +152,58 @@ def settling_time(t: np.ndarray, err: np.ndarray, t_from: float, band: float) ->
     if last == len(t) - 1:
         return math.nan
     return float(t[last + 1] - t_from)
+
+
+def high_frequency_power(t: np.ndarray, x: np.ndarray, cutoff_hz: float) -> float:
+    r"""Power of ``x`` above ``cutoff_hz``, summed over its columns: Σ_j (1/T)∫ x_hp,j² dt.
+
+    t [n] sample times (uniform: the command stamps of a lock-step run; irregular ones are
+    first held on a uniform grid at their median spacing, as the drives hold a command); x
+    [n] or [n, m]. Per column, the line through the first and last samples is removed, so
+    that the periodic extension the discrete Fourier transform assumes has no jump (a jump
+    would leak power ~1/f² into every band), then by Parseval
+
+    .. math:: P = \frac{1}{N^2} \sum_{k:\,f_k > f_c} w_k |X_k|^2
+
+    with the one-sided weights w_k = 2 (1 at the Nyquist bin): the mean square of the part of
+    the signal above f_c, i.e. the high-pass energy per second, the averaged power of
+    [PVF] restricted to the high frequencies. A sine of amplitude A above the cutoff gives
+    A²/2, one below it 0; white noise of variance σ² sampled at f_s gives σ²(1 − 2f_c/f_s).
+    Returns nan for fewer than 4 samples or a span of 0; 0 when the cutoff is at or above
+    the Nyquist frequency.
+
+    .. [PVF] Pérez-Ventura, Fridman: Is it reasonable to substitute discontinuous SMC by
+       continuous HOSMC? arXiv:1705.09711.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2 or x.shape[0] != t.shape[0]:
+        raise ValueError(f"high_frequency_power: x must be [n] or [n, m] with n = len(t) = "
+                         f"{t.shape[0]}, got shape {x.shape}")
+    if not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise ValueError(f"cutoff_hz must be a finite number > 0, got {cutoff_hz!r}")
+    keep = np.isfinite(t) & np.isfinite(x).all(axis=1)
+    t, x = t[keep], x[keep]
+    if t.size < 4 or not t[-1] > t[0]:
+        return math.nan
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    if not np.allclose(steps, dt, rtol=1e-3, atol=0.0):  # hold on a uniform grid
+        grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
+        x = x[np.searchsorted(t, grid, side="right") - 1]
+    n = x.shape[0]
+    ramp = np.linspace(0.0, 1.0, n)[:, None]
+    x = x - (x[0] + ramp * (x[-1] - x[0]))
+    X = np.fft.rfft(x, axis=0)
+    f = np.fft.rfftfreq(n, d=dt)
+    w = np.full(f.shape, 2.0)
+    w[0] = 1.0
+    if n % 2 == 0:
+        w[-1] = 1.0  # the Nyquist bin has no mirror
+    above = f > cutoff_hz
+    return float((w[above, None] * np.abs(X[above]) ** 2).sum() / n ** 2)
 
 
 def contact_points(robot: RobotModel, q: np.ndarray) -> np.ndarray:
@@ -218,6 +284,8 @@ def compute_metrics(run: RunArrays, robot: RobotModel, cfg: AnalysisConfig = Ana
         "settling_time_s": settling_time(t, e, sc["shock_start_s"], cfg.settle_band_mm * 1e-3),
         "torque_tv_per_s": float(np.abs(np.diff(tau, axis=0)).sum() / span) if span > 0
         else math.nan,
+        "torque_hf_power_nm2": high_frequency_power(run.tau_t, tau, cfg.hf_cutoff_hz)
+        if len(run.tau_t) else math.nan,
         "torque_rms_nm": _rms(tau.ravel()),
         "com_margin_min_mm": margin_min * 1e3,
         "foot_slip_max_mm": slip_max * 1e3,

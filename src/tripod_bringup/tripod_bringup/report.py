@@ -24,7 +24,7 @@ TABLE_COLUMNS = (
     ("shock_peak_err_mm", "shock peak (mm)", "{:.2f}"),
     ("load_mean_err_mm", "load mean (mm)", "{:.2f}"), ("arm_rmse_deg", "arm RMSE (°)", "{:.2f}"),
     ("settling_time_s", "settling (s)", "{:.2f}"), ("torque_tv_per_s", "τ TV (N m/s)", "{:.0f}"),
-    ("torque_rms_nm", "τ RMS (N m)", "{:.2f}"), ("com_margin_min_mm", "CoM margin (mm)", "{:.1f}"),
+    ("torque_hf_power_nm2", "τ HF power ((N m)²)", "{:.3g}"), ("torque_rms_nm", "τ RMS (N m)", "{:.2f}"), ("com_margin_min_mm", "CoM margin (mm)", "{:.1f}"),
     ("foot_slip_max_mm", "slip max (mm)", "{:.2f}"), ("kept_footing", "kept footing", "yes"),
     ("est_q_rmse", "est q RMSE", "{:.2e}"),
     ("raw_q_rmse", "raw q RMSE", "{:.2e}"), ("est_qd_rmse", "est q̇ RMSE", "{:.2e}"),
@@ -137,9 +137,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--settle-band-mm", type=float, default=an.AnalysisConfig.settle_band_mm)
+    p.add_argument("--hf-cutoff-hz", type=float, default=an.AnalysisConfig.hf_cutoff_hz,
+                   help="cutoff of the chattering power torque_hf_power_nm2 (default "
+                   "%(default)g Hz)")
     a = p.parse_args(argv)
     try:
-        cfg = an.AnalysisConfig(settle_band_mm=a.settle_band_mm)
+        cfg = an.AnalysisConfig(settle_band_mm=a.settle_band_mm, hf_cutoff_hz=a.hf_cutoff_hz)
         metrics = analyze(a.files, a.out, plots=not a.no_plots, cfg=cfg)
     except (RecordingError, ValueError, OSError) as exc:
         print(f"tripod-analyze: error: {exc}", file=sys.stderr)

@@ -104,8 +104,9 @@ class Progress:
     """One line per finished cell: the count, losses, elapsed time and the ETA of the cells
     left at the rate of those finished in this call."""
 
-    def __init__(self, total: int, already: int, echo: Callable[[str], None]):
-        self.total, self.already, self.echo = total, already, echo
+    def __init__(self, total: int, already: int, echo: Callable[[str], None], *,
+                 prog: str = "tripod-sweep"):
+        self.total, self.already, self.echo, self.prog = total, already, echo, prog
         self.done = self.lost = self.failed = 0
         self.t0 = time.monotonic()
 
@@ -115,7 +116,7 @@ class Progress:
         rate = (self.done + self.failed) / elapsed if elapsed > 0 else 0.0
         left = self.total - n
         eta = _clock(left / rate) if rate > 0 else "?"
-        return (f"[tripod-sweep] {n}/{self.total} cells ({self.lost} lost, {self.failed} "
+        return (f"[{self.prog}] {n}/{self.total} cells ({self.lost} lost, {self.failed} "
                 f"failed), {_clock(elapsed)} elapsed, ETA {eta}: {key} {what}")
 
     def result(self, r: dict) -> None:
@@ -132,6 +133,17 @@ class Progress:
         self.echo(self.line(key, f"FAILED: {err}"))
 
 
+@dataclass(frozen=True)
+class Batch:
+    """Cells of one base, written to one directory: ``grid``'s cells with ``base``'s gains
+    into ``out`` (DIR/cells/, DIR/sweep.json). tripod-tune runs several at once: the trials
+    of three studies, the held-out cells of each law's gains."""
+
+    grid: Grid
+    base: SweepBase
+    out: Path
+
+
 def run_sweep(grid: Grid, base: SweepBase, out, *, client, cell_fn=run_cell,
               echo: Callable[[str], None] = print, on_result=None) -> SweepOutcome:
     """Run the grid's unfinished cells on ``client`` (a distributed.Client), writing each
@@ -140,29 +152,47 @@ def run_sweep(grid: Grid, base: SweepBase, out, *, client, cell_fn=run_cell,
 
     On any exception (Ctrl-C included) the cells still queued are cancelled and it is
     re-raised: the files written so far are whole, and the next call resumes from them."""
+    each = None if on_result is None else (lambda r, _batch: on_result(r))
+    return run_batches([Batch(grid, base, Path(out))], client=client, cell_fn=cell_fn,
+                       echo=echo, on_result=each)[0]
+
+
+def run_batches(batches, *, client, cell_fn=run_cell, echo: Callable[[str], None] = print,
+                on_result=None, prog: str = "tripod-sweep") -> list[SweepOutcome]:
+    """`run_sweep` for several batches (`Batch`) at once: every unfinished cell of every
+    batch is queued on the cluster together, so that the workers stay busy across them;
+    one SweepOutcome per batch, in order. Resume, atomic writes and cancellation on an
+    exception as in `run_sweep`; ``on_result(result, index)`` is called after each write,
+    with the index of the cell's batch."""
     from distributed import as_completed
 
-    out = Path(out)
-    prepare_out(out, grid, base)
-    outcome = SweepOutcome()
+    batches = [b if isinstance(b, Batch) else Batch(*b) for b in batches]
+    outcomes = [SweepOutcome() for _ in batches]
     todo = []
-    for cell in grid.cells:
-        r = read_cell(out, cell, base.digest)
-        if r is None:
-            todo.append(cell)
-        else:
-            outcome.results[cell.key] = r
-            outcome.skipped.append(cell.key)
-    progress = Progress(len(grid.cells), len(outcome.skipped), echo)
-    echo(f"[tripod-sweep] {len(grid.cells)} cells: {len(outcome.skipped)} already done in "
-         f"{out / CELLS_DIR}, {len(todo)} to run on {_workers(client)} workers")
+    for i, b in enumerate(batches):
+        prepare_out(b.out, b.grid, b.base)
+        for cell in b.grid.cells:
+            r = read_cell(b.out, cell, b.base.digest)
+            if r is None:
+                todo.append((i, cell))
+            else:
+                outcomes[i].results[cell.key] = r
+                outcomes[i].skipped.append(cell.key)
+    total = sum(len(b.grid.cells) for b in batches)
+    skipped = sum(len(o.skipped) for o in outcomes)
+    progress = Progress(total, skipped, echo, prog=prog)
+    where = batches[0].out / CELLS_DIR if len(batches) == 1 else f"{len(batches)} directories"
+    echo(f"[{prog}] {total} cells: {skipped} already done in {where}, {len(todo)} to run on "
+         f"{_workers(client)} workers")
     token = uuid.uuid4().hex[:8]  # a fresh task key per call: never an old task's result
-    futures = {client.submit(cell_fn, cell, base, key=f"tripod-cell-{cell.key}-{token}",
-                             pure=False): cell for cell in todo}
+    futures = {client.submit(cell_fn, cell, batches[i].base,
+                             key=f"tripod-cell-{cell.key}-{i}-{token}", pure=False): (i, cell)
+               for i, cell in todo}
     t0 = time.monotonic()
     try:
         for fut in as_completed(futures):
-            cell = futures[fut]
+            i, cell = futures[fut]
+            b, outcome = batches[i], outcomes[i]
             if fut.status != "finished":
                 err = repr(fut.exception())
                 outcome.failed[cell.key] = err
@@ -170,19 +200,21 @@ def run_sweep(grid: Grid, base: SweepBase, out, *, client, cell_fn=run_cell,
                 continue
             r = fut.result()
             fut.release()
-            write_json_atomic(cell_path(out, cell.key), r)
+            write_json_atomic(cell_path(b.out, cell.key), r)
             outcome.results[cell.key] = r
             outcome.ran.append(cell.key)
             progress.result(r)
             if on_result is not None:
-                on_result(r)
+                on_result(r, i)
     except BaseException:
         client.cancel(list(futures))
         raise
-    outcome.wall_s = time.monotonic() - t0
-    order = {c.key: i for i, c in enumerate(grid.cells)}
-    outcome.results = dict(sorted(outcome.results.items(), key=lambda kv: order[kv[0]]))
-    return outcome
+    wall = time.monotonic() - t0
+    for b, outcome in zip(batches, outcomes):
+        outcome.wall_s = wall
+        order = {c.key: n for n, c in enumerate(b.grid.cells)}
+        outcome.results = dict(sorted(outcome.results.items(), key=lambda kv: order[kv[0]]))
+    return outcomes
 
 
 def _workers(client) -> int:

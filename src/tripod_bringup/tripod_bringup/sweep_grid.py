@@ -2,7 +2,8 @@
 
 Pure (no rclpy, no Dask): a `Grid` is a union of blocks, each block the product of its axes
 (controller, estimator, disturbance scale, plant mass scale, encoder noise scale, command
-delay, seed); a `Cell` is one point of it, and `run_cell` runs it as one lock-step
+delay, seed, the joint the disturbance acts on, the speed of the square: issue 27); a `Cell`
+is one point of it, and `run_cell` runs it as one lock-step
 `ClosedLoop` run of the paper scenario and returns the metrics of `compute_metrics`. Every
 input of a cell travels with it (`SweepBase`: the scenario, sensors, estimator and gains read
 once from the parameter files), so a worker on another machine needs the package, not the
@@ -29,17 +30,23 @@ from tripod_bringup.metrics import compute_metrics, from_loop, json_safe
 from tripod_controller.controller import make_controller
 from tripod_controller.laws import CONTROLLERS, load_law_params
 from tripod_controller.reference import ReferenceTrajectory
-from tripod_description import RobotModel
+from tripod_description import COORDINATES, RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_scenario import ScenarioConfig, SensorSpec, load_scenario
 
 SWEEP_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "truth")  # what a robot has: ukf, raw
 FALL_M = 0.03  # a base more than 3 cm below its reference has fallen: the cell is cut there
+# the paper's joint (leg 1's hip yaw): a cell on it keeps the key it had before the axis
+DEFAULT_DISTURBANCE_JOINT = ScenarioConfig().disturbance_joint
 AXES = ("controller", "estimator", "disturbance_scale", "mass_scale", "noise_scale",
-        "delay_periods", "seed")
+        "delay_periods", "seed", "disturbance_joint", "speed_scale")
 AXIS_DEFAULTS = {"controller": list(CONTROLLERS), "estimator": ["ukf"],
                  "disturbance_scale": [1.0], "mass_scale": [1.0], "noise_scale": [1.0],
-                 "delay_periods": [0], "seed": [0]}
+                 "delay_periods": [0], "seed": [0],
+                 "disturbance_joint": [DEFAULT_DISTURBANCE_JOINT], "speed_scale": [1.0]}
+# a scenario field that an axis sets: a grid's ``scenario:`` must not set it too
+AXIS_OWNED_SCENARIO_FIELDS = {"disturbance_joint": "disturbance_joint",
+                              "command_delay_periods": "delay_periods"}
 GRID_KEYS = ("scenario", "blocks", *AXES)
 BLOCK_KEYS = ("name", *AXES)
 
@@ -56,7 +63,10 @@ class Cell:
     mass_scale is the plant's mass against the nominal model of the controller and the
     estimator; noise_scale multiplies the encoders' white noise (the filter is told, as a
     real one would be by the sensor's data sheet); delay_periods is the scenario's
-    command_delay_periods."""
+    command_delay_periods; disturbance_joint the coordinate the shock and the load act on
+    (default the paper's, leg 1's hip yaw); speed_scale how much faster the base drives the
+    square (its segments take 1/speed_scale of their time; the arm, the shock and the load
+    keep theirs)."""
 
     controller: str
     estimator: str
@@ -65,6 +75,8 @@ class Cell:
     noise_scale: float
     delay_periods: int
     seed: int
+    disturbance_joint: str = DEFAULT_DISTURBANCE_JOINT
+    speed_scale: float = 1.0
 
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
@@ -73,7 +85,7 @@ class Cell:
             raise ValueError(f"estimator must be one of {SWEEP_ESTIMATORS}, got "
                              f"{self.estimator!r}")
         for name, low, closed in (("disturbance_scale", 0.0, True), ("mass_scale", 0.0, False),
-                                  ("noise_scale", 0.0, False)):
+                                  ("noise_scale", 0.0, False), ("speed_scale", 0.0, False)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or not (v >= low if closed else v > low):
@@ -84,13 +96,21 @@ class Cell:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        if self.disturbance_joint not in COORDINATES:
+            raise ValueError(f"disturbance_joint must be one of {COORDINATES}, got "
+                             f"{self.disturbance_joint!r}")
 
     @property
     def key(self) -> str:
-        """The cell's name: its file under DIR/cells/ and its row in sweep.csv."""
+        """The cell's name: its file under DIR/cells/ and its row in sweep.csv. The axes of
+        issue 27 appear only off their defaults (``-j<joint>``, ``-v<speed>``), so a cell of
+        the paper's joint and speed keeps the key it had before them."""
         return (f"{self.controller}-{self.estimator}-d{_num(self.disturbance_scale)}"
                 f"-m{_num(self.mass_scale)}-n{_num(self.noise_scale)}"
-                f"-c{self.delay_periods}-s{self.seed}")
+                f"-c{self.delay_periods}-s{self.seed}"
+                + (f"-j{self.disturbance_joint}"
+                   if self.disturbance_joint != DEFAULT_DISTURBANCE_JOINT else "")
+                + (f"-v{_num(self.speed_scale)}" if self.speed_scale != 1.0 else ""))
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -123,11 +143,21 @@ class SweepBase:
         d = Path(config_dir)
         scenario = load_scenario(d / "scenario.yaml")
         if scenario_overrides:
+            owned = sorted(set(scenario_overrides) & set(AXIS_OWNED_SCENARIO_FIELDS))
+            if owned:
+                raise ValueError(f"grid scenario: {owned} are set by the grid's axes "
+                                 f"({[AXIS_OWNED_SCENARIO_FIELDS[k] for k in owned]}), not by "
+                                 "scenario:")
             try:
                 scenario = replace(scenario, **scenario_overrides)
             except TypeError as exc:  # an unknown field
                 known = [f.name for f in fields(ScenarioConfig)]
                 raise ValueError(f"grid scenario: {exc}; known: {known}") from None
+        if scenario.disturbance_joint != DEFAULT_DISTURBANCE_JOINT:
+            raise ValueError(f"{d / 'scenario.yaml'}: disturbance_joint is "
+                             f"{scenario.disturbance_joint!r}; in a sweep the joint is the "
+                             "grid's disturbance_joint axis (default "
+                             f"{DEFAULT_DISTURBANCE_JOINT}): set it there")
         laws = tuple((law, load_law_params(d / f"{law}.yaml", controller=law))
                      for law in CONTROLLERS)
         return cls(scenario=scenario, sensors=SensorSpec.from_yaml(d / "noise.yaml"),
@@ -147,10 +177,23 @@ class SweepBase:
         text = json.dumps(self.as_dict(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
+    def with_law_params(self, law: str, params) -> "SweepBase":
+        """The same base with ``law``'s gains replaced by ``params`` (its config dataclass,
+        validated): the base of a cell with given gains (tripod-tune's trials). The digest
+        changes with the gains, so their cells never mix with another base's."""
+        cfg = load_law_params(params, controller=law)
+        return replace(self, law_params=tuple((name, cfg if name == law else p)
+                                              for name, p in self.law_params))
+
     def scenario_of(self, cell: Cell) -> ScenarioConfig:
-        return replace(self.scenario.with_disturbance_scale(cell.disturbance_scale),
-                       plant_mass_scale=self.scenario.plant_mass_scale * cell.mass_scale,
-                       command_delay_periods=cell.delay_periods)
+        sc = self.scenario
+        k = cell.speed_scale
+        return replace(sc.with_disturbance_scale(cell.disturbance_scale),
+                       plant_mass_scale=sc.plant_mass_scale * cell.mass_scale,
+                       command_delay_periods=cell.delay_periods,
+                       disturbance_joint=cell.disturbance_joint,
+                       to_corner_s=sc.to_corner_s / k, side_s=sc.side_s / k,
+                       back_s=sc.back_s / k)
 
     def sensors_of(self, cell: Cell) -> SensorSpec:
         return self.sensors.with_encoder_noise_scale(cell.noise_scale)
@@ -229,7 +272,7 @@ def _nominal(scenario: ScenarioConfig) -> tuple[RobotModel, ReferenceTrajectory]
 
 def _trajectory_only(scenario: ScenarioConfig) -> ScenarioConfig:
     return replace(scenario, shock_torque_nm=0.0, load_torque_nm=0.0, plant_mass_scale=1.0,
-                   command_delay_periods=0)
+                   command_delay_periods=0, disturbance_joint=DEFAULT_DISTURBANCE_JOINT)
 
 
 def base_fell(log) -> str:

@@ -26,14 +26,16 @@ from pathlib import Path
 import numpy as np
 
 from tripod_bringup.metrics import METRIC_DEFINITIONS
-from tripod_bringup.sweep_grid import AXES
+from tripod_bringup.sweep_grid import AXES, DEFAULT_DISTURBANCE_JOINT
 from tripod_controller.laws import CONTROLLERS
 
 LAW_LABEL = {"dhsmc": "DHSMC", "ismc": "ISMC", "id": "ID"}
 LAW_COLOUR = {"dhsmc": "tab:blue", "ismc": "tab:orange", "id": "tab:green"}
 CELL_COLUMNS = AXES
 PREFERRED = {"estimator": "ukf", "noise_scale": 1.0, "delay_periods": 0,
-             "disturbance_scale": 1.0, "mass_scale": 1.0}  # tie-break of the slices
+             "disturbance_scale": 1.0, "mass_scale": 1.0,
+             "disturbance_joint": DEFAULT_DISTURBANCE_JOINT,
+             "speed_scale": 1.0}  # tie-break of the slices
 
 
 def rows_of(results: dict[str, dict]) -> list[dict]:
@@ -404,7 +406,8 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
     # (2) the UKF over the noise scale
     fixed_n, sn = best_slice(rows, ("noise_scale", "estimator"), need_laws=1)
     if len({r["noise_scale"] for r in sn}) > 1 or len({r["estimator"] for r in sn}) > 1:
-        noise_pts = {metric: {} for metric in ("base_xy_rmse_mm", "torque_tv_per_s")}
+        noise_pts = {metric: {} for metric in ("base_xy_rmse_mm", "torque_tv_per_s",
+                                               "torque_hf_power_nm2")}
         for metric in noise_pts:
             for law in CONTROLLERS:
                 for est in ("ukf", "raw"):
@@ -470,7 +473,9 @@ def _fixed_words(fixed: dict) -> str:
              "noise_scale": lambda v: f"noise {_x(v)}",
              "delay_periods": lambda v: f"delay {v} periods",
              "disturbance_scale": lambda v: f"disturbance {_x(v)}",
-             "mass_scale": lambda v: f"mass {_x(v)}"}
+             "mass_scale": lambda v: f"mass {_x(v)}",
+             "disturbance_joint": lambda v: f"disturbance on {v}",
+             "speed_scale": lambda v: f"square at {_x(v)} speed"}
     return ", ".join(words[k](v) for k, v in fixed.items())
 
 
@@ -498,6 +503,7 @@ def _price_words(sl) -> list[str]:
     """What DHSMC pays for its accuracy, over the same points: chattering and the arm."""
     lines = []
     for metric, what in (("torque_tv_per_s", "torque total variation"),
+                         ("torque_hf_power_nm2", "high-frequency torque power (chattering)"),
                          ("arm_rmse_deg", "arm RMSE"),
                          ("shock_peak_err_mm", "peak error in the shock")):
         per = {law: aggregate([r for r in sl if r["controller"] == law],
@@ -544,8 +550,13 @@ def _ukf_words(noise_pts) -> list[str]:
                                                 + (", the raw run kept it" if r["kept"] else
                                                    ", so did the raw run")))
                 continue
+            hf = noise_pts.get("torque_hf_power_nm2", {})
+            hf_u, hf_r = (hf.get((law, e), {}).get(n, {}).get("value", math.nan)
+                          for e in ("ukf", "raw"))
             parts.append(f"at {_x(n)} RMSE {u['value'] / r['value']:.2f}x, torque TV "
-                         f"{tv[(law, 'ukf')][n]['value'] / tv[(law, 'raw')][n]['value']:.2f}x")
+                         f"{tv[(law, 'ukf')][n]['value'] / tv[(law, 'raw')][n]['value']:.2f}x"
+                         + (f", HF torque power {hf_u / hf_r:.3f}x"
+                            if math.isfinite(hf_u) and hf_r > 0 else ""))
         if parts:
             lines.append(f"- {LAW_LABEL[law]}, UKF / raw: " + "; ".join(parts) + ".")
     return lines
