@@ -1,6 +1,8 @@
 # make demo: the main job (the paper's comparison, written to results/)
 # make test: the whole pytest suite
 # make sweep: the robustness grid config/sweep.yaml on a LocalCluster, written to sweep/
+# make tune: every law tuned with the same budget (config/tune.yaml, Optuna on a LocalCluster),
+#   judged on held-out cells: tune/ (study.db, report.md) and the gains in config/tuned/
 # make mutation: the mutation score of the mathematical cores against `pytest -m core`
 #   (tools/mutation.py, mutmut; slow, not part of CI)
 # Each creates .venv from the pinned requirements.txt on first use.
@@ -15,7 +17,7 @@ STAMP := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 57
 
-.PHONY: demo test bench sweep mutation venv clean
+.PHONY: demo test bench sweep tune mutation venv clean
 
 venv: $(STAMP)
 
@@ -33,6 +35,11 @@ demo: $(STAMP)
 sweep: $(STAMP)
 	$(VENV)/bin/tripod-sweep config/sweep.yaml --out sweep $(if $(SWEEP_WORKERS),--workers $(SWEEP_WORKERS))
 
+# TUNE_WORKERS: LocalCluster worker processes (default: one per CPU); TUNE_TRIALS: trials per
+# law (default: the plan's 30). Interrupted, the same command resumes.
+tune: $(STAMP)
+	$(VENV)/bin/tripod-tune config/tune.yaml --out tune --tuned-dir config/tuned $(if $(TUNE_WORKERS),--workers $(TUNE_WORKERS)) $(if $(TUNE_TRIALS),--trials $(TUNE_TRIALS))
+
 test: $(STAMP)
 	$(PY) -m pytest tests
 
@@ -44,4 +51,4 @@ bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) build install log results sweep
+	rm -rf $(VENV) build install log results sweep tune

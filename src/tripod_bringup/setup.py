@@ -14,6 +14,9 @@ setup(
         # the parameter files (package data of tripod_bringup, the repository's config/ links
         # here), where tripod-launch finds them in a colcon install (launch.default_config_dir)
         ('share/' + package_name + '/config', sorted(glob(package_name + '/config/*.yaml'))),
+        # tripod-tune's gains (issue 27): the law files, the others linked to config/
+        ('share/' + package_name + '/config/tuned',
+         sorted(glob(package_name + '/config/tuned/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -33,6 +36,7 @@ setup(
             'tripod-launch = tripod_bringup.launch:main',
             'tripod-demo = tripod_bringup.demo:main',
             'tripod-sweep = tripod_bringup.sweep:main',
+            'tripod-tune = tripod_bringup.tune:main',
         ],
     },
 )
