@@ -10,6 +10,12 @@
 #   coordinate in an ID run with the true state (max |qdd_plant - qdd_commanded|, rounded
 #   up): eps = [2 5 0.5 | 40 20 120 | 250 30 30 | 150 40 40 | 150 60 30 | 40 20 10]
 #   (m/s^2, rad/s^2). Eq. 8 needs k1 > eps for the reaching condition outside the layer.
+#   That eps holds for the disturbance on leg1_hip_yaw only; for a disturbance of a given size
+#   on any joint, tripod_controller.gain_condition derives it from the constrained dynamics
+#   (python -m tripod_controller.gain_condition --joint J --torque-nm T --params THIS_FILE).
+#   For the paper's own 3 N m it finds eps above these k1 on leg2_hip_pitch (61 vs 60) and
+#   arm joints 1 and 2 (71 vs 60, 35 vs 30); config/tuned/dhsmc.yaml scales k1 on eps of any
+#   leg joint (issue 27).
 # - a = slope / k1, so that near s = 0 every coordinate's surface obeys ds/dt = -slope s with
 #   the same slope = 100 1/s (boundary layer |s| < 1/a). The slope was swept over
 #   {25, 50, 100, 200} for DHSMC and ISMC alike with the default scenario and both

@@ -9,6 +9,9 @@
 #   critically damped (double pole at Lambda / 2).
 # - k (switching gain) = DHSMC's k1 = 1.5 x eps, eps the disturbance acceleration bound per
 #   coordinate measured in an ID run (see config/dhsmc.yaml).
+#   For a disturbance elsewhere, eq. 8's eps per joint: tripod_controller.gain_condition
+#   (config/dhsmc.yaml says what it finds for these gains; config/tuned/ismc.yaml scales k
+#   on eps of any leg joint).
 # - phi = k / slope with the same slope = 100 1/s as DHSMC's k1 a: inside the boundary layer
 #   ds/dt = -100 s for both sliding-mode laws. Sweep of the slope {25, 50, 100, 200}: base
 #   x-y RMSE 1.39 / 0.78 / 0.51 / 0.40 mm; 100 is the value safe for both laws (DHSMC left
