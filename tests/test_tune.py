@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import os
 import uuid
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tripod_bringup import tune
-from tripod_bringup.sweep_grid import Cell, SweepBase, run_cell
+from tripod_bringup.sweep_grid import run_cell
 from tripod_bringup.tune_plan import load_plan, parse_plan, scenario_key
 from tripod_bringup.tune_space import spaces
 from tripod_controller.laws import DISTURBANCE_BOUND, DhsmcConfig, IdConfig, IsmcConfig

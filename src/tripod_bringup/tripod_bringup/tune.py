@@ -329,15 +329,16 @@ def link_config_set(tuned_dir: Path, config_dir: Path) -> None:
         link.symlink_to(os.path.relpath(target, Path(tuned_dir).resolve()))
 
 
-def tuned_header(law: str, trial, feasible: bool, space: Space, plan: TunePlan, eps_info: dict
-                 ) -> list[str]:
+def tuned_header(law: str, trial, feasible: bool, plan: TunePlan, eps_info: dict, *,
+                 trials: int) -> list[str]:
     p = trial.params
     rows = ", ".join(f"{k} = {p[k]:.6g}" if isinstance(p[k], float) else f"{k} = {p[k]}"
                      for k in p)
     kappa = p.get("kappa")
     lines = [
-        f"{law.upper()} gains tuned by tripod-tune (issue 27): `make tune`, plan config/tune.yaml,",
-        f"trial {trial.number} of study {study_name(law)} ({plan.trials} trials, seed "
+        f"{law.upper()} gains tuned by tripod-tune (issue 27; `make tune`: config/tune.yaml), "
+        f"plan digest {plan.digest}:",
+        f"trial {trial.number} of study {study_name(law)} ({trials} trials, seed "
         f"{plan.seed}), objective J = {trial.value:.4f}"
         + ("" if feasible else " (NO trial met the constraints: the best J is given)") + ".",
         f"Searched parameters: {rows}.",
@@ -417,7 +418,7 @@ def tune(plan: TunePlan, config_dir, out, *, client, laws=CONTROLLERS, trials=No
         trial, feasible = best_trial(studies[law])
         cfg = sp[law].config(trial.params)
         write_tuned(tuned_dir, config_dir, law, cfg,
-                    header=tuned_header(law, trial, feasible, sp[law], plan, eps_info))
+                    header=tuned_header(law, trial, feasible, plan, eps_info, trials=trials))
         best[law] = {"trial": trial.number, "feasible": feasible, "objective": trial.value,
                      "params": dict(trial.params)}
     link_config_set(tuned_dir, config_dir)
