@@ -1,5 +1,5 @@
-# ID gains tuned by tripod-tune (issue 27): `make tune`, plan config/tune.yaml,
-# trial 1 of study tripod-tune-id (30 trials, seed 0), objective J = 200.9261 (NO trial met the constraints: the best J is given).
+# ID gains tuned by tripod-tune (issue 27; `make tune`: config/tune.yaml), plan digest 039f23e7af9df3a7:
+# trial 1 of study tripod-tune-id (4 trials, seed 0), objective J = 200.9261 (NO trial met the constraints: the best J is given).
 # Searched parameters: omega = 62.7002.
 # Rule: K_p = omega^2, K_d = 2 omega on every coordinate (critically damped); every array below follows from them exactly.
 # Objective: minimise J = R x max(1, r) + 100 mm x (cells that lost their footing), where R is the mean base x-y RMSE (mm) over the training cells that kept their footing (100 mm if none did) and r the chattering ratio: the trial's torque_hf_power_nm2 (the commanded torque's power above 50 Hz) summed over the cells it kept, over the hand-tuned ISMC's on the same cells.

@@ -1,5 +1,5 @@
-# ISMC gains tuned by tripod-tune (issue 27): `make tune`, plan config/tune.yaml,
-# trial 2 of study tripod-tune-ismc (30 trials, seed 0), objective J = 201.0060 (NO trial met the constraints: the best J is given).
+# ISMC gains tuned by tripod-tune (issue 27; `make tune`: config/tune.yaml), plan digest 039f23e7af9df3a7:
+# trial 2 of study tripod-tune-ismc (4 trials, seed 0), objective J = 201.0060 (NO trial met the constraints: the best J is given).
 # Searched parameters: lambda = 37.5511, slope = 39.1233, kappa = 1.44414, rho = 0.4167.
 # Rule: K = kappa eps, phi = K / slope, K_i = rho lambda^2 / 4, Lambda = lambda on every coordinate; every array below follows from them exactly.
 # Objective: minimise J = R x max(1, r) + 100 mm x (cells that lost their footing), where R is the mean base x-y RMSE (mm) over the training cells that kept their footing (100 mm if none did) and r the chattering ratio: the trial's torque_hf_power_nm2 (the commanded torque's power above 50 Hz) summed over the cells it kept, over the hand-tuned ISMC's on the same cells.
