@@ -170,7 +170,7 @@ class Controller:
         self.name = law.name
         self.robot = robot
         self.reference = reference
-        # the plan's time: the simulation's, re-synchronized after a lapse of the commands
+        # the reference it tracks: the plan, re-synchronized after a lapse of the commands
         self.plan = PlanClock(reference, gap_s=lapse_s)
         self.inverse_dynamics = inverse_dynamics or ConstrainedInverseDynamics(robot)
         self.period_s = reference.scenario.control_period_s
@@ -193,12 +193,11 @@ class Controller:
         if self.plan.lapsed(t_s):  # after a pause or a restart: the plan waits for the robot
             self.plan.resync(t_s, q[ACTUATED])
             self.predictor.reset()  # what was in flight is long applied
-        t_plan = self.plan.plan_time(t_s)
         t_act = t_s
         if self.delay_periods:
             q, qd = self.predictor.predict(t_s, q, qd)
             t_act = t_s + self.delay_periods * self.period_s
-        ref = self.reference.at(t_plan + (t_act - t_s))
+        ref = self.plan.at(t_act)
         law_out = self.law.compute(t_act, q, qd, ref)
         terms = self.robot.terms(self._data, q, qd, geometry=False)
         r = self.inverse_dynamics.compute(terms, law_out.qdd_star)
@@ -210,7 +209,7 @@ class Controller:
                              in_friction_cone=r.in_friction_cone,
                              friction_ratio_max=r.friction_ratio_max, saturated=r.saturated,
                              t_applied_s=t_act,
-                             ref_now=self.reference.at(t_plan) if t_act != t_s else ref)
+                             ref_now=self.plan.at(t_s) if t_act != t_s else ref)
 
 
 def make_controller(name: str, robot: RobotModel, scenario: ScenarioConfig, params=None, *,

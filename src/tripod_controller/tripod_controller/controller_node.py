@@ -50,7 +50,7 @@ class ControllerNode(Node):
                                compensate_delay=cfg.compensate_delay,
                                lapse_s=cfg.stale_timeout_s)
         self.safe = SafeAction(cfg.safe_mode, robot, self.ctrl.inverse_dynamics,
-                               self.ctrl.reference, kp_nm_rad=cfg.safe_kp_nm_rad,
+                               self.ctrl.plan, kp_nm_rad=cfg.safe_kp_nm_rad,
                                kd_nms_rad=cfg.safe_kd_nms_rad, damping_nms=cfg.safe_damping_nms)
         self.supervisor = Supervisor(stale_timeout_s=cfg.stale_timeout_s,
                                      resume_after_estimates=cfg.resume_after_estimates)
@@ -178,14 +178,14 @@ class ControllerNode(Node):
                 self.rejections.reject(topics.JOINT_STATES, exc)
         plan = self.ctrl.plan
         if plan.lapsed(t_s):  # back from a pause: the plan waits where the robot stands
+            resyncs = plan.resyncs
             plan.resync(t_s, self._last_q[ACTUATED] if enc is None else enc[:NU])
-            self._say_resync(plan.resyncs - 1, t_s)
-        t_plan = plan.plan_time(t_s)
-        tau = self.blend.held(self.safe.torque(t_plan, self._last_qd, enc))
+            self._say_resync(resyncs, t_s)
+        tau = self.blend.held(self.safe.torque(t_s, self._last_qd, enc))
         self._effort_pub.publish(self._cmd_out.cdr(stamp, effort=tau))
         plan.commanded(t_s)
         if self.safe.stance is not None and self._ref_pub.get_subscription_count():
-            ref = self.ctrl.reference.at(t_plan)  # the plan the hold servoes
+            ref = plan.at(t_s)  # the plan the hold servoes
             self._ref_pub.publish(self._ref_out.cdr(stamp, position=ref.q, velocity=ref.qd))
 
     def _say_resync(self, resyncs: int, t_s: float) -> None:

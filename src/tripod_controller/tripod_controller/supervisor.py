@@ -194,39 +194,91 @@ class ResumeBlend:
 
 
 class PlanClock:
-    """The plan's time: the simulation's, less the time the controller did not command the
+    """The plan's time: the simulation's, except after the controller stopped commanding the
     robot (issue 25: a paused or restarted controller must not drop the robot).
 
-    While no command comes the simulated drives hold the stance where it stood (tripod_sim's
-    drive watchdog, as servo drives do); the plan, meanwhile, would run on, so that a
-    controller coming back after a 2 s pause found its reference centimetres ahead of a robot
-    at rest and answered with saturated torques (every law fell). So a command stream that
-    lapsed (the next command more than ``gap_s`` after the last one, or the first command of
-    a controller started mid-run) re-synchronizes the plan: its time becomes the control
-    period, between the plan's time at the last command and now, whose planned joint angles
-    are nearest the robot's measured ones (`ReferenceTrajectory.nearest_period`), and the plan
-    goes on from there. In a run without a lapse (lock-step, ClosedLoop, a paced free run
-    that keeps up) the plan's time is the simulation's, exactly. The offset is whole control
-    periods, so the plan's time stays on the reference's table.
+    While no command comes, the simulated drives hold the stance where it stood (tripod_sim's
+    drive watchdog, as servo drives do). The plan meanwhile would run on: a controller back
+    after a 0.5 s pause found its reference centimetres ahead of a robot at rest, moving at
+    13 cm/s, and every law answered with saturated torques and fell. So after a lapse of the
+    command stream (the next command more than ``gap_s`` after the last one, or the first
+    command of a controller started mid-run):
+
+    (1) the plan's time goes back to the control period, between the plan's time at the last
+        command and now, whose planned joint angles are nearest the measured ones
+        (`ReferenceTrajectory.nearest_period`): where the robot stands; unless that is at
+        most ``keep_periods`` behind (a short lapse the robot coasted through on the last
+        torque, or an estimator outage, during which the stance hold servoed the running
+        plan: the law catches that up within its 40 ms error time constant, as it did
+        before this existed);
+    (2) from there the plan restarts at rest: its time τ advances at a rate r that rises from
+        0 to 1 over ``ramp_s`` as the minimum-jerk blend σ(u), u = (t − t₀)/ramp_s, so
+        τ = τ₀ + ramp_s Σ(u), Σ(u) = ∫₀ᵘ σ = 5u⁴/2 − 3u⁵ + u⁶ (Σ(1) = 1/2), and the reference
+        is the plan's, time-scaled: q = q_p(τ), q̇ = r q̇_p(τ), q̈ = r² q̈_p(τ) + ṙ q̇_p(τ).
+        Time scaling keeps the contact constraints of the plan (J_c q̇ = 0 and
+        J_c q̈ + J̇_c q̇ = 0 hold for the scaled rates, J̇_c q̇ being quadratic in q̇) and its
+        path, feet included.
+
+    After the ramp the plan's time is the simulation's less a whole number of control periods
+    (ramp_s / 2 is one), so it stays on the reference's table. In a run without a lapse
+    (lock-step, ClosedLoop, a paced free run that keeps up) `at` is the reference's own,
+    bit for bit. `at` is what the law, the stance hold and the published reference use.
     """
 
-    def __init__(self, reference, *, gap_s: float):
+    def __init__(self, reference, *, gap_s: float, ramp_s: float = 0.5,
+                 keep_periods: int = 25):
         if not (math.isfinite(gap_s) and gap_s > 0):
             raise ValueError(f"gap_s must be a finite number > 0, got {gap_s!r}")
         self.reference = reference
-        self.gap_s = float(gap_s)
         self.period_s = reference.scenario.control_period_s
+        half = round(0.5 * ramp_s / self.period_s)
+        if not (math.isfinite(ramp_s) and half >= 1 and
+                abs(half * self.period_s - 0.5 * ramp_s) < 1e-9):
+            raise ValueError(f"ramp_s must be a positive even number of control periods "
+                             f"({self.period_s} s), got {ramp_s!r}")
+        if isinstance(keep_periods, bool) or not isinstance(keep_periods, int) or \
+                keep_periods < 0:
+            raise ValueError(f"keep_periods must be an integer >= 0, got {keep_periods!r}")
+        self.gap_s = float(gap_s)
+        self.ramp_s = float(ramp_s)
+        self.keep_periods = keep_periods
+        self._half_ramp_periods = half
         self.resyncs = 0
         self.reset()
 
     def reset(self) -> None:
         """A new run (t = 0): the plan's time is the simulation's."""
-        self.offset_periods = 0
+        self.offset_periods = 0       # outside a ramp: τ = t − offset periods
+        self._ramp: tuple[float, float] | None = None  # (t₀, τ₀) of the ramp under way
         self.last_command_s: float | None = None  # sim time of the last command sent
 
+    def _timing(self, t_s: float) -> tuple[float, float, float]:
+        """(τ, r, ṙ) at sim time t_s."""
+        if self._ramp is not None:
+            t0, tau0 = self._ramp
+            u = (t_s - t0) / self.ramp_s
+            if u < 1.0:
+                u = max(u, 0.0)
+                sigma = u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
+                sigma_dot = 30.0 * u ** 2 * (1.0 - u) ** 2 / self.ramp_s
+                return tau0 + self.ramp_s * u ** 4 * (2.5 - 3.0 * u + u ** 2), sigma, sigma_dot
+            self._ramp = None  # over: τ = t − offset from now on
+        if self.offset_periods:
+            return t_s - self.offset_periods * self.period_s, 1.0, 0.0
+        return t_s, 1.0, 0.0
+
     def plan_time(self, t_s: float) -> float:
-        """The plan's time at sim time t_s."""
-        return t_s - self.offset_periods * self.period_s if self.offset_periods else t_s
+        """The plan's time τ at sim time t_s."""
+        return self._timing(t_s)[0]
+
+    def at(self, t_s: float):
+        """The reference (q, q̇, q̈) the controller tracks at sim time t_s: the plan's at τ,
+        time-scaled while a ramp is under way (the class docstring, step 2)."""
+        tau, r, r_dot = self._timing(t_s)
+        ref = self.reference.at(tau)
+        if r == 1.0 and r_dot == 0.0:
+            return ref
+        return type(ref)(q=ref.q, qd=r * ref.qd, qdd=r * r * ref.qdd + r_dot * ref.qd)
 
     def lapsed(self, t_s: float) -> bool:
         """Whether a command at t_s follows a lapse of the command stream (or is the first
@@ -236,14 +288,20 @@ class PlanClock:
         return t_s - self.last_command_s > self.gap_s
 
     def resync(self, t_s: float, joints) -> int:
-        """Re-synchronize at t_s on the measured actuated joint angles ``joints`` [12];
-        returns the periods the plan was set back by."""
+        """Steps (1) and (2) at sim time t_s (a control period's stamp) on the measured
+        actuated joint angles ``joints`` [12]; returns the periods the plan was set back (0
+        when the robot is at most ``keep_periods`` behind it: nothing changes)."""
         ref = self.reference
         now = ref.period_of(self.plan_time(t_s))
         first = 0 if self.last_command_s is None else ref.period_of(
             self.plan_time(self.last_command_s))
         k = ref.nearest_period(joints, first, now)
-        self.offset_periods += now - k
+        if now - k <= self.keep_periods:
+            return 0
+        t0_period = round(t_s / self.period_s)
+        self._ramp = (t_s, k * self.period_s)
+        # after the ramp: τ = τ₀ + ramp/2 + (t − t₀ − ramp), i.e. t less a whole offset
+        self.offset_periods = t0_period - k + self._half_ramp_periods
         self.resyncs += 1
         return now - k
 
