@@ -1,21 +1,29 @@
-"""One UKF predict + encoder update: our stance UKF beside the plain filterpy UKF (issue 10).
+"""The stance UKF's cost per step, new beside the old implementation, and beside filterpy.
 
 Usage: .venv/bin/python bench/estimator.py [--seconds 1.5] [--seed 0]
 
-Both filters run on the same recorded data, in the same loop, period by period (so the
-machine's load falls on both alike): the paper's scenario (config/*.yaml) as a `ClosedLoop`
-run of the DHSMC on the true state (``estimator="truth"``, so the data depend on neither
-filter), seed 0. Per period the run records the torque the plant applied during the period
-that ended at the sample (what /joint_states carries as effort) and the noisy encoder sample;
-each filter then does what the estimator node does with a /joint_states message: one predict
-with that torque (none at the first sample) and one encoder update.
+All filters run on the same recorded data, in the same loop, period by period (so the
+machine's load falls on all alike): the paper's scenario (config/*.yaml) as a `ClosedLoop`
+run of the DHSMC on the true state (``estimator="truth"``, so the data depend on no filter),
+seed 0. Per period the run records the torque the plant applied during the period that ended
+at the sample (what /joint_states carries as effort), the command that answered it, and the
+noisy encoder, IMU and base pose samples.
 
-- ours: `tripod_estimator.estimator.Estimator`, config/estimator.yaml: the 33-state stance UKF
-  (67 sigma points, the feet as landmarks), timed as predict + update_encoders; the split adds
-  the generalized q, q̇ the node publishes (`Estimator.q`, `.qd`), not in the pair.
-- plain: `tripod_estimator.reference_filter.plain_ukf`, filterpy's UnscentedKalmanFilter on
-  [q; q̇] (36 states, 73 sigma points), one MuJoCo call (two 1 ms steps of the nominal model)
-  per sigma point, with `plain_covariances`.
+1. Per step (issue 24), ours against the stance UKF as it was before issue 24 (a frozen copy,
+   bench/baseline/stance_ukf_v0), each doing per period what estimator_node does with it:
+   ``predict_ahead`` with the command of the period before (on the command, off the critical
+   path), ``predict`` with the applied torque (which takes that prediction), the encoder
+   update, the IMU update (every 2nd period), the base pose update (every 5th), and the
+   estimate out (q, q̇, the base covariances). CPU per call (thread_time), medians; the core's
+   cost per period is predict_ahead + predict + encoders + IMU / 2 + base pose / 5. The
+   nominal robot's dynamics at the mean (`RobotModel.terms` and `constrained_acceleration`,
+   inside predict_ahead) are shown apart: both filters call the same ones. Both filters'
+   estimates are compared on every period (the new one computes what the old one did, to
+   rounding).
+2. One predict + encoder update, ours against the plain filterpy UKF (issue 10):
+   `tripod_estimator.reference_filter.plain_ukf`, filterpy's UnscentedKalmanFilter on
+   [q; q̇] (36 states, 73 sigma points), one MuJoCo call (two 1 ms steps of the nominal
+   model) per sigma point, with `plain_covariances`.
 
 Accuracy validates the speed: q and q̇ RMSE of the 12 joints against the truth, and their
 ratio to the raw encoders', before the shock (0.2 s to shock_start_s: the plain filter has no
@@ -26,26 +34,35 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
+BASELINE = Path(__file__).resolve().parent / "baseline"  # the frozen stance_ukf_v0
 WARMUP_PERIODS = 20       # not timed (first calls, caches)
 SETTLE_S = 0.2            # accuracy from here (the filters' initial covariance)
 TARGET_MS = 0.6           # issue 10: median of one predict + encoder update
 MOONSHOT_MS = 0.3
+CORE_TARGET_MS = 0.25     # issue 24: the core's CPU per period on this machine
+CORE_MOONSHOT_MS = 0.15
 NO_WORSE = 1.10           # ours/plain RMSE bound (tests/test_ukf.py allows 10 % for the seed)
+STEPS = ("predict_ahead", "predict", "update_encoders", "update_imu", "update_base_pose",
+         "estimate out")
+PER_PERIOD = {"predict_ahead": 1.0, "predict": 1.0, "update_encoders": 1.0,
+              "update_imu": 0.5, "update_base_pose": 0.2}  # calls per period (500, 250, 100 Hz)
 
 
 @dataclass(frozen=True)
 class Recording:
     """n periods of a truth run: t [n]; q, qd [n, 18] true state at t; z_enc [n, 24] the
     encoder sample at t; effort [n, 12] the torque applied during the period ending at t;
-    robot, scenario, sensors of the run."""
+    tau [n, 12] the command answering the sample at t; imu, base_pose [n] the samples at t
+    ([10], [7]) or None; robot, scenario, sensors of the run."""
 
     t: np.ndarray
     q: np.ndarray
@@ -56,6 +73,9 @@ class Recording:
     scenario: object
     sensors: object
     wall_s: float
+    tau: np.ndarray | None = None
+    imu: tuple = ()
+    base_pose: tuple = ()
 
 
 def record(seconds: float, *, seed: int = 0) -> Recording:
@@ -67,17 +87,27 @@ def record(seconds: float, *, seed: int = 0) -> Recording:
     t0 = time.perf_counter()
     loop = ClosedLoop(scenario, controller="dhsmc", law_params=CONFIG / "dhsmc.yaml",
                       estimator="truth", sensors=sensors, seed=seed)
-    effort = []
+    effort, samples = [], {"imu": [], "base_pose": []}
+    take = loop.stream.take
+
+    def keep(sensor, t_s, z, **kw):  # the IMU and pose samples the loop hands the stream
+        samples[sensor][-1] = np.array(z, dtype=np.float64)
+        return take(sensor, t_s, z, **kw)
+
+    loop.stream.take = keep
     for _ in range(int(round(seconds / scenario.control_period_s))):
         # the torque applied during the period that ends at this sample (the node's effort)
         effort.append(loop.sim.plant.applied_torque())
+        for v in samples.values():
+            v.append(None)
         loop.step()
         if loop.log.diverged:
             raise RuntimeError(f"the recording run diverged: {loop.log.diverged}")
     log = loop.log.arrays()
     return Recording(t=log["t"], q=log["q"], qd=log["qd"], z_enc=log["z_enc"],
                      effort=np.array(effort), robot=loop.robot, scenario=scenario,
-                     sensors=sensors, wall_s=time.perf_counter() - t0)
+                     sensors=sensors, wall_s=time.perf_counter() - t0, tau=log["tau"],
+                     imu=tuple(samples["imu"]), base_pose=tuple(samples["base_pose"]))
 
 
 def _rmse(e) -> float:
@@ -176,6 +206,147 @@ def measure_estimator(seconds: float = 1.0, *, seed: int = 0,
     return out
 
 
+def baseline_estimator_class():
+    """`Estimator` of the frozen stance UKF before issue 24 (bench/baseline/stance_ukf_v0)."""
+    if str(BASELINE) not in sys.path:
+        sys.path.insert(0, str(BASELINE))
+    import stance_ukf_v0
+    return stance_ukf_v0.Estimator
+
+
+def measure_steps(recording: Recording) -> dict:
+    """CPU per call of each step, the old stance UKF beside ours on the same data in the same
+    loop (alternating which goes first): ``old``/``new`` -> {step: median ms}, ``core`` ->
+    {old, new} ms per period, ``dynamics`` -> {old, new} median ms of RobotModel.terms +
+    constrained_acceleration per prediction, ``agreement`` -> the largest differences of
+    the two filters over the run (x over its standard deviation, P over its scale
+    sqrt(P_ii P_jj), q in rad) and whether their counters were equal throughout."""
+    import tripod_description.stance_dynamics as new_dynamics
+    from tripod_estimator.config import EstimatorConfig
+    from tripod_estimator.estimator import Estimator
+    rec = recording
+    if rec.tau is None or not rec.imu:
+        raise ValueError("measure_steps needs a recording with commands and IMU samples")
+    old_class = baseline_estimator_class()
+    import stance_ukf_v0.stance_dynamics as old_dynamics
+    cfg = EstimatorConfig.from_yaml(CONFIG / "estimator.yaml")
+    period = rec.scenario.control_period_s
+    filters = {"old": old_class(rec.robot, cfg, rec.sensors, control_period_s=period),
+               "new": Estimator(rec.robot, cfg, rec.sensors, control_period_s=period)}
+    tt = time.thread_time
+    cpu = {k: {s: [] for s in STEPS} for k in filters}
+    dyn = {k: [] for k in filters}
+    modules = {"old": old_dynamics, "new": new_dynamics}
+    untimed = {k: m.constrained_acceleration for k, m in modules.items()}
+    for name, module in modules.items():
+        # the robot's terms and constrained acceleration, as each filter's model calls them
+        model = filters[name].model
+        model.robot = _TimedTerms(model.robot, dyn[name])
+        module.constrained_acceleration = _timed_solve(untimed[name], dyn[name])
+    worst = {"x_over_std": 0.0, "P_over_scale": 0.0, "q_rad": 0.0, "counters_equal": True}
+    try:
+        for k in range(len(rec.t)):
+            names = ("old", "new") if k % 2 == 0 else ("new", "old")
+            for name in names:
+                est, c = filters[name], cpu[name]
+                if k:
+                    c0 = tt()
+                    est.predict_ahead(rec.tau[k - 1])
+                    c1 = tt()
+                    est.predict(rec.effort[k])
+                    c2 = tt()
+                    c["predict_ahead"].append(c1 - c0)
+                    c["predict"].append(c2 - c1)
+                c0 = tt()
+                est.update_encoders(rec.z_enc[k])
+                c["update_encoders"].append(tt() - c0)
+                for step, z, fn in (("update_imu", rec.imu[k], est.update_imu),
+                                    ("update_base_pose", rec.base_pose[k],
+                                     est.update_base_pose)):
+                    if z is not None:
+                        c0 = tt()
+                        fn(z)
+                        c[step].append(tt() - c0)
+                c0 = tt()
+                _ = (est.q, est.qd, est.pose_covariance, est.twist_covariance)
+                c["estimate out"].append(tt() - c0)
+            old, new = filters["old"], filters["new"]
+            sd = np.sqrt(np.maximum(np.diag(old.P), 1e-300))
+            worst["x_over_std"] = max(worst["x_over_std"], float(np.max(np.abs(new.x - old.x) / sd)))
+            worst["P_over_scale"] = max(worst["P_over_scale"], float(np.max(
+                np.abs(new.P - old.P) / np.outer(sd, sd))))
+            worst["q_rad"] = max(worst["q_rad"], float(np.max(np.abs(new.q - old.q))))
+            a, b = asdict(old.status), asdict(new.status)
+            a.pop("nis_mean"), b.pop("nis_mean")
+            worst["counters_equal"] &= a == b
+    finally:
+        for name, module in modules.items():
+            module.constrained_acceleration = untimed[name]
+    out = {"old": {}, "new": {}, "core": {}, "dynamics": {}, "agreement": worst,
+           "periods": len(rec.t)}
+    for name in filters:
+        for step in STEPS:
+            v = np.array(cpu[name][step][WARMUP_PERIODS // 2:]) * 1e3
+            out[name][step] = float(np.median(v)) if len(v) else float("nan")
+        out["core"][name] = sum(out[name][s] * f for s, f in PER_PERIOD.items())
+        out["dynamics"][name] = float(np.median(np.array(dyn[name][WARMUP_PERIODS:]) * 1e3))
+    out["status"] = filters["new"].status
+    return out
+
+
+class _TimedTerms:
+    """A RobotModel whose ``terms`` appends its CPU time to ``log`` (the rest passed on)."""
+
+    def __init__(self, robot, log: list):
+        self._robot, self._log = robot, log
+
+    def terms(self, *args, **kwargs):
+        c0 = time.thread_time()
+        out = self._robot.terms(*args, **kwargs)
+        self._log.append(time.thread_time() - c0)
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+
+def _timed_solve(solve, log: list):
+    """``solve`` (constrained_acceleration) adding its CPU time to the last entry of log."""
+    def timed(*args, **kwargs):
+        c0 = time.thread_time()
+        out = solve(*args, **kwargs)
+        log[-1] += time.thread_time() - c0
+        return out
+    return timed
+
+
+def print_steps(r: dict) -> None:
+    o, n = r["old"], r["new"]
+    print(f"per step on {r['periods']} recorded periods (CPU per call, thread_time, median; "
+          "old: the stance UKF before issue 24, bench/baseline/stance_ukf_v0; both in the same "
+          "loop)")
+    print(f"{'step':<34} {'old ms':>8} {'new ms':>8} {'new/old':>8}")
+    for step in STEPS:
+        per = PER_PERIOD.get(step)
+        label = step + (f" (x{per:g} a period)" if per not in (None, 1.0) else "")
+        print(f"{label:<34} {o[step]:8.3f} {n[step]:8.3f} {n[step] / o[step]:8.2f}")
+    d = r["dynamics"]
+    print(f"{'  of predict_ahead: robot dynamics':<34} {d['old']:8.3f} {d['new']:8.3f}   "
+          "(RobotModel.terms + constrained_acceleration at the mean: robot_model.py)")
+    c = r["core"]
+    print(f"{'core per period':<34} {c['old']:8.3f} {c['new']:8.3f} {c['new'] / c['old']:8.2f}"
+          f"   (predict_ahead + predict + encoders + IMU/2 + base pose/5)")
+    print(f"{'  without the robot dynamics':<34} {c['old'] - d['old']:8.3f} "
+          f"{c['new'] - d['new']:8.3f} {(c['new'] - d['new']) / (c['old'] - d['old']):8.2f}")
+    print(f"target core ≤ {CORE_TARGET_MS} ms: {verdict(c['new'] <= CORE_TARGET_MS)} "
+          f"(moonshot ≤ {CORE_MOONSHOT_MS}: {verdict(c['new'] <= CORE_MOONSHOT_MS)}); "
+          f"at least twice as cheap as the old: {verdict(c['new'] * 2 <= c['old'])}")
+    a = r["agreement"]
+    print(f"new against old over the run: x within {a['x_over_std']:.1e} of its standard "
+          f"deviation, P within {a['P_over_scale']:.1e} of sqrt(P_ii P_jj), q within "
+          f"{a['q_rad']:.1e} rad; counters equal throughout: {a['counters_equal']}")
+
+
 def verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
@@ -245,7 +416,10 @@ def main(argv=None) -> int:
     if not args.seconds > 2 * (SETTLE_S + WARMUP_PERIODS * 0.002):
         ap.error(f"--seconds must be > {2 * (SETTLE_S + WARMUP_PERIODS * 0.002):g}")
     t0 = time.perf_counter()
-    r = measure_estimator(args.seconds, seed=args.seed)
+    rec = record(args.seconds, seed=args.seed)
+    print_steps(measure_steps(rec))
+    print()
+    r = measure_estimator(recording=rec)
     print_report(r)
     print(f"\n(recording {r['recording_wall_s']:.1f} s, total {time.perf_counter() - t0:.1f} s "
           f"wall)")

@@ -49,21 +49,69 @@ V_ARM = slice(6, 9)
 _HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
 
 
+@njit(cache=True, nogil=True)
+def _same(a, b) -> bool:  # pragma: no cover - compiled
+    """a and b the same float64, bit for bit (== alone equates 0.0 and -0.0)."""
+    return a == b and (a != 0.0 or math.copysign(1.0, a) == math.copysign(1.0, b))
+
+
+@njit(cache=True, nogil=True)
+def _same_inputs(c, v, n) -> bool:  # pragma: no cover - compiled
+    """Whether row n reads what row 0 reads: the base pose, the foot centres and, with rates,
+    the base velocity (the arm enters no leg's kinematics)."""
+    for k in range(6):
+        if not _same(c[n, k], c[0, k]):
+            return False
+    for k in range(9, 15):
+        if not _same(c[n, k], c[0, k]):
+            return False
+    if v.shape[0] > 0:
+        for k in range(6):
+            if not _same(v[n, k], v[0, k]):
+                return False
+    return True
+
+
 @njit(cache=True, fastmath=False, nogil=True)
-def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
-    """For each state n: leg angles [n, 9]; if v has rows, leg rates [n, 9] and rolling
-    [n, 6]. c [N, 15], v [N, 9] or [0, 9]; legs [3, 9] constants (the last the height r of
-    the foot centre, which is also the rolling radius: the contact point is r below it)."""
+def stance_kinematics_rows(c, v, legs, angles, rates, rolling,
+                           with_angles):  # pragma: no cover - compiled
+    """For each state n: leg angles [n, 9] if ``with_angles``; if v has rows, leg rates
+    [n, 9] and rolling [n, 6]. c [N, 15], v [N, 9] or [0, 9]; legs [3, 9] constants (the
+    last the height r of the foot centre, which is also the rolling radius: the contact point
+    is r below it).
+
+    A row that reads the same inputs as row 0, bit for bit, gets row 0's outputs without
+    computing them again: the UKF's sigma points along the directions no leg depends on
+    (the arm, the unmodelled acceleration: a third of them) equal the mean where the legs
+    look. The rates take the sine and cosine of the pitch angles from the triangle that
+    gives them (no trigonometric call): the same numbers to rounding, and no longer the
+    cost of the kernel (67 states: 30 -> 12 us)."""
     with_rates = v.shape[0] > 0
+    trig, trig0 = np.empty(6), np.empty(6)  # cos, sin of roll, pitch, yaw: this row's, row 0's
     for n in range(c.shape[0]):
+        if n > 0 and _same_inputs(c, v, n):
+            if with_angles:
+                angles[n] = angles[0]
+            if with_rates:
+                rates[n] = rates[0]
+                rolling[n] = rolling[0]
+            continue
         px, py, pz = c[n, 0], c[n, 1], c[n, 2]
-        cr, sr = math.cos(c[n, 3]), math.sin(c[n, 3])
-        cp, sp = math.cos(c[n, 4]), math.sin(c[n, 4])
-        cy, sy = math.cos(c[n, 5]), math.sin(c[n, 5])
+        if n == 0 or not (_same(c[n, 3], c[0, 3]) and _same(c[n, 4], c[0, 4])
+                          and _same(c[n, 5], c[0, 5])):  # else: row 0's, kept in trig0
+            trig[0], trig[1] = math.cos(c[n, 3]), math.sin(c[n, 3])
+            trig[2], trig[3] = math.cos(c[n, 4]), math.sin(c[n, 4])
+            trig[4], trig[5] = math.cos(c[n, 5]), math.sin(c[n, 5])
+            if n == 0:
+                trig0[:] = trig
+            cr, sr, cp, sp, cy, sy = trig[0], trig[1], trig[2], trig[3], trig[4], trig[5]
+        else:
+            cr, sr, cp, sp, cy, sy = trig0[0], trig0[1], trig0[2], trig0[3], trig0[4], trig0[5]
         # R = Rx Ry Rz
         r00, r01, r02 = cp * cy, -cp * sy, sp
         r10, r11, r12 = sr * sp * cy + cr * sy, cr * cy - sr * sp * sy, -sr * cp
         r20, r21, r22 = sr * sy - cr * sp * cy, cr * sp * sy + sr * cy, cr * cp
+        bvx = bvy = bvz = wx = wy = wz = 0.0
         if with_rates:
             # base-frame velocity Rᵀ ṗ and angular velocity E_b(rpy) d(rpy)/dt
             vx, vy, vz = v[n, 0], v[n, 1], v[n, 2]
@@ -80,20 +128,45 @@ def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no 
             fy = r01 * dx + r11 * dy + r21 * dz
             fz = r02 * dx + r12 * dy + r22 * dz
             lx, ly, lz = fx - legs[i, _HX], fy - legs[i, _HY], fz - legs[i, _HZ]
-            radial = math.hypot(lx, ly)              # from the hip yaw axis
-            cpsi, spsi = lx / radial, ly / radial     # ψ = yaw0 + hip yaw
-            yaw = math.atan2(spsi * legs[i, _CY0] - cpsi * legs[i, _SY0],
-                             cpsi * legs[i, _CY0] + spsi * legs[i, _SY0])
+            radial = math.sqrt(lx * lx + ly * ly)    # from the hip yaw axis
+            inv = 1.0 / radial
+            cpsi, spsi = lx * inv, ly * inv           # ψ = yaw0 + hip yaw
             l1, l2 = legs[i, _L1], legs[i, _L2]
             rho = radial - legs[i, _L0]               # from the hip pitch axis
-            ck = (rho * rho + lz * lz - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+            reach2 = rho * rho + lz * lz
+            ck = (reach2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
             ck = min(1.0, max(-1.0, ck))
-            knee = math.acos(ck)
             sk = math.sqrt(1.0 - ck * ck)
-            pitch = math.atan2(lz, rho) + math.atan2(l2 * sk, l1 + l2 * ck)
-            angles[n, 3 * i], angles[n, 3 * i + 1], angles[n, 3 * i + 2] = yaw, pitch, knee
+            # pitch = α + β, α = atan2(lz, ρ), β = atan2(l2 sk, l1 + l2 ck) (knee γ: cos ck,
+            # sin sk): cos and sin of α + β and α + β − γ by the angle sums
+            h_a = math.sqrt(reach2)
+            if h_a > 0.0:
+                inv = 1.0 / h_a
+                ca, sa = rho * inv, lz * inv
+            else:
+                ca, sa = 1.0, 0.0
+            u1, u2 = l1 + l2 * ck, l2 * sk
+            h_b = math.sqrt(u1 * u1 + u2 * u2)
+            if h_b > 0.0:
+                inv = 1.0 / h_b
+                cbeta, sbeta = u1 * inv, u2 * inv
+            else:
+                cbeta, sbeta = 1.0, 0.0
+            cb, sb = ca * cbeta - sa * sbeta, sa * cbeta + ca * sbeta
+            if with_angles:
+                yaw = math.atan2(spsi * legs[i, _CY0] - cpsi * legs[i, _SY0],
+                                 cpsi * legs[i, _CY0] + spsi * legs[i, _SY0])
+                knee = math.acos(ck)
+                # α + β lies in (−π, 2π]: above π (α > 0 and sin(α + β) < 0) atan2 returns
+                # it less 2π
+                pitch = math.atan2(sb, cb)
+                if sb < 0.0 and (sa > 0.0 or (sa == 0.0 and ca < 0.0)):
+                    pitch += 2.0 * math.pi
+                angles[n, 3 * i], angles[n, 3 * i + 1], angles[n, 3 * i + 2] = \
+                    yaw, pitch, knee
             if not with_rates:
                 continue
+            cbg, sbg = cb * ck + sb * sk, sb * ck - cb * sk
             # K θ̇ = u, u = −(Rᵀṗ + ω_b × (f − r ẑ_b)), ẑ_b = (r20, r21, r22)
             ax, ay, az = fx - r * r20, fy - r * r21, fz - r * r22
             ux = -(bvx + wy * az - wz * ay)
@@ -102,8 +175,6 @@ def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no 
             # into the leg's yawed frame: u' = Rz(ψ)ᵀ u, n = Rz(ψ)ᵀ ẑ_b
             ulx, uly = cpsi * ux + spsi * uy, cpsi * uy - spsi * ux
             nx, ny, nz = cpsi * r20 + spsi * r21, cpsi * r21 - spsi * r20, r22
-            cb, sb = math.cos(pitch), math.sin(pitch)
-            cbg, sbg = math.cos(pitch - knee), math.sin(pitch - knee)
             drho_b, dz_b = -l1 * sb - l2 * sbg, l1 * cb + l2 * cbg
             drho_g, dz_g = l2 * sbg, -l2 * cbg
             # K' = [[r n_y, ρ_β + r n_z, ρ_γ − r n_z], [ρ − r n_x, 0, 0],
@@ -112,9 +183,9 @@ def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no 
             k11, k12 = drho_b + r * nz, drho_g - r * nz
             k21, k22 = dz_b - r * nx, dz_g + r * nx
             b1, b2 = ulx - r * ny * rate_yaw, uz
-            det = k11 * k22 - k12 * k21
-            rate_pitch = (b1 * k22 - k12 * b2) / det
-            rate_knee = (k11 * b2 - k21 * b1) / det
+            inv = 1.0 / (k11 * k22 - k12 * k21)
+            rate_pitch = (b1 * k22 - k12 * b2) * inv
+            rate_knee = (k11 * b2 - k21 * b1) * inv
             rates[n, 3 * i], rates[n, 3 * i + 1], rates[n, 3 * i + 2] = \
                 rate_yaw, rate_pitch, rate_knee
             # shank angular velocity ω_b + θ̇_yaw ẑ + (θ̇_knee − θ̇_pitch) Rz(ψ) ŷ, in the world
@@ -123,6 +194,36 @@ def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no 
             wsx = r00 * sx + r01 * sy_ + r02 * sz
             wsy = r10 * sx + r11 * sy_ + r12 * sz
             rolling[n, 2 * i], rolling[n, 2 * i + 1] = r * wsy, -r * wsx  # ċ = r ω × ẑ
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
+    """`stance_kinematics_rows` with the angles: leg angles [n, 9]; if v has rows, leg rates
+    [n, 9] and rolling [n, 6]."""
+    stance_kinematics_rows(c, v, legs, angles, rates, rolling, True)
+
+
+@njit(cache=True, nogil=True)
+def generalized_kernel(c, v, legs, q, qd):  # pragma: no cover - compiled
+    """q [N, 18], q̇ [N, 18] of stance states c [N, 15], v [N, 9] (`StanceKinematics.generalized`)."""
+    n = c.shape[0]
+    angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))
+    stance_kinematics_rows(c, v, legs, angles, rates, rolling, True)
+    for i in range(n):
+        for k in range(6):
+            q[i, k], qd[i, k] = c[i, k], v[i, k]
+        for k in range(9):
+            q[i, 6 + k], qd[i, 6 + k] = angles[i, k], rates[i, k]
+        for k in range(3):
+            q[i, 15 + k], qd[i, 15 + k] = c[i, 6 + k], v[i, 6 + k]
+
+
+@njit(cache=True, nogil=True)
+def generalized_state(x, legs):  # pragma: no cover - compiled
+    """(q [18], q̇ [18]) of one stance state x [24 or more] = [c (15), v (9), ...]."""
+    q, qd = np.empty((1, NQ)), np.empty((1, NQ))
+    generalized_kernel(x[:NC].reshape(1, NC), x[NC:NC + NV].reshape(1, NV), legs, q, qd)
+    return q[0], qd[0]
 
 
 class StanceKinematics:
@@ -188,12 +289,12 @@ class StanceKinematics:
 
     def generalized(self, c, v):
         """(q [N, 18], q̇ [N, 18]) of stance states (c [N, 15], v [N, 9])."""
-        c, v = np.atleast_2d(c), np.atleast_2d(v)
-        angles, rates, _ = self.kinematics(c, v)
-        q = np.empty((len(c), NQ))
-        q[:, BASE], q[:, 6:15], q[:, ARM] = c[:, 0:6], angles, c[:, C_ARM]
-        qd = np.empty((len(c), NQ))
-        qd[:, BASE], qd[:, 6:15], qd[:, ARM] = v[:, 0:6], rates, v[:, V_ARM]
+        c = np.ascontiguousarray(np.atleast_2d(c), dtype=np.float64)
+        v = np.ascontiguousarray(np.atleast_2d(v), dtype=np.float64)
+        if v.shape != (c.shape[0], NV) or c.shape[1] != NC:
+            raise ValueError(f"c [N, {NC}] and v [N, {NV}] expected, got {c.shape}, {v.shape}")
+        q, qd = np.empty((len(c), NQ)), np.empty((len(c), NQ))
+        generalized_kernel(c, v, self.legs, q, qd)
         return q, qd
 
     def stance_of(self, q, qd):

@@ -28,7 +28,8 @@ import numpy as np
 from numba import njit
 
 from tripod_description.robot_model import NQ, NU, RobotModel, constrained_acceleration
-from tripod_description.stance import NC, NV, StanceKinematics, stance_kinematics_kernel
+from tripod_description.stance import (NC, NV, StanceKinematics, generalized_state,
+                                       stance_kinematics_rows)
 
 C = slice(0, NC)               # stance position
 V = slice(NC, NC + NV)         # stance velocity
@@ -37,9 +38,11 @@ NX = NC + 2 * NV               # 33
 
 
 @njit(cache=True, nogil=True)
-def _propagate(X, vdot, T, legs, out):  # pragma: no cover - compiled
+def propagate_kernel(X, vdot, T, legs, out):  # pragma: no cover - compiled
     """Step (2) for every row of X [N, 33] into out (one compiled pass: numpy's slicing of
-    a 67 x 33 batch cost more than its arithmetic, issue 10)."""
+    a 67 x 33 batch cost more than its arithmetic, issue 10). Only the rolling of the feet
+    is asked of the kinematics (no joint angles), and rows whose legs read what row 0's
+    read (`stance_kinematics_rows`) take row 0's rolling."""
     n_rows = X.shape[0]
     v_mid = np.empty((n_rows, NV))
     for n in range(n_rows):
@@ -49,9 +52,9 @@ def _propagate(X, vdot, T, legs, out):  # pragma: no cover - compiled
             v_mid[n, k] = 0.5 * (v0 + v1)
             out[n, NC + k] = v1
             out[n, NC + NV + k] = X[n, NC + NV + k]
-    angles, rates, rolling = np.empty((n_rows, 9)), np.empty((n_rows, 9)), np.empty((n_rows, 6))
+    rates, rolling = np.empty((n_rows, 9)), np.empty((n_rows, 6))
     c = np.ascontiguousarray(X[:, :NC])
-    stance_kinematics_kernel(c, v_mid, legs, angles, rates, rolling)
+    stance_kinematics_rows(c, v_mid, legs, rates, rates, rolling, False)
     for n in range(n_rows):
         for k in range(9):  # base pose and arm
             out[n, k] = X[n, k] + T * v_mid[n, k]
@@ -70,24 +73,37 @@ class StanceDynamics:
         self.period_s = float(period_s)
         self._data = robot.make_data()
         self._force = np.zeros(NQ)
+        self._terms_key: bytes | None = None  # (q, q̇) bytes of the terms kept (`acceleration`)
+        self._terms = None
 
     def generalized(self, x: np.ndarray):
         """(q [18], q̇ [18]) of one stance state x [24 or 33]."""
-        q, qd = self.kinematics.generalized(x[C], x[V])
-        return q[0], qd[0]
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        if x.ndim != 1 or x.shape[0] < NC + NV:
+            raise ValueError(f"x: expected a vector of at least {NC + NV}, got {x.shape}")
+        return generalized_state(x, self.kinematics.legs)
 
     def acceleration(self, x: np.ndarray, tau: np.ndarray, generalized=None) -> np.ndarray:
         """v̇ [9] at the stance state x under τ [12]: step (1). Non-finite where the dynamics
         are singular (the caller treats the prediction as failed). ``generalized``: x's
-        (q, q̇) if the caller has them already (`generalized(x)`, computed once)."""
+        (q, q̇) if the caller has them already (`generalized(x)`, computed once).
+
+        The robot's terms at (q, q̇) are kept for the next call at the same (q, q̇), bit for
+        bit: a second torque at the same state (the estimator's prediction of the held
+        torque beside the command's) costs the constrained solve alone."""
         q, qd = self.generalized(x) if generalized is None else generalized
-        terms = self.robot.terms(self._data, q, qd, geometry=False)
+        key = q.tobytes() + qd.tobytes()
+        if key != self._terms_key:
+            self._terms = self.robot.terms(self._data, q, qd, geometry=False)
+            self._terms_key = key
         self._force[NQ - NU:] = tau
         try:
-            qdd, _ = constrained_acceleration(terms, self._force)
+            qdd, _ = constrained_acceleration(self._terms, self._force)
         except np.linalg.LinAlgError:
             return np.full(NV, np.nan)
-        return np.concatenate([qdd[0:6], qdd[15:18]])
+        vdot = np.empty(NV)
+        vdot[:6], vdot[6:] = qdd[0:6], qdd[15:18]
+        return vdot
 
     def propagate(self, X: np.ndarray, vdot: np.ndarray) -> np.ndarray:
         """States X [N, 33] one period on, with the mean's v̇ [9]: step (2)."""
@@ -97,7 +113,7 @@ class StanceDynamics:
             raise ValueError(f"X [N, {NX}] and vdot [{NV}] expected, got {X.shape}, "
                              f"{vdot.shape}")
         out = np.empty_like(X)
-        _propagate(X, vdot, self.period_s, self.kinematics.legs, out)
+        propagate_kernel(X, vdot, self.period_s, self.kinematics.legs, out)
         return out
 
     def step(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:

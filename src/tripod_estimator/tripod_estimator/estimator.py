@@ -21,7 +21,9 @@ commanded torque, as soon as it is known, makes that prediction before its measu
 arrives (the same numbers, off the critical path). The process model is
 `tripod_description.stance_dynamics.StanceDynamics`; the encoder update (leg angles and rates
 through the kinematics) and the IMU update (orientation, body rates) are unscented, the base
-pose update (linear in x) the exact Kalman update.
+pose update (linear in x) the exact Kalman update. Each step is one compiled call
+(`step_kernels`, issue 24) between the nominal robot's dynamics at the mean (MuJoCo) and
+the checks here; the numpy paths of `ukf` remain where a matrix is not positive definite.
 
 Nothing here raises on bad numbers or logs: a non-finite measurement, a gated innovation, a
 covariance that lost definiteness are counted in ``status`` and described in the returned
@@ -39,7 +41,6 @@ References
 """
 from __future__ import annotations
 
-import copy
 from collections import deque
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -53,9 +54,9 @@ from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
 from tripod_description.stance_dynamics import NX, StanceDynamics
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
-from tripod_estimator.rotations import body_rates, orientation_noise_in_rpy, rpy_from_quat
+from tripod_estimator import step_kernels as steps
 from tripod_estimator.state_checks import (
-    as_contiguous, finite_with_positive_variances, standing_state)
+    all_finite, finite_with_positive_variances, standing_state)
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
 
@@ -80,8 +81,6 @@ PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
 
 KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
 BASE_POSE_IDX = np.arange(0, 6)
-_POSE_WRAP = np.r_[np.zeros(3, bool), np.ones(3, bool)]
-_IMU_WRAP = np.r_[np.ones(3, bool), np.zeros(3, bool)]
 SENSORS = ("encoders", "imu", "base_pose")
 
 
@@ -128,29 +127,38 @@ class EstimatorStatus:
     last_event: str = ""
 
 
-@dataclass(frozen=True)
 class _Ahead:
-    """A prediction made ahead: the torque it assumed, what it returned, and the filter after
-    it (the one `predict` takes when that torque was applied)."""
-    tau: bytes  # its float64 bytes: equal bytes, equal torque bit for bit
-    info: "PredictInfo"
-    after: tuple
+    """A prediction made ahead: the torque it assumed (its float64 bytes: equal bytes, equal
+    torque bit for bit), what it returned, and the filter after it (the one `predict` takes
+    when that torque was applied), taken only once another alternative is predicted (while
+    it is the last one made, the filter holds it)."""
+    __slots__ = ("tau", "info", "after")
+
+    def __init__(self, tau: bytes, info: "PredictInfo"):
+        self.tau, self.info, self.after = tau, info, None
 
 
 _AHEAD_COUNTERS = ("predictions_ahead", "predictions_ahead_missed", "predictions_ahead_unused")
 
 
 def _copy_status(status: EstimatorStatus) -> EstimatorStatus:
-    st = copy.copy(status)
-    st.updates, st.gated = dict(st.updates), dict(st.gated)
+    """A copy of the counters that shares nothing mutable (a third of `copy.copy`'s cost:
+    predicting ahead takes one per prediction)."""
+    st = object.__new__(EstimatorStatus)
+    st.__dict__.update(status.__dict__)
+    st.updates, st.gated = dict(status.updates), dict(status.gated)
     return st
 
 
 def _check(name: str, a, n: int) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
+    """a as a C-contiguous float64 vector of n (what the compiled steps take)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
     if a.shape != (n,):
         raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
     return a
+
+
+_PREDICTED = PredictInfo(ok=True)  # (frozen: the common result, shared)
 
 
 class Estimator:
@@ -170,14 +178,22 @@ class Estimator:
         points = RobustSigmaPoints(NX, cfg.alpha, cfg.beta, cfg.kappa,
                                    jitter=cfg.cholesky_jitter, min_eigenvalue=cfg.min_eigenvalue)
         self.ukf = BatchedUKF(NX, control_period_s, points, self.model.propagate)
-        self.ukf.Q = cfg.Q()
+        self.ukf.Q = np.ascontiguousarray(cfg.Q(), dtype=np.float64)
         self._P0 = cfg.P0()
         n = self.noise
         self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
                                         NU) ** 2)
-        self._gate = {"encoders": chi2.isf(cfg.gate_probability, 2 * NU),
-                      "imu": chi2.isf(cfg.gate_probability, 6),
-                      "base_pose": chi2.isf(cfg.gate_probability, 6)}
+        # what the compiled steps take (`step_kernels`): the sigma points' scale n + λ, the
+        # legs' constants, the period
+        self._scale = float(points.alpha ** 2 * (NX + points.kappa))
+        self._legs = self.kinematics.legs
+        self._period_s = float(control_period_s)
+        self._plausible_limits = tuple(float(PLAUSIBLE[k]) for k in (
+            "base_height_m", "tilt_rad", "foot_distance_m", "speed_m_s", "rate_rad_s",
+            "acceleration"))
+        self._gate = {"encoders": float(chi2.isf(cfg.gate_probability, 2 * NU)),
+                      "imu": float(chi2.isf(cfg.gate_probability, 6)),
+                      "base_pose": float(chi2.isf(cfg.gate_probability, 6))}
         # A consistent filter's encoder NIS averages its 24 dof; under the paper's shock it
         # reaches ~35 over 50 updates (the unmodelled acceleration is caught within a few
         # periods), a filter that lost track stays far above: a bound of 3 x 24 tells them apart
@@ -239,11 +255,11 @@ class Estimator:
         self.ukf.P = P.copy()
 
     def _full(self):
-        """(q, q̇) of the current x, computed once per x (keyed by its bytes: x may also be
-        set from outside)."""
-        key = self.ukf.x.tobytes()
-        if self._generalized is None or self._generalized[0] != key:
-            self._generalized = (key, *self.model.generalized(self.ukf.x))
+        """(q, q̇) of the current x, computed once per x (keyed by the array itself: x is
+        replaced, never written in place, also when set from outside)."""
+        x = self.ukf.x
+        if self._generalized is None or self._generalized[0] is not x:
+            self._generalized = (x, *self.model.generalized(x))
         return self._generalized[1:]
 
     @property
@@ -299,8 +315,7 @@ class Estimator:
         self.status.last_event = f"covariance reset: {why}"
 
     def _healthy(self) -> bool:
-        x, P = as_contiguous(self.ukf.x), as_contiguous(self.ukf.P)
-        return finite_with_positive_variances(x, P)
+        return finite_with_positive_variances(self.ukf.x, self.ukf.P)
 
     def _count_path(self) -> CholeskyPath:
         path = self.ukf.points_fn.last_path
@@ -315,20 +330,18 @@ class Estimator:
         within a leg's reach of every foot and not tipped over, speeds and the unmodelled
         acceleration within `PLAUSIBLE` (far beyond any motion of the scenario, far below
         the values of a filter that lost track, which run away by orders of magnitude)."""
-        lim = PLAUSIBLE
-        return standing_state(as_contiguous(x), lim["base_height_m"], lim["tilt_rad"],
-                              lim["foot_distance_m"], lim["speed_m_s"], lim["rate_rad_s"],
-                              lim["acceleration"])
+        return standing_state(x, *self._plausible_limits)
 
     def _guard(self, event: str) -> None:
         """After every step: a state no standing robot can be in is not published on; the
         filter starts over from the sensors at once (the last encoder sample, the feet of the
         last plausible state)."""
         if self._plausible(self.ukf.x):
-            self._x_good = self.ukf.x.copy()
+            self._x_good = self.ukf.x  # (replaced, never written in place: no copy)
             return
         self.status.implausible_states += 1
-        self.reinitialize_from(self._last_encoders, f"implausible state after {event}")
+        after = event if event == "predict" else f"{event} update"
+        self.reinitialize_from(self._last_encoders, f"implausible state after {after}")
 
     # --- prediction ----------------------------------------------------------------------
     def predict(self, tau) -> PredictInfo:
@@ -372,11 +385,14 @@ class Estimator:
         if self._before is None:
             self._before = self._snapshot()
         else:
+            last = self._last_ahead
+            if last is not self._ahead.get(alternative) and last.after is None:
+                last.after = self._snapshot()  # (the filter holds it until now)
             self._restore(self._before)
             self.status.predictions_ahead_unused += alternative in self._ahead
         info = self._predict(tau)
         self._ahead.pop(alternative, None)  # (re-inserted last: the filter holds it now)
-        self._ahead[alternative] = _Ahead(key, info, self._snapshot())
+        self._ahead[alternative] = _Ahead(key, info)
         return info
 
     @property
@@ -387,14 +403,14 @@ class Estimator:
     def _snapshot(self) -> tuple:
         """Everything a prediction changes (arrays are replaced, never written in place)."""
         u = self.ukf
-        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path,
-                _copy_status(self.status), self._x_good, self._generalized, tuple(self._nis))
+        return (u.x, u.P, u.points_fn.last_path, _copy_status(self.status), self._x_good,
+                self._generalized, tuple(self._nis))
 
     def _restore(self, snapshot: tuple) -> None:
         """Back to a snapshot (which stays valid: restored again, it gives the same filter)."""
         u, previous = self.ukf, self.status
-        (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, status,
-         self._x_good, self._generalized, nis) = snapshot
+        (u.x, u.P, u.points_fn.last_path, status, self._x_good, self._generalized,
+         nis) = snapshot
         self.status = _copy_status(status)
         for key in _AHEAD_COUNTERS:  # what speculating did is counted, never undone
             setattr(self.status, key, getattr(previous, key))
@@ -416,17 +432,21 @@ class Estimator:
         # (q, q̇) of the mean: those of the estimate just published, if it was (`_full`)
         generalized = self._full()
         self._generalized = None
-        x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
-        vdot = self.model.acceleration(self.ukf.x, tau, generalized)
+        u = self.ukf
+        x_before, P_before = u.x, u.P  # (replaced, never written in place: no copies)
+        vdot = np.ascontiguousarray(self.model.acceleration(u.x, tau, generalized))
         reset = False
-        if np.isfinite(vdot).all():
+        finite = all_finite(vdot)
+        if finite:
             try:
-                self.ukf.predict(vdot=vdot)
+                u.x, u.P = self._predict_points(vdot)
             except CovarianceFailure:
                 self._reset_covariance("non-finite covariance in predict")
                 self.ukf.x, reset = x_before, True
-        path = self._count_path()
-        if not np.isfinite(vdot).all() or not self._healthy():
+        path = u.points_fn.last_path
+        if path != CholeskyPath.PLAIN:
+            self._count_path()
+        if not finite or not self._healthy():
             # no usable prediction: keep the state, grow the covariance by Q
             self.status.process_failures += 1
             self.status.last_event = "process model failure"
@@ -436,21 +456,38 @@ class Estimator:
                 reset = True
             return PredictInfo(ok=False, cholesky=path, covariance_reset=reset)
         self._guard("predict")
+        if path == CholeskyPath.PLAIN and not reset:
+            return _PREDICTED
         return PredictInfo(ok=True, cholesky=path, covariance_reset=reset)
+
+    def _predict_points(self, vdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x⁻, P⁻): the unscented prediction under v̇ [9], one compiled call
+        (`step_kernels.predict_step`); where P has no plain Cholesky factor, on the robust
+        sigma points (raises CovarianceFailure for a non-finite P)."""
+        u = self.ukf
+        ok, x, P = steps.predict_step(u.x, u.P, vdot, self._period_s, self._legs, u.Wm, u.Wc,
+                                      u.Q, self._scale)
+        if ok:
+            u.points_fn.last_path = CholeskyPath.PLAIN
+            return x, P
+        sig = u.points_fn.sigma_points(u.x, u.P)
+        return steps.predict_from(sig, vdot, self._period_s, self._legs, u.Wm, u.Wc, u.Q)
 
     # --- updates ---------------------------------------------------------------------------
     def _update(self, sensor: str, z: np.ndarray, apply) -> UpdateInfo:
-        gate = float(self._gate[sensor])
-        self._settle()
-        if not np.isfinite(z).all():
+        gate = self._gate[sensor]
+        if self._before is not None:
+            self._settle()
+        if not all_finite(z):
             self.status.non_finite_measurements += 1
             return UpdateInfo(sensor, False, False, float("nan"), gate, "non-finite measurement")
         self._generalized = None
-        x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
+        x_before, P_before = self.ukf.x, self.ukf.P  # (replaced, never written in place)
         reset = False
         try:
             applied, d2 = apply(gate)
-            self._count_path()
+            if self.ukf.points_fn.last_path != CholeskyPath.PLAIN:
+                self._count_path()
             if not applied and sensor == "encoders" and self._reopen_disturbance():
                 # an innovation no noise explains, on the encoders: most likely a step of the
                 # unmodelled force (the paper's shock). Reopen the acceleration states to
@@ -475,7 +512,7 @@ class Estimator:
         if applied:
             self._consecutive[sensor] = 0
             self.status.updates[sensor] += 1
-            self._guard(f"{sensor} update")
+            self._guard(sensor)
             return UpdateInfo(sensor, True, False, d2, gate, "", reset)
         self._consecutive[sensor] += 1
         self.status.gated[sensor] += 1
@@ -496,20 +533,28 @@ class Estimator:
         self.status.disturbance_reopenings += 1
         return True
 
-    def _h_encoders(self, sig: np.ndarray) -> np.ndarray:
-        """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33]."""
-        angles, rates, _ = self.kinematics.kinematics(sig[:, 0:15], sig[:, 15:24])
-        return np.hstack([angles, sig[:, Sx.ARM:Sx.FEET], rates, sig[:, Sx.ARM_RATE:24]])
+    def _correct(self, kernel, kernel_from, z, R, gate, *args) -> tuple[bool, float]:
+        """One unscented correction by a compiled step of `step_kernels` (``kernel`` on the
+        sigma points it draws; ``kernel_from`` on the robust ones, where P has no plain
+        Cholesky factor)."""
+        u = self.ukf
+        out = kernel(u.x, u.P, z, R, u.Wm, u.Wc, gate, *args, self._scale)
+        if out[0] == steps.SIGMA_FAILED:
+            sig = u.points_fn.sigma_points(u.x, u.P)  # (raises CovarianceFailure if not finite)
+            out = kernel_from(sig, u.x, u.P, z, R, u.Wm, u.Wc, gate, *args)
+        else:
+            u.points_fn.last_path = CholeskyPath.PLAIN
+        return u.take_correction(*out, gate_d2=gate)
 
     def update_encoders(self, z) -> UpdateInfo:
         """z [24] = [q_act (12), q̇_act (12)]: the leg angles and rates through the stance
         kinematics (unscented), the arm directly. Feeds the consistency monitor."""
         z = _check("encoders z", z, 2 * NU)
-        if np.isfinite(z).all():
+        if all_finite(z):
             self._last_encoders = z.copy()
-        info = self._update("encoders", z, lambda gate: self.ukf.update_sigma(
-            z, self._h_encoders, self._R_enc, gate_d2=gate))
-        if np.isfinite(info.d2):
+        info = self._update("encoders", z, lambda gate: self._correct(
+            steps.encoder_update, steps.encoder_update_from, z, self._R_enc, gate, self._legs))
+        if info.d2 == info.d2:  # (not NaN)
             self._monitor(info.d2, z)
         return info
 
@@ -557,19 +602,11 @@ class Estimator:
         if not self.config.use_imu:
             return UpdateInfo("imu", False, False, float("nan"), float(self._gate["imu"]),
                               "disabled")
-        rpy = rpy_from_quat(z[:4])
-        zr = np.concatenate([rpy, z[4:7]])
-        R = np.zeros((6, 6))
-        R[:3, :3] = orientation_noise_in_rpy(self.ukf.x[3:6], n.imu_orientation_rad)
-        R[3:, 3:] = np.eye(3) * n.imu_gyro_rad_s ** 2
-
-        def hx(sig):
-            rpy = sig[:, Sx.BASE_ROLL:Sx.ARM]
-            w = body_rates(rpy, sig[:, Sx.BASE_ROLL_RATE:Sx.ARM_RATE])
-            return np.hstack([rpy, w])
-
-        return self._update("imu", zr, lambda gate: self.ukf.update_sigma(
-            zr, hx, R, gate_d2=gate, wrap=_IMU_WRAP))
+        if self._before is not None:
+            self._settle()  # (R is taken at the mean the update corrects)
+        zr, R = steps.imu_measurement(self.ukf.x, z, n.imu_orientation_rad, n.imu_gyro_rad_s)
+        return self._update("imu", zr, lambda gate: self._correct(
+            steps.imu_update, steps.imu_update_from, zr, R, gate))
 
     def update_base_pose(self, z) -> UpdateInfo:
         """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
@@ -578,12 +615,13 @@ class Estimator:
         if not self.config.use_base_pose:
             return UpdateInfo("base_pose", False, False, float("nan"),
                               float(self._gate["base_pose"]), "disabled")
-        zr = np.concatenate([z[:3], rpy_from_quat(z[3:7])])
-        R = np.zeros((6, 6))
-        R[:3, :3] = np.eye(3) * n.base_position_m ** 2
-        R[3:, 3:] = orientation_noise_in_rpy(self.ukf.x[3:6], n.base_orientation_rad)
-        return self._update("base_pose", zr, lambda gate: self.ukf.update_linear(
-            zr, BASE_POSE_IDX, R, gate_d2=gate, wrap=_POSE_WRAP))
+        if self._before is not None:
+            self._settle()  # (R is taken at the mean the update corrects)
+        zr, R = steps.base_pose_measurement(self.ukf.x, z, n.base_position_m,
+                                            n.base_orientation_rad)
+        return self._update("base_pose", zr, lambda gate: self.ukf.take_linear_correction(
+            *steps.base_pose_update(self.ukf.x, self.ukf.P, zr, R, gate), idx=BASE_POSE_IDX,
+            R=R, gate_d2=gate))
 
     def step(self, tau, measurements) -> list[UpdateInfo]:
         """predict(tau), then every sensor present in ``measurements`` (fields may be None)."""

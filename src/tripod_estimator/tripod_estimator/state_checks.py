@@ -12,6 +12,15 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
+def all_finite(a) -> bool:  # pragma: no cover - compiled
+    """Every entry of the vector a finite (np.isfinite(a).all() costs 2 us, this 0.3)."""
+    for v in a:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def finite_with_positive_variances(x, P) -> bool:  # pragma: no cover - compiled
     """x and P finite, and every diagonal entry of P positive."""
     for v in x:

@@ -94,13 +94,16 @@ class BatchedUKF(UnscentedKalmanFilter):
         return sigmas
 
     def predict(self, dt=None, UT=None, fx=None, **fx_args):
-        """(1) sigma points of (x, P); (2) propagate all; (3) x⁻, P⁻ = UT(sigmas_f) + Q.
+        """(1) sigma points of (x, P); (2) propagate all; (3) x⁻, P⁻ = UT(sigmas_f) + Q
+        (compiled: `sigma_kernels.unscented_moments`).
 
         Unlike filterpy 2.0 it does not redraw sigma points after the prediction: both updates
         below draw their own (or need none).
         """
         self.compute_process_sigmas(**fx_args)
-        self.x, self.P = unscented_transform(self.sigmas_f, self.Wm, self.Wc, self.Q)
+        self.x, self.P = kernels.unscented_moments(
+            np.ascontiguousarray(self.sigmas_f, dtype=np.float64), self.Wm, self.Wc,
+            np.ascontiguousarray(self.Q, dtype=np.float64))
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
 
     def update_linear(self, z, idx, R, *, gate_d2=np.inf, wrap=None) -> tuple[bool, float]:
@@ -109,21 +112,37 @@ class BatchedUKF(UnscentedKalmanFilter):
         (1) y = z − x[idx] (angles in ``wrap``, a bool mask over z, wrapped to [−π, π));
         (2) S = P[idx, idx] + R; (3) d² = yᵀS⁻¹y, gate; (4) K = P[:, idx] S⁻¹;
         (5) x += K y; (6) P = (I − KH) P (I − KH)ᵀ + K R Kᵀ (Joseph form [SIM]).
+        Compiled (`sigma_kernels.linear_correction`); where S is not positive definite, the
+        robust solve here.
         """
-        y = z - self.x[idx]
-        if wrap is not None:
-            y[wrap] = (y[wrap] + np.pi) % (2.0 * np.pi) - np.pi
-        PHt = self.P[:, idx]
-        S = symmetrize(PHt[idx] + R)
-        SinvY_and_HP = _solve_spd(S, np.column_stack([y, PHt.T]))
-        d2 = float(y @ SinvY_and_HP[:, 0])
-        if not d2 <= gate_d2:  # also catches NaN
+        idx = np.asarray(idx, dtype=np.int64)
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        wrap_mask = np.zeros(z.shape[0], bool) if wrap is None else np.asarray(wrap, bool)
+        out = kernels.linear_correction(
+            np.ascontiguousarray(self.x, np.float64), np.ascontiguousarray(self.P, np.float64),
+            z, idx, R, wrap_mask, float(gate_d2))
+        return self.take_linear_correction(*out, idx=idx, R=R, gate_d2=gate_d2)
+
+    def take_linear_correction(self, code, d2, x, P, y, S, Kt, *, idx, R, gate_d2
+                               ) -> tuple[bool, float]:
+        """The end of `update_linear`, from what `sigma_kernels.linear_correction`
+        returned: (applied, d²); where S was not positive definite, the robust solve here."""
+        if code == kernels.GATED:
             return False, d2
-        K = SinvY_and_HP[:, 1:].T  # P Hᵀ S⁻¹ (S symmetric)
-        self.x = self.x + K @ y
-        A = np.eye(self.P.shape[0])
-        A[:, idx] -= K
-        self.P = symmetrize(A @ self.P @ A.T + K @ R @ K.T)
+        K = Kt.T
+        if code == kernels.NOT_POSITIVE_DEFINITE:  # the robust solve (jitter, clipping)
+            PHt = self.P[:, idx]
+            SinvY_and_HP = _solve_spd(S, np.column_stack([y, PHt.T]))
+            d2 = float(y @ SinvY_and_HP[:, 0])
+            if not d2 <= gate_d2:  # also catches NaN
+                return False, d2
+            K = SinvY_and_HP[:, 1:].T  # P Hᵀ S⁻¹ (S symmetric)
+            x = self.x + K @ y
+            A = np.eye(self.P.shape[0])
+            A[:, idx] -= K
+            P = symmetrize(A @ self.P @ A.T + K @ R @ K.T)
+        self.x, self.P = x, P
         self.y, self.K, self.S = y, K, S
         return True, d2
 
@@ -139,9 +158,15 @@ class BatchedUKF(UnscentedKalmanFilter):
         z = np.ascontiguousarray(z, dtype=np.float64)
         wrap = np.zeros(z.shape[0], bool) if wrap is None else np.asarray(wrap, bool)
         x, P = np.ascontiguousarray(self.x, np.float64), np.ascontiguousarray(self.P, np.float64)
-        code, d2, x, P, y, K, S, Pxz = kernels.unscented_correction(
-            sig, Z, x, P, z, np.ascontiguousarray(R, np.float64), self.Wm, self.Wc, wrap,
-            float(gate_d2))
+        out = kernels.unscented_correction(sig, Z, x, P, z, np.ascontiguousarray(R, np.float64),
+                                           self.Wm, self.Wc, wrap, float(gate_d2))
+        return self.take_correction(*out, gate_d2=gate_d2)
+
+    def take_correction(self, code, d2, x, P, y, S, Pxz, *, gate_d2) -> tuple[bool, float]:
+        """The end of an unscented update, from what `sigma_kernels.unscented_correction`
+        returned: (applied, d²); where S was not positive definite, the robust solve here."""
+        if code == kernels.GATED:
+            return False, d2
         if code == kernels.NOT_POSITIVE_DEFINITE:  # S: the robust solve (jitter, clipping)
             sol = _solve_spd(S, np.column_stack([y, Pxz.T]))
             d2 = float(y @ sol[:, 0])
@@ -149,8 +174,6 @@ class BatchedUKF(UnscentedKalmanFilter):
                 return False, d2
             K = sol[:, 1:].T
             x, P = self.x + K @ y, symmetrize(self.P - K @ Pxz.T)  # K S Kᵀ = P_xz Kᵀ
-        elif code == kernels.GATED:
-            return False, d2
         self.x, self.P = x, P
-        self.y, self.K, self.S = y, K, S
+        self.y, self.S = y, S
         return True, d2

@@ -1,0 +1,599 @@
+# Frozen copy of src/tripod_estimator/tripod_estimator/estimator.py at commit 51be05b (the stance UKF before issue 24): the baseline of
+# bench/estimator.py and tests/test_estimator_exactness.py. Do not edit; imports made local.
+"""The tripod's state estimator: a UKF on the stance state, the feet as landmarks.
+
+With its three feet on the ground the robot has 9 degrees of freedom, and where its feet stand
+is information (issue 14): the encoders and the IMU alone then determine the base pose
+relative to the feet, which stay where they landed up to a slow slip. So the filter's state
+is not x = [q; q̇] (36) but (DESIGN.md section 4)
+
+    x = [c (15), v (9), a (9)],  c = [p_b, rpy, arm, foot centres x, y],
+                                 v = [ṗ_b, d rpy/dt, arm rates],  a: unmodelled acceleration
+
+(`tripod_description.stance`): every sigma point is a configuration with its feet on the
+ground, and q, q̇ follow from it by the leg kinematics. The foot positions are slowly varying
+states (a random walk of the plant's slip); the unmodelled acceleration a, a random walk on
+the nine degrees of freedom, takes the paper's disturbance (a shock, then a load, that no
+model knows; issue 4 found that without it the shock diverged the filter).
+
+``Estimator(robot_nominal, config, sensors)``: each control period call ``predict(tau)``
+with the torque that was applied, then the update of every sensor with a new sample
+(``update_encoders``, ``update_imu``, ``update_base_pose``); ``predict_ahead(tau)`` with the
+commanded torque, as soon as it is known, makes that prediction before its measurement
+arrives (the same numbers, off the critical path). The process model is
+`tripod_description.stance_dynamics.StanceDynamics`; the encoder update (leg angles and rates
+through the kinematics) and the IMU update (orientation, body rates) are unscented, the base
+pose update (linear in x) the exact Kalman update.
+
+Nothing here raises on bad numbers or logs: a non-finite measurement, a gated innovation, a
+covariance that lost definiteness are counted in ``status`` and described in the returned
+info; x and P stay finite (on failure P is reset to P0). A consistency monitor (issue 19)
+averages the encoders' normalized innovation squared over a window; when the average is
+beyond its χ² bound the filter has lost track, says so (``status.inconsistent``) and
+re-initializes from the sensors. Wrong shapes raise ValueError (a programming error).
+
+References
+----------
+.. [GEA] Ghoreishi, Ehyaei, Rahmani: Double hyperbolic sliding mode control based on unscented
+   Kalman filter for three-legged mobile manipulator.
+.. [BLO] M. Bloesch et al., State estimation for legged robots: consistent fusion of leg
+   kinematics and IMU, RSS 2012 (the feet as filter states).
+"""
+from __future__ import annotations
+
+import copy
+from collections import deque
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+from scipy.stats import chi2
+
+from tripod_description import NQ, NU, RobotModel
+from .stance import (StanceKinematics, base_pose_from_feet,
+                                       standing_foot_heights)
+from .stance_dynamics import NX, StanceDynamics
+from tripod_estimator.config import EstimatorConfig
+from .robust import CholeskyPath, symmetrize
+from .rotations import body_rates, orientation_noise_in_rpy, rpy_from_quat
+from .state_checks import (
+    as_contiguous, finite_with_positive_variances, standing_state)
+from .ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
+from tripod_scenario import SensorSpec
+
+
+class Sx(IntEnum):
+    """Estimator state layout (stance coordinates, tripod_description.stance)."""
+    BASE_X = 0
+    BASE_ROLL = 3
+    ARM = 6
+    FEET = 9
+    BASE_VX = 15
+    BASE_ROLL_RATE = 18
+    ARM_RATE = 21
+    ACCELERATION = 24
+
+
+# Bounds of `Estimator._plausible`: a leg reaches 0.33 m from the base centre (hip circle
+# 0.10 m + thigh and shank 0.30 m, flat), the stance stands 0.11 m high; the scenario moves
+# the base at centimetres per second and the arm at a few rad/s.
+PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
+             "speed_m_s": 5.0, "rate_rad_s": 100.0, "acceleration": 1.0e4}
+
+KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
+BASE_POSE_IDX = np.arange(0, 6)
+_POSE_WRAP = np.r_[np.zeros(3, bool), np.ones(3, bool)]
+_IMU_WRAP = np.r_[np.ones(3, bool), np.zeros(3, bool)]
+SENSORS = ("encoders", "imu", "base_pose")
+
+
+@dataclass(frozen=True)
+class UpdateInfo:
+    """What one measurement update did. d2 = yᵀS⁻¹y (NaN if not computed)."""
+    sensor: str
+    accepted: bool
+    gated: bool
+    d2: float
+    gate_d2: float
+    reason: str = ""              # "", "gated", "non-finite measurement", "disabled", ...
+    covariance_reset: bool = False
+
+
+@dataclass(frozen=True)
+class PredictInfo:
+    ok: bool
+    cholesky: CholeskyPath = CholeskyPath.PLAIN
+    covariance_reset: bool = False
+
+
+@dataclass
+class EstimatorStatus:
+    """Running counters (the core reports, the node logs)."""
+    predictions: int = 0
+    updates: dict = field(default_factory=lambda: dict.fromkeys(SENSORS, 0))
+    gated: dict = field(default_factory=lambda: dict.fromkeys(SENSORS, 0))
+    non_finite_measurements: int = 0
+    cholesky_jitter: int = 0
+    cholesky_clipped: int = 0
+    process_failures: int = 0
+    covariance_resets: int = 0
+    gate_recoveries: int = 0
+    reinitializations: int = 0     # by the consistency monitor, a gap, an implausible state
+    implausible_states: int = 0    # states no standing robot can be in, started over from
+    disturbance_reopenings: int = 0  # gated encoders retried with the acceleration reopened
+    predictions_ahead: int = 0     # steps whose prediction was made ahead and taken
+    predictions_ahead_missed: int = 0  # steps whose predictions made ahead were all undone
+    predictions_ahead_unused: int = 0  # predictions made ahead and not taken (an alternative
+    #                                    for a torque not applied: the cost of speculating)
+    inconsistent: bool = False     # the last window's NIS average was beyond its bound
+    nis_mean: float = float("nan")  # encoders, averaged over the consistency window
+    last_event: str = ""
+
+
+@dataclass(frozen=True)
+class _Ahead:
+    """A prediction made ahead: the torque it assumed, what it returned, and the filter after
+    it (the one `predict` takes when that torque was applied)."""
+    tau: bytes  # its float64 bytes: equal bytes, equal torque bit for bit
+    info: "PredictInfo"
+    after: tuple
+
+
+_AHEAD_COUNTERS = ("predictions_ahead", "predictions_ahead_missed", "predictions_ahead_unused")
+
+
+def _copy_status(status: EstimatorStatus) -> EstimatorStatus:
+    st = copy.copy(status)
+    st.updates, st.gated = dict(st.updates), dict(st.gated)
+    return st
+
+
+def _check(name: str, a, n: int) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
+    return a
+
+
+class Estimator:
+    """The stance UKF on the nominal robot; R from the sensor specification ``sensors``."""
+
+    def __init__(self, robot_nominal: RobotModel, config: EstimatorConfig | None = None,
+                 sensors: SensorSpec | None = None, *, control_period_s: float = 0.002,
+                 q0=None, qd0=None):
+        self.config = cfg = config if config is not None else EstimatorConfig()
+        self.sensors = sensors if sensors is not None else SensorSpec()
+        self.noise = cfg.noise(self.sensors)
+        self.robot = robot_nominal
+        # the feet where the nominal robot's soft contacts let them sink when standing
+        self.kinematics = StanceKinematics(robot_nominal,
+                                           foot_heights=standing_foot_heights(robot_nominal))
+        self.model = StanceDynamics(robot_nominal, self.kinematics, period_s=control_period_s)
+        points = RobustSigmaPoints(NX, cfg.alpha, cfg.beta, cfg.kappa,
+                                   jitter=cfg.cholesky_jitter, min_eigenvalue=cfg.min_eigenvalue)
+        self.ukf = BatchedUKF(NX, control_period_s, points, self.model.propagate)
+        self.ukf.Q = cfg.Q()
+        self._P0 = cfg.P0()
+        n = self.noise
+        self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
+                                        NU) ** 2)
+        self._gate = {"encoders": chi2.isf(cfg.gate_probability, 2 * NU),
+                      "imu": chi2.isf(cfg.gate_probability, 6),
+                      "base_pose": chi2.isf(cfg.gate_probability, 6)}
+        # A consistent filter's encoder NIS averages its 24 dof; under the paper's shock it
+        # reaches ~35 over 50 updates (the unmodelled acceleration is caught within a few
+        # periods), a filter that lost track stays far above: a bound of 3 x 24 tells them apart
+        self._nis_bound = cfg.consistency_nis_factor * 2 * NU
+        self._nis: deque[float] = deque(maxlen=cfg.consistency_window)
+        self._tau = np.zeros(NU)
+        self._before: tuple | None = None  # the filter before the predictions made ahead
+        self._ahead: dict[str, _Ahead] = {}  # by alternative ("command", "held")
+        self.status = EstimatorStatus()
+        self._warm_up(robot_nominal.stance_q())
+        self.status = EstimatorStatus()
+        q0 = robot_nominal.stance_q() if q0 is None else q0
+        self.initialize(q0, np.zeros(NQ) if qd0 is None else qd0)
+
+    def _warm_up(self, q0: np.ndarray) -> None:
+        """Run each step once at construction (the filter is initialized afterwards): the
+        compiled kernels load and each path runs before the first control period instead of
+        in it (issue 10: in a free run the first prediction took 6 ms, three periods)."""
+        self.initialize(q0, np.zeros(NQ))
+        self.predict(np.zeros(NU))
+        self.update_encoders(np.concatenate([q0[NQ - NU:], np.zeros(NU)]))
+        self.update_imu(np.r_[1.0, np.zeros(9)])
+        self.update_base_pose(np.r_[q0[:3], 1.0, np.zeros(3)])
+
+    # --- state ---------------------------------------------------------------------------
+    def initialize(self, q, qd, P0=None) -> None:
+        """Set the state from generalized coordinates (q, q̇) [18] each (the feet where
+        their leg kinematics put them, no unmodelled acceleration) and P = P0."""
+        self._settle()
+        c, v = self.kinematics.stance_of(_check("q", q, NQ), _check("qd", qd, NQ))
+        self.ukf.x = np.concatenate([c[0], v[0], np.zeros(9)])
+        P0 = self._P0 if P0 is None else np.asarray(P0, dtype=np.float64)
+        if P0.shape != (NX, NX):
+            raise ValueError(f"P0: expected shape ({NX}, {NX}), got {P0.shape}")
+        self.ukf.P = symmetrize(P0)
+        self._x_good = self.ukf.x.copy()
+        q_act = np.asarray(q, dtype=np.float64)[NQ - NU:]
+        self._last_encoders = np.concatenate([q_act, np.zeros(NU)])  # until the first sample
+        self._consecutive = dict.fromkeys(SENSORS, 0)
+        self._nis.clear()
+        self._generalized = None
+
+    @property
+    def x(self) -> np.ndarray:
+        """[33] the stance state (a copy)."""
+        return self.ukf.x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """[33x33] its covariance (a copy)."""
+        return self.ukf.P.copy()
+
+    @P.setter
+    def P(self, P) -> None:
+        P = np.asarray(P, dtype=np.float64)
+        if P.shape != (NX, NX):
+            raise ValueError(f"P: expected shape ({NX}, {NX}), got {P.shape}")
+        self._settle()
+        self.ukf.P = P.copy()
+
+    def _full(self):
+        """(q, q̇) of the current x, computed once per x (keyed by its bytes: x may also be
+        set from outside)."""
+        key = self.ukf.x.tobytes()
+        if self._generalized is None or self._generalized[0] != key:
+            self._generalized = (key, *self.model.generalized(self.ukf.x))
+        return self._generalized[1:]
+
+    @property
+    def q(self) -> np.ndarray:
+        """[18] the generalized coordinates of the estimate (leg angles by the kinematics)."""
+        return self._full()[0].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        """[18] their rates (leg rates by the rolling contacts)."""
+        return self._full()[1].copy()
+
+    @property
+    def pose_covariance(self) -> np.ndarray:
+        """[6x6] covariance of the base pose (x, y, z, roll, pitch, yaw)."""
+        return self.ukf.P[0:6, 0:6].copy()
+
+    @property
+    def twist_covariance(self) -> np.ndarray:
+        """[6x6] covariance of (ṗ_b, d rpy/dt)."""
+        return self.ukf.P[Sx.BASE_VX:Sx.ARM_RATE, Sx.BASE_VX:Sx.ARM_RATE].copy()
+
+    @property
+    def foot_centres(self) -> np.ndarray:
+        """[3x3] estimated world foot centres (z = the foot radius)."""
+        return self.kinematics.foot_centres(self.ukf.x[:15])[0]
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """[9] the estimated unmodelled acceleration on the stance velocities."""
+        return self.ukf.x[Sx.ACCELERATION:].copy()
+
+    @property
+    def std(self) -> np.ndarray:
+        """[33] square roots of the diagonal of P."""
+        return np.sqrt(np.maximum(np.diag(self.ukf.P), 0.0))
+
+    def close(self) -> None:
+        """Nothing to release (kept so that callers may use ``with``)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # --- failure handling ----------------------------------------------------------------
+    def _reset_covariance(self, why: str) -> None:
+        if not np.isfinite(self.ukf.x).all():
+            self.ukf.x = self._x_good.copy()
+        self.ukf.P = self._P0.copy()
+        self.status.covariance_resets += 1
+        self.status.last_event = f"covariance reset: {why}"
+
+    def _healthy(self) -> bool:
+        x, P = as_contiguous(self.ukf.x), as_contiguous(self.ukf.P)
+        return finite_with_positive_variances(x, P)
+
+    def _count_path(self) -> CholeskyPath:
+        path = self.ukf.points_fn.last_path
+        if path == CholeskyPath.JITTER:
+            self.status.cholesky_jitter += 1
+        elif path == CholeskyPath.CLIPPED:
+            self.status.cholesky_clipped += 1
+        return path
+
+    def _plausible(self, x: np.ndarray) -> bool:
+        """Whether x is a state a standing robot can be in: finite, the base above the ground
+        within a leg's reach of every foot and not tipped over, speeds and the unmodelled
+        acceleration within `PLAUSIBLE` (far beyond any motion of the scenario, far below
+        the values of a filter that lost track, which run away by orders of magnitude)."""
+        lim = PLAUSIBLE
+        return standing_state(as_contiguous(x), lim["base_height_m"], lim["tilt_rad"],
+                              lim["foot_distance_m"], lim["speed_m_s"], lim["rate_rad_s"],
+                              lim["acceleration"])
+
+    def _guard(self, event: str) -> None:
+        """After every step: a state no standing robot can be in is not published on; the
+        filter starts over from the sensors at once (the last encoder sample, the feet of the
+        last plausible state)."""
+        if self._plausible(self.ukf.x):
+            self._x_good = self.ukf.x.copy()
+            return
+        self.status.implausible_states += 1
+        self.reinitialize_from(self._last_encoders, f"implausible state after {event}")
+
+    # --- prediction ----------------------------------------------------------------------
+    def predict(self, tau) -> PredictInfo:
+        """One control period under the applied torque τ [12] (zero-order hold); if
+        `predict_ahead` made it already with this τ (bit for bit), that prediction is kept."""
+        tau = _check("tau", tau, NU)
+        if self._ahead:
+            key = tau.tobytes()
+            for ahead in self._ahead.values():
+                if ahead.tau == key:
+                    if ahead is not self._last_ahead:
+                        self._restore(ahead.after)
+                    unused = len(self._ahead) - 1
+                    self._before, self._ahead = None, {}
+                    self.status.predictions_ahead += 1
+                    self.status.predictions_ahead_unused += unused
+                    return ahead.info
+            self._settle()
+        return self._predict(tau)
+
+    def predict_ahead(self, tau, alternative: str = "command") -> PredictInfo:
+        """The coming period's prediction, made now with the torque τ [12] commanded for it,
+        so that when its measurement arrives only the updates stand between the sample and
+        its estimate (issue 10: the predict is then off the critical path). The next
+        `predict` keeps it when it is given the same τ (what the plant applied, as
+        /joint_states reports it) and goes back to the filter as it was before otherwise
+        (another torque was applied: a late command, a saturated or delayed one); any other
+        change of the filter first goes back the same way. Until then x, P and ``status``
+        are those of the last prediction made. Exact: the same call as `predict` on the same
+        state.
+
+        Each ``alternative`` (a name) holds one prediction, from the same filter: a second
+        one for the torque the plant holds when the command comes too late (``"held"``, see
+        `SensorStream.predict_held`) lets `predict` keep whichever was applied; a new τ for
+        an alternative replaces its prediction."""
+        tau = _check("tau", tau, NU)
+        key = tau.tobytes()
+        for ahead in self._ahead.values():
+            if ahead.tau == key:
+                return ahead.info  # this torque is predicted already (a re-sent answer)
+        if self._before is None:
+            self._before = self._snapshot()
+        else:
+            self._restore(self._before)
+            self.status.predictions_ahead_unused += alternative in self._ahead
+        info = self._predict(tau)
+        self._ahead.pop(alternative, None)  # (re-inserted last: the filter holds it now)
+        self._ahead[alternative] = _Ahead(key, info, self._snapshot())
+        return info
+
+    @property
+    def _last_ahead(self) -> _Ahead | None:
+        """The prediction made ahead that x, P and ``status`` hold now."""
+        return next(reversed(self._ahead.values())) if self._ahead else None
+
+    def _snapshot(self) -> tuple:
+        """Everything a prediction changes (arrays are replaced, never written in place)."""
+        u = self.ukf
+        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path,
+                _copy_status(self.status), self._x_good, self._generalized, tuple(self._nis))
+
+    def _restore(self, snapshot: tuple) -> None:
+        """Back to a snapshot (which stays valid: restored again, it gives the same filter)."""
+        u, previous = self.ukf, self.status
+        (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, status,
+         self._x_good, self._generalized, nis) = snapshot
+        self.status = _copy_status(status)
+        for key in _AHEAD_COUNTERS:  # what speculating did is counted, never undone
+            setattr(self.status, key, getattr(previous, key))
+        self._nis.clear()
+        self._nis.extend(nis)
+
+    def _settle(self) -> None:
+        """Predictions made ahead and not taken by `predict` are undone before the filter
+        changes otherwise (an update without a predict, a re-initialization, a new P)."""
+        if self._before is not None:
+            unused = len(self._ahead)
+            self._restore(self._before)
+            self._before, self._ahead = None, {}
+            self.status.predictions_ahead_missed += 1
+            self.status.predictions_ahead_unused += unused
+
+    def _predict(self, tau: np.ndarray) -> PredictInfo:
+        self.status.predictions += 1
+        # (q, q̇) of the mean: those of the estimate just published, if it was (`_full`)
+        generalized = self._full()
+        self._generalized = None
+        x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
+        vdot = self.model.acceleration(self.ukf.x, tau, generalized)
+        reset = False
+        if np.isfinite(vdot).all():
+            try:
+                self.ukf.predict(vdot=vdot)
+            except CovarianceFailure:
+                self._reset_covariance("non-finite covariance in predict")
+                self.ukf.x, reset = x_before, True
+        path = self._count_path()
+        if not np.isfinite(vdot).all() or not self._healthy():
+            # no usable prediction: keep the state, grow the covariance by Q
+            self.status.process_failures += 1
+            self.status.last_event = "process model failure"
+            self.ukf.x, self.ukf.P = x_before, symmetrize(P_before + self.ukf.Q)
+            if not self._healthy():
+                self._reset_covariance("process model failure")
+                reset = True
+            return PredictInfo(ok=False, cholesky=path, covariance_reset=reset)
+        self._guard("predict")
+        return PredictInfo(ok=True, cholesky=path, covariance_reset=reset)
+
+    # --- updates ---------------------------------------------------------------------------
+    def _update(self, sensor: str, z: np.ndarray, apply) -> UpdateInfo:
+        gate = float(self._gate[sensor])
+        self._settle()
+        if not np.isfinite(z).all():
+            self.status.non_finite_measurements += 1
+            return UpdateInfo(sensor, False, False, float("nan"), gate, "non-finite measurement")
+        self._generalized = None
+        x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
+        reset = False
+        try:
+            applied, d2 = apply(gate)
+            self._count_path()
+            if not applied and sensor == "encoders" and self._reopen_disturbance():
+                # an innovation no noise explains, on the encoders: most likely a step of the
+                # unmodelled force (the paper's shock). Reopen the acceleration states to
+                # their initial uncertainty and try again (an outlier stays gated).
+                applied, d2 = apply(gate)
+            if not applied and self._consecutive[sensor] + 1 > self.config.gate_max_consecutive:
+                # Rejected again: not an outlier but a model that lost track. Fading memory:
+                # scale P by d²/gate so that this innovation sits on the gate, then accept it.
+                self.ukf.P = self.ukf.P * min(d2 / gate, self.config.gate_max_inflation)
+                self.status.gate_recoveries += 1
+                self.status.last_event = f"{sensor}: covariance inflated, d2={d2:.1f}"
+                reset = True
+                applied, _ = apply(np.inf)
+        except CovarianceFailure:
+            self._reset_covariance(f"non-finite covariance in {sensor} update")
+            self.ukf.x = x_before
+            return UpdateInfo(sensor, False, False, float("nan"), gate, "covariance failure", True)
+        if not self._healthy():
+            self.ukf.x, self.ukf.P = x_before, P_before
+            self._reset_covariance(f"{sensor} update produced a non-finite state")
+            return UpdateInfo(sensor, False, False, d2, gate, "numerical failure", True)
+        if applied:
+            self._consecutive[sensor] = 0
+            self.status.updates[sensor] += 1
+            self._guard(f"{sensor} update")
+            return UpdateInfo(sensor, True, False, d2, gate, "", reset)
+        self._consecutive[sensor] += 1
+        self.status.gated[sensor] += 1
+        self.status.last_event = f"{sensor} gated: d2={d2:.1f} > {gate:.1f}"
+        return UpdateInfo(sensor, False, True, d2, gate, "gated", reset)
+
+    def _reopen_disturbance(self) -> bool:
+        """P of the unmodelled acceleration back to P0 (decorrelated); False if it is there
+        already (nothing to gain from another try)."""
+        a = slice(Sx.ACCELERATION, NX)
+        P0a = self._P0[a, a]
+        if np.all(np.diag(self.ukf.P)[a] >= 0.5 * np.diag(P0a)):
+            return False
+        P = self.ukf.P.copy()
+        P[a, :], P[:, a] = 0.0, 0.0
+        P[a, a] = P0a
+        self.ukf.P = P
+        self.status.disturbance_reopenings += 1
+        return True
+
+    def _h_encoders(self, sig: np.ndarray) -> np.ndarray:
+        """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33]."""
+        angles, rates, _ = self.kinematics.kinematics(sig[:, 0:15], sig[:, 15:24])
+        return np.hstack([angles, sig[:, Sx.ARM:Sx.FEET], rates, sig[:, Sx.ARM_RATE:24]])
+
+    def update_encoders(self, z) -> UpdateInfo:
+        """z [24] = [q_act (12), q̇_act (12)]: the leg angles and rates through the stance
+        kinematics (unscented), the arm directly. Feeds the consistency monitor."""
+        z = _check("encoders z", z, 2 * NU)
+        if np.isfinite(z).all():
+            self._last_encoders = z.copy()
+        info = self._update("encoders", z, lambda gate: self.ukf.update_sigma(
+            z, self._h_encoders, self._R_enc, gate_d2=gate))
+        if np.isfinite(info.d2):
+            self._monitor(info.d2, z)
+        return info
+
+    def _monitor(self, d2: float, z: np.ndarray) -> None:
+        """Consistency: the window mean of the encoders' NIS against its χ² bound."""
+        self._nis.append(d2)
+        if len(self._nis) < self._nis.maxlen:
+            return
+        self.status.nis_mean = sum(self._nis) / len(self._nis)  # (np.mean: 10 us)
+        self.status.inconsistent = self.status.nis_mean > self._nis_bound
+        if self.status.inconsistent:
+            self.reinitialize_from(z, f"inconsistent (encoder NIS mean "
+                                      f"{self.status.nis_mean:.1f} > {self._nis_bound:.1f})")
+
+    def reinitialize_from(self, z_enc, reason: str) -> None:
+        """Start over from the sensors: the feet stay where the estimate had them (the
+        landmarks: nothing else says where the robot stands), the base pose is the one the
+        encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
+        encoders; velocities and acceleration zero, P = P0."""
+        self._settle()
+        x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
+        feet = np.column_stack([x[Sx.FEET:Sx.BASE_VX].reshape(3, 2),
+                                self.kinematics.foot_heights])
+        x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, z_enc[:NU])
+        x[Sx.ARM:Sx.FEET] = z_enc[9:12]
+        x[Sx.BASE_VX:] = 0.0
+        x[Sx.ARM_RATE:Sx.ACCELERATION] = z_enc[21:24]
+        if not np.isfinite(x).all():
+            x = self._x_good.copy()
+        self.ukf.x, self.ukf.P = x, self._P0.copy()
+        self._generalized = None
+        self._nis.clear()
+        self.status.reinitializations += 1
+        self.status.last_event = f"{reason}: re-initialized from the sensors"
+
+    def update_imu(self, z) -> UpdateInfo:
+        """z [10] = [quaternion w,x,y,z, gyro (3, base frame), accelerometer (3)].
+
+        Uses orientation (as roll, pitch, yaw) and angular velocity ω_b = E_b(rpy)·(d rpy/dt),
+        an unscented update. The accelerometer is not used: it depends on q̈, which is not in
+        the state, and the tilt it would tell is measured directly by the orientation.
+        """
+        z = _check("imu z", z, 10)
+        n = self.noise
+        if not self.config.use_imu:
+            return UpdateInfo("imu", False, False, float("nan"), float(self._gate["imu"]),
+                              "disabled")
+        rpy = rpy_from_quat(z[:4])
+        zr = np.concatenate([rpy, z[4:7]])
+        R = np.zeros((6, 6))
+        R[:3, :3] = orientation_noise_in_rpy(self.ukf.x[3:6], n.imu_orientation_rad)
+        R[3:, 3:] = np.eye(3) * n.imu_gyro_rad_s ** 2
+
+        def hx(sig):
+            rpy = sig[:, Sx.BASE_ROLL:Sx.ARM]
+            w = body_rates(rpy, sig[:, Sx.BASE_ROLL_RATE:Sx.ARM_RATE])
+            return np.hstack([rpy, w])
+
+        return self._update("imu", zr, lambda gate: self.ukf.update_sigma(
+            zr, hx, R, gate_d2=gate, wrap=_IMU_WRAP))
+
+    def update_base_pose(self, z) -> UpdateInfo:
+        """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
+        z = _check("base_pose z", z, 7)
+        n = self.noise
+        if not self.config.use_base_pose:
+            return UpdateInfo("base_pose", False, False, float("nan"),
+                              float(self._gate["base_pose"]), "disabled")
+        zr = np.concatenate([z[:3], rpy_from_quat(z[3:7])])
+        R = np.zeros((6, 6))
+        R[:3, :3] = np.eye(3) * n.base_position_m ** 2
+        R[3:, 3:] = orientation_noise_in_rpy(self.ukf.x[3:6], n.base_orientation_rad)
+        return self._update("base_pose", zr, lambda gate: self.ukf.update_linear(
+            zr, BASE_POSE_IDX, R, gate_d2=gate, wrap=_POSE_WRAP))
+
+    def step(self, tau, measurements) -> list[UpdateInfo]:
+        """predict(tau), then every sensor present in ``measurements`` (fields may be None)."""
+        self.predict(tau)
+        infos = []
+        for name, fn in (("encoders", self.update_encoders), ("imu", self.update_imu),
+                         ("base_pose", self.update_base_pose)):
+            z = getattr(measurements, name, None)
+            if z is not None:
+                infos.append(fn(z))
+        return infos

@@ -1,0 +1,247 @@
+# Frozen copy of src/tripod_description/tripod_description/stance.py at commit 51be05b (the stance UKF before issue 24): the baseline of
+# bench/estimator.py and tests/test_estimator_exactness.py. Do not edit; imports made local.
+r"""The robot standing on its three feet: stance coordinates and generalized coordinates, batched.
+
+With the three sphere feet on flat ground the robot has fewer degrees of freedom than its 18
+coordinates (DESIGN.md section 4): its configuration is the base pose (6), the arm (3) and
+where the feet stand, the horizontal position of each foot centre (6; its height is the foot
+radius r); its velocity is the base's (6) and the arm's (3), because rolling without slipping
+fixes every leg joint rate. The feet move only by rolling (and by the plant's slow slip).
+
+    stance position  c = [p_b (3), rpy (3), arm (3), foot centres x, y (3 x 2)]   (15)
+    stance velocity  v = [ṗ_b (3), d rpy/dt (3), arm rates (3)]                    (9)
+
+`StanceKinematics` maps both ways for a batch of N states at once (the UKF pushes all its
+sigma points through it every period):
+
+- leg joint angles: the analytic leg inverse kinematics of each foot centre f_i = Rᵀ(c_i − p_b)
+  in the base frame (`LegGeometry.ik` without its limit check);
+- leg joint rates: the contact point of leg i, as a point of the shank, does not move
+  (J_c q̇ = 0 of `RobotModel.contact_jacobian`, written per leg in the base frame):
+
+  .. math:: K_i \dot\theta_i = -\left(R^T\dot p_b + \omega_b \times (f_i - r\hat z_b)\right),
+            \qquad K_i = \partial f_i/\partial\theta + r\,[\hat z_b]_\times W_i
+
+  with ω_b the base's angular velocity (base frame), ẑ_b = Rᵀẑ the ground normal in the base
+  frame and W_i the joint axes. In the leg's yawed frame (rotated by ψ = yaw0 + hip yaw) K_i
+  has a single entry in its second row, so the hip yaw rate comes first and the pitch and
+  knee rates from a 2 x 2 system;
+- the rolling of the foot centres: ċ_i = r ω_shank,i × ẑ.
+
+Rotations are R = Rx(roll) Ry(pitch) Rz(yaw), as the MJCF composes the base hinges. The
+per-point arithmetic is compiled with numba: numpy on a batch of 67 short vectors costs about
+250 us in call overhead alone, the compiled loop a few microseconds (bench/estimator.py).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from tripod_description.robot_model import ARM, BASE, NQ, RobotModel
+
+NC = 15  # stance position coordinates
+NV = 9   # stance velocities
+FEET = slice(9, 15)  # foot centre x, y in c, leg 1 first
+C_ARM = slice(6, 9)
+V_ARM = slice(6, 9)
+# legs [3] x (hip x, y, z, cos yaw0, sin yaw0, l0, l1, l2, foot centre height) in
+# `stance_kinematics_kernel`'s constant table
+_HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
+    """For each state n: leg angles [n, 9]; if v has rows, leg rates [n, 9] and rolling
+    [n, 6]. c [N, 15], v [N, 9] or [0, 9]; legs [3, 9] constants (the last the height r of
+    the foot centre, which is also the rolling radius: the contact point is r below it)."""
+    with_rates = v.shape[0] > 0
+    for n in range(c.shape[0]):
+        px, py, pz = c[n, 0], c[n, 1], c[n, 2]
+        cr, sr = math.cos(c[n, 3]), math.sin(c[n, 3])
+        cp, sp = math.cos(c[n, 4]), math.sin(c[n, 4])
+        cy, sy = math.cos(c[n, 5]), math.sin(c[n, 5])
+        # R = Rx Ry Rz
+        r00, r01, r02 = cp * cy, -cp * sy, sp
+        r10, r11, r12 = sr * sp * cy + cr * sy, cr * cy - sr * sp * sy, -sr * cp
+        r20, r21, r22 = sr * sy - cr * sp * cy, cr * sp * sy + sr * cy, cr * cp
+        if with_rates:
+            # base-frame velocity Rᵀ ṗ and angular velocity E_b(rpy) d(rpy)/dt
+            vx, vy, vz = v[n, 0], v[n, 1], v[n, 2]
+            bvx = r00 * vx + r10 * vy + r20 * vz
+            bvy = r01 * vx + r11 * vy + r21 * vz
+            bvz = r02 * vx + r12 * vy + r22 * vz
+            rd, pd, yd = v[n, 3], v[n, 4], v[n, 5]
+            wx, wy, wz = cp * cy * rd + sy * pd, -cp * sy * rd + cy * pd, sp * rd + yd
+        for i in range(3):
+            r = legs[i, _H]
+            dx, dy, dz = c[n, 9 + 2 * i] - px, c[n, 10 + 2 * i] - py, r - pz
+            # foot centre in the base frame, f = Rᵀ d
+            fx = r00 * dx + r10 * dy + r20 * dz
+            fy = r01 * dx + r11 * dy + r21 * dz
+            fz = r02 * dx + r12 * dy + r22 * dz
+            lx, ly, lz = fx - legs[i, _HX], fy - legs[i, _HY], fz - legs[i, _HZ]
+            radial = math.hypot(lx, ly)              # from the hip yaw axis
+            cpsi, spsi = lx / radial, ly / radial     # ψ = yaw0 + hip yaw
+            yaw = math.atan2(spsi * legs[i, _CY0] - cpsi * legs[i, _SY0],
+                             cpsi * legs[i, _CY0] + spsi * legs[i, _SY0])
+            l1, l2 = legs[i, _L1], legs[i, _L2]
+            rho = radial - legs[i, _L0]               # from the hip pitch axis
+            ck = (rho * rho + lz * lz - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+            ck = min(1.0, max(-1.0, ck))
+            knee = math.acos(ck)
+            sk = math.sqrt(1.0 - ck * ck)
+            pitch = math.atan2(lz, rho) + math.atan2(l2 * sk, l1 + l2 * ck)
+            angles[n, 3 * i], angles[n, 3 * i + 1], angles[n, 3 * i + 2] = yaw, pitch, knee
+            if not with_rates:
+                continue
+            # K θ̇ = u, u = −(Rᵀṗ + ω_b × (f − r ẑ_b)), ẑ_b = (r20, r21, r22)
+            ax, ay, az = fx - r * r20, fy - r * r21, fz - r * r22
+            ux = -(bvx + wy * az - wz * ay)
+            uy = -(bvy + wz * ax - wx * az)
+            uz = -(bvz + wx * ay - wy * ax)
+            # into the leg's yawed frame: u' = Rz(ψ)ᵀ u, n = Rz(ψ)ᵀ ẑ_b
+            ulx, uly = cpsi * ux + spsi * uy, cpsi * uy - spsi * ux
+            nx, ny, nz = cpsi * r20 + spsi * r21, cpsi * r21 - spsi * r20, r22
+            cb, sb = math.cos(pitch), math.sin(pitch)
+            cbg, sbg = math.cos(pitch - knee), math.sin(pitch - knee)
+            drho_b, dz_b = -l1 * sb - l2 * sbg, l1 * cb + l2 * cbg
+            drho_g, dz_g = l2 * sbg, -l2 * cbg
+            # K' = [[r n_y, ρ_β + r n_z, ρ_γ − r n_z], [ρ − r n_x, 0, 0],
+            #       [0, z_β − r n_x, z_γ + r n_x]]   (ρ the distance from the yaw axis)
+            rate_yaw = uly / (radial - r * nx)
+            k11, k12 = drho_b + r * nz, drho_g - r * nz
+            k21, k22 = dz_b - r * nx, dz_g + r * nx
+            b1, b2 = ulx - r * ny * rate_yaw, uz
+            det = k11 * k22 - k12 * k21
+            rate_pitch = (b1 * k22 - k12 * b2) / det
+            rate_knee = (k11 * b2 - k21 * b1) / det
+            rates[n, 3 * i], rates[n, 3 * i + 1], rates[n, 3 * i + 2] = \
+                rate_yaw, rate_pitch, rate_knee
+            # shank angular velocity ω_b + θ̇_yaw ẑ + (θ̇_knee − θ̇_pitch) Rz(ψ) ŷ, in the world
+            bend = rate_knee - rate_pitch
+            sx, sy_, sz = wx - spsi * bend, wy + cpsi * bend, wz + rate_yaw
+            wsx = r00 * sx + r01 * sy_ + r02 * sz
+            wsy = r10 * sx + r11 * sy_ + r12 * sz
+            rolling[n, 2 * i], rolling[n, 2 * i + 1] = r * wsy, -r * wsx  # ċ = r ω × ẑ
+
+
+class StanceKinematics:
+    """Batched maps between stance coordinates (c, v) and generalized coordinates (q, q̇).
+
+    Built once from a `RobotModel` (leg dimensions and foot radius read from the MJCF);
+    every method takes and returns [N, ...] float64 arrays (a single state may be given as a
+    vector) and never raises: a foot target out of reach is clipped to the straight or
+    folded knee (a sigma point far in a tail may ask for it; a standing robot never does).
+
+    ``foot_heights`` [3]: the height of each foot centre above the ground, by default the
+    foot radius; a soft contact lets a loaded sphere sink a little (`standing_foot_heights`),
+    and where the plant's feet stand is where the kinematics must put them.
+    """
+
+    def __init__(self, robot: RobotModel, foot_heights=None):
+        self._robot = robot
+        self.r = float(robot.foot_radius)
+        heights = np.full(3, self.r) if foot_heights is None else \
+            np.asarray(foot_heights, dtype=np.float64).reshape(3)
+        self.foot_heights = heights
+        # the compiled kernel's constant table (`stance_kinematics_kernel`)
+        self.legs = np.array([[g.hip[0], g.hip[1], g.hip[2], np.cos(g.yaw0), np.sin(g.yaw0),
+                                g.l0, g.l1, g.l2, h] for g, h in zip(robot.legs, heights)])
+        self._no_v = np.zeros((0, NV))
+
+    def with_foot_heights(self, foot_heights) -> "StanceKinematics":
+        """The same robot with its feet at other heights [3] (a state's own, from FK)."""
+        return StanceKinematics(self._robot, foot_heights)
+
+    def kinematics(self, c, v=None):
+        """(leg angles [N, 9], leg rates [N, 9] or None, rolling ċ_xy [N, 6] or None)."""
+        c = np.ascontiguousarray(np.atleast_2d(c), dtype=np.float64)
+        n = c.shape[0]
+        angles = np.empty((n, 9))
+        if v is None:
+            stance_kinematics_kernel(c, self._no_v, self.legs, angles, angles, angles)
+            return angles, None, None
+        v = np.ascontiguousarray(np.atleast_2d(v), dtype=np.float64)
+        if v.shape != (n, NV):
+            raise ValueError(f"v: expected shape ({n}, {NV}), got {v.shape}")
+        rates, rolling = np.empty((n, 9)), np.empty((n, 6))
+        stance_kinematics_kernel(c, v, self.legs, angles, rates, rolling)
+        return angles, rates, rolling
+
+    def leg_angles(self, c) -> np.ndarray:
+        """[N, 9] leg joint angles (legs 1-3: hip yaw, hip pitch, knee), knee bent down."""
+        return self.kinematics(c)[0]
+
+    def leg_rates(self, c, v):
+        """(leg joint rates [N, 9] that keep every contact point still, rolling of the foot
+        centres ċ_xy [N, 6]) for stance positions c [N, 15] and velocities v [N, 9]."""
+        _, rates, rolling = self.kinematics(c, v)
+        return rates, rolling
+
+    def foot_centres(self, c) -> np.ndarray:
+        """[N, 3, 3] world foot centres (z: the foot heights) from stance positions c [N, 15]."""
+        c = np.atleast_2d(c)
+        out = np.empty((len(c), 3, 3))
+        out[:, :, 2] = self.foot_heights
+        out[:, :, :2] = c[:, FEET].reshape(-1, 3, 2)
+        return out
+
+    def generalized(self, c, v):
+        """(q [N, 18], q̇ [N, 18]) of stance states (c [N, 15], v [N, 9])."""
+        c, v = np.atleast_2d(c), np.atleast_2d(v)
+        angles, rates, _ = self.kinematics(c, v)
+        q = np.empty((len(c), NQ))
+        q[:, BASE], q[:, 6:15], q[:, ARM] = c[:, 0:6], angles, c[:, C_ARM]
+        qd = np.empty((len(c), NQ))
+        qd[:, BASE], qd[:, 6:15], qd[:, ARM] = v[:, 0:6], rates, v[:, V_ARM]
+        return q, qd
+
+    def stance_of(self, q, qd):
+        """(c [N, 15], v [N, 9]) of generalized states: the feet where the leg kinematics put
+        them (the inverse of `generalized` for states that satisfy the contacts)."""
+        q, qd = np.atleast_2d(q), np.atleast_2d(qd)
+        c = np.empty((len(q), NC))
+        c[:, 0:6], c[:, C_ARM] = q[:, BASE], q[:, ARM]
+        for n in range(len(q)):
+            c[n, FEET] = self._robot.feet_fk(q[n])[:, :2].ravel()
+        v = np.concatenate([qd[:, BASE], qd[:, ARM]], axis=1)
+        return c, v
+
+
+def base_pose_from_feet(robot: RobotModel, foot_centres, joint_angles) -> np.ndarray:
+    """[6] base pose (x, y, z, roll, pitch, yaw) that puts the foot centres where the legs'
+    joint angles [12, ACTUATED order] say, relative to the base, on the world points
+    ``foot_centres`` [3x3]: the rigid fit of the three points (Kabsch, least squares; exact
+    when the points are consistent). Where a standing robot is when only its feet and its
+    encoders are known (the estimator re-initializing without motion capture)."""
+    q = np.zeros(NQ)
+    q[6:] = np.asarray(joint_angles, dtype=np.float64).reshape(12)
+    p_base = robot.feet_fk(q)                     # base at the origin, not rotated
+    w = np.asarray(foot_centres, dtype=np.float64).reshape(3, 3)
+    pc, wc = p_base.mean(axis=0), w.mean(axis=0)
+    u, _, vt = np.linalg.svd((w - wc).T @ (p_base - pc))
+    R = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt  # a rotation, not a reflection
+    t = wc - R @ pc
+    # R = Rx(roll) Ry(pitch) Rz(yaw) (geometry.rpy_matrix): R02 = sin(pitch)
+    rpy = np.array([math.atan2(-R[1, 2], R[2, 2]), math.asin(np.clip(R[0, 2], -1.0, 1.0)),
+                    math.atan2(-R[0, 1], R[0, 0])])
+    return np.concatenate([t, rpy])
+
+
+def standing_foot_heights(robot: RobotModel, *, settle_s: float = 0.4) -> np.ndarray:
+    """[3] foot centre heights of ``robot`` standing at its stance keyframe on MuJoCo's soft
+    contacts (under a stiff joint PD hold for ``settle_s``): the loaded spheres sink a fraction
+    of a millimetre (0.4 mm for the nominal robot), which the stance kinematics must know
+    not to see the base that much too high."""
+    import mujoco
+
+    d = robot.make_data()
+    mujoco.mj_resetDataKeyframe(robot.mj, d, robot.mj.key("stance").id)
+    q_hold = robot.stance_q()[6:]
+    for _ in range(int(round(settle_s / robot.mj.opt.timestep))):
+        d.ctrl[:] = 80.0 * (q_hold - d.qpos[6:]) - 2.0 * d.qvel[6:]
+        mujoco.mj_step(robot.mj, d)
+    mujoco.mj_kinematics(robot.mj, d)
+    return np.array([d.site_xpos[site][2] for site, _ in robot.feet])

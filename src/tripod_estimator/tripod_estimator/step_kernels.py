@@ -1,0 +1,336 @@
+"""The stance UKF's steps, each one compiled call (issue 24).
+
+`tripod_estimator.estimator` spent more of each step in the Python between its compiled
+pieces (sigma points, the model, the measurement functions, the correction, R, conversions,
+checks) than in them. Each function here is one whole step on the stance state x [33], P
+[33 x 33] (layout `estimator.Sx`), from the sigma points to the corrected (x, P):
+
+- `predict_step`: sigma points, the stance dynamics of every point under the mean's v̇
+  (`stance_dynamics.propagate_kernel`), the unscented transform plus Q;
+- `encoder_update`: sigma points, the leg angles and rates of every point
+  (`stance.stance_kinematics_rows`) and the arm, the unscented correction;
+- `imu_update`: the sample's quaternion as roll, pitch, yaw, R of the orientation at the
+  mean, sigma points, orientation and body rates of every point, the correction (angles
+  wrapped);
+- `base_pose_update`: the same conversion and R, the exact Kalman update (Joseph form).
+
+Each returns instead of raising where the caller has a fallback: ``SIGMA_FAILED`` (P not
+positive definite or not finite: the caller takes the robust square root of
+`ukf.RobustSigmaPoints` and calls the ``*_from`` variant with its sigma points) and the codes
+of `sigma_kernels` (NOT_POSITIVE_DEFINITE: S was not, the caller's robust solve). The
+numbers are those of the numpy steps to rounding (`tests/test_step_kernels.py`).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from tripod_description.stance import stance_kinematics_rows
+from tripod_description.stance_dynamics import propagate_kernel
+from tripod_estimator.sigma_kernels import (
+    APPLIED, GATED, NOT_POSITIVE_DEFINITE, linear_correction, sigma_points,
+    unscented_correction, unscented_moments)
+
+SIGMA_FAILED = 3  # P has no plain Cholesky factor: the robust square root is the caller's
+
+__all__ = ["APPLIED", "GATED", "NOT_POSITIVE_DEFINITE", "SIGMA_FAILED", "predict_step",
+           "predict_from", "encoder_update", "encoder_update_from", "imu_update",
+           "imu_update_from", "base_pose_update", "rpy_from_quat", "orientation_noise_in_rpy"]
+
+_IMU_WRAP = np.array([True, True, True, False, False, False])
+_POSE_WRAP = np.array([False, False, False, True, True, True])
+_POSE_IDX = np.arange(6)
+
+
+# --- prediction -----------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def predict_from(sig, vdot, T, legs, Wm, Wc, Q):  # pragma: no cover - compiled
+    """(x⁻, P⁻) = UT of the sigma points sig [2n+1 x 33] one period on under v̇ [9], + Q:
+    every point through `stance_dynamics.propagate_kernel`, then `unscented_moments` (the
+    textbook transform; `predict_moments` gives the same to rounding for less)."""
+    Y = np.empty_like(sig)
+    propagate_kernel(sig, vdot, T, legs, Y)
+    return unscented_moments(Y, Wm, Wc, Q)
+
+
+@njit(cache=True, nogil=True)
+def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - compiled
+    """`predict_from` for scaled sigma points sig of (x = sig[0], P) (χ_{1+j} − x = u_j =
+    −(χ_{1+half+j} − x), Wc equal but for the centre), using that step (2) of
+    `stance_dynamics` is linear in x but for the feet: with y = F x + b + g(x), g only on the
+    six foot rows (their rolling) and, on the others,
+
+        c⁺ = c + T v + (T²/2)(v̇ + a),  v⁺ = v + T (v̇ + a),  a⁺ = a,
+
+    the unscented transform of the linear rows is exact (Σ Wm χ = x, Σ Wc (χ − x)(χ − x)ᵀ
+    = P): their mean is the centre's step and their covariance F P Fᵀ. Only the feet need
+    the points: their mean, their covariance and their covariance with the rest,
+    Σ_j W (F u_j)(g⁺_j − g⁻_j)ᵀ. The same numbers as the textbook transform to rounding (it
+    differs from them by the digits it loses in χ − x̄, ~1e-12 relative for the base
+    height), for a third of the arithmetic; no joint angle is computed."""
+    N, n = sig.shape
+    half = (N - 1) // 2
+    x = sig[0]
+    # the feet after the step, for every point: rolling at the mid-period velocity
+    v_mid = np.empty((N, 9))
+    for i in range(N):
+        for k in range(9):
+            v0 = sig[i, 15 + k]
+            v1 = v0 + T * (vdot[k] + sig[i, 24 + k])
+            v_mid[i, k] = 0.5 * (v0 + v1)
+    rates, rolling = np.empty((N, 9)), np.empty((N, 6))
+    stance_kinematics_rows(np.ascontiguousarray(sig[:, :15]), v_mid, legs, rates, rates,
+                           rolling, False)
+    feet = np.empty((N, 6))
+    mean_feet = np.zeros(6)
+    for i in range(N):
+        w = Wm[i]
+        for k in range(6):
+            f = sig[i, 9 + k] + T * rolling[i, k]
+            feet[i, k] = f
+            mean_feet[k] += w * f
+    for i in range(N):
+        for k in range(6):
+            feet[i, k] -= mean_feet[k]
+    # the mean: the centre's step on the linear rows, the points' mean on the feet
+    x_new = np.empty(n)
+    for k in range(9):
+        x_new[15 + k] = sig[0, 15 + k] + T * (vdot[k] + sig[0, 24 + k])
+        x_new[24 + k] = sig[0, 24 + k]
+        x_new[k] = sig[0, k] + T * v_mid[0, k]
+    for k in range(6):
+        x_new[9 + k] = mean_feet[k]
+    # F P Fᵀ on the linear rows (P read as its symmetric part): G = F P row by row, then
+    # G Fᵀ column by column; rows and columns of F: c (0-8) + T·v + (T²/2)·a, v (15-23)
+    # + T·a, a (24-32) itself
+    h = 0.5 * T * T
+    Ps = np.empty((n, n))
+    for r in range(n):
+        for c in range(n):
+            Ps[r, c] = 0.5 * (P[r, c] + P[c, r])
+    G = np.empty((n, n))
+    for r in range(9):
+        for c in range(n):
+            G[r, c] = Ps[r, c] + T * Ps[15 + r, c] + h * Ps[24 + r, c]
+    for r in range(15, 24):
+        for c in range(n):
+            G[r, c] = Ps[r, c] + T * Ps[r + 9, c]
+    for r in range(24, n):
+        for c in range(n):
+            G[r, c] = Ps[r, c]
+    P_new = np.empty((n, n))
+    for r in range(n):
+        if 9 <= r < 15:
+            continue
+        for c in range(9):
+            P_new[r, c] = G[r, c] + T * G[r, 15 + c] + h * G[r, 24 + c]
+        for c in range(15, 24):
+            P_new[r, c] = G[r, c] + T * G[r, c + 9]
+        for c in range(24, n):
+            P_new[r, c] = G[r, c]
+    # the feet: their covariance, and with the linear rows Σ_j W (F u_j)(g⁺ − g⁻)ᵀ
+    for a in range(6):
+        for b in range(a + 1):
+            v = 0.0
+            for i in range(N):
+                v += Wc[i] * feet[i, a] * feet[i, b]
+            P_new[9 + a, 9 + b] = v
+            P_new[9 + b, 9 + a] = v
+    w = Wc[1]
+    Clf = np.zeros((6, n))  # [foot, row]
+    u = np.empty(n)
+    Fu = np.empty(n)
+    D = np.empty(6)
+    for j in range(half):
+        zero = True
+        for k in range(6):
+            D[k] = w * (feet[1 + j, k] - feet[1 + half + j, k])
+            zero = zero and D[k] == 0.0
+        if zero:
+            continue
+        for r in range(n):
+            u[r] = sig[1 + j, r] - x[r]
+        for r in range(9):
+            Fu[r] = u[r] + T * u[15 + r] + h * u[24 + r]
+        for r in range(15, 24):
+            Fu[r] = u[r] + T * u[r + 9]
+        for r in range(24, n):
+            Fu[r] = u[r]
+        for k in range(6):
+            d = D[k]
+            for r in range(9):
+                Clf[k, r] += Fu[r] * d
+            for r in range(15, n):
+                Clf[k, r] += Fu[r] * d
+    for a in range(6):
+        for r in range(9):
+            P_new[9 + a, r] = Clf[a, r]
+            P_new[r, 9 + a] = Clf[a, r]
+        for r in range(15, n):
+            P_new[9 + a, r] = Clf[a, r]
+            P_new[r, 9 + a] = Clf[a, r]
+    for r in range(n):
+        for c in range(r + 1):
+            v = 0.5 * (P_new[r, c] + P_new[c, r]) + 0.5 * (Q[r, c] + Q[c, r])
+            P_new[r, c] = v
+            P_new[c, r] = v
+    return x_new, P_new
+
+
+@njit(cache=True, nogil=True)
+def predict_step(x, P, vdot, T, legs, Wm, Wc, Q, scale):  # pragma: no cover - compiled
+    """(ok, x⁻, P⁻): `predict_moments` on the sigma points of (x, P); ok False (x, P
+    returned) when P has no plain Cholesky factor."""
+    sig, ok = sigma_points(x, P, scale)
+    if not ok:
+        return False, x, P
+    x_new, P_new = predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q)
+    return True, x_new, P_new
+
+
+# --- encoders ---------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _encoder_h(sig, legs):  # pragma: no cover - compiled
+    """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33]."""
+    n = sig.shape[0]
+    c = np.ascontiguousarray(sig[:, 0:15])
+    v = np.ascontiguousarray(sig[:, 15:24])
+    angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))
+    stance_kinematics_rows(c, v, legs, angles, rates, rolling, True)
+    Z = np.empty((n, 24))
+    for i in range(n):
+        for k in range(9):
+            Z[i, k] = angles[i, k]
+            Z[i, 12 + k] = rates[i, k]
+        for k in range(3):
+            Z[i, 9 + k] = sig[i, 6 + k]
+            Z[i, 21 + k] = sig[i, 21 + k]
+    return Z
+
+
+@njit(cache=True, nogil=True)
+def encoder_update_from(sig, x, P, z, R, Wm, Wc, gate_d2, legs):  # pragma: no cover
+    """`sigma_kernels.unscented_correction` of z [24] = [q_act, q̇_act] with the encoders'
+    h on the sigma points sig."""
+    Z = _encoder_h(sig, legs)
+    return unscented_correction(sig, Z, x, P, z, R, Wm, Wc, np.zeros(24, np.bool_), gate_d2)
+
+
+@njit(cache=True, nogil=True)
+def encoder_update(x, P, z, R, Wm, Wc, gate_d2, legs, scale):  # pragma: no cover - compiled
+    """`encoder_update_from` on the sigma points of (x, P): (code, d², x⁺, P⁺, y, S, P_xz)."""
+    sig, ok = sigma_points(x, P, scale)
+    if not ok:
+        return SIGMA_FAILED, math.nan, x, P, z, R, np.empty((0, 0))
+    return encoder_update_from(sig, x, P, z, R, Wm, Wc, gate_d2, legs)
+
+
+# --- orientation ------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def rpy_from_quat(w, x, y, z):  # pragma: no cover - compiled
+    """(roll, pitch, yaw) of a quaternion (w, x, y, z), normalized here (a zero or non-finite
+    one gives NaN, which the caller counts as a non-finite sample): the closed form of
+    `rotations.rpy_from_quat`."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not (n > 0.0 and math.isfinite(n)):
+        return math.nan, math.nan, math.nan
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r02 = min(1.0, max(-1.0, 2.0 * (x * z + w * y)))
+    return (math.atan2(-2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)), math.asin(r02),
+            math.atan2(-2.0 * (x * y - w * z), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@njit(cache=True, nogil=True)
+def orientation_noise_in_rpy(pitch, yaw, std_rad, out):  # pragma: no cover - compiled
+    """out [3x3] = σ² E_b⁻¹ E_b⁻ᵀ at (pitch, yaw): `rotations.orientation_noise_in_rpy`."""
+    cp, sp, cy, sy = math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    E = np.array([[cy / cp, -sy / cp, 0.0], [sy, cy, 0.0], [-sp * cy / cp, sp * sy / cp, 1.0]])
+    s2 = std_rad ** 2
+    for a in range(3):
+        for b in range(3):
+            v = 0.0
+            for k in range(3):
+                v += (s2 * E[a, k]) * E[b, k]
+            out[a, b] = v
+
+
+@njit(cache=True, nogil=True)
+def _imu_h(sig):  # pragma: no cover - compiled
+    """[N, 6] = [rpy, body rates E_b(rpy)·d rpy/dt] of sigma points [N, 33]; a row with the
+    centre's orientation and rates takes the centre's."""
+    n = sig.shape[0]
+    Z = np.empty((n, 6))
+    for i in range(n):
+        same = i > 0
+        if same:
+            for k in (3, 4, 5, 18, 19, 20):
+                a, b = sig[i, k], sig[0, k]
+                if not (a == b and (a != 0.0 or math.copysign(1.0, a) == math.copysign(1.0, b))):
+                    same = False
+                    break
+        if same:
+            Z[i] = Z[0]
+            continue
+        p, yw = sig[i, 4], sig[i, 5]
+        cp, sp, cy, sy = math.cos(p), math.sin(p), math.cos(yw), math.sin(yw)
+        rd, pd, yd = sig[i, 18], sig[i, 19], sig[i, 20]
+        Z[i, 0], Z[i, 1], Z[i, 2] = sig[i, 3], p, yw
+        Z[i, 3] = cp * cy * rd + sy * pd
+        Z[i, 4] = -cp * sy * rd + cy * pd
+        Z[i, 5] = sp * rd + yd
+    return Z
+
+
+@njit(cache=True, nogil=True)
+def imu_measurement(x, z_imu, orientation_std, gyro_std):  # pragma: no cover - compiled
+    """(z [6] = [rpy of the quaternion, gyro], R [6x6]) of an IMU sample z_imu [10] =
+    [quaternion w, x, y, z, gyro (3), accelerometer (3)] at the mean x."""
+    z = np.empty(6)
+    z[0], z[1], z[2] = rpy_from_quat(z_imu[0], z_imu[1], z_imu[2], z_imu[3])
+    z[3], z[4], z[5] = z_imu[4], z_imu[5], z_imu[6]
+    R = np.zeros((6, 6))
+    orientation_noise_in_rpy(x[4], x[5], orientation_std, R[:3, :3])
+    g2 = gyro_std ** 2
+    for k in range(3, 6):
+        R[k, k] = g2
+    return z, R
+
+
+@njit(cache=True, nogil=True)
+def imu_update_from(sig, x, P, z, R, Wm, Wc, gate_d2):  # pragma: no cover - compiled
+    """The unscented correction of the IMU's z [6], R [6x6] (`imu_measurement`) on sig."""
+    return unscented_correction(sig, _imu_h(sig), x, P, z, R, Wm, Wc, _IMU_WRAP, gate_d2)
+
+
+@njit(cache=True, nogil=True)
+def imu_update(x, P, z, R, Wm, Wc, gate_d2, scale):  # pragma: no cover - compiled
+    """`imu_update_from` on the sigma points of (x, P): (code, d², x⁺, P⁺, y, S, P_xz)."""
+    sig, ok = sigma_points(x, P, scale)
+    if not ok:
+        return SIGMA_FAILED, math.nan, x, P, z, R, np.empty((0, 0))
+    return imu_update_from(sig, x, P, z, R, Wm, Wc, gate_d2)
+
+
+# --- base pose ----------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def base_pose_measurement(x, z_pose, position_std, orientation_std):  # pragma: no cover
+    """(z [6] = [position, rpy of the quaternion], R [6x6]) of a pose sample z_pose [7] =
+    [position (3), quaternion w, x, y, z] at the mean x."""
+    z = np.empty(6)
+    z[0], z[1], z[2] = z_pose[0], z_pose[1], z_pose[2]
+    z[3], z[4], z[5] = rpy_from_quat(z_pose[3], z_pose[4], z_pose[5], z_pose[6])
+    R = np.zeros((6, 6))
+    p2 = position_std ** 2
+    for k in range(3):
+        R[k, k] = p2
+    orientation_noise_in_rpy(x[4], x[5], orientation_std, R[3:, 3:])
+    return z, R
+
+
+@njit(cache=True, nogil=True)
+def base_pose_update(x, P, z, R, gate_d2):  # pragma: no cover - compiled
+    """`sigma_kernels.linear_correction` of the base pose z [6] (x[0:6] + v, angles
+    wrapped): (code, d², x⁺, P⁺, y, S, Kᵀ)."""
+    return linear_correction(x, P, z, _POSE_IDX, R, _POSE_WRAP, gate_d2)
