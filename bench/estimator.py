@@ -277,7 +277,9 @@ def measure_steps(recording: Recording) -> dict:
                 np.abs(new.P - old.P) / np.outer(sd, sd))))
             worst["q_rad"] = max(worst["q_rad"], float(np.max(np.abs(new.q - old.q))))
             a, b = asdict(old.status), asdict(new.status)
-            a.pop("nis_mean"), b.pop("nis_mean")
+            for c in (a, b):  # (the causes are new; the window's mean leaves gated samples
+                c.pop("nis_mean")  # out now: tests/test_estimator_exactness.py)
+                c.pop("reinitializations_by_cause", None)
             worst["counters_equal"] &= a == b
     finally:
         for name, module in modules.items():

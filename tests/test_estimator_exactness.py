@@ -28,7 +28,7 @@ import stance_ukf_v0  # noqa: E402 (the frozen baseline, by path)
 # of |x|/σ (up to 4e3: the base height, 0.11 m known to 29 µm), ~1e-12 relative; an update
 # that shrinks a variance by a factor F (P0 to its posterior: up to ~1e5 at the first encoder
 # update, and again after the shock reopens the acceleration) leaves eps·F ~ 2e-11 of it in
-# either implementation. Measured over this run: x 7e-11 of its standard deviation, P 5e-12
+# either implementation. Measured over 1.3 s of this run: x 7e-11 of its standard deviation, P 5e-12
 # of sqrt(P_ii P_jj), q and q̇ 3e-13 rad (rad/s); the bounds leave 14x, 100x and 30x.
 X_OVER_STD = 1e-9
 P_OVER_SCALE = 5e-10
@@ -36,8 +36,12 @@ Q_RAD = 1e-11
 
 
 def counters(est) -> dict:
+    """The counters both filters have (the causes of re-initializations are new), but the
+    consistency window's mean: the old one averaged the gated samples in, the new one leaves
+    them out (issue 24), so they differ by design while a gated sample is in the window."""
     c = asdict(est.status)
-    c.pop("nis_mean")  # (a mean of 50 values: compared to rounding below)
+    c.pop("nis_mean")
+    c.pop("reinitializations_by_cause", None)
     return c
 
 
@@ -56,9 +60,12 @@ def test_the_compiled_filter_is_the_old_filter_to_rounding():
             return _new(*args)
         setattr(new, name, both)
     worst = {"x": 0.0, "P": 0.0, "q": 0.0}
-    for _ in range(650):  # 1.3 s: the shock from 1.0 s
+    gated, last_gated = 0, 0
+    for k in range(700):  # 1.4 s: the shock from 1.0 s to 1.25 s
         loop.step()
         assert counters(new) == counters(old)
+        if new.status.gated["encoders"] > gated:
+            gated, last_gated = new.status.gated["encoders"], k
         sd = np.sqrt(np.diag(old.P))
         worst["x"] = max(worst["x"], np.max(np.abs(new.x - old.x) / sd))
         worst["P"] = max(worst["P"], np.max(np.abs(new.P - old.P) / np.outer(sd, sd)))
@@ -67,4 +74,6 @@ def test_the_compiled_filter_is_the_old_filter_to_rounding():
     assert s.disturbance_reopenings > 0 and s.gate_recoveries > 0  # the paths were taken
     assert s.updates["imu"] > 0 and s.updates["base_pose"] > 0
     assert worst["x"] < X_OVER_STD and worst["P"] < P_OVER_SCALE and worst["q"] < Q_RAD, worst
+    # the windows' means once neither holds a gated sample: equal to rounding
+    assert 700 - last_gated > new.config.consistency_window, last_gated
     assert new.status.nis_mean == pytest.approx(old.status.nis_mean, rel=1e-12)

@@ -3,8 +3,8 @@
 estimator_node with a process noise far too small (P collapses towards singular) is fed
 thousands of /joint_states whose every fifth sample carries a 1 rad / 50 rad/s outlier, with
 zero applied effort (so its model sees the robot sag while the encoders say it stands). It
-must answer every sample, never raise and never publish NaN/Inf, and count its recoveries
-(covariance resets and gate recoveries) on /diagnostics.
+must answer every sample, never raise and never publish NaN/Inf, gate every outlier and count
+it on /diagnostics, and never re-initialize for an outlier (issue 24).
 """
 from __future__ import annotations
 
@@ -55,6 +55,12 @@ def test_collapsing_covariance_and_outliers_never_raise_or_emit_nan(ros_context)
     assert probe.counts[topics.ESTIMATOR_ODOM] == STEPS
     diag = probe.diagnostics["tripod_estimator"]
     assert diag["predictions"] >= STEPS - 1
-    # the collapsing covariance was noticed and recovered from, by one mechanism or another
-    assert diag["covariance_resets"] + diag["gate_recoveries"] + diag["reinitializations"] >= 1
-    assert diag["gated_encoders"] >= 1
+    # every outlier gated, every other sample taken, and none of the outliers re-initialized
+    # the filter (issue 24: a gated sample is not an inconsistency; before, each window
+    # holding outliers re-initialized it); its window stays about its 24 dof
+    assert diag["gated_encoders"] == STEPS // 5
+    assert diag["updates_encoders"] == STEPS - STEPS // 5
+    assert diag["reinitializations"] == 0 and diag["nis_mean"] < 48
+    # re-initializations are counted by cause, the causes adding up to the total
+    causes = ("inconsistent", "gap", "implausible", "requested")
+    assert sum(diag[f"reinitializations_{c}"] for c in causes) == diag["reinitializations"]

@@ -66,18 +66,41 @@ def test_pending_samples_are_bounded():
     assert len(s.pending["imu"]) <= 4
 
 
-def test_encoder_samples_far_behind_the_clock_are_skipped_and_counted():
-    """A filter back from a stall skips what no controller could use any more (its estimate
-    would be older than the controller's stale timeout) instead of working through it."""
+def test_encoder_samples_far_behind_the_clock_are_used_and_counted():
+    """A filter back from a stall works through its backlog (robot_localization's rule:
+    predict over what is missing, process what arrives): every encoder sample is used,
+    however far behind the clock, and answered; one more than max_lag_s behind is counted
+    (issue 24: skipping them lost the torques of their periods, and their answers)."""
     s = SensorStream(None, ROBOT.stance_q(), control_period_s=PERIOD, max_lag_s=5 * PERIOD)
-    now = 2.0
-    assert not s.admits("joints", now - 6 * PERIOD, now_s=now)
-    assert s.lagging_skipped == 1
-    assert s.admits("joints", now - 5 * PERIOD, now_s=now)  # within the lag: used
-    assert s.admits("joints", now - 6 * PERIOD)              # no clock: nothing to judge by
-    assert SensorStream(None, ROBOT.stance_q(), control_period_s=PERIOD).admits(
-        "joints", 0.0, now_s=now)                             # max_lag_s 0: never skipped
-    assert s.lagging_skipped == 1
+    q, now = ROBOT.stance_q(), 2.0
+    for k, (t, lagging) in enumerate(((now - 7 * PERIOD, 1), (now - 6 * PERIOD, 2),
+                                      (now - 5 * PERIOD, 2))):  # within the lag: not counted
+        assert s.admits("joints", t, now_s=now)
+        assert s.joints(t, enc(q), np.zeros(12), now_s=now) is not None
+        assert s.lagging_samples == lagging, k
+    assert s.joints(now - 4 * PERIOD, enc(q), np.zeros(12)) is not None  # no clock: no lag
+    assert s.lagging_samples == 2
+    quiet = SensorStream(None, ROBOT.stance_q(), control_period_s=PERIOD)  # max_lag_s 0
+    quiet.joints(0.0, enc(q), np.zeros(12), now_s=now)
+    assert quiet.lagging_samples == 0
+
+
+def test_imu_and_pose_samples_older_than_the_last_step_are_late_not_rejected():
+    """Handed over after a newer encoder sample was filtered (a node's queues emptied in
+    turn after a stall): dropped and counted as late, up to LATE_MAX_S behind the last step;
+    older, a stamp from the past as before (rejected)."""
+    from tripod_estimator.stream import LATE_MAX_S
+    s, q = stream(), ROBOT.stance_q()
+    for k in range(60):
+        s.joints(k * PERIOD, enc(q), np.zeros(12), now_s=k * PERIOD)
+    last = 59 * PERIOD
+    assert not s.take("imu", last - 3 * PERIOD, imu([0.0, 0.0, 0.0]), now_s=last)
+    assert not s.admits("base_pose", last - PERIOD, now_s=last)
+    assert s.late_samples == {"imu": 1, "base_pose": 1}
+    assert s.take("imu", last, imu([0.0, 0.0, 0.0]), now_s=last)  # its step's: used next
+    with pytest.raises(MessageError, match="older"):
+        s.take("imu", last - LATE_MAX_S - PERIOD, imu([0.0, 0.0, 0.0]), now_s=last)
+    assert s.late_samples == {"imu": 1, "base_pose": 1}
 
 
 def test_where_the_filter_starts_does_not_depend_on_which_subscription_matched_first():

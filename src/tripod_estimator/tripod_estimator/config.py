@@ -66,9 +66,10 @@ class EstimatorConfig:
     cholesky_jitter: float = 1.0e-12   # first jitter, relative to mean(diag P), grown ×100
     min_eigenvalue: float = 1.0e-14    # eigenvalue floor of the clipping fallback
     max_lag_s: float = 0.01            # an encoder sample further behind the sim clock is
-    #                                    skipped (the controller's stale_timeout_s would ignore
-    #                                    its estimate): a filter that fell behind catches up
-    #                                    instead of working through its backlog; 0: never
+    #                                    counted as lagging (/diagnostics lagging_samples), and
+    #                                    filtered and answered all the same: its effort is the
+    #                                    torque of its period (issue 24, tripod_estimator.stream);
+    #                                    0: not counted
     predict_ahead: bool = True         # predict each period as soon as its command is known
     #                                    (the node follows /controller/effort_commands), kept
     #                                    when the plant applied that command: the same numbers,
@@ -100,7 +101,7 @@ class EstimatorConfig:
                     bad(f.name, ">= 0 (0: the sensor specification's)")
             elif f.name == "max_lag_s":
                 if v < 0:
-                    bad(f.name, ">= 0 (0: never skip)")
+                    bad(f.name, ">= 0 (0: not counted)")
             elif v <= 0 and f.name not in ("beta", "kappa"):
                 bad(f.name, "> 0")
         if not 0.0 < self.gate_probability < 1.0:

@@ -28,9 +28,12 @@ the checks here; the numpy paths of `ukf` remain where a matrix is not positive 
 Nothing here raises on bad numbers or logs: a non-finite measurement, a gated innovation, a
 covariance that lost definiteness are counted in ``status`` and described in the returned
 info; x and P stay finite (on failure P is reset to P0). A consistency monitor (issue 19)
-averages the encoders' normalized innovation squared over a window; when the average is
-beyond its χ² bound the filter has lost track, says so (``status.inconsistent``) and
-re-initializes from the sensors. Wrong shapes raise ValueError (a programming error).
+averages the normalized innovation squared of the encoder samples the filter took over a
+window; when the average is beyond its χ² bound the filter has lost track, says so
+(``status.inconsistent``) and re-initializes from the sensors. Re-initializations are
+counted by cause (``status.reinitializations_by_cause``); a gated sample, and the one after
+predictions whose torque was assumed (samples that never arrived), are no evidence of
+inconsistency (issue 24). Wrong shapes raise ValueError (a programming error).
 
 References
 ----------
@@ -82,6 +85,9 @@ PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
 KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
 BASE_POSE_IDX = np.arange(0, 6)
 SENSORS = ("encoders", "imu", "base_pose")
+# why the filter started over: the consistency monitor, a silence too long to predict across
+# (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
+REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested")
 
 
 @dataclass(frozen=True)
@@ -115,7 +121,9 @@ class EstimatorStatus:
     process_failures: int = 0
     covariance_resets: int = 0
     gate_recoveries: int = 0
-    reinitializations: int = 0     # by the consistency monitor, a gap, an implausible state
+    reinitializations: int = 0     # in all, and by cause (`REINIT_CAUSES`) below
+    reinitializations_by_cause: dict = field(
+        default_factory=lambda: dict.fromkeys(REINIT_CAUSES, 0))
     implausible_states: int = 0    # states no standing robot can be in, started over from
     disturbance_reopenings: int = 0  # gated encoders retried with the acceleration reopened
     predictions_ahead: int = 0     # steps whose prediction was made ahead and taken
@@ -147,6 +155,7 @@ def _copy_status(status: EstimatorStatus) -> EstimatorStatus:
     st = object.__new__(EstimatorStatus)
     st.__dict__.update(status.__dict__)
     st.updates, st.gated = dict(status.updates), dict(status.gated)
+    st.reinitializations_by_cause = dict(status.reinitializations_by_cause)
     return st
 
 
@@ -233,6 +242,7 @@ class Estimator:
         q_act = np.asarray(q, dtype=np.float64)[NQ - NU:]
         self._last_encoders = np.concatenate([q_act, np.zeros(NU)])  # until the first sample
         self._consecutive = dict.fromkeys(SENSORS, 0)
+        self._assumed_torque = False  # a prediction since the last encoder update assumed τ
         self._nis.clear()
         self._generalized = None
 
@@ -341,13 +351,21 @@ class Estimator:
             return
         self.status.implausible_states += 1
         after = event if event == "predict" else f"{event} update"
-        self.reinitialize_from(self._last_encoders, f"implausible state after {after}")
+        self.reinitialize_from(self._last_encoders, f"implausible state after {after}",
+                               cause="implausible")
 
     # --- prediction ----------------------------------------------------------------------
-    def predict(self, tau) -> PredictInfo:
+    def predict(self, tau, *, assumed: bool = False) -> PredictInfo:
         """One control period under the applied torque τ [12] (zero-order hold); if
-        `predict_ahead` made it already with this τ (bit for bit), that prediction is kept."""
+        `predict_ahead` made it already with this τ (bit for bit), that prediction is kept.
+
+        ``assumed``: no sample told the torque of this period (a sample that never arrived:
+        τ is the next one's). The prediction may then be off by more than Q allows, and the
+        next encoder sample the gate rejects is taken as that error, not as an outlier: at
+        once with the covariance inflated (the gate recovery), never as an inconsistency."""
         tau = _check("tau", tau, NU)
+        if assumed:
+            self._assumed_torque = True
         if self._ahead:
             key = tau.tobytes()
             for ahead in self._ahead.values():
@@ -493,8 +511,10 @@ class Estimator:
                 # unmodelled force (the paper's shock). Reopen the acceleration states to
                 # their initial uncertainty and try again (an outlier stays gated).
                 applied, d2 = apply(gate)
-            if not applied and self._consecutive[sensor] + 1 > self.config.gate_max_consecutive:
-                # Rejected again: not an outlier but a model that lost track. Fading memory:
+            if not applied and (self._consecutive[sensor] + 1 > self.config.gate_max_consecutive
+                                or sensor == "encoders" and self._assumed_torque):
+                # Rejected again: not an outlier but a model that lost track (or, after
+                # predictions with an assumed torque, a prediction that erred). Fading memory:
                 # scale P by d²/gate so that this innovation sits on the gate, then accept it.
                 self.ukf.P = self.ukf.P * min(d2 / gate, self.config.gate_max_inflation)
                 self.status.gate_recoveries += 1
@@ -552,14 +572,25 @@ class Estimator:
         z = _check("encoders z", z, 2 * NU)
         if all_finite(z):
             self._last_encoders = z.copy()
+        assumed = self._assumed_torque
         info = self._update("encoders", z, lambda gate: self._correct(
             steps.encoder_update, steps.encoder_update_from, z, self._R_enc, gate, self._legs))
-        if info.d2 == info.d2:  # (not NaN)
+        if info.reason == "non-finite measurement":
+            return info
+        self._assumed_torque = False
+        if info.accepted and not assumed:
             self._monitor(info.d2, z)
         return info
 
     def _monitor(self, d2: float, z: np.ndarray) -> None:
-        """Consistency: the window mean of the encoders' NIS against its χ² bound."""
+        """Consistency: the window mean of the encoders' NIS against its χ² bound.
+
+        The window holds the samples the filter took (also those taken after the gate
+        recovery inflated P, with the innovation that made it necessary), but for the first
+        after predictions with an assumed torque (missing samples: its innovation is what
+        the periods without a sample hid, not the filter's error); a sample the gate rejected
+        is an outlier already dealt with. Neither is evidence that the filter lost track
+        (issue 24: one such sample after a late period re-initialized the filter)."""
         self._nis.append(d2)
         if len(self._nis) < self._nis.maxlen:
             return
@@ -567,13 +598,19 @@ class Estimator:
         self.status.inconsistent = self.status.nis_mean > self._nis_bound
         if self.status.inconsistent:
             self.reinitialize_from(z, f"inconsistent (encoder NIS mean "
-                                      f"{self.status.nis_mean:.1f} > {self._nis_bound:.1f})")
+                                      f"{self.status.nis_mean:.1f} > {self._nis_bound:.1f})",
+                                   cause="inconsistent")
 
-    def reinitialize_from(self, z_enc, reason: str) -> None:
+    def reinitialize_from(self, z_enc, reason: str, *, cause: str = "requested") -> None:
         """Start over from the sensors: the feet stay where the estimate had them (the
         landmarks: nothing else says where the robot stands), the base pose is the one the
         encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
-        encoders; velocities and acceleration zero, P = P0."""
+        encoders; velocities and acceleration zero, P = P0. Counted by ``cause``
+        (`REINIT_CAUSES`). A fresh start: the gate's count of rejections in a row starts
+        again too (the first rejection of the new filter is an outlier, not "again": a
+        re-initialized filter inflated P0 at its second sample and started over at once)."""
+        if cause not in REINIT_CAUSES:
+            raise ValueError(f"cause: expected one of {REINIT_CAUSES}, got {cause!r}")
         self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         feet = np.column_stack([x[Sx.FEET:Sx.BASE_VX].reshape(3, 2),
@@ -587,7 +624,10 @@ class Estimator:
         self.ukf.x, self.ukf.P = x, self._P0.copy()
         self._generalized = None
         self._nis.clear()
+        self._consecutive = dict.fromkeys(SENSORS, 0)
+        self._assumed_torque = False
         self.status.reinitializations += 1
+        self.status.reinitializations_by_cause[cause] += 1
         self.status.last_event = f"{reason}: re-initialized from the sensors"
 
     def update_imu(self, z) -> UpdateInfo:

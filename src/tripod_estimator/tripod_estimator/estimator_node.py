@@ -12,7 +12,11 @@ arrives as CDR bytes and is judged by its stamp before it is decoded, so a flood
 repeated messages costs a stamp read each, and the rest is read from the bytes without rclpy's
 deserialization (issue 11). R comes from the sensor specification (``sensors.*`` of config/noise.yaml, issue 19).
 A second publisher of the clock or of a measurement (a second run in the namespace) is counted
-and reported on /diagnostics (issue 18).
+and reported on /diagnostics (issue 18). A late loop (issue 24) costs answers time, never the
+filter its consistency: every /joint_states is filtered and answered, however far behind the
+clock (`SensorStream`); late IMU and pose samples are dropped and counted, not rejected;
+re-initializations are counted by cause (``reinitializations_inconsistent``, ``_gap``,
+``_implausible``, ``_requested``), apart from gating (``gated_*``, ``gate_recoveries``).
 """
 from __future__ import annotations
 
@@ -56,8 +60,10 @@ class EstimatorNode(Node):
                                    max_lag_s=self.cfg.max_lag_s)
         self.rejections = Rejections(self)
         self._mujoco = MujocoReport(self)  # MuJoCo's warnings: counted, not printed
+        self._clock_s: float | None = None  # the sim clock the guard last took (None: none)
         self.clock_guard = guard_sim_clock(self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S,
-                                           on_reset=self._on_time_reset)
+                                           on_clock=self._on_clock, on_reset=self._on_time_reset)
+        self.add_post_set_parameters_callback(self._on_parameters)
         self._state_out = conv.JointStateOut(COORDINATES)
         self._last = None  # (t_s, stamp, estimate) of the last published estimate
         self._said = {"covariance_resets": 0, "reinitializations": 0}
@@ -89,8 +95,17 @@ class EstimatorNode(Node):
                                if self.ukf else "UKF disabled: passing raw measurements through")
 
     def _now_s(self) -> float | None:
-        clock = self.get_clock()
-        return clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else None
+        """The node's sim time: the last /clock its TimeSource took (kept by the clock guard:
+        reading rclpy's clock cost 6 µs a message), None without sim time."""
+        return self._clock_s
+
+    def _on_clock(self, t_s: float) -> None:
+        self._clock_s = t_s
+
+    def _on_parameters(self, parameters) -> None:
+        for p in parameters:
+            if p.name == "use_sim_time" and not p.value:
+                self._clock_s = None  # (the TimeSource stops taking /clock)
 
     # --- inputs: CDR bytes, judged by their stamp before they are decoded (issue 11) ----
     def _screen(self, topic: str, sensor: str, data: bytes, now_s: float | None
@@ -98,9 +113,10 @@ class EstimatorNode(Node):
         """The sample's stamp if it is worth decoding; None (counted) otherwise."""
         try:
             t_s = cdr_stamp_s(data)
+            late = self.stream.late_samples.get(sensor)
             if self.stream.admits(sensor, t_s, now_s=now_s):
                 return t_s
-            if sensor != "joints":  # (an encoder sample is refused only for its lag)
+            if late == self.stream.late_samples.get(sensor):  # (not late: a copy)
                 self._duplicates += 1
         except MessageError as exc:
             self.rejections.reject(topic, exc)
@@ -182,7 +198,8 @@ class EstimatorNode(Node):
         self.get_logger().info("sim time went back (simulation reset): estimator re-initialized")
 
     def _say_events(self) -> None:
-        """Warn (throttled) when the filter recovered or re-initialized since last said."""
+        """Warn (throttled) when the filter recovered or re-initialized since last said (the
+        last event names the cause)."""
         s = self.ukf.status
         for key, what in (("covariance_resets", "reset its covariance"),
                           ("reinitializations", "re-initialized from the sensors")):
@@ -193,10 +210,12 @@ class EstimatorNode(Node):
                                           throttle_duration_sec=2.0)
 
     def _publish_diagnostics(self) -> None:
+        st = self.stream
         values = {"enabled": self.ukf is not None, **self.rejections.as_counters(),
                   "rejected_messages": self.rejections.total,
-                  "duplicate_samples": self._duplicates, "gap_restarts": self.stream.gap_restarts,
-                  "lagging_skipped": self.stream.lagging_skipped,
+                  "duplicate_samples": self._duplicates, "gap_restarts": st.gap_restarts,
+                  "lagging_samples": st.lagging_samples, "missing_periods": st.missing_periods,
+                  **{f"late_{k}": v for k, v in st.late_samples.items()},
                   **self._mujoco.counters(), **self.published.as_counters()}
         level, message = conv.DIAG_OK, ""
         if self.ukf is not None:
@@ -204,6 +223,8 @@ class EstimatorNode(Node):
             values.update(predictions=s.predictions, covariance_resets=s.covariance_resets,
                           gate_recoveries=s.gate_recoveries, process_failures=s.process_failures,
                           reinitializations=s.reinitializations, inconsistent=s.inconsistent,
+                          **{f"reinitializations_{k}": v
+                             for k, v in s.reinitializations_by_cause.items()},
                           implausible_states=s.implausible_states,
                           nis_mean=s.nis_mean if s.nis_mean == s.nis_mean else -1.0,
                           non_finite_measurements=s.non_finite_measurements,

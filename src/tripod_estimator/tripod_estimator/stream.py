@@ -5,11 +5,31 @@ the filter: each sample predicts over the periods since the last one with the ef
 carries (the torque applied during that period; made ahead by `command` when the commanded
 torque was known before, and kept if it is the one applied), updates with the encoders, then
 with the IMU and base pose samples of stamps up to its own, which wait here until then. A
-sample arriving after its step is used at the next one; after a silence of more than
-MAX_GAP_PERIODS periods the filter starts over from the sensors instead of predicting across
-it. A repeated /joint_states stamp (the simulator re-sends while the pipeline starts) filters
+repeated /joint_states stamp (the simulator re-sends while the pipeline starts) filters
 nothing: the caller answers with its last estimate. After a simulator reset (the node sees its
 sim clock jump back) ``restart()`` starts over from the stance.
+
+When the loop is late (issue 24) the filter is not: as robot_localization does, it predicts
+over what is missing and processes what arrives, so that lateness costs answers time, never
+the filter its consistency.
+
+- Every /joint_states sample is filtered and answered, also one far behind the clock (more
+  than ``max_lag_s``: a backlog after a stall; counted in ``lagging_samples``): its effort is
+  the torque of its period, which no later sample tells, and its IMU and pose samples are
+  used at their own time. Working through a backlog costs a few tenths of a millisecond a
+  sample; skipping samples lost their torques (the gap was predicted with a later torque:
+  gated updates) and, beyond MAX_GAP_PERIODS, re-initialized a filter that had nothing wrong.
+- Samples that never arrive (a reader queue that overflowed while the node was held up) are
+  predicted over with the torque of the next one that does (what the plant's zero-order hold
+  most likely applied); the next encoder sample the gate rejects is then the prediction's
+  error, taken at once with P inflated and kept out of the consistency monitor
+  (`Estimator.predict`'s ``assumed``). Only a silence longer than MAX_GAP_PERIODS (an
+  estimator that was stopped: over a longer one a torque assumed for all of it takes the
+  prediction where no robot is) starts the filter over from the sensors (``gap_restarts``,
+  ``reinitializations_gap``).
+- An IMU or pose sample arriving after the step of its stamp is used at the next step; one
+  older than the last step is late: dropped and counted (``late_samples``), not a bad message
+  (up to LATE_MAX_S older; beyond, a stamp from the past: rejected).
 """
 from __future__ import annotations
 
@@ -23,9 +43,14 @@ from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
 
 STAMP_EPS_S = 1e-7         # stamps closer than this are the same sample
 STAMP_MAX_FUTURE_S = 0.5   # sim s a stamp may lead the clock or the last step (250 periods)
+LATE_MAX_S = 0.05          # sim s an IMU or pose sample may trail the last step and be late
+#                            (dropped, counted) rather than from the past (rejected): the
+#                            executor may hand a node's queues over in any order after a stall
 PENDING_MAX = 4            # IMU / base pose samples kept waiting (a flood keeps the newest)
-MAX_GAP_PERIODS = 25       # a longer silence (50 ms at 500 Hz) is not predicted across: the
-#                            filter starts over from the sensors (an estimator that was stopped)
+MAX_GAP_PERIODS = 50       # periods without a sample predicted across (0.1 s at 500 Hz,
+#                            under the torque of the next one); a longer silence (an estimator
+#                            that was stopped, not one held up: its reader queue keeps the last
+#                            10 samples, so 0.12 s held up) starts the filter over instead
 HELD_PERIODS = 500         # after a period whose command came too late, predict the held torque
 #                            too for this many steps (1 s at 500 Hz; `predict_held`)
 
@@ -45,9 +70,10 @@ class Estimate:
 class SensorStream:
     """Feeds ``ukf`` (or, when None, the raw pass-through ``raw``) from arriving samples.
 
-    Every method raises tripod_msgs_py.errors.MessageError ("stamp") for a sample older than
-    the last step or more than STAMP_MAX_FUTURE_S ahead of it or of ``now_s`` (the node's sim
-    clock, None without one).
+    Every method raises tripod_msgs_py.errors.MessageError ("stamp") for a sample more than
+    STAMP_MAX_FUTURE_S ahead of the last step or of ``now_s`` (the node's sim clock, None
+    without one), and for an encoder sample older than the last step; an IMU or pose sample
+    older than the last step is late (dropped and counted) up to LATE_MAX_S behind it.
     """
 
     def __init__(self, ukf: Estimator | None, q0, *, control_period_s: float,
@@ -57,7 +83,10 @@ class SensorStream:
         self.control_period_s = control_period_s
         self.max_lag_s = float(max_lag_s)
         self.restarts = 0
-        self.lagging_skipped = 0  # /joint_states samples further than max_lag_s behind now_s
+        self.lagging_samples = 0  # /joint_states samples further than max_lag_s behind now_s
+        #                           (filtered and answered all the same)
+        self.late_samples = {"imu": 0, "base_pose": 0}  # older than the last step: dropped
+        self.missing_periods = 0  # periods predicted over without their sample
         self.gap_restarts = 0  # silences longer than MAX_GAP_PERIODS (started over)
         self.late_periods = 0  # steps whose applied torque was not the command answering the
         #                        step before (free run: its command came after the tick)
@@ -91,26 +120,31 @@ class SensorStream:
         self._effort: np.ndarray | None = None  # the last step's applied torque
         self.held_left = 0  # steps `predict_held` still predicts the held torque for
 
-    def _admit(self, t_s: float, now_s: float | None) -> None:
+    def _admit(self, t_s: float, now_s: float | None, *, last_s: float | None = None) -> None:
         lead = RESET_MAX_LEAD_S if self._after_reset else STAMP_MAX_FUTURE_S
-        check_stamp_order(t_s, last_s=None if self.t_s is None else self.t_s - STAMP_EPS_S,
-                          now_s=now_s, max_future_s=lead)
+        if last_s is None and self.t_s is not None:
+            last_s = self.t_s - STAMP_EPS_S
+        check_stamp_order(t_s, last_s=last_s, now_s=now_s, max_future_s=lead)
 
     def admits(self, sensor: str, t_s: float, *, now_s: float | None = None) -> bool:
         """Whether a sample of ``sensor`` ("joints", "imu", "base_pose") stamped t_s can be
         used, judged from its stamp alone (before it is decoded: issue 11). Raises
         MessageError ("stamp") as `take`; False for an IMU or pose sample whose stamp one
         already waiting or already used has (a sensor gives one sample per instant: a copy,
-        a re-sent one included, is dropped). False, and counted in ``lagging_skipped``, for
-        an encoder sample more than ``max_lag_s`` behind ``now_s``: its estimate would come too
-        late to be used, and a filter back from a stall that worked through its backlog would
-        stay behind a clock that runs on without it."""
-        self._admit(t_s, now_s)
+        a re-sent one included, is dropped), and for one older than the last step (late:
+        counted in ``late_samples``; the filter is past its time). An encoder sample, however
+        far behind the clock, is always used (see the module docstring)."""
         if sensor == "joints":
-            if self.max_lag_s > 0 and now_s is not None and t_s < now_s - self.max_lag_s:
-                self.lagging_skipped += 1
-                return False
+            self._admit(t_s, now_s)
             return True
+        if self.t_s is not None and t_s < self.t_s - STAMP_EPS_S:
+            # too late for its step: dropped, unless older than any sample of this run could
+            # be (then a stamp from the past: rejected, as a stamp from the future is)
+            self._admit(t_s, now_s, last_s=self.t_s - LATE_MAX_S)
+            if t_s >= self._used[sensor] + STAMP_EPS_S:
+                self.late_samples[sensor] += 1
+            return False
+        self._admit(t_s, now_s)
         if t_s < self._used[sensor] + STAMP_EPS_S:  # used already (a re-sent sample)
             return False
         return all(abs(ts - t_s) >= STAMP_EPS_S for ts, _ in self.pending[sensor])
@@ -218,6 +252,8 @@ class SensorStream:
             self._used[k] = max([self._used[k]] + [ts for ts, _ in v if ts <= t_s + STAMP_EPS_S])
         self.pending = {k: [(ts, z) for ts, z in v if ts > t_s + STAMP_EPS_S]
                         for k, v in self.pending.items()}
+        if self.max_lag_s > 0 and now_s is not None and t_s < now_s - self.max_lag_s:
+            self.lagging_samples += 1  # (filtered and answered all the same)
         if self.ukf is None:
             self.raw.update_encoders(z_enc)
             for z in due["imu"][-1:]:
@@ -228,13 +264,18 @@ class SensorStream:
         else:
             periods = 1 if self.t_s is None else \
                 max(1, round((t_s - self.t_s) / self.control_period_s))
-            if self.t_s is not None and periods > MAX_GAP_PERIODS:
+            if self.t_s is not None and periods - 1 > MAX_GAP_PERIODS:
                 self.gap_restarts += 1
-                self.ukf.reinitialize_from(z_enc, f"no sample for {periods} periods")
+                self.ukf.reinitialize_from(z_enc, f"no sample for {periods - 1} periods",
+                                           cause="gap")
             elif self.t_s is not None:
                 self._follow_commands(effort)
-                for _ in range(periods):  # a few missed messages: hold the last torque
-                    self.ukf.predict(effort)
+                # missing samples: their periods under this sample's torque (the plant's
+                # zero-order hold held it, most likely; no sample tells otherwise), assumed
+                self.missing_periods += periods - 1
+                for _ in range(periods - 1):
+                    self.ukf.predict(effort, assumed=True)
+                self.ukf.predict(effort)
             self.ukf.update_encoders(z_enc)
             for z in due["imu"]:
                 self.ukf.update_imu(z)
