@@ -91,13 +91,13 @@ def test_rows_that_read_what_row_0_reads_take_row_0s_outputs():
     c[4, 10] += 1e-9                       # a foot: computed
     v[5, 2] += 1e-9                        # the base velocity: computed
     a, r, ro = (np.full((6, k), np.nan) for k in (9, 9, 6))
-    stance_kinematics_rows(c, v, kin.legs, a, r, ro, True)
+    stance_kinematics_rows(c, v, kin.legs, a, r, ro)
     for out in (a, r, ro):
         for row in (1, 2, 3):
             np.testing.assert_array_equal(out[row], out[0])
     one = [np.empty((1, k)) for k in (9, 9, 6)]
     for row in (4, 5):  # computed rows: what the row alone gives
-        stance_kinematics_rows(c[row:row + 1], v[row:row + 1], kin.legs, *one, True)
+        stance_kinematics_rows(c[row:row + 1], v[row:row + 1], kin.legs, *one)
         for full, alone in zip((a, r, ro), one):
             np.testing.assert_array_equal(full[row], alone[0])
     assert not np.array_equal(ro[5], ro[0])
@@ -161,3 +161,24 @@ def test_the_measurement_conversions_are_the_rotations_modules():
         np.testing.assert_allclose(R[3:, 3:], R_ref[:3, :3], rtol=1e-14, atol=1e-20)
     z, _ = step_kernels.imu_measurement(x, np.zeros(10), 0.01, 0.02)  # a zero quaternion
     assert np.isnan(z[:3]).all()  # NaN (counted as a non-finite sample), never a raise
+
+
+def test_on_robust_sigma_points_the_prediction_takes_the_covariance_they_stand_for():
+    """Where P has no Cholesky factor (jitter or clipping: `Estimator._predict_points`) the
+    sigma points stand for UᵀU / (n + λ), not P: with that covariance the prediction on the
+    linear rows is again the unscented transform of the points, to rounding."""
+    est = _filter_state()
+    u = est.ukf
+    v = np.random.default_rng(24).standard_normal(33)
+    P = u.P - 5.0 * (v @ u.P @ v) / (v @ v) ** 2 * np.outer(v, v)  # indefinite
+    assert np.linalg.eigvalsh(P).min() < 0
+    sig = u.points_fn.sigma_points(u.x, P)
+    assert u.points_fn.last_path.name in ("JITTER", "CLIPPED")
+    U = sig[1:34] - sig[0]
+    P_eff = np.ascontiguousarray(U.T @ U / est._scale)
+    args = (np.zeros(9), est._period_s, est._legs, u.Wm, u.Wc)
+    x_ref, P_ref = step_kernels.predict_from(sig, *args, u.Q)
+    x_new, P_new = step_kernels.predict_moments(sig, *args, P_eff, u.Q)
+    sd = np.sqrt(np.diag(P_ref))
+    assert np.max(np.abs(x_new - x_ref) / sd) < 1e-10
+    assert np.max(np.abs(P_new - P_ref) / np.outer(sd, sd)) < 1e-10

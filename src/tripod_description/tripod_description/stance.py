@@ -49,13 +49,13 @@ V_ARM = slice(6, 9)
 _HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _same(a, b) -> bool:  # pragma: no cover - compiled
     """a and b the same float64, bit for bit (== alone equates 0.0 and -0.0)."""
     return a == b and (a != 0.0 or math.copysign(1.0, a) == math.copysign(1.0, b))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _same_inputs(c, v, n) -> bool:  # pragma: no cover - compiled
     """Whether row n reads what row 0 reads: the base pose, the foot centres and, with rates,
     the base velocity (the arm enters no leg's kinematics)."""
@@ -72,13 +72,14 @@ def _same_inputs(c, v, n) -> bool:  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True, fastmath=False, nogil=True)
-def stance_kinematics_rows(c, v, legs, angles, rates, rolling,
-                           with_angles):  # pragma: no cover - compiled
-    """For each state n: leg angles [n, 9] if ``with_angles``; if v has rows, leg rates
-    [n, 9] and rolling [n, 6]. c [N, 15], v [N, 9] or [0, 9]; legs [3, 9] constants (the
-    last the height r of the foot centre, which is also the rolling radius: the contact point
-    is r below it).
+@njit(cache=True, nogil=True, error_model="numpy")
+def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
+    """For each state n: if angles has rows, leg angles [n, 9]; if v has rows, leg rates
+    [n, 9] and rolling [n, 6]. c [N, 15], v [N, 9] or [0, 9]; angles [N, 9] or [0, 9]; legs
+    [3, 9] constants (the last the height r of the foot centre, which is also the rolling
+    radius: the contact point is r below it). (What is computed follows from the arrays'
+    shapes, not from flags: a constant flag would make numba compile the kernel once for
+    each of its values.)
 
     A row that reads the same inputs as row 0, bit for bit, gets row 0's outputs without
     computing them again: the UKF's sigma points along the directions no leg depends on
@@ -87,14 +88,18 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling,
     gives them (no trigonometric call): the same numbers to rounding, and no longer the
     cost of the kernel (67 states: 30 -> 12 us)."""
     with_rates = v.shape[0] > 0
+    with_angles = angles.shape[0] > 0
     trig, trig0 = np.empty(6), np.empty(6)  # cos, sin of roll, pitch, yaw: this row's, row 0's
     for n in range(c.shape[0]):
         if n > 0 and _same_inputs(c, v, n):
-            if with_angles:
-                angles[n] = angles[0]
+            for k in range(9):
+                if with_angles:
+                    angles[n, k] = angles[0, k]
+                if with_rates:
+                    rates[n, k] = rates[0, k]
             if with_rates:
-                rates[n] = rates[0]
-                rolling[n] = rolling[0]
+                for k in range(6):
+                    rolling[n, k] = rolling[0, k]
             continue
         px, py, pz = c[n, 0], c[n, 1], c[n, 2]
         if n == 0 or not (_same(c[n, 3], c[0, 3]) and _same(c[n, 4], c[0, 4])
@@ -103,7 +108,8 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling,
             trig[2], trig[3] = math.cos(c[n, 4]), math.sin(c[n, 4])
             trig[4], trig[5] = math.cos(c[n, 5]), math.sin(c[n, 5])
             if n == 0:
-                trig0[:] = trig
+                for k in range(6):
+                    trig0[k] = trig[k]
             cr, sr, cp, sp, cy, sy = trig[0], trig[1], trig[2], trig[3], trig[4], trig[5]
         else:
             cr, sr, cp, sp, cy, sy = trig0[0], trig0[1], trig0[2], trig0[3], trig0[4], trig0[5]
@@ -196,19 +202,15 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling,
             rolling[n, 2 * i], rolling[n, 2 * i + 1] = r * wsy, -r * wsx  # ċ = r ω × ẑ
 
 
-@njit(cache=True, fastmath=False, nogil=True)
-def stance_kinematics_kernel(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
-    """`stance_kinematics_rows` with the angles: leg angles [n, 9]; if v has rows, leg rates
-    [n, 9] and rolling [n, 6]."""
-    stance_kinematics_rows(c, v, legs, angles, rates, rolling, True)
+stance_kinematics_kernel = stance_kinematics_rows  # (its name before issue 24)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def generalized_kernel(c, v, legs, q, qd):  # pragma: no cover - compiled
     """q [N, 18], q̇ [N, 18] of stance states c [N, 15], v [N, 9] (`StanceKinematics.generalized`)."""
     n = c.shape[0]
     angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))
-    stance_kinematics_rows(c, v, legs, angles, rates, rolling, True)
+    stance_kinematics_rows(c, v, legs, angles, rates, rolling)
     for i in range(n):
         for k in range(6):
             q[i, k], qd[i, k] = c[i, k], v[i, k]
@@ -216,14 +218,6 @@ def generalized_kernel(c, v, legs, q, qd):  # pragma: no cover - compiled
             q[i, 6 + k], qd[i, 6 + k] = angles[i, k], rates[i, k]
         for k in range(3):
             q[i, 15 + k], qd[i, 15 + k] = c[i, 6 + k], v[i, 6 + k]
-
-
-@njit(cache=True, nogil=True)
-def generalized_state(x, legs):  # pragma: no cover - compiled
-    """(q [18], q̇ [18]) of one stance state x [24 or more] = [c (15), v (9), ...]."""
-    q, qd = np.empty((1, NQ)), np.empty((1, NQ))
-    generalized_kernel(x[:NC].reshape(1, NC), x[NC:NC + NV].reshape(1, NV), legs, q, qd)
-    return q[0], qd[0]
 
 
 class StanceKinematics:
@@ -260,13 +254,13 @@ class StanceKinematics:
         n = c.shape[0]
         angles = np.empty((n, 9))
         if v is None:
-            stance_kinematics_kernel(c, self._no_v, self.legs, angles, angles, angles)
+            stance_kinematics_rows(c, self._no_v, self.legs, angles, angles, angles)
             return angles, None, None
         v = np.ascontiguousarray(np.atleast_2d(v), dtype=np.float64)
         if v.shape != (n, NV):
             raise ValueError(f"v: expected shape ({n}, {NV}), got {v.shape}")
         rates, rolling = np.empty((n, 9)), np.empty((n, 6))
-        stance_kinematics_kernel(c, v, self.legs, angles, rates, rolling)
+        stance_kinematics_rows(c, v, self.legs, angles, rates, rolling)
         return angles, rates, rolling
 
     def leg_angles(self, c) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from tripod_description.robot_model import NQ, NU, RobotModel, constrained_acceleration
-from tripod_description.stance import (NC, NV, StanceKinematics, generalized_state,
+from tripod_description.stance import (NC, NV, StanceKinematics, generalized_kernel,
                                        stance_kinematics_rows)
 
 C = slice(0, NC)               # stance position
@@ -37,7 +37,7 @@ A = slice(NC + NV, NC + 2 * NV)  # unmodelled acceleration
 NX = NC + 2 * NV               # 33
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def propagate_kernel(X, vdot, T, legs, out):  # pragma: no cover - compiled
     """Step (2) for every row of X [N, 33] into out (one compiled pass: numpy's slicing of
     a 67 x 33 batch cost more than its arithmetic, issue 10). Only the rolling of the feet
@@ -54,7 +54,7 @@ def propagate_kernel(X, vdot, T, legs, out):  # pragma: no cover - compiled
             out[n, NC + NV + k] = X[n, NC + NV + k]
     rates, rolling = np.empty((n_rows, 9)), np.empty((n_rows, 6))
     c = np.ascontiguousarray(X[:, :NC])
-    stance_kinematics_rows(c, v_mid, legs, rates, rates, rolling, False)
+    stance_kinematics_rows(c, v_mid, legs, np.empty((0, 9)), rates, rolling)
     for n in range(n_rows):
         for k in range(9):  # base pose and arm
             out[n, k] = X[n, k] + T * v_mid[n, k]
@@ -81,7 +81,9 @@ class StanceDynamics:
         x = np.ascontiguousarray(x, dtype=np.float64)
         if x.ndim != 1 or x.shape[0] < NC + NV:
             raise ValueError(f"x: expected a vector of at least {NC + NV}, got {x.shape}")
-        return generalized_state(x, self.kinematics.legs)
+        q, qd = np.empty((1, NQ)), np.empty((1, NQ))
+        generalized_kernel(x[None, C], x[None, V], self.kinematics.legs, q, qd)
+        return q[0], qd[0]
 
     def acceleration(self, x: np.ndarray, tau: np.ndarray, generalized=None) -> np.ndarray:
         """v̇ [9] at the stance state x under τ [12]: step (1). Non-finite where the dynamics

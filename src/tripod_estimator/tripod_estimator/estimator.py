@@ -57,6 +57,7 @@ from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
 from tripod_description.stance_dynamics import NX, StanceDynamics
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
+from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator import step_kernels as steps
 from tripod_estimator.state_checks import (
     all_finite, finite_with_positive_variances, standing_state)
@@ -83,7 +84,7 @@ PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
              "speed_m_s": 5.0, "rate_rad_s": 100.0, "acceleration": 1.0e4}
 
 KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
-BASE_POSE_IDX = np.arange(0, 6)
+BASE_POSE_IDX = np.arange(0, 6, dtype=np.int64)
 SENSORS = ("encoders", "imu", "base_pose")
 # why the filter started over: the consistency monitor, a silence too long to predict across
 # (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
@@ -478,18 +479,29 @@ class Estimator:
             return _PREDICTED
         return PredictInfo(ok=True, cholesky=path, covariance_reset=reset)
 
-    def _predict_points(self, vdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x⁻, P⁻): the unscented prediction under v̇ [9], one compiled call
-        (`step_kernels.predict_step`); where P has no plain Cholesky factor, on the robust
-        sigma points (raises CovarianceFailure for a non-finite P)."""
+    def _sigma_points(self) -> tuple[np.ndarray, bool]:
+        """(the sigma points of (x, P), whether they are the plain Cholesky factor's): the
+        compiled kernel, and where P has none the robust square root of
+        `ukf.RobustSigmaPoints` (jitter, clipping; raises CovarianceFailure for a non-finite
+        P)."""
         u = self.ukf
-        ok, x, P = steps.predict_step(u.x, u.P, vdot, self._period_s, self._legs, u.Wm, u.Wc,
-                                      u.Q, self._scale)
+        sig, ok = kernels.sigma_points(u.x, u.P, self._scale)
         if ok:
             u.points_fn.last_path = CholeskyPath.PLAIN
-            return x, P
-        sig = u.points_fn.sigma_points(u.x, u.P)
-        return steps.predict_from(sig, vdot, self._period_s, self._legs, u.Wm, u.Wc, u.Q)
+            return sig, True
+        return u.points_fn.sigma_points(u.x, u.P), False
+
+    def _predict_points(self, vdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x⁻, P⁻): the unscented prediction under v̇ [9] (`step_kernels.predict_moments`).
+        Robust sigma points stand for the jittered or clipped covariance UᵀU / (n + λ), not
+        for P: that one is given with them."""
+        u = self.ukf
+        sig, plain = self._sigma_points()
+        P = u.P
+        if not plain:
+            U = sig[1:NX + 1] - sig[0]
+            P = np.ascontiguousarray(U.T @ U / self._scale)
+        return steps.predict_moments(sig, vdot, self._period_s, self._legs, u.Wm, u.Wc, P, u.Q)
 
     # --- updates ---------------------------------------------------------------------------
     def _update(self, sensor: str, z: np.ndarray, apply) -> UpdateInfo:
@@ -553,18 +565,16 @@ class Estimator:
         self.status.disturbance_reopenings += 1
         return True
 
-    def _correct(self, kernel, kernel_from, z, R, gate, *args) -> tuple[bool, float]:
-        """One unscented correction by a compiled step of `step_kernels` (``kernel`` on the
-        sigma points it draws; ``kernel_from`` on the robust ones, where P has no plain
-        Cholesky factor)."""
+    def _correct(self, h, z, R, wrap, gate) -> tuple[bool, float]:
+        """One unscented correction: sigma points, ``h(sig)`` (a compiled measurement function
+        of `step_kernels`), `sigma_kernels.unscented_correction`."""
         u = self.ukf
-        out = kernel(u.x, u.P, z, R, u.Wm, u.Wc, gate, *args, self._scale)
-        if out[0] == steps.SIGMA_FAILED:
-            sig = u.points_fn.sigma_points(u.x, u.P)  # (raises CovarianceFailure if not finite)
-            out = kernel_from(sig, u.x, u.P, z, R, u.Wm, u.Wc, gate, *args)
-        else:
-            u.points_fn.last_path = CholeskyPath.PLAIN
+        sig, _ = self._sigma_points()
+        out = kernels.unscented_correction(sig, h(sig), u.x, u.P, z, R, u.Wm, u.Wc, wrap, gate)
         return u.take_correction(*out, gate_d2=gate)
+
+    def _encoder_h(self, sig: np.ndarray) -> np.ndarray:
+        return steps.encoder_h(sig, self._legs)
 
     def update_encoders(self, z) -> UpdateInfo:
         """z [24] = [q_act (12), q̇_act (12)]: the leg angles and rates through the stance
@@ -574,7 +584,7 @@ class Estimator:
             self._last_encoders = z.copy()
         assumed = self._assumed_torque
         info = self._update("encoders", z, lambda gate: self._correct(
-            steps.encoder_update, steps.encoder_update_from, z, self._R_enc, gate, self._legs))
+            self._encoder_h, z, self._R_enc, steps.ENCODERS_WRAP, gate))
         if info.reason == "non-finite measurement":
             return info
         self._assumed_torque = False
@@ -646,7 +656,7 @@ class Estimator:
             self._settle()  # (R is taken at the mean the update corrects)
         zr, R = steps.imu_measurement(self.ukf.x, z, n.imu_orientation_rad, n.imu_gyro_rad_s)
         return self._update("imu", zr, lambda gate: self._correct(
-            steps.imu_update, steps.imu_update_from, zr, R, gate))
+            steps.imu_h, zr, R, steps.IMU_WRAP, gate))
 
     def update_base_pose(self, z) -> UpdateInfo:
         """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
@@ -660,8 +670,9 @@ class Estimator:
         zr, R = steps.base_pose_measurement(self.ukf.x, z, n.base_position_m,
                                             n.base_orientation_rad)
         return self._update("base_pose", zr, lambda gate: self.ukf.take_linear_correction(
-            *steps.base_pose_update(self.ukf.x, self.ukf.P, zr, R, gate), idx=BASE_POSE_IDX,
-            R=R, gate_d2=gate))
+            *kernels.linear_correction(self.ukf.x, self.ukf.P, zr, BASE_POSE_IDX, R,
+                                       steps.POSE_WRAP, gate),
+            idx=BASE_POSE_IDX, R=R, gate_d2=gate))
 
     def step(self, tau, measurements) -> list[UpdateInfo]:
         """predict(tau), then every sensor present in ``measurements`` (fields may be None)."""

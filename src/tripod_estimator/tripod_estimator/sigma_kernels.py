@@ -32,7 +32,7 @@ from numba import njit
 APPLIED, GATED, NOT_POSITIVE_DEFINITE = 0, 1, 2  # the corrections' codes
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def cholesky_lower(A):  # pragma: no cover - compiled
     """(L, True) with L Lᵀ = A for a symmetric positive definite A [n x n] (its lower
     triangle read); (partial L, False) when a pivot is not positive or not finite."""
@@ -54,7 +54,7 @@ def cholesky_lower(A):  # pragma: no cover - compiled
     return L, True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def sigma_points(x, P, scale):  # pragma: no cover - compiled
     """([2n+1 x n] scaled sigma points χ₀ = x, χ_i = x + U_i, χ_{n+i} = x − U_i with
     UᵀU = scale·P (U = Lᵀ, rows of U the columns of L), True) for a finite positive definite
@@ -71,7 +71,8 @@ def sigma_points(x, P, scale):  # pragma: no cover - compiled
     sig = np.empty((2 * n + 1, n))
     if not ok:
         return sig, False
-    sig[0] = x
+    for j in range(n):
+        sig[0, j] = x[j]
     for i in range(n):
         for j in range(n):
             u = L[j, i]  # U[i, j]
@@ -80,13 +81,13 @@ def sigma_points(x, P, scale):  # pragma: no cover - compiled
     return sig, True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _wrapped(v):  # pragma: no cover - compiled
     """An angle difference into [−π, π) (Python's float modulo, as numpy's)."""
     return (v + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def unscented_moments(Y, Wm, Wc, Q):  # pragma: no cover - compiled
     """(ȳ = Σ Wm Y [m], Σ Wc (Y − ȳ)(Y − ȳ)ᵀ + Q [m x m]) of points Y [N x m]: the
     prediction's unscented transform. Symmetric by construction (the lower triangle,
@@ -115,7 +116,7 @@ def unscented_moments(Y, Wm, Wc, Q):  # pragma: no cover - compiled
     return mean, C
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _same_row(Z, i, k):  # pragma: no cover - compiled
     """Rows i and k of Z equal, bit for bit."""
     for j in range(Z.shape[1]):
@@ -125,7 +126,7 @@ def _same_row(Z, i, k):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _forward(L, B):  # pragma: no cover - compiled
     """B ← L⁻¹ B in place, L [m x m] lower triangular, B [m x k] (row axpys)."""
     m, k = B.shape
@@ -139,7 +140,7 @@ def _forward(L, B):  # pragma: no cover - compiled
             B[i, c] /= d
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _gain_step(x, P, B, u):  # pragma: no cover - compiled
     """(x + Bᵀu, P − BᵀB) with B = L⁻¹ P_xzᵀ [m x n], u = L⁻¹ y: the Kalman correction
     (K y and K S Kᵀ with K = P_xz S⁻¹, S = L Lᵀ); P read as its symmetric part, the result
@@ -165,7 +166,7 @@ def _gain_step(x, P, B, u):  # pragma: no cover - compiled
     return x_new, P_new
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def unscented_correction(sig, Z, x, P, z, R, Wm, Wc, wrap, gate_d2):  # pragma: no cover
     """The unscented update of `BatchedUKF.update_sigma` from its scaled sigma points sig
     [2n+1 x n] (χ₀ = x, χ_{1+j} = x + u_j, χ_{1+n+j} = x − u_j, u_j zero above row j; Wc
@@ -184,7 +185,9 @@ def unscented_correction(sig, Z, x, P, z, R, Wm, Wc, wrap, gate_d2):  # pragma: 
         w = Wm[i]
         for j in range(m):
             zp[j] += w * Z[i, j]
-    y = z - zp
+    y = np.empty(m)
+    for j in range(m):
+        y[j] = z[j] - zp[j]
     dZ = np.empty((N, m))
     for i in range(N):
         for j in range(m):
@@ -233,20 +236,25 @@ def unscented_correction(sig, Z, x, P, z, R, Wm, Wc, wrap, gate_d2):  # pragma: 
     L, ok = cholesky_lower(S)
     if not ok:
         return NOT_POSITIVE_DEFINITE, math.nan, x, P, y, S, Pxz
-    u = y.copy().reshape(m, 1)
+    u = np.empty((m, 1))
+    for i in range(m):
+        u[i, 0] = y[i]
     _forward(L, u)
     d2 = 0.0
     for i in range(m):
         d2 += u[i, 0] * u[i, 0]
     if not d2 <= gate_d2:  # also catches NaN
         return GATED, d2, x, P, y, S, Pxz
-    B = np.ascontiguousarray(Pxz.T)
+    B = np.empty((m, n))
+    for r in range(n):
+        for k in range(m):
+            B[k, r] = Pxz[r, k]
     _forward(L, B)
     x_new, P_new = _gain_step(x, P, B, u[:, 0])
     return APPLIED, d2, x_new, P_new, y, S, Pxz
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def linear_correction(x, P, z, idx, R, wrap, gate_d2):  # pragma: no cover - compiled
     """The Kalman update of `BatchedUKF.update_linear` for z = x[idx] + v, v ~ N(0, R):
     y = z − x[idx] (wrapped where ``wrap``), S = P[idx, idx] + R, d² = yᵀS⁻¹y; when
@@ -274,7 +282,9 @@ def linear_correction(x, P, z, idx, R, wrap, gate_d2):  # pragma: no cover - com
     L, ok = cholesky_lower(S)
     if not ok:
         return NOT_POSITIVE_DEFINITE, math.nan, x, P, y, S, Kt
-    u = y.copy().reshape(m, 1)
+    u = np.empty((m, 1))
+    for i in range(m):
+        u[i, 0] = y[i]
     _forward(L, u)
     d2 = 0.0
     for i in range(m):

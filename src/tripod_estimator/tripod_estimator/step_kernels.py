@@ -1,24 +1,25 @@
-"""The stance UKF's steps, each one compiled call (issue 24).
+"""The stance UKF's steps, compiled (issue 24).
 
 `tripod_estimator.estimator` spent more of each step in the Python between its compiled
-pieces (sigma points, the model, the measurement functions, the correction, R, conversions,
-checks) than in them. Each function here is one whole step on the stance state x [33], P
-[33 x 33] (layout `estimator.Sx`), from the sigma points to the corrected (x, P):
+pieces than in them. The functions here are the stance-specific parts of each step on the
+stance state x [33], P [33 x 33] (layout `estimator.Sx`), between the sigma points
+(`sigma_kernels.sigma_points`) and the corrections (`sigma_kernels.unscented_correction`,
+`linear_correction`), which the estimator calls in turn:
 
-- `predict_step`: sigma points, the stance dynamics of every point under the mean's v̇
-  (`stance_dynamics.propagate_kernel`), the unscented transform plus Q;
-- `encoder_update`: sigma points, the leg angles and rates of every point
-  (`stance.stance_kinematics_rows`) and the arm, the unscented correction;
-- `imu_update`: the sample's quaternion as roll, pitch, yaw, R of the orientation at the
-  mean, sigma points, orientation and body rates of every point, the correction (angles
-  wrapped);
-- `base_pose_update`: the same conversion and R, the exact Kalman update (Joseph form).
+- `predict_moments`: the stance dynamics of every sigma point under the mean's v̇ and the
+  unscented transform plus Q, the linear rows of the model exactly (`predict_from`, the
+  textbook transform of every propagated point, is the tests' reference);
+- `encoder_h`: the leg angles and rates of every sigma point (`stance.stance_kinematics_rows`)
+  and the arm;
+- `imu_measurement`, `imu_h`: the sample's quaternion as roll, pitch, yaw, R of the
+  orientation at the mean; orientation and body rates of every point;
+- `base_pose_measurement`: the same conversion and R for the base pose.
 
-Each returns instead of raising where the caller has a fallback: ``SIGMA_FAILED`` (P not
-positive definite or not finite: the caller takes the robust square root of
-`ukf.RobustSigmaPoints` and calls the ``*_from`` variant with its sigma points) and the codes
-of `sigma_kernels` (NOT_POSITIVE_DEFINITE: S was not, the caller's robust solve). The
-numbers are those of the numpy steps to rounding (`tests/test_step_kernels.py`).
+Each is a leaf called from Python (none calls another of them: numba compiles a callee
+again into every caller, and a cold cache then took a minute). IEEE arithmetic
+(error_model "numpy"): a degenerate sigma point gives NaN, which the estimator's checks count,
+never an exception. The numbers are those of the numpy steps to rounding
+(`tests/test_step_kernels.py`, `tests/test_estimator_exactness.py`).
 """
 from __future__ import annotations
 
@@ -29,33 +30,26 @@ from numba import njit
 
 from tripod_description.stance import stance_kinematics_rows
 from tripod_description.stance_dynamics import propagate_kernel
-from tripod_estimator.sigma_kernels import (
-    APPLIED, GATED, NOT_POSITIVE_DEFINITE, linear_correction, sigma_points,
-    unscented_correction, unscented_moments)
+from tripod_estimator.sigma_kernels import unscented_moments
 
-SIGMA_FAILED = 3  # P has no plain Cholesky factor: the robust square root is the caller's
-
-__all__ = ["APPLIED", "GATED", "NOT_POSITIVE_DEFINITE", "SIGMA_FAILED", "predict_step",
-           "predict_from", "encoder_update", "encoder_update_from", "imu_update",
-           "imu_update_from", "base_pose_update", "rpy_from_quat", "orientation_noise_in_rpy"]
-
-_IMU_WRAP = np.array([True, True, True, False, False, False])
-_POSE_WRAP = np.array([False, False, False, True, True, True])
-_POSE_IDX = np.arange(6)
+IMU_WRAP = np.array([True, True, True, False, False, False])   # (roll, pitch, yaw, rates)
+POSE_WRAP = np.array([False, False, False, True, True, True])  # (position, roll, pitch, yaw)
+ENCODERS_WRAP = np.zeros(24, dtype=bool)
 
 
 # --- prediction -----------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def predict_from(sig, vdot, T, legs, Wm, Wc, Q):  # pragma: no cover - compiled
     """(x⁻, P⁻) = UT of the sigma points sig [2n+1 x 33] one period on under v̇ [9], + Q:
     every point through `stance_dynamics.propagate_kernel`, then `unscented_moments` (the
-    textbook transform; `predict_moments` gives the same to rounding for less)."""
+    textbook transform; `predict_moments` gives the same to rounding for less, and is what
+    the estimator calls)."""
     Y = np.empty_like(sig)
     propagate_kernel(sig, vdot, T, legs, Y)
     return unscented_moments(Y, Wm, Wc, Q)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - compiled
     """`predict_from` for scaled sigma points sig of (x = sig[0], P) (χ_{1+j} − x = u_j =
     −(χ_{1+half+j} − x), Wc equal but for the centre), using that step (2) of
@@ -81,8 +75,11 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
             v1 = v0 + T * (vdot[k] + sig[i, 24 + k])
             v_mid[i, k] = 0.5 * (v0 + v1)
     rates, rolling = np.empty((N, 9)), np.empty((N, 6))
-    stance_kinematics_rows(np.ascontiguousarray(sig[:, :15]), v_mid, legs, rates, rates,
-                           rolling, False)
+    c = np.empty((N, 15))
+    for i in range(N):
+        for k in range(15):
+            c[i, k] = sig[i, k]
+    stance_kinematics_rows(c, v_mid, legs, np.empty((0, 9)), rates, rolling)
     feet = np.empty((N, 6))
     mean_feet = np.zeros(6)
     for i in range(N):
@@ -179,26 +176,19 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
     return x_new, P_new
 
 
-@njit(cache=True, nogil=True)
-def predict_step(x, P, vdot, T, legs, Wm, Wc, Q, scale):  # pragma: no cover - compiled
-    """(ok, x⁻, P⁻): `predict_moments` on the sigma points of (x, P); ok False (x, P
-    returned) when P has no plain Cholesky factor."""
-    sig, ok = sigma_points(x, P, scale)
-    if not ok:
-        return False, x, P
-    x_new, P_new = predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q)
-    return True, x_new, P_new
-
-
 # --- encoders ---------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
-def _encoder_h(sig, legs):  # pragma: no cover - compiled
+@njit(cache=True, nogil=True, error_model="numpy")
+def encoder_h(sig, legs):  # pragma: no cover - compiled
     """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33]."""
     n = sig.shape[0]
-    c = np.ascontiguousarray(sig[:, 0:15])
-    v = np.ascontiguousarray(sig[:, 15:24])
+    c, v = np.empty((n, 15)), np.empty((n, 9))
+    for i in range(n):
+        for k in range(15):
+            c[i, k] = sig[i, k]
+        for k in range(9):
+            v[i, k] = sig[i, 15 + k]
     angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))
-    stance_kinematics_rows(c, v, legs, angles, rates, rolling, True)
+    stance_kinematics_rows(c, v, legs, angles, rates, rolling)
     Z = np.empty((n, 24))
     for i in range(n):
         for k in range(9):
@@ -210,25 +200,8 @@ def _encoder_h(sig, legs):  # pragma: no cover - compiled
     return Z
 
 
-@njit(cache=True, nogil=True)
-def encoder_update_from(sig, x, P, z, R, Wm, Wc, gate_d2, legs):  # pragma: no cover
-    """`sigma_kernels.unscented_correction` of z [24] = [q_act, q̇_act] with the encoders'
-    h on the sigma points sig."""
-    Z = _encoder_h(sig, legs)
-    return unscented_correction(sig, Z, x, P, z, R, Wm, Wc, np.zeros(24, np.bool_), gate_d2)
-
-
-@njit(cache=True, nogil=True)
-def encoder_update(x, P, z, R, Wm, Wc, gate_d2, legs, scale):  # pragma: no cover - compiled
-    """`encoder_update_from` on the sigma points of (x, P): (code, d², x⁺, P⁺, y, S, P_xz)."""
-    sig, ok = sigma_points(x, P, scale)
-    if not ok:
-        return SIGMA_FAILED, math.nan, x, P, z, R, np.empty((0, 0))
-    return encoder_update_from(sig, x, P, z, R, Wm, Wc, gate_d2, legs)
-
-
 # --- orientation ------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def rpy_from_quat(w, x, y, z):  # pragma: no cover - compiled
     """(roll, pitch, yaw) of a quaternion (w, x, y, z), normalized here (a zero or non-finite
     one gives NaN, which the caller counts as a non-finite sample): the closed form of
@@ -242,11 +215,14 @@ def rpy_from_quat(w, x, y, z):  # pragma: no cover - compiled
             math.atan2(-2.0 * (x * y - w * z), 1.0 - 2.0 * (y * y + z * z)))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def orientation_noise_in_rpy(pitch, yaw, std_rad, out):  # pragma: no cover - compiled
     """out [3x3] = σ² E_b⁻¹ E_b⁻ᵀ at (pitch, yaw): `rotations.orientation_noise_in_rpy`."""
     cp, sp, cy, sy = math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
-    E = np.array([[cy / cp, -sy / cp, 0.0], [sy, cy, 0.0], [-sp * cy / cp, sp * sy / cp, 1.0]])
+    E = np.empty((3, 3))  # E_b⁻¹, `rotations.body_rate_matrix_inverse`
+    E[0, 0], E[0, 1], E[0, 2] = cy / cp, -sy / cp, 0.0
+    E[1, 0], E[1, 1], E[1, 2] = sy, cy, 0.0
+    E[2, 0], E[2, 1], E[2, 2] = -sp * cy / cp, sp * sy / cp, 1.0
     s2 = std_rad ** 2
     for a in range(3):
         for b in range(3):
@@ -256,8 +232,8 @@ def orientation_noise_in_rpy(pitch, yaw, std_rad, out):  # pragma: no cover - co
             out[a, b] = v
 
 
-@njit(cache=True, nogil=True)
-def _imu_h(sig):  # pragma: no cover - compiled
+@njit(cache=True, nogil=True, error_model="numpy")
+def imu_h(sig):  # pragma: no cover - compiled
     """[N, 6] = [rpy, body rates E_b(rpy)·d rpy/dt] of sigma points [N, 33]; a row with the
     centre's orientation and rates takes the centre's."""
     n = sig.shape[0]
@@ -271,7 +247,8 @@ def _imu_h(sig):  # pragma: no cover - compiled
                     same = False
                     break
         if same:
-            Z[i] = Z[0]
+            for k in range(6):
+                Z[i, k] = Z[0, k]
             continue
         p, yw = sig[i, 4], sig[i, 5]
         cp, sp, cy, sy = math.cos(p), math.sin(p), math.cos(yw), math.sin(yw)
@@ -283,7 +260,7 @@ def _imu_h(sig):  # pragma: no cover - compiled
     return Z
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def imu_measurement(x, z_imu, orientation_std, gyro_std):  # pragma: no cover - compiled
     """(z [6] = [rpy of the quaternion, gyro], R [6x6]) of an IMU sample z_imu [10] =
     [quaternion w, x, y, z, gyro (3), accelerometer (3)] at the mean x."""
@@ -298,23 +275,8 @@ def imu_measurement(x, z_imu, orientation_std, gyro_std):  # pragma: no cover - 
     return z, R
 
 
-@njit(cache=True, nogil=True)
-def imu_update_from(sig, x, P, z, R, Wm, Wc, gate_d2):  # pragma: no cover - compiled
-    """The unscented correction of the IMU's z [6], R [6x6] (`imu_measurement`) on sig."""
-    return unscented_correction(sig, _imu_h(sig), x, P, z, R, Wm, Wc, _IMU_WRAP, gate_d2)
-
-
-@njit(cache=True, nogil=True)
-def imu_update(x, P, z, R, Wm, Wc, gate_d2, scale):  # pragma: no cover - compiled
-    """`imu_update_from` on the sigma points of (x, P): (code, d², x⁺, P⁺, y, S, P_xz)."""
-    sig, ok = sigma_points(x, P, scale)
-    if not ok:
-        return SIGMA_FAILED, math.nan, x, P, z, R, np.empty((0, 0))
-    return imu_update_from(sig, x, P, z, R, Wm, Wc, gate_d2)
-
-
 # --- base pose ----------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def base_pose_measurement(x, z_pose, position_std, orientation_std):  # pragma: no cover
     """(z [6] = [position, rpy of the quaternion], R [6x6]) of a pose sample z_pose [7] =
     [position (3), quaternion w, x, y, z] at the mean x."""
@@ -327,10 +289,3 @@ def base_pose_measurement(x, z_pose, position_std, orientation_std):  # pragma: 
         R[k, k] = p2
     orientation_noise_in_rpy(x[4], x[5], orientation_std, R[3:, 3:])
     return z, R
-
-
-@njit(cache=True, nogil=True)
-def base_pose_update(x, P, z, R, gate_d2):  # pragma: no cover - compiled
-    """`sigma_kernels.linear_correction` of the base pose z [6] (x[0:6] + v, angles
-    wrapped): (code, d², x⁺, P⁺, y, S, Kᵀ)."""
-    return linear_correction(x, P, z, _POSE_IDX, R, _POSE_WRAP, gate_d2)
