@@ -50,29 +50,6 @@ _HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _same(a, b) -> bool:  # pragma: no cover - compiled
-    """a and b the same float64, bit for bit (== alone equates 0.0 and -0.0)."""
-    return a == b and (a != 0.0 or math.copysign(1.0, a) == math.copysign(1.0, b))
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _same_inputs(c, v, n) -> bool:  # pragma: no cover - compiled
-    """Whether row n reads what row 0 reads: the base pose, the foot centres and, with rates,
-    the base velocity (the arm enters no leg's kinematics)."""
-    for k in range(6):
-        if not _same(c[n, k], c[0, k]):
-            return False
-    for k in range(9, 15):
-        if not _same(c[n, k], c[0, k]):
-            return False
-    if v.shape[0] > 0:
-        for k in range(6):
-            if not _same(v[n, k], v[0, k]):
-                return False
-    return True
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
     """For each state n: if angles has rows, leg angles [n, 9]; if v has rows, leg rates
     [n, 9] and rolling [n, 6]. c [N, 15], v [N, 9] or [0, 9]; angles [N, 9] or [0, 9]; legs
@@ -90,8 +67,19 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
     with_rates = v.shape[0] > 0
     with_angles = angles.shape[0] > 0
     trig, trig0 = np.empty(6), np.empty(6)  # cos, sin of roll, pitch, yaw: this row's, row 0's
+    # the bits of the inputs (== alone would equate 0.0 and -0.0): the base pose, the foot
+    # centres and, with rates, the base velocity (the arm enters no leg's kinematics)
+    c_bits, v_bits = c.view(np.int64), v.view(np.int64)
     for n in range(c.shape[0]):
-        if n > 0 and _same_inputs(c, v, n):
+        same = n > 0
+        for k in range(15):
+            if same and (k < 6 or k >= 9) and c_bits[n, k] != c_bits[0, k]:
+                same = False
+        if with_rates:
+            for k in range(6):
+                if same and v_bits[n, k] != v_bits[0, k]:
+                    same = False
+        if same:
             for k in range(9):
                 if with_angles:
                     angles[n, k] = angles[0, k]
@@ -102,8 +90,9 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
                     rolling[n, k] = rolling[0, k]
             continue
         px, py, pz = c[n, 0], c[n, 1], c[n, 2]
-        if n == 0 or not (_same(c[n, 3], c[0, 3]) and _same(c[n, 4], c[0, 4])
-                          and _same(c[n, 5], c[0, 5])):  # else: row 0's, kept in trig0
+        if n == 0 or c_bits[n, 3] != c_bits[0, 3] or c_bits[n, 4] != c_bits[0, 4] \
+                or c_bits[n, 5] != c_bits[0, 5]:
+            # (else: row 0's orientation, its sines and cosines kept in trig0)
             trig[0], trig[1] = math.cos(c[n, 3]), math.sin(c[n, 3])
             trig[2], trig[3] = math.cos(c[n, 4]), math.sin(c[n, 4])
             trig[4], trig[5] = math.cos(c[n, 5]), math.sin(c[n, 5])
