@@ -45,7 +45,7 @@ FEET = slice(9, 15)  # foot centre x, y in c, leg 1 first
 C_ARM = slice(6, 9)
 V_ARM = slice(6, 9)
 # legs [3] x (hip x, y, z, cos yaw0, sin yaw0, l0, l1, l2, foot centre height) in
-# `stance_kinematics_kernel`'s constant table
+# `stance_kinematics_rows`' constant table
 _HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
 
 
@@ -62,8 +62,8 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
     computing them again: the UKF's sigma points along the directions no leg depends on
     (the arm, the unmodelled acceleration: a third of them) equal the mean where the legs
     look. The rates take the sine and cosine of the pitch angles from the triangle that
-    gives them (no trigonometric call): the same numbers to rounding, and no longer the
-    cost of the kernel (67 states: 30 -> 12 us)."""
+    gives them (no trigonometric call), the pitch from one atan2 of them: the same numbers
+    to rounding (the 67 sigma points of an encoder update: 30 -> 16 µs)."""
     with_rates = v.shape[0] > 0
     with_angles = angles.shape[0] > 0
     trig, trig0 = np.empty(6), np.empty(6)  # cos, sin of roll, pitch, yaw: this row's, row 0's
@@ -228,7 +228,7 @@ class StanceKinematics:
         heights = np.full(3, self.r) if foot_heights is None else \
             np.asarray(foot_heights, dtype=np.float64).reshape(3)
         self.foot_heights = heights
-        # the compiled kernel's constant table (`stance_kinematics_kernel`)
+        # the compiled kernel's constant table (`stance_kinematics_rows`)
         self.legs = np.array([[g.hip[0], g.hip[1], g.hip[2], np.cos(g.yaw0), np.sin(g.yaw0),
                                 g.l0, g.l1, g.l2, h] for g, h in zip(robot.legs, heights)])
         self._no_v = np.zeros((0, NV))
