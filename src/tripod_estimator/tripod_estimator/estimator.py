@@ -21,14 +21,19 @@ commanded torque, as soon as it is known, makes that prediction before its measu
 arrives (the same numbers, off the critical path). The process model is
 `tripod_description.stance_dynamics.StanceDynamics`; the encoder update (leg angles and rates
 through the kinematics) and the IMU update (orientation, body rates) are unscented, the base
-pose update (linear in x) the exact Kalman update.
+pose update (linear in x) the exact Kalman update. Each step is one compiled call
+(`step_kernels`, issue 24) between the nominal robot's dynamics at the mean (MuJoCo) and
+the checks here; the numpy paths of `ukf` remain where a matrix is not positive definite.
 
 Nothing here raises on bad numbers or logs: a non-finite measurement, a gated innovation, a
 covariance that lost definiteness are counted in ``status`` and described in the returned
 info; x and P stay finite (on failure P is reset to P0). A consistency monitor (issue 19)
-averages the encoders' normalized innovation squared over a window; when the average is
-beyond its χ² bound the filter has lost track, says so (``status.inconsistent``) and
-re-initializes from the sensors. Wrong shapes raise ValueError (a programming error).
+averages the normalized innovation squared of the encoder samples the filter took over a
+window; when the average is beyond its χ² bound the filter has lost track, says so
+(``status.inconsistent``) and re-initializes from the sensors. Re-initializations are
+counted by cause (``status.reinitializations_by_cause``); a gated sample, and the one after
+predictions whose torque was assumed (samples that never arrived), are no evidence of
+inconsistency (issue 24). Wrong shapes raise ValueError (a programming error).
 
 References
 ----------
@@ -39,7 +44,6 @@ References
 """
 from __future__ import annotations
 
-import copy
 from collections import deque
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -53,9 +57,10 @@ from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
 from tripod_description.stance_dynamics import NX, StanceDynamics
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
-from tripod_estimator.rotations import body_rates, orientation_noise_in_rpy, rpy_from_quat
+from tripod_estimator import sigma_kernels as kernels
+from tripod_estimator import step_kernels as steps
 from tripod_estimator.state_checks import (
-    as_contiguous, finite_with_positive_variances, standing_state)
+    all_finite, finite_with_positive_variances, standing_state)
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
 
@@ -79,10 +84,11 @@ PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
              "speed_m_s": 5.0, "rate_rad_s": 100.0, "acceleration": 1.0e4}
 
 KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
-BASE_POSE_IDX = np.arange(0, 6)
-_POSE_WRAP = np.r_[np.zeros(3, bool), np.ones(3, bool)]
-_IMU_WRAP = np.r_[np.ones(3, bool), np.zeros(3, bool)]
+BASE_POSE_IDX = np.arange(0, 6, dtype=np.int64)
 SENSORS = ("encoders", "imu", "base_pose")
+# why the filter started over: the consistency monitor, a silence too long to predict across
+# (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
+REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested")
 
 
 @dataclass(frozen=True)
@@ -116,7 +122,9 @@ class EstimatorStatus:
     process_failures: int = 0
     covariance_resets: int = 0
     gate_recoveries: int = 0
-    reinitializations: int = 0     # by the consistency monitor, a gap, an implausible state
+    reinitializations: int = 0     # in all, and by cause (`REINIT_CAUSES`) below
+    reinitializations_by_cause: dict = field(
+        default_factory=lambda: dict.fromkeys(REINIT_CAUSES, 0))
     implausible_states: int = 0    # states no standing robot can be in, started over from
     disturbance_reopenings: int = 0  # gated encoders retried with the acceleration reopened
     predictions_ahead: int = 0     # steps whose prediction was made ahead and taken
@@ -128,29 +136,39 @@ class EstimatorStatus:
     last_event: str = ""
 
 
-@dataclass(frozen=True)
 class _Ahead:
-    """A prediction made ahead: the torque it assumed, what it returned, and the filter after
-    it (the one `predict` takes when that torque was applied)."""
-    tau: bytes  # its float64 bytes: equal bytes, equal torque bit for bit
-    info: "PredictInfo"
-    after: tuple
+    """A prediction made ahead: the torque it assumed (its float64 bytes: equal bytes, equal
+    torque bit for bit), what it returned, and the filter after it (the one `predict` takes
+    when that torque was applied), taken only once another alternative is predicted (while
+    it is the last one made, the filter holds it)."""
+    __slots__ = ("tau", "info", "after")
+
+    def __init__(self, tau: bytes, info: "PredictInfo"):
+        self.tau, self.info, self.after = tau, info, None
 
 
 _AHEAD_COUNTERS = ("predictions_ahead", "predictions_ahead_missed", "predictions_ahead_unused")
 
 
 def _copy_status(status: EstimatorStatus) -> EstimatorStatus:
-    st = copy.copy(status)
-    st.updates, st.gated = dict(st.updates), dict(st.gated)
+    """A copy of the counters that shares nothing mutable (a third of `copy.copy`'s cost:
+    predicting ahead takes one per prediction)."""
+    st = object.__new__(EstimatorStatus)
+    st.__dict__.update(status.__dict__)
+    st.updates, st.gated = dict(status.updates), dict(status.gated)
+    st.reinitializations_by_cause = dict(status.reinitializations_by_cause)
     return st
 
 
 def _check(name: str, a, n: int) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
+    """a as a C-contiguous float64 vector of n (what the compiled steps take)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
     if a.shape != (n,):
         raise ValueError(f"{name}: expected shape ({n},), got {a.shape}")
     return a
+
+
+_PREDICTED = PredictInfo(ok=True)  # (frozen: the common result, shared)
 
 
 class Estimator:
@@ -170,14 +188,22 @@ class Estimator:
         points = RobustSigmaPoints(NX, cfg.alpha, cfg.beta, cfg.kappa,
                                    jitter=cfg.cholesky_jitter, min_eigenvalue=cfg.min_eigenvalue)
         self.ukf = BatchedUKF(NX, control_period_s, points, self.model.propagate)
-        self.ukf.Q = cfg.Q()
+        self.ukf.Q = np.ascontiguousarray(cfg.Q(), dtype=np.float64)
         self._P0 = cfg.P0()
         n = self.noise
         self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
                                         NU) ** 2)
-        self._gate = {"encoders": chi2.isf(cfg.gate_probability, 2 * NU),
-                      "imu": chi2.isf(cfg.gate_probability, 6),
-                      "base_pose": chi2.isf(cfg.gate_probability, 6)}
+        # what the compiled steps take (`step_kernels`): the sigma points' scale n + λ, the
+        # legs' constants, the period
+        self._scale = float(points.alpha ** 2 * (NX + points.kappa))
+        self._legs = self.kinematics.legs
+        self._period_s = float(control_period_s)
+        self._plausible_limits = tuple(float(PLAUSIBLE[k]) for k in (
+            "base_height_m", "tilt_rad", "foot_distance_m", "speed_m_s", "rate_rad_s",
+            "acceleration"))
+        self._gate = {"encoders": float(chi2.isf(cfg.gate_probability, 2 * NU)),
+                      "imu": float(chi2.isf(cfg.gate_probability, 6)),
+                      "base_pose": float(chi2.isf(cfg.gate_probability, 6))}
         # A consistent filter's encoder NIS averages its 24 dof; under the paper's shock it
         # reaches ~35 over 50 updates (the unmodelled acceleration is caught within a few
         # periods), a filter that lost track stays far above: a bound of 3 x 24 tells them apart
@@ -217,6 +243,7 @@ class Estimator:
         q_act = np.asarray(q, dtype=np.float64)[NQ - NU:]
         self._last_encoders = np.concatenate([q_act, np.zeros(NU)])  # until the first sample
         self._consecutive = dict.fromkeys(SENSORS, 0)
+        self._assumed_torque = False  # a prediction since the last encoder update assumed τ
         self._nis.clear()
         self._generalized = None
 
@@ -239,11 +266,11 @@ class Estimator:
         self.ukf.P = P.copy()
 
     def _full(self):
-        """(q, q̇) of the current x, computed once per x (keyed by its bytes: x may also be
-        set from outside)."""
-        key = self.ukf.x.tobytes()
-        if self._generalized is None or self._generalized[0] != key:
-            self._generalized = (key, *self.model.generalized(self.ukf.x))
+        """(q, q̇) of the current x, computed once per x (keyed by the array itself: x is
+        replaced, never written in place, also when set from outside)."""
+        x = self.ukf.x
+        if self._generalized is None or self._generalized[0] is not x:
+            self._generalized = (x, *self.model.generalized(x))
         return self._generalized[1:]
 
     @property
@@ -299,8 +326,7 @@ class Estimator:
         self.status.last_event = f"covariance reset: {why}"
 
     def _healthy(self) -> bool:
-        x, P = as_contiguous(self.ukf.x), as_contiguous(self.ukf.P)
-        return finite_with_positive_variances(x, P)
+        return finite_with_positive_variances(self.ukf.x, self.ukf.P)
 
     def _count_path(self) -> CholeskyPath:
         path = self.ukf.points_fn.last_path
@@ -315,26 +341,32 @@ class Estimator:
         within a leg's reach of every foot and not tipped over, speeds and the unmodelled
         acceleration within `PLAUSIBLE` (far beyond any motion of the scenario, far below
         the values of a filter that lost track, which run away by orders of magnitude)."""
-        lim = PLAUSIBLE
-        return standing_state(as_contiguous(x), lim["base_height_m"], lim["tilt_rad"],
-                              lim["foot_distance_m"], lim["speed_m_s"], lim["rate_rad_s"],
-                              lim["acceleration"])
+        return standing_state(x, *self._plausible_limits)
 
     def _guard(self, event: str) -> None:
         """After every step: a state no standing robot can be in is not published on; the
         filter starts over from the sensors at once (the last encoder sample, the feet of the
         last plausible state)."""
         if self._plausible(self.ukf.x):
-            self._x_good = self.ukf.x.copy()
+            self._x_good = self.ukf.x  # (replaced, never written in place: no copy)
             return
         self.status.implausible_states += 1
-        self.reinitialize_from(self._last_encoders, f"implausible state after {event}")
+        after = event if event == "predict" else f"{event} update"
+        self.reinitialize_from(self._last_encoders, f"implausible state after {after}",
+                               cause="implausible")
 
     # --- prediction ----------------------------------------------------------------------
-    def predict(self, tau) -> PredictInfo:
+    def predict(self, tau, *, assumed: bool = False) -> PredictInfo:
         """One control period under the applied torque τ [12] (zero-order hold); if
-        `predict_ahead` made it already with this τ (bit for bit), that prediction is kept."""
+        `predict_ahead` made it already with this τ (bit for bit), that prediction is kept.
+
+        ``assumed``: no sample told the torque of this period (a sample that never arrived:
+        τ is the next one's). The prediction may then be off by more than Q allows, and the
+        next encoder sample the gate rejects is taken as that error, not as an outlier: at
+        once with the covariance inflated (the gate recovery), never as an inconsistency."""
         tau = _check("tau", tau, NU)
+        if assumed:
+            self._assumed_torque = True
         if self._ahead:
             key = tau.tobytes()
             for ahead in self._ahead.values():
@@ -372,11 +404,14 @@ class Estimator:
         if self._before is None:
             self._before = self._snapshot()
         else:
+            last = self._last_ahead
+            if last is not self._ahead.get(alternative) and last.after is None:
+                last.after = self._snapshot()  # (the filter holds it until now)
             self._restore(self._before)
             self.status.predictions_ahead_unused += alternative in self._ahead
         info = self._predict(tau)
         self._ahead.pop(alternative, None)  # (re-inserted last: the filter holds it now)
-        self._ahead[alternative] = _Ahead(key, info, self._snapshot())
+        self._ahead[alternative] = _Ahead(key, info)
         return info
 
     @property
@@ -387,14 +422,14 @@ class Estimator:
     def _snapshot(self) -> tuple:
         """Everything a prediction changes (arrays are replaced, never written in place)."""
         u = self.ukf
-        return (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path,
-                _copy_status(self.status), self._x_good, self._generalized, tuple(self._nis))
+        return (u.x, u.P, u.points_fn.last_path, _copy_status(self.status), self._x_good,
+                self._generalized, tuple(self._nis))
 
     def _restore(self, snapshot: tuple) -> None:
         """Back to a snapshot (which stays valid: restored again, it gives the same filter)."""
         u, previous = self.ukf, self.status
-        (u.x, u.P, u.x_prior, u.P_prior, u.sigmas_f, u.points_fn.last_path, status,
-         self._x_good, self._generalized, nis) = snapshot
+        (u.x, u.P, u.points_fn.last_path, status, self._x_good, self._generalized,
+         nis) = snapshot
         self.status = _copy_status(status)
         for key in _AHEAD_COUNTERS:  # what speculating did is counted, never undone
             setattr(self.status, key, getattr(previous, key))
@@ -416,17 +451,21 @@ class Estimator:
         # (q, q̇) of the mean: those of the estimate just published, if it was (`_full`)
         generalized = self._full()
         self._generalized = None
-        x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
-        vdot = self.model.acceleration(self.ukf.x, tau, generalized)
+        u = self.ukf
+        x_before, P_before = u.x, u.P  # (replaced, never written in place: no copies)
+        vdot = np.ascontiguousarray(self.model.acceleration(u.x, tau, generalized))
         reset = False
-        if np.isfinite(vdot).all():
+        finite = all_finite(vdot)
+        if finite:
             try:
-                self.ukf.predict(vdot=vdot)
+                u.x, u.P = self._predict_points(vdot)
             except CovarianceFailure:
                 self._reset_covariance("non-finite covariance in predict")
                 self.ukf.x, reset = x_before, True
-        path = self._count_path()
-        if not np.isfinite(vdot).all() or not self._healthy():
+        path = u.points_fn.last_path
+        if path != CholeskyPath.PLAIN:
+            self._count_path()
+        if not finite or not self._healthy():
             # no usable prediction: keep the state, grow the covariance by Q
             self.status.process_failures += 1
             self.status.last_event = "process model failure"
@@ -436,28 +475,58 @@ class Estimator:
                 reset = True
             return PredictInfo(ok=False, cholesky=path, covariance_reset=reset)
         self._guard("predict")
+        if path == CholeskyPath.PLAIN and not reset:
+            return _PREDICTED
         return PredictInfo(ok=True, cholesky=path, covariance_reset=reset)
+
+    def _sigma_points(self) -> tuple[np.ndarray, bool]:
+        """(the sigma points of (x, P), whether they are the plain Cholesky factor's): the
+        compiled kernel, and where P has none the robust square root of
+        `ukf.RobustSigmaPoints` (jitter, clipping; raises CovarianceFailure for a non-finite
+        P)."""
+        u = self.ukf
+        sig, ok = kernels.sigma_points(u.x, u.P, self._scale)
+        if ok:
+            u.points_fn.last_path = CholeskyPath.PLAIN
+            return sig, True
+        return u.points_fn.sigma_points(u.x, u.P), False
+
+    def _predict_points(self, vdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x⁻, P⁻): the unscented prediction under v̇ [9] (`step_kernels.predict_moments`).
+        Robust sigma points stand for the jittered or clipped covariance UᵀU / (n + λ), not
+        for P: that one is given with them."""
+        u = self.ukf
+        sig, plain = self._sigma_points()
+        P = u.P
+        if not plain:
+            U = sig[1:NX + 1] - sig[0]
+            P = np.ascontiguousarray(U.T @ U / self._scale)
+        return steps.predict_moments(sig, vdot, self._period_s, self._legs, u.Wm, u.Wc, P, u.Q)
 
     # --- updates ---------------------------------------------------------------------------
     def _update(self, sensor: str, z: np.ndarray, apply) -> UpdateInfo:
-        gate = float(self._gate[sensor])
-        self._settle()
-        if not np.isfinite(z).all():
+        gate = self._gate[sensor]
+        if self._before is not None:
+            self._settle()
+        if not all_finite(z):
             self.status.non_finite_measurements += 1
             return UpdateInfo(sensor, False, False, float("nan"), gate, "non-finite measurement")
         self._generalized = None
-        x_before, P_before = self.ukf.x.copy(), self.ukf.P.copy()
+        x_before, P_before = self.ukf.x, self.ukf.P  # (replaced, never written in place)
         reset = False
         try:
             applied, d2 = apply(gate)
-            self._count_path()
+            if self.ukf.points_fn.last_path != CholeskyPath.PLAIN:
+                self._count_path()
             if not applied and sensor == "encoders" and self._reopen_disturbance():
                 # an innovation no noise explains, on the encoders: most likely a step of the
                 # unmodelled force (the paper's shock). Reopen the acceleration states to
                 # their initial uncertainty and try again (an outlier stays gated).
                 applied, d2 = apply(gate)
-            if not applied and self._consecutive[sensor] + 1 > self.config.gate_max_consecutive:
-                # Rejected again: not an outlier but a model that lost track. Fading memory:
+            if not applied and (self._consecutive[sensor] + 1 > self.config.gate_max_consecutive
+                                or sensor == "encoders" and self._assumed_torque):
+                # Rejected again: not an outlier but a model that lost track (or, after
+                # predictions with an assumed torque, a prediction that erred). Fading memory:
                 # scale P by d²/gate so that this innovation sits on the gate, then accept it.
                 self.ukf.P = self.ukf.P * min(d2 / gate, self.config.gate_max_inflation)
                 self.status.gate_recoveries += 1
@@ -475,7 +544,7 @@ class Estimator:
         if applied:
             self._consecutive[sensor] = 0
             self.status.updates[sensor] += 1
-            self._guard(f"{sensor} update")
+            self._guard(sensor)
             return UpdateInfo(sensor, True, False, d2, gate, "", reset)
         self._consecutive[sensor] += 1
         self.status.gated[sensor] += 1
@@ -496,25 +565,42 @@ class Estimator:
         self.status.disturbance_reopenings += 1
         return True
 
-    def _h_encoders(self, sig: np.ndarray) -> np.ndarray:
-        """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33]."""
-        angles, rates, _ = self.kinematics.kinematics(sig[:, 0:15], sig[:, 15:24])
-        return np.hstack([angles, sig[:, Sx.ARM:Sx.FEET], rates, sig[:, Sx.ARM_RATE:24]])
+    def _correct(self, h, z, R, wrap, gate) -> tuple[bool, float]:
+        """One unscented correction: sigma points, ``h(sig)`` (a compiled measurement function
+        of `step_kernels`), `sigma_kernels.unscented_correction`."""
+        u = self.ukf
+        sig, _ = self._sigma_points()
+        out = kernels.unscented_correction(sig, h(sig), u.x, u.P, z, R, u.Wm, u.Wc, wrap, gate)
+        return u.take_correction(*out, gate_d2=gate)
+
+    def _encoder_h(self, sig: np.ndarray) -> np.ndarray:
+        return steps.encoder_h(sig, self._legs)
 
     def update_encoders(self, z) -> UpdateInfo:
         """z [24] = [q_act (12), q̇_act (12)]: the leg angles and rates through the stance
         kinematics (unscented), the arm directly. Feeds the consistency monitor."""
         z = _check("encoders z", z, 2 * NU)
-        if np.isfinite(z).all():
+        if all_finite(z):
             self._last_encoders = z.copy()
-        info = self._update("encoders", z, lambda gate: self.ukf.update_sigma(
-            z, self._h_encoders, self._R_enc, gate_d2=gate))
-        if np.isfinite(info.d2):
+        assumed = self._assumed_torque
+        info = self._update("encoders", z, lambda gate: self._correct(
+            self._encoder_h, z, self._R_enc, steps.ENCODERS_WRAP, gate))
+        if info.reason == "non-finite measurement":
+            return info
+        self._assumed_torque = False
+        if info.accepted and not assumed:
             self._monitor(info.d2, z)
         return info
 
     def _monitor(self, d2: float, z: np.ndarray) -> None:
-        """Consistency: the window mean of the encoders' NIS against its χ² bound."""
+        """Consistency: the window mean of the encoders' NIS against its χ² bound.
+
+        The window holds the samples the filter took (also those taken after the gate
+        recovery inflated P, with the innovation that made it necessary), but for the first
+        after predictions with an assumed torque (missing samples: its innovation is what
+        the periods without a sample hid, not the filter's error); a sample the gate rejected
+        is an outlier already dealt with. Neither is evidence that the filter lost track
+        (issue 24: one such sample after a late period re-initialized the filter)."""
         self._nis.append(d2)
         if len(self._nis) < self._nis.maxlen:
             return
@@ -522,13 +608,19 @@ class Estimator:
         self.status.inconsistent = self.status.nis_mean > self._nis_bound
         if self.status.inconsistent:
             self.reinitialize_from(z, f"inconsistent (encoder NIS mean "
-                                      f"{self.status.nis_mean:.1f} > {self._nis_bound:.1f})")
+                                      f"{self.status.nis_mean:.1f} > {self._nis_bound:.1f})",
+                                   cause="inconsistent")
 
-    def reinitialize_from(self, z_enc, reason: str) -> None:
+    def reinitialize_from(self, z_enc, reason: str, *, cause: str = "requested") -> None:
         """Start over from the sensors: the feet stay where the estimate had them (the
         landmarks: nothing else says where the robot stands), the base pose is the one the
         encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
-        encoders; velocities and acceleration zero, P = P0."""
+        encoders; velocities and acceleration zero, P = P0. Counted by ``cause``
+        (`REINIT_CAUSES`). A fresh start: the gate's count of rejections in a row starts
+        again too (the first rejection of the new filter is an outlier, not "again": a
+        re-initialized filter inflated P0 at its second sample and started over at once)."""
+        if cause not in REINIT_CAUSES:
+            raise ValueError(f"cause: expected one of {REINIT_CAUSES}, got {cause!r}")
         self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         feet = np.column_stack([x[Sx.FEET:Sx.BASE_VX].reshape(3, 2),
@@ -542,7 +634,10 @@ class Estimator:
         self.ukf.x, self.ukf.P = x, self._P0.copy()
         self._generalized = None
         self._nis.clear()
+        self._consecutive = dict.fromkeys(SENSORS, 0)
+        self._assumed_torque = False
         self.status.reinitializations += 1
+        self.status.reinitializations_by_cause[cause] += 1
         self.status.last_event = f"{reason}: re-initialized from the sensors"
 
     def update_imu(self, z) -> UpdateInfo:
@@ -557,19 +652,11 @@ class Estimator:
         if not self.config.use_imu:
             return UpdateInfo("imu", False, False, float("nan"), float(self._gate["imu"]),
                               "disabled")
-        rpy = rpy_from_quat(z[:4])
-        zr = np.concatenate([rpy, z[4:7]])
-        R = np.zeros((6, 6))
-        R[:3, :3] = orientation_noise_in_rpy(self.ukf.x[3:6], n.imu_orientation_rad)
-        R[3:, 3:] = np.eye(3) * n.imu_gyro_rad_s ** 2
-
-        def hx(sig):
-            rpy = sig[:, Sx.BASE_ROLL:Sx.ARM]
-            w = body_rates(rpy, sig[:, Sx.BASE_ROLL_RATE:Sx.ARM_RATE])
-            return np.hstack([rpy, w])
-
-        return self._update("imu", zr, lambda gate: self.ukf.update_sigma(
-            zr, hx, R, gate_d2=gate, wrap=_IMU_WRAP))
+        if self._before is not None:
+            self._settle()  # (R is taken at the mean the update corrects)
+        zr, R = steps.imu_measurement(self.ukf.x, z, n.imu_orientation_rad, n.imu_gyro_rad_s)
+        return self._update("imu", zr, lambda gate: self._correct(
+            steps.imu_h, zr, R, steps.IMU_WRAP, gate))
 
     def update_base_pose(self, z) -> UpdateInfo:
         """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
@@ -578,12 +665,14 @@ class Estimator:
         if not self.config.use_base_pose:
             return UpdateInfo("base_pose", False, False, float("nan"),
                               float(self._gate["base_pose"]), "disabled")
-        zr = np.concatenate([z[:3], rpy_from_quat(z[3:7])])
-        R = np.zeros((6, 6))
-        R[:3, :3] = np.eye(3) * n.base_position_m ** 2
-        R[3:, 3:] = orientation_noise_in_rpy(self.ukf.x[3:6], n.base_orientation_rad)
-        return self._update("base_pose", zr, lambda gate: self.ukf.update_linear(
-            zr, BASE_POSE_IDX, R, gate_d2=gate, wrap=_POSE_WRAP))
+        if self._before is not None:
+            self._settle()  # (R is taken at the mean the update corrects)
+        zr, R = steps.base_pose_measurement(self.ukf.x, z, n.base_position_m,
+                                            n.base_orientation_rad)
+        return self._update("base_pose", zr, lambda gate: self.ukf.take_linear_correction(
+            *kernels.linear_correction(self.ukf.x, self.ukf.P, zr, BASE_POSE_IDX, R,
+                                       steps.POSE_WRAP, gate),
+            idx=BASE_POSE_IDX, R=R, gate_d2=gate))
 
     def step(self, tau, measurements) -> list[UpdateInfo]:
         """predict(tau), then every sensor present in ``measurements`` (fields may be None)."""
