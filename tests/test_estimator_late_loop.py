@@ -252,3 +252,32 @@ def test_a_reinitialized_filter_starts_its_gate_afresh(run):
     feed.on_time(range(202, 300))
     s = est.status
     assert s.reinitializations == 1 == s.reinitializations_by_cause["requested"]
+
+
+def test_a_filter_started_mid_run_starts_from_the_sensors_not_the_keyframe(run):
+    """Issue 25: a respawned estimator's first sample comes from a run under way, the robot
+    somewhere along the square. Started on it, the filter takes the base pose its encoders'
+    leg angles give on the feet (`reinitialize_from`, counted as ``start``) instead of
+    filtering on from the stance keyframe: before, the estimate was 71 mm off and the robot
+    fell (a respawn in a lock-step run). A filter whose first sample is t = 0 starts from the
+    keyframe as before (no re-initialization: a run from its start is unchanged)."""
+    robot = RobotModel.load()
+    k0 = 650  # 1.3 s: on the square, after the shock, the load on
+    s = SensorStream(Estimator(robot), robot.stance_q(), control_period_s=PERIOD)
+    for t, z_enc, z_imu, z_pose, effort, _ in run[k0:k0 + 25]:
+        for sensor, z in (("imu", z_imu), ("base_pose", z_pose)):
+            if z is not None:
+                s.take(sensor, t, z)
+        est = s.joints(t, z_enc, effort)
+    q_true = run[k0 + 24][5]
+    assert s.ukf.status.reinitializations_by_cause["start"] == 1
+    assert s.ukf.status.reinitializations == 1
+    # 25 periods on, the base is where the truth is to about the encoders' resolution (1 mrad
+    # of leg angle over a 0.3 m leg: 0.3 mm; 1 mm leaves room for the feet's few-mm rolling
+    # that the keyframe's feet miss), where the keyframe is 40 mm from it
+    assert np.linalg.norm(est.q[:2] - q_true[:2]) < 1e-3
+    assert np.linalg.norm(robot.stance_q()[:2] - q_true[:2]) > 0.02
+    fresh = SensorStream(Estimator(robot), robot.stance_q(), control_period_s=PERIOD)
+    t, z_enc, _, _, effort, _ = run[0]
+    fresh.joints(t, z_enc, effort)
+    assert fresh.ukf.status.reinitializations == 0

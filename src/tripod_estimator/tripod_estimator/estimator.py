@@ -88,7 +88,11 @@ BASE_POSE_IDX = np.arange(0, 6, dtype=np.int64)
 SENSORS = ("encoders", "imu", "base_pose")
 # why the filter started over: the consistency monitor, a silence too long to predict across
 # (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
-REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested")
+# why the filter started over: its encoder NIS beyond its bound, a silence too long to
+# predict across, a state no standing robot can be in, a caller's request, or its first
+# sample coming from a run already under way (a restarted estimator: the robot is not at the
+# stance keyframe the filter starts from)
+REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested", "start")
 
 
 @dataclass(frozen=True)

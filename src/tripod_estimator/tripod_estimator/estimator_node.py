@@ -20,7 +20,6 @@ re-initializations are counted by cause (``reinitializations_inconsistent``, ``_
 """
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
@@ -127,9 +126,8 @@ class EstimatorNode(Node):
         if self._screen(topics.IMU, "imu", data, now_s) is None:
             return
         try:
-            s = conv.imu_from_cdr(data)
-            z = np.concatenate([s.quat_wxyz, s.angular_velocity, s.linear_acceleration])
-            self.stream.take("imu", s.t_s, z, now_s=now_s)
+            t_s, z = conv.imu_measurement_from_cdr(data)
+            self.stream.take("imu", t_s, z, now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.IMU, exc)
 
@@ -138,9 +136,8 @@ class EstimatorNode(Node):
         if self._screen(topics.BASE_POSE, "base_pose", data, now_s) is None:
             return
         try:
-            s = conv.pose_from_cdr(data)
-            self.stream.take("base_pose", s.t_s, np.concatenate([s.position, s.quat_wxyz]),
-                             now_s=now_s)
+            t_s, z = conv.pose_measurement_from_cdr(data)
+            self.stream.take("base_pose", t_s, z, now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.BASE_POSE, exc)
 
@@ -149,9 +146,8 @@ class EstimatorNode(Node):
         if self._screen(topics.JOINT_STATES, "joints", data, now_s) is None:
             return
         try:
-            enc = conv.encoders_from_cdr(data)
-            est = self.stream.joints(enc.t_s, np.concatenate([enc.position, enc.velocity]),
-                                     enc.effort, now_s=now_s)
+            t_s, z, effort = conv.encoder_measurement_from_cdr(data)
+            est = self.stream.joints(t_s, z, effort, now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.JOINT_STATES, exc)
         if est is None:  # re-sent: answer again, filter once

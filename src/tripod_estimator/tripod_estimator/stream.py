@@ -264,7 +264,14 @@ class SensorStream:
         else:
             periods = 1 if self.t_s is None else \
                 max(1, round((t_s - self.t_s) / self.control_period_s))
-            if self.t_s is not None and periods - 1 > MAX_GAP_PERIODS:
+            if self.t_s is None and t_s > 0.5 * self.control_period_s:
+                # the first sample of a run under way (a restarted estimator, or one started
+                # beside a running simulation): the robot stands where its encoders say on
+                # its feet, not at the stance keyframe (issue 25: a respawned estimator that
+                # filtered on from the keyframe was 71 mm off, and the robot fell)
+                self.ukf.reinitialize_from(z_enc, f"first sample at t = {t_s:.3f} s",
+                                           cause="start")
+            elif self.t_s is not None and periods - 1 > MAX_GAP_PERIODS:
                 self.gap_restarts += 1
                 self.ukf.reinitialize_from(z_enc, f"no sample for {periods - 1} periods",
                                            cause="gap")

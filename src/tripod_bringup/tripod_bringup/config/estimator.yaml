@@ -48,7 +48,8 @@
     consistency_nis_factor: 3.0             # inconsistent above 3 x the 24 dof (the shock: ~1.5 x)
     cholesky_jitter: 1.0e-12                # first jitter relative to mean(diag P), grown ×100 up to 6 times
     min_eigenvalue: 1.0e-14                 # floor of the eigenvalue-clipping fallback
-    max_lag_s: 0.01                         # skip encoder samples further behind the sim clock (a
-    #                                         filter back from a stall catches up); 0: never skip
+    max_lag_s: 0.01                         # count encoder samples further behind the sim clock
+    #                                         (lagging_samples; each is still filtered with its own
+    #                                         torque and answered); 0: not counted
     predict_ahead: true                     # predict on the command, before its measurement (exact)
     enabled: true                           # false: the node passes raw measurements through
