@@ -259,8 +259,9 @@ def test_a_filter_started_mid_run_starts_from_the_sensors_not_the_keyframe(run):
     somewhere along the square. Started on it, the filter takes the base pose its encoders'
     leg angles give on the feet (`reinitialize_from`, counted as ``start``) instead of
     filtering on from the stance keyframe: before, the estimate was 71 mm off and the robot
-    fell (a respawn in a lock-step run). A filter whose first sample is t = 0 starts from the
-    keyframe as before (no re-initialization: a run from its start is unchanged)."""
+    fell (a respawn in a lock-step run). That start is counted (``started_mid_run``), not as a
+    re-initialization: nothing lost track. A filter whose first sample is t = 0 starts from
+    the keyframe as before (a run from its start is unchanged)."""
     robot = RobotModel.load()
     k0 = 650  # 1.3 s: on the square, after the shock, the load on
     s = SensorStream(Estimator(robot), robot.stance_q(), control_period_s=PERIOD)
@@ -270,8 +271,7 @@ def test_a_filter_started_mid_run_starts_from_the_sensors_not_the_keyframe(run):
                 s.take(sensor, t, z)
         est = s.joints(t, z_enc, effort)
     q_true = run[k0 + 24][5]
-    assert s.ukf.status.reinitializations_by_cause["start"] == 1
-    assert s.ukf.status.reinitializations == 1
+    assert s.ukf.status.started_mid_run == 1 and s.ukf.status.reinitializations == 0
     # 25 periods on, the base is where the truth is to about the encoders' resolution (1 mrad
     # of leg angle over a 0.3 m leg: 0.3 mm; 1 mm leaves room for the feet's few-mm rolling
     # that the keyframe's feet miss), where the keyframe is 40 mm from it
@@ -280,4 +280,4 @@ def test_a_filter_started_mid_run_starts_from_the_sensors_not_the_keyframe(run):
     fresh = SensorStream(Estimator(robot), robot.stance_q(), control_period_s=PERIOD)
     t, z_enc, _, _, effort, _ = run[0]
     fresh.joints(t, z_enc, effort)
-    assert fresh.ukf.status.reinitializations == 0
+    assert fresh.ukf.status.started_mid_run == 0 == fresh.ukf.status.reinitializations

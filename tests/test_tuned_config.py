@@ -46,7 +46,7 @@ def _files(args):
 
 @pytest.mark.parametrize("law", CONTROLLERS)
 def test_every_node_validates_what_the_launcher_gives_it_from_config_tuned(law):
-    from tripod_controller.controller_node import ControllerNodeConfig
+    from tripod_controller.config import node_parameters
     from tripod_estimator.estimator_node import SECTIONS as ESTIMATOR
     from tripod_sim.sim_node import SECTIONS as SIM
     plan = launch.plan(launch.parse_args(["--quiet", "--config-dir", str(TUNED),
@@ -56,14 +56,9 @@ def test_every_node_validates_what_the_launcher_gives_it_from_config_tuned(law):
         given = {k: v for k, v in given.items() if k not in ROS_BUILTIN_PARAMETERS}
         build_sections(node, sections, given)  # raises ParameterError on any bad value
     given = _merged(_files(plan.args["controller_node"]), "controller_node")
-    own = {k: v for k, v in given.items() if k.startswith("scenario.")
-           or k in ControllerNodeConfig.__dataclass_fields__ or k in ROS_BUILTIN_PARAMETERS}
-    c = build_sections("controller_node", {"": ControllerNodeConfig, "scenario": ScenarioConfig},
-                       own)
-    assert c[""].controller == law
-    gains = {k: v for k, v in given.items() if k not in own}
-    cfg = load_law_params(gains, controller=law)
-    _same(cfg, load_law_params(TUNED / f"{law}.yaml", controller=law))
+    cfg, _, node_law = node_parameters("controller_node", given)  # the node's own split
+    assert cfg.controller == law
+    _same(node_law.cfg, load_law_params(TUNED / f"{law}.yaml", controller=law))
 
 
 @pytest.mark.parametrize("law", CONTROLLERS)

@@ -88,11 +88,7 @@ BASE_POSE_IDX = np.arange(0, 6, dtype=np.int64)
 SENSORS = ("encoders", "imu", "base_pose")
 # why the filter started over: the consistency monitor, a silence too long to predict across
 # (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
-# why the filter started over: its encoder NIS beyond its bound, a silence too long to
-# predict across, a state no standing robot can be in, a caller's request, or its first
-# sample coming from a run already under way (a restarted estimator: the robot is not at the
-# stance keyframe the filter starts from)
-REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested", "start")
+REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested")
 
 
 @dataclass(frozen=True)
@@ -126,6 +122,7 @@ class EstimatorStatus:
     process_failures: int = 0
     covariance_resets: int = 0
     gate_recoveries: int = 0
+    started_mid_run: int = 0       # first samples from a run under way (`start_from`)
     reinitializations: int = 0     # in all, and by cause (`REINIT_CAUSES`) below
     reinitializations_by_cause: dict = field(
         default_factory=lambda: dict.fromkeys(REINIT_CAUSES, 0))
@@ -616,15 +613,32 @@ class Estimator:
                                    cause="inconsistent")
 
     def reinitialize_from(self, z_enc, reason: str, *, cause: str = "requested") -> None:
-        """Start over from the sensors: the feet stay where the estimate had them (the
-        landmarks: nothing else says where the robot stands), the base pose is the one the
-        encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
-        encoders; velocities and acceleration zero, P = P0. Counted by ``cause``
-        (`REINIT_CAUSES`). A fresh start: the gate's count of rejections in a row starts
-        again too (the first rejection of the new filter is an outlier, not "again": a
-        re-initialized filter inflated P0 at its second sample and started over at once)."""
+        """Start over from the sensors (`_from_sensors`), counted by ``cause``
+        (`REINIT_CAUSES`)."""
         if cause not in REINIT_CAUSES:
             raise ValueError(f"cause: expected one of {REINIT_CAUSES}, got {cause!r}")
+        self._from_sensors(z_enc)
+        self.status.reinitializations += 1
+        self.status.reinitializations_by_cause[cause] += 1
+        self.status.last_event = f"{reason}: re-initialized from the sensors"
+
+    def start_from(self, z_enc) -> None:
+        """Start from the sensors a filter whose first sample comes from a run under way (a
+        restarted estimator: the robot is not at the stance keyframe it was built at;
+        issue 25). Not a re-initialization (nothing lost track): counted in
+        ``status.started_mid_run``."""
+        self._from_sensors(z_enc)
+        self.status.started_mid_run += 1
+        self.status.last_event = "started mid-run: initialized from the sensors"
+
+    def _from_sensors(self, z_enc) -> None:
+        """The state from the sensors: the feet stay where the estimate had them (the
+        landmarks: nothing else says where the robot stands), the base pose is the one the
+        encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
+        encoders; velocities and acceleration zero, P = P0. A fresh start: the gate's count
+        of rejections in a row starts again too (the first rejection of the new filter is an
+        outlier, not "again": a re-initialized filter inflated P0 at its second sample and
+        started over at once)."""
         self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         feet = np.column_stack([x[Sx.FEET:Sx.BASE_VX].reshape(3, 2),
@@ -640,9 +654,6 @@ class Estimator:
         self._nis.clear()
         self._consecutive = dict.fromkeys(SENSORS, 0)
         self._assumed_torque = False
-        self.status.reinitializations += 1
-        self.status.reinitializations_by_cause[cause] += 1
-        self.status.last_event = f"{reason}: re-initialized from the sensors"
 
     def update_imu(self, z) -> UpdateInfo:
         """z [10] = [quaternion w,x,y,z, gyro (3, base frame), accelerometer (3)].

@@ -218,7 +218,8 @@ class EstimatorNode(Node):
             s = self.ukf.status
             values.update(predictions=s.predictions, covariance_resets=s.covariance_resets,
                           gate_recoveries=s.gate_recoveries, process_failures=s.process_failures,
-                          reinitializations=s.reinitializations, inconsistent=s.inconsistent,
+                          reinitializations=s.reinitializations, started_mid_run=s.started_mid_run,
+                          inconsistent=s.inconsistent,
                           **{f"reinitializations_{k}": v
                              for k, v in s.reinitializations_by_cause.items()},
                           implausible_states=s.implausible_states,

@@ -269,8 +269,7 @@ class SensorStream:
                 # beside a running simulation): the robot stands where its encoders say on
                 # its feet, not at the stance keyframe (issue 25: a respawned estimator that
                 # filtered on from the keyframe was 71 mm off, and the robot fell)
-                self.ukf.reinitialize_from(z_enc, f"first sample at t = {t_s:.3f} s",
-                                           cause="start")
+                self.ukf.start_from(z_enc)
             elif self.t_s is not None and periods - 1 > MAX_GAP_PERIODS:
                 self.gap_restarts += 1
                 self.ukf.reinitialize_from(z_enc, f"no sample for {periods - 1} periods",
