@@ -29,7 +29,9 @@ EXECUTABLES = {"sim_node": "tripod_sim", "estimator_node": "tripod_estimator",
 PACKAGES = tuple(sorted(p.name for p in (Path(__file__).resolve().parents[1] / "src").glob("tripod_*")
                         if p.is_dir()))
 BUILD_TIMEOUT_S = 120.0   # ~5 s on this machine; generous for a loaded CI box
-LOOP_DEADLINE_S = 30.0    # start-up (imports, UKF set-up, discovery) ~5 s + 0.3 sim s at RTF ~0.3
+# A hang guard, not a speed bound: warm start-up is ~5 s, but a fresh install compiles the
+# kernels in three processes at once on 2 cores, and a loaded CI box missed 30 s.
+LOOP_DEADLINE_S = 150.0
 SIM_TIME_TARGET_S = 0.3   # 150 control periods at 500 Hz
 STOP_TIMEOUT_S = 15.0
 # A module load line of PYTHONVERBOSE: "# code object from /p/x.py" or "# /p/__pycache__/x.pyc

@@ -36,12 +36,14 @@ Q_RAD = 1e-11
 
 
 def counters(est) -> dict:
-    """The counters both filters have (the causes of re-initializations are new), but the
+    """The counters both filters have (the causes of re-initializations and the mid-run start
+    are new), but the
     consistency window's mean: the old one averaged the gated samples in, the new one leaves
     them out (issue 24), so they differ by design while a gated sample is in the window."""
     c = asdict(est.status)
     c.pop("nis_mean")
     c.pop("reinitializations_by_cause", None)
+    c.pop("started_mid_run", None)  # new with Estimator.start_from
     return c
 
 
