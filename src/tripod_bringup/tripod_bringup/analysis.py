@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Callable, Mapping
+from typing import Callable, Mapping, NamedTuple
 
 import numpy as np
 from mcap_ros2.decoder import DecoderFactory
@@ -72,30 +72,51 @@ class RunData:
 
 # --- reading --------------------------------------------------------------------------------
 
-def _joint_reader(kind: str) -> Callable:
+def _joint_reader(kind: str, from_cdr: bool) -> Callable:
+    """A topic's reader: its message (``from_cdr`` False) or its CDR bytes -> (t_s, arrays),
+    with the contract's checks (MessageError)."""
+    coordinates = conv.coordinates_from_cdr if from_cdr else conv.coordinates_from_msg
+    encoders = conv.encoders_from_cdr if from_cdr else conv.encoders_from_msg
+    effort = conv.effort_command_from_cdr if from_cdr else conv.effort_command_from_msg
+
     def read(msg) -> tuple[float, dict]:
         if kind == "coords":
-            a = conv.coordinates_from_msg(msg)
+            a = coordinates(msg)
             return a.t_s, {"q": a.position, "qd": a.velocity}
         if kind == "encoders":
-            a = conv.encoders_from_msg(msg)
+            a = encoders(msg)
             return a.t_s, {"q": a.position, "qd": a.velocity, "effort": a.effort}
         if kind == "effort":
-            t_s, tau = conv.effort_command_from_msg(msg)
+            t_s, tau = effort(msg)
             return t_s, {"tau": tau}
-        a = conv.coordinates_from_msg(msg, require=("effort",))
+        a = coordinates(msg, require=("effort",))
         return a.t_s, {"d": a.effort}
     return read
 
 
-READERS: Mapping[str, Callable] = {
-    topics.GROUND_TRUTH_STATE: _joint_reader("coords"),
-    topics.CONTROLLER_REFERENCE: _joint_reader("coords"),
-    topics.ESTIMATOR_STATE: _joint_reader("coords"),
-    topics.JOINT_STATES: _joint_reader("encoders"),
-    topics.CONTROLLER_EFFORT_COMMANDS: _joint_reader("effort"),
-    topics.DISTURBANCE: _joint_reader("disturbance"),
-    topics.CLOCK: lambda msg: (conv.clock_from_msg(msg), {}),
+class TopicReader(NamedTuple):
+    """How `load_run` reads a topic: its contract type, and its readers of the CDR bytes
+    (the loop's own fast readers) and of a decoded message (a channel of another type)."""
+
+    type_name: str
+    from_cdr: Callable
+    from_msg: Callable
+
+
+def _topic_reader(kind: str, type_name: str = "sensor_msgs/msg/JointState") -> TopicReader:
+    return TopicReader(type_name, _joint_reader(kind, True), _joint_reader(kind, False))
+
+
+READERS: Mapping[str, TopicReader] = {
+    topics.GROUND_TRUTH_STATE: _topic_reader("coords"),
+    topics.CONTROLLER_REFERENCE: _topic_reader("coords"),
+    topics.ESTIMATOR_STATE: _topic_reader("coords"),
+    topics.JOINT_STATES: _topic_reader("encoders"),
+    topics.CONTROLLER_EFFORT_COMMANDS: _topic_reader("effort"),
+    topics.DISTURBANCE: _topic_reader("disturbance"),
+    topics.CLOCK: TopicReader("rosgraph_msgs/msg/Clock",
+                              lambda data: (conv.clock_from_cdr(data), {}),
+                              lambda msg: (conv.clock_from_msg(msg), {})),
 }
 
 
@@ -124,18 +145,28 @@ def load_run(recording: Recording, name: str | None = None) -> RunData:
         raise RecordingError(f"{recording.path}: no {', '.join(missing)} in the recording (it has "
                              f"{sorted(present) or 'no topics'}); analysis needs the ground "
                              f"truth, the reference and the commands")
-    decoders = {}  # channel id -> (contract topic, decoder)
+    # channel id -> (contract topic, its reader of the message's bytes): the CDR bytes read
+    # as the nodes read them (issue 24: mcap_ros2's decoding was most of an analysis), a
+    # channel of another type decoded by its schema first (and refused by the contract)
+    readers = {}
     for cid, ch in recording.channels.items():
-        if names.get(ch.topic) in READERS:
-            decoders[cid] = names[ch.topic], factory.decoder_for(
-                ch.message_encoding, recording.schemas[ch.schema_id])
+        topic = names.get(ch.topic)
+        if topic not in READERS:
+            continue
+        schema = recording.schemas[ch.schema_id]
+        if schema.name == READERS[topic].type_name:
+            readers[cid] = topic, READERS[topic].from_cdr
+        else:
+            decode, from_msg = factory.decoder_for(ch.message_encoding, schema), \
+                READERS[topic].from_msg
+            readers[cid] = topic, lambda data, _d=decode, _r=from_msg: _r(_d(data))
     rows: dict[str, list] = {t: [] for t in READERS}
     for m in recording.messages:
-        topic, dec = decoders.get(m.channel_id, (None, None))
-        if dec is None:
+        topic, read = readers.get(m.channel_id, (None, None))
+        if read is None:
             continue
         try:
-            t_s, values = READERS[topic](dec(m.data))
+            t_s, values = read(m.data)
         except MessageError as exc:
             raise RecordingError(f"{recording.path}: a message on {m.topic} at log time "
                                  f"{m.log_time_ns} ns breaks the contract: {exc}") from None

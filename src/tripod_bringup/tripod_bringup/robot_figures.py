@@ -8,7 +8,6 @@ contact points (green) and the CoM's ground projection (orange).
 """
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Sequence
 
@@ -195,33 +194,55 @@ def robot_animation(run: an.RunData, robot: RobotModel, out: Path, *,
     zero = np.zeros(robot.mj.nv)
     com = an.com_path(robot, q)
     palette = _palette(robot)
+    # One figure for every frame, drawn once without what moves; a frame restores that
+    # background and draws only the robot, the overlays, the paths and the title over it
+    # (issue 24: rebuilding and redrawing the axes, ticks and legend per frame was 6/7 of it).
+    fig = plt.figure(figsize=(8.0, 4.0), dpi=GIF_DPI)
+    indices = frame_indices(t, fps)
+    ax = _axes3d(fig, 121, f"{an_label(run)}   t = {t[indices[-1]]:.1f} s")
+    top = fig.add_subplot(122)
+    sq = _closed(square) * 1e3
+    top.plot(sq[:, 0], sq[:, 1], color=SQUARE_COLOR, lw=1, label="reference square")
+    base_path, = top.plot([], [], "k-", lw=0.8, label="base path")
+    support, = top.plot([], [], color=SUPPORT_COLOR, lw=1, label="support triangle")
+    com_path, = top.plot([], [], color=COM_COLOR, lw=0.8)
+    com_dot, = top.plot([], [], "o", color=COM_COLOR, ms=4, label="CoM projection")
+    top.set(xlim=(-320, 320), ylim=(-320, 320), aspect="equal", xlabel="x (mm)",
+            ylabel="y (mm)")
+    top.tick_params(labelsize=6)
+    legend = top.legend(fontsize=6, loc="upper right")
+    fig.tight_layout()  # (with the longest title in place)
+    moving_top = (base_path, support, com_path, com_dot, legend)
+    for artist in (ax.title, *moving_top):
+        artist.set_animated(True)  # left out of the background
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
     frames = []
-    fig = plt.figure(figsize=(8.0, 4.0))
-    for k, i in enumerate(frame_indices(t, fps)):
-        fig.clear()
-        ax = _axes3d(fig, 121, f"{an_label(run)}   t = {t[i]:.1f} s")
+    for i in indices:
+        fig.canvas.restore_region(background)
+        before = set(ax.collections) | set(ax.lines)
         robot.set_state(data, q[i], zero)
         cp = robot.contact_points(data)
         draw_robot(ax, robot, data)
         draw_ground(ax, square, cp, com[i])
-        top = fig.add_subplot(122)
-        sq, tri = _closed(square) * 1e3, _closed(cp[:, 0:2]) * 1e3
-        top.plot(sq[:, 0], sq[:, 1], color=SQUARE_COLOR, lw=1, label="reference square")
-        top.plot(q[:i + 1, 0] * 1e3, q[:i + 1, 1] * 1e3, "k-", lw=0.8, label="base path")
-        top.plot(tri[:, 0], tri[:, 1], color=SUPPORT_COLOR, lw=1, label="support triangle")
-        top.plot(com[:i + 1, 0] * 1e3, com[:i + 1, 1] * 1e3, color=COM_COLOR, lw=0.8)
-        top.plot(com[i, 0] * 1e3, com[i, 1] * 1e3, "o", color=COM_COLOR, ms=4,
-                 label="CoM projection")
-        top.set(xlim=(-320, 320), ylim=(-320, 320), aspect="equal", xlabel="x (mm)",
-                ylabel="y (mm)")
-        top.tick_params(labelsize=6)
-        top.legend(fontsize=6, loc="upper right")
-        if k == 0:  # the layout of the first frame serves all (fig.clear keeps it): laying
-            fig.tight_layout()  # out draws the figure once more, half a frame's cost
-        buf = io.BytesIO()
-        fig.savefig(buf, dpi=GIF_DPI, format="png")
-        frames.append(Image.open(buf).convert("RGB").quantize(palette=palette,
-                                                              dither=Image.Dither.NONE))
+        moving = sorted((a for a in (*ax.collections, *ax.lines) if a not in before),
+                        key=lambda a: a.get_zorder())  # (the axes' own order: zorder)
+        for artist in moving:
+            if hasattr(artist, "do_3d_projection"):  # (what Axes3D.draw does first)
+                artist.do_3d_projection()
+            ax.draw_artist(artist)
+            artist.remove()
+        ax.title.set_text(f"{an_label(run)}   t = {t[i]:.1f} s")
+        ax.draw_artist(ax.title)
+        tri = _closed(cp[:, 0:2]) * 1e3
+        base_path.set_data(q[:i + 1, 0] * 1e3, q[:i + 1, 1] * 1e3)
+        support.set_data(tri[:, 0], tri[:, 1])
+        com_path.set_data(com[:i + 1, 0] * 1e3, com[:i + 1, 1] * 1e3)
+        com_dot.set_data([com[i, 0] * 1e3], [com[i, 1] * 1e3])
+        for artist in moving_top:
+            top.draw_artist(artist)
+        rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+        frames.append(Image.fromarray(rgb).quantize(palette=palette, dither=Image.Dither.NONE))
     plt.close(fig)
     path = out / f"robot_{_file_stem(run)}.gif"
     frames[0].save(path, save_all=True, append_images=frames[1:], optimize=True, loop=0,

@@ -816,6 +816,11 @@ def clock_from_msg(msg: Clock) -> float:
     return stamp_to_s(msg.clock)
 
 
+def clock_from_cdr(data: bytes) -> float:
+    """`clock_from_msg` of the CDR bytes (a Clock is its stamp); reason: stamp."""
+    return cdr.cdr_stamp_s(data)
+
+
 # --- run announcement ---------------------------------------------------------------------------
 
 def run_start_to_msg(wall_ns: int, *, start: StampLike = 0.0) -> TimeReference:
