@@ -92,3 +92,19 @@ def test_a_pause_is_no_lock_step_timeout():
     assert s.counters.lock_step_timeouts == 0
     s.resumed(wall_s=20.0)                   # nothing waiting: nothing to restart
     assert not s.waiting and s.tick(30.0) is Action.NONE
+
+
+def test_free_run_counts_its_late_periods_after_the_start_apart():
+    # issue 24: a run's verdict leaves out its first START_PERIODS (the processes' first
+    # second); every period is still in late_commands
+    from tripod_sim.simulation import START_PERIODS
+    s = stepping(lock_step=False)
+    n, late_at = START_PERIODS + 100, {3, 7, START_PERIODS + 1, START_PERIODS + 50}
+    for k in range(n):
+        stamp, wall = 0.002 * k, 10.0 + 0.002 * k
+        s.sent(stamp, wall_s=wall)
+        if k not in late_at:
+            assert s.command(stamp, sim_t_s=stamp, wall_s=wall + 0.001) is Action.PREPARE
+        assert s.tick(wall + 0.002) is Action.STEP_HELD
+    c = s.counters
+    assert (c.late_commands, c.periods_after_start, c.late_after_start) == (4, 100, 2)

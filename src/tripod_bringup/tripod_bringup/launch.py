@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import itertools
+import math
 import os
 import re
 import signal
@@ -193,6 +194,14 @@ def recorder_priority(loop_priority: int) -> int:
     lost a message (one above it lost 293). What a loop that takes every cycle of a core
     costs the recorder is counted, or said (`recording.RecorderAccount`)."""
     return max(1, loop_priority - RECORDER_PRIORITY_BELOW) if loop_priority else 0
+
+
+def pacing(opts: argparse.Namespace) -> tuple[float, float] | None:
+    """(real-time factor, control period s) of a paced free run, else None."""
+    if not (opts.free_run and opts.real_time_factor > 0):
+        return None
+    return float(opts.real_time_factor), \
+        load_scenario(Path(opts.config_dir) / "scenario.yaml").control_period_s
 
 
 def rt_priority(opts: argparse.Namespace) -> int:
@@ -510,8 +519,10 @@ class Progress:
     any node reports (issue 18) in ``conflict``."""
 
     def __init__(self, node, duration_s: float, quiet: bool, *, stop_on_second_source=True,
-                 restarts: Restarts | None = None):
+                 restarts: Restarts | None = None, pacing: tuple[float, float] | None = None):
         self.stop_on_second_source = stop_on_second_source
+        self.pacing = pacing  # a paced free run's (factor, control period s), for `advice`
+        self._last_clock_wall = None
         self._node = node
         self.restarts = restarts or Restarts()
         self.reported = ""  # --second-source report: the first one, said once, run goes on
@@ -568,11 +579,14 @@ class Progress:
             text += (f"; OVERRUN: {100 * float(d.get('late_share', 0)):.0f} % of the last "
                      f"periods stepped before their command arrived, real-time factor "
                      f"{d.get('real_time_factor', -1):.2f}")
+        advice = self.advice()
+        if advice is not None:  # issue 24: what the machine sustained, what to ask of it
+            text += f"\n[tripod-launch] {advice.line()}"
         return text
 
     def _on_clock(self, msg) -> None:
         self.t_s = conv.clock_from_msg(msg)
-        now = time.monotonic()
+        now = self._last_clock_wall = time.monotonic()
         if self._wall0 is None:
             self._wall0 = (now, self.t_s)
         if not self._quiet and now - self._last_print >= PROGRESS_PERIOD_S:
@@ -593,6 +607,33 @@ class Progress:
     def done(self) -> bool:
         return self.t_s >= self._duration - 1e-9
 
+    def sustained_real_time_factor(self) -> float:
+        """Sim seconds per wall second between the first and the last /clock seen (NaN
+        before two)."""
+        if self._wall0 is None or self._last_clock_wall <= self._wall0[0]:
+            return math.nan
+        return (self.t_s - self._wall0[1]) / (self._last_clock_wall - self._wall0[0])
+
+    def advice(self):
+        """A paced free run's `rate_advice.RateAdvice` from the simulator's last counts (its
+        periods after the start, issue 24), None for other runs or without its counts."""
+        d = self.sim_diagnostics
+        if self.pacing is None or "periods_after_start" not in d:
+            return None
+        from tripod_bringup.rate_advice import advise
+        after = int(d["periods_after_start"])
+        periods, late = (after, int(d["late_after_start"])) if after else \
+            (int(d.get("periods", 0)), min(int(d.get("late_commands", 0)),
+                                           int(d.get("periods", 0))))
+        factor, period_s = self.pacing
+        # the simulator's own rate over its last window, else the launcher's view of /clock
+        # (which counts the start's hold at t = 0 against it)
+        sustained = float(d.get("real_time_factor", -1.0))
+        if not sustained > 0:
+            sustained = self.sustained_real_time_factor()
+        return advise(factor, sustained, periods, late, float(d.get("latency_p99_ms", -1.0)),
+                      period_s)
+
 
 def _init_interruptible() -> None:
     """rclpy.init, with SIGINT and SIGTERM raising KeyboardInterrupt, which the run loops
@@ -604,7 +645,7 @@ def _init_interruptible() -> None:
         signal.signal(sig, signal.default_int_handler)
 
 
-def run_processes(p: LaunchPlan, opts) -> int:
+def run_processes(p: LaunchPlan, opts, outcome: dict | None = None) -> int:
     node, code = start_launcher_node(opts)
     if node is None:
         return code
@@ -620,7 +661,8 @@ def run_processes(p: LaunchPlan, opts) -> int:
 
     restarts = Restarts(opts.respawn)
     progress = Progress(node, opts.duration, opts.quiet,
-                        stop_on_second_source=opts.second_source == "stop", restarts=restarts)
+                        stop_on_second_source=opts.second_source == "stop", restarts=restarts,
+                        pacing=pacing(opts))
     failed = ""
     try:  # from the first process on: whatever stops the launcher stops them all
         if "recorder_node" in p.args:  # the recorder first, so that it sees the run from t = 0
@@ -670,6 +712,8 @@ def run_processes(p: LaunchPlan, opts) -> int:
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()
+    if outcome is not None:
+        outcome["advice"] = progress.advice()
     return report(codes, failed, progress, opts)
 
 
@@ -764,7 +808,7 @@ def _spin_quietly(executor) -> None:
         spin_while(executor, rclpy.ok)
 
 
-def run_in_process(p: LaunchPlan, opts) -> int:
+def run_in_process(p: LaunchPlan, opts, outcome: dict | None = None) -> int:
     """All nodes in one process and one executor (lock-step runs are then bit-reproducible)."""
     from tripod_bringup.pipeline import build_nodes
     progress_node, code = start_launcher_node(opts)
@@ -788,7 +832,7 @@ def run_in_process(p: LaunchPlan, opts) -> int:
     side_thread = threading.Thread(target=_spin_quietly, args=(side,), daemon=True)
     side_thread.start()
     progress = Progress(progress_node, opts.duration, opts.quiet,
-                        stop_on_second_source=opts.second_source == "stop")
+                        stop_on_second_source=opts.second_source == "stop", pacing=pacing(opts))
     executor.add_node(progress_node)
     code = 0
     def failed() -> bool:
@@ -809,6 +853,8 @@ def run_in_process(p: LaunchPlan, opts) -> int:
             n.destroy_node()
         rclpy.try_shutdown()
         side_thread.join(timeout=5.0)
+    if outcome is not None:
+        outcome["advice"] = progress.advice()
     if progress.conflict:
         return stopped_for(progress.conflict)
     if not opts.quiet:
@@ -817,6 +863,18 @@ def run_in_process(p: LaunchPlan, opts) -> int:
             print(progress.summary(), flush=True)
     print_recording_account(opts, progress)
     return code
+
+
+def _real_time_factor_argument(text: str):
+    if text == "auto":
+        return text
+    try:
+        factor = float(text)
+    except ValueError:
+        factor = math.nan
+    if not (math.isfinite(factor) and factor >= 0):
+        raise argparse.ArgumentTypeError(f"expected a factor >= 0 or auto, got {text!r}")
+    return factor
 
 
 def _rt_priority_argument(text: str):
@@ -837,8 +895,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run with recorder_node")
     ap.add_argument("--no-ukf", action="store_true", help="estimator passes raw sensors through")
     ap.add_argument("--free-run", action="store_true", help="free run instead of lock-step")
-    ap.add_argument("--real-time-factor", type=float, default=1.0,
-                    help="free-run pacing (0: as fast as possible)")
+    ap.add_argument("--real-time-factor", type=_real_time_factor_argument, default=1.0,
+                    metavar="F|auto",
+                    help="free-run pacing (0: as fast as possible); auto: short probe runs "
+                    "find the largest factor this machine holds (under 1 %% of the periods "
+                    "late, with the recorder when recording) and the run goes at it")
     ap.add_argument("--rt-priority", default="auto", type=_rt_priority_argument,
                     metavar="N|auto",
                     help="SCHED_FIFO priority (1-99) of the simulator, estimator and controller "
@@ -877,6 +938,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         ap.error(f"--duration must be > 0 sim seconds, got {opts.duration}")
     if opts.seed < 0:
         ap.error(f"--seed must be >= 0, got {opts.seed}")
+    if opts.real_time_factor == "auto" and not opts.free_run:
+        ap.error("--real-time-factor auto paces a free run: add --free-run (lock-step runs "
+                 "as fast as the loop answers)")
     if not opts.discovery_wait >= 0:
         ap.error(f"--discovery-wait must be >= 0 wall seconds, got {opts.discovery_wait}")
     if opts.namespace is not None:  # `main` resolves the default (`run_namespace`)
@@ -921,13 +985,33 @@ def main(argv=None) -> int:
     if not opts.quiet:
         print(f"[tripod-launch] namespace {opts.namespace} (to join: tripod-view --ros-args -r "
               f"__ns:={opts.namespace})", flush=True)
+    auto = opts.real_time_factor == "auto"
     try:
+        if auto:  # the files checked once, before the first probe
+            opts.real_time_factor = 1.0
         p = plan(opts)
         check_parameter_files(p)  # before any process: one line, exit 2
     except ValueError as exc:  # a malformed parameter file (ParameterError): no traceback
         print(f"tripod-launch: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETERS
-    return run_in_process(p, opts) if opts.in_process else run_processes(p, opts)
+    if auto:
+        from tripod_bringup.rate_probe import probe_real_time_factor
+        factor, code = probe_real_time_factor(opts, run_once)
+        if code or not factor:
+            return code or EXIT_FAILED
+        opts.real_time_factor = factor
+        p = plan(opts)
+    return run_once(p, opts)
+
+
+def run_once(p: LaunchPlan, opts, outcome: dict | None = None) -> int:
+    """One run of plan ``p``, in one process or in the nodes' own; ``outcome`` (if given)
+    gets its `rate_advice.RateAdvice` ("advice", paced free runs) and exit code."""
+    code = run_in_process(p, opts, outcome) if opts.in_process else \
+        run_processes(p, opts, outcome)
+    if outcome is not None:
+        outcome["code"] = code
+    return code
 
 
 if __name__ == "__main__":

@@ -346,6 +346,7 @@ class SimNode(Node):
             "sim_time_s": round(self.sim.t_s, 6), "periods": c.periods, "paused": self._paused,
             "late_commands": c.late_commands, "lock_step_resends": c.lock_step_resends,
             "lock_step_timeouts": c.lock_step_timeouts,
+            "periods_after_start": c.periods_after_start, "late_after_start": c.late_after_start,
             "command_timeouts": self.sim.drives.command_timeouts,  # the drives' holds
             "drive_hold": self.sim.drives.holding,
             "drive_hold_s": round(self.sim.drives.hold_s, 6),

@@ -28,6 +28,7 @@ STARTUP_RESEND_S = 0.1  # wall time between re-sends until the first command arr
 STAMP_EPS_S = 1e-7      # a command answers the measurement of its stamp to within this
 LATENCY_WINDOW = 5000   # latencies kept for the percentiles on /diagnostics
 OVERRUN_WINDOW = 250    # free-run periods over which the late share is measured (0.5 s)
+START_PERIODS = 500     # free-run periods of the start, left out of the *_after_start counts (1 s)
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,10 @@ class SimCounters:
     #                                 measurement; lock-step: commands that arrived too late
     lock_step_resends: int = 0      # lock-step: measurements sent again for want of an answer
     lock_step_timeouts: int = 0     # lock-step: periods stepped on the held command
+    # free run after its first START_PERIODS (the processes' first second: caches, page
+    # faults, the first garbage collections), as a run's steady rate is judged (issue 24)
+    periods_after_start: int = 0
+    late_after_start: int = 0
 
 
 class Simulation:
@@ -227,6 +232,7 @@ class Stepping:
         self.ever_commanded = False
         self.held_stamp_s: float | None = None  # free run: stamp of the held command
         self.recent_late: deque[bool] = deque(maxlen=OVERRUN_WINDOW)  # free run, per period
+        self.free_periods = 0
 
     @property
     def waiting(self) -> bool:
@@ -305,6 +311,10 @@ class Stepping:
         late = not self.answered
         self.counters.late_commands += late
         self.recent_late.append(late)
+        self.free_periods += 1
+        if self.free_periods > START_PERIODS:
+            self.counters.periods_after_start += 1
+            self.counters.late_after_start += late
         return Action.STEP_HELD
 
     @property
