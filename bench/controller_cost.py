@@ -3,8 +3,8 @@
 Usage: .venv/bin/python bench/controller_cost.py [--baseline 51be05b] [--seconds 1.0]
        [--delay 2] [--repeats 5]
 
-The baseline's tripod_description and tripod_controller are taken from git (``git archive``)
-into a temporary directory under the names old_tripod_description and old_tripod_controller,
+The baseline's tripod_description and tripod_controller are taken from git
+(bench/baseline.py) under the names baseline_tripod_description and baseline_tripod_controller,
 so both implementations run in one process, call by call interleaved (the machine's load
 falls on both alike). 51be05b is the tree before issue 24's work on the controller.
 
@@ -25,10 +25,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import re
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -39,25 +36,17 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 LAWS = ("dhsmc", "ismc", "id")
 PACKAGES = ("tripod_description", "tripod_controller")
+sys.path.insert(0, str(ROOT / "bench"))
+from baseline import load_baseline  # noqa: E402
 
 
-def load_baseline(rev: str, into: Path):
-    """The baseline's packages, imported as old_<name> (their own imports renamed alike)."""
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev] +
-                             [f"src/{p}/{p}" for p in PACKAGES], check=True,
-                             capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
-    pattern = re.compile(r"\btripod_(description|controller)\b")
-    for p in PACKAGES:
-        src = into / "src" / p / p
-        dst = into / f"old_{p}"
-        src.rename(dst)
-        for f in dst.rglob("*.py"):
-            f.write_text(pattern.sub(r"old_tripod_\1", f.read_text()))
-    sys.path.insert(0, str(into))
-    return (importlib.import_module("old_tripod_description"),
-            importlib.import_module("old_tripod_controller.controller"),
-            importlib.import_module("old_tripod_description.robot_model"))
+def load_old(rev: str):
+    """The baseline's packages (`baseline.load_baseline`): RobotModel's package, the
+    controller module and the robot model module of revision ``rev``."""
+    load_baseline(rev, PACKAGES)
+    return (importlib.import_module("baseline_tripod_description"),
+            importlib.import_module("baseline_tripod_controller.controller"),
+            importlib.import_module("baseline_tripod_description.robot_model"))
 
 
 def recorded_states(seconds: float):
@@ -125,52 +114,51 @@ def main(argv=None) -> int:
     from tripod_controller.controller import make_controller
     from tripod_description import RobotModel
     from tripod_description.robot_model import constrained_acceleration
-    with tempfile.TemporaryDirectory(prefix="controller_cost_") as tmp:
-        old_desc, old_ctrl, old_rm = load_baseline(args.baseline, Path(tmp))
-        scenario, t, q, qd = recorded_states(args.seconds)
-        n = len(t)
-        print(f"{n} recorded true states; CPU medians per call (us) over {args.repeats} "
-              f"passes; old = {args.baseline}, new = this tree\n")
-        robots = {"old": old_desc.RobotModel.load(mass_scale=scenario.nominal_mass_scale),
-                  "new": RobotModel.load(mass_scale=scenario.nominal_mass_scale)}
-        makers = {"old": old_ctrl.make_controller, "new": make_controller}
-        print(f"{'':40s}{'old':>10s}{'new':>10s}{'new/old':>9s}")
-        row = lambda name, a, b: print(f"{name:40s}{a:10.1f}{b:10.1f}{b / a:9.2f}")  # noqa
-        for delay in (0, args.delay):
-            sc = replace(scenario, command_delay_periods=delay)
-            for law in LAWS:
-                ctrls = {v: makers[v](law, robots[v], sc, CONFIG / f"{law}.yaml")
-                         for v in ("old", "new")}
-                dtau = 0.0
-                for c in ctrls.values():
-                    c.reset()
-                for k in range(n):  # the torques of both, and the warm-up of both
-                    a, b = (ctrls[v].compute(t[k], q[k], qd[k]).tau for v in ("old", "new"))
-                    dtau = max(dtau, float(np.max(np.abs(a - b)) / np.max(np.abs(a))))
-                cost = {}
-                for v, c in ctrls.items():
-                    cost[v] = cpu_median(lambda k, c=c: c.compute(t[k], q[k], qd[k]), n,
-                                         args.repeats, reset=c.reset)
-                row(f"{law} compute, delay {delay}", cost["old"], cost["new"])
-                split = {v: parts(ctrls[v], t, q, qd, robots[v].make_data())
-                         for v in ("old", "new")}
-                for name in split["new"]:
-                    row(f"  {name}", *(cpu_median(split[v][name], n, args.repeats,
-                                                  reset=ctrls[v].reset)
-                                       for v in ("old", "new")))
-                print(f"  torques: largest relative difference {dtau:.1e}")
-        print("\nthe other callers' pieces")
-        data = {v: robots[v].make_data() for v in robots}
-        row("RobotModel.terms (with geometry)",
-            *(cpu_median(lambda k, v=v: robots[v].terms(data[v], q[k], qd[k]), n,
-                         args.repeats) for v in ("old", "new")))
-        terms = [robots["new"].terms(data["new"], q[k], qd[k]) for k in range(n)]
-        force = np.zeros(18)
-        row("constrained_acceleration",
-            *(cpu_median(lambda k, f=f: f(terms[k], force), n, args.repeats)
-              for f in (old_rm.constrained_acceleration, constrained_acceleration)))
-        row("RobotModel.feet_fk", *(cpu_median(lambda k, v=v: robots[v].feet_fk(q[k]), n,
-                                                args.repeats) for v in ("old", "new")))
+    old_desc, old_ctrl, old_rm = load_old(args.baseline)
+    scenario, t, q, qd = recorded_states(args.seconds)
+    n = len(t)
+    print(f"{n} recorded true states; CPU medians per call (us) over {args.repeats} "
+          f"passes; old = {args.baseline}, new = this tree\n")
+    robots = {"old": old_desc.RobotModel.load(mass_scale=scenario.nominal_mass_scale),
+              "new": RobotModel.load(mass_scale=scenario.nominal_mass_scale)}
+    makers = {"old": old_ctrl.make_controller, "new": make_controller}
+    print(f"{'':40s}{'old':>10s}{'new':>10s}{'new/old':>9s}")
+    row = lambda name, a, b: print(f"{name:40s}{a:10.1f}{b:10.1f}{b / a:9.2f}")  # noqa
+    for delay in (0, args.delay):
+        sc = replace(scenario, command_delay_periods=delay)
+        for law in LAWS:
+            ctrls = {v: makers[v](law, robots[v], sc, CONFIG / f"{law}.yaml")
+                     for v in ("old", "new")}
+            dtau = 0.0
+            for c in ctrls.values():
+                c.reset()
+            for k in range(n):  # the torques of both, and the warm-up of both
+                a, b = (ctrls[v].compute(t[k], q[k], qd[k]).tau for v in ("old", "new"))
+                dtau = max(dtau, float(np.max(np.abs(a - b)) / np.max(np.abs(a))))
+            cost = {}
+            for v, c in ctrls.items():
+                cost[v] = cpu_median(lambda k, c=c: c.compute(t[k], q[k], qd[k]), n,
+                                     args.repeats, reset=c.reset)
+            row(f"{law} compute, delay {delay}", cost["old"], cost["new"])
+            split = {v: parts(ctrls[v], t, q, qd, robots[v].make_data())
+                     for v in ("old", "new")}
+            for name in split["new"]:
+                row(f"  {name}", *(cpu_median(split[v][name], n, args.repeats,
+                                              reset=ctrls[v].reset)
+                                   for v in ("old", "new")))
+            print(f"  torques: largest relative difference {dtau:.1e}")
+    print("\nthe other callers' pieces")
+    data = {v: robots[v].make_data() for v in robots}
+    row("RobotModel.terms (with geometry)",
+        *(cpu_median(lambda k, v=v: robots[v].terms(data[v], q[k], qd[k]), n,
+                     args.repeats) for v in ("old", "new")))
+    terms = [robots["new"].terms(data["new"], q[k], qd[k]) for k in range(n)]
+    force = np.zeros(18)
+    row("constrained_acceleration",
+        *(cpu_median(lambda k, f=f: f(terms[k], force), n, args.repeats)
+          for f in (old_rm.constrained_acceleration, constrained_acceleration)))
+    row("RobotModel.feet_fk", *(cpu_median(lambda k, v=v: robots[v].feet_fk(q[k]), n,
+                                            args.repeats) for v in ("old", "new")))
     return 0
 
 
