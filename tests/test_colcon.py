@@ -33,7 +33,7 @@ BUILD_TIMEOUT_S = 120.0   # ~5 s on this machine; generous for a loaded CI box
 # kernels in three processes at once on 2 cores, and a loaded CI box missed 30 s.
 LOOP_DEADLINE_S = 150.0
 SIM_TIME_TARGET_S = 0.3   # 150 control periods at 500 Hz
-STOP_TIMEOUT_S = 15.0
+STOP_TIMEOUT_S = 60.0    # a hang guard: a node still starting (cold imports) handles SIGINT late
 # A module load line of PYTHONVERBOSE: "# code object from /p/x.py" or "# /p/__pycache__/x.pyc
 # matches /p/x.py".
 LOADED_FROM = re.compile(r"^# (?:code object from|\S+ matches) '?(\S+?\.py)'?$", re.M)
