@@ -33,8 +33,8 @@ from tripod_scenario.scenario import ScenarioConfig
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_msgs_py.errors import MessageError
+from tripod_msgs_py.stamps import NS_PER_S
 
-NS_PER_S = 1_000_000_000
 STAMP_KEY_US = 1e6  # stamps are matched at 1 us resolution (sim stamps are ms multiples)
 REQUIRED_TOPICS = (topics.GROUND_TRUTH_STATE, topics.CONTROLLER_REFERENCE,
                    topics.CONTROLLER_EFFORT_COMMANDS)

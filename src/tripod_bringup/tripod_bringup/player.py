@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 from tripod_bringup.recording import Recording, RecordedMessage
+from tripod_msgs_py.stamps import NS_PER_S
 from tripod_msgs_py.topics import CLOCK
 
-NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True)

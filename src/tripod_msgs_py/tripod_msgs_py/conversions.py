@@ -37,9 +37,8 @@ from sensor_msgs.msg import Imu, JointState, TimeReference
 from tripod_msgs_py import cdr
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES, canonical_permutation
-from tripod_msgs_py.stamps import ns_to_s
+from tripod_msgs_py.stamps import NS_PER_S, ns_to_s
 
-NS_PER_S = 1_000_000_000
 QUAT_NORM_TOL = 1e-3  # |‖q‖ − 1| accepted on input; float32 IMUs round to ~1e-7, so ample
 # |value| accepted in an incoming state, command or sensor field: nothing of this robot comes
 # near a million m, rad, rad/s, m/s^2 or N m, and a value like 1e300 is finite but overflows
