@@ -160,11 +160,10 @@ class StandInController(Node):
 
 
 TAU = np.linspace(-0.3, 0.3, 12)  # the stand-in's torque, inside every ctrlrange
-# The simulator's stepping rate under the flood against the quiet phases': measured 0.94-1.49
-# (six runs beside the other sessions' tests, load average 5-8 on 2 cores). The bound is
-# README's requirement for a flood (bench/faults.py: the loop keeps at least half its quiet
-# rate), a ratio of two phases of one run, not a wall-clock figure.
-RATE_KEPT = 0.5
+# The simulator's stepping rate under the flood against the quiet phases' (measured 0.94-1.49,
+# six runs beside the other sessions' tests, load average 5-8 on 2 cores) is printed, not
+# bounded: periods per wall second follow the machine's load (issue 26). README's requirement
+# for a flood, at least half the quiet rate, is bench/faults.py's figure.
 
 
 def test_command_flood_into_the_sim(ros_context):
@@ -234,12 +233,14 @@ def test_command_flood_into_the_sim(ros_context):
     print(f"flooded periods on the drives' hold: {by_drives.sum()} of {len(held)} sent")
     assert by_drives.sum() <= sim.drives.hold_periods
     assert np.abs(efforts[by_drives]).max(axis=1).min(initial=1.0) > 0.5  # weight carried
-    # the free run kept its pace under the flood: periods per wall second against the quiet
-    # phases' (the share of periods whose answer came in time is printed, not bounded: the
-    # flood's 20 commands a period push the stand-in's answer out of the keep-last-10 queue:
-    # measured 114-366 of 500 periods late quiet and 482-500 flooded, on the loaded machine;
-    # README, "flood of valid messages"; the defence is the second-source report)
-    assert rate_kept >= RATE_KEPT, rate_kept
+    # the free run kept stepping under the flood: each flooded block counted its
+    # BLOCK_PERIODS periods within the hang deadline above (its pace against the quiet
+    # phases' is printed, bench/faults.py measures it; the share of periods whose answer came
+    # in time is printed too: the flood's 20 commands a period push the stand-in's answer out
+    # of the keep-last-10 queue: measured 114-366 of 500 periods late quiet and 482-500
+    # flooded, on the loaded machine; README, "flood of valid messages"; the defence is the
+    # second-source report)
+    assert pf >= PAIRS * BLOCK_PERIODS, pf
     # bounded: a queue's depth plus what was in flight arrives after the flood, not the
     # thousands it sent (measured 6-16 at load average 6-9; the stand-in's own answers are
     # subtracted at one a period, which a loaded machine does not hold exactly: 2 x depth + 10)

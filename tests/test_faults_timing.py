@@ -180,9 +180,6 @@ def test_lock_step_without_commands_waits_the_timeout_holds_warns_and_moves_on(r
     assert timeouts_after - timeouts_back <= 1
 
 
-ANSWERED_LATE_SHARE = 0.2  # late share bound of the answered free-run phase (see the test)
-
-
 def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
     pipe, probe, ctrl = _sim_with_stand_in(
         ros_context, "diagnostics_period_s:=0.2",
@@ -217,15 +214,12 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
         pipe.close()
     print(f"answered: {answered_late} late of {answered_periods} periods ({answers} answers); "
           f"unanswered: {late} late of {periods}")
-    # answered, the periods are on time: a period counts late only when its answer had not
-    # arrived when it stepped. Measured 1-6 late of 150 in ten runs beside the other
-    # sessions' tests (load average 2.8-9.1 on 2 cores; at 0.5x real time up to 68 of 150,
-    # hence 0.25x: 8 ms of wall time for the stand-in's answer to come back). The bound, a
-    # fifth, is 5x the worst measured and far from the all-late count that a counter
-    # ignoring the answers would give (150 of 150, as in the unanswered phase).
+    # answered, a period counts late only when its answer had not arrived when it stepped:
+    # how many do depends on the machine's load (measured 1-6 of 150 at load average 2.8-9.1,
+    # up to 68 of 150 at 0.5x), so it is printed, not bounded (issue 26: no wall-time figure
+    # in a test); the rule itself, an answered period is not late, is test_stepping's
+    # (injected clock), and bench/soak.py measures the late share of free runs.
     assert answers >= answered_periods - 1
-    assert answered_late <= ANSWERED_LATE_SHARE * answered_periods, \
-        (answered_late, answered_periods)
     # every period without an answer is late (the first may still be answered in flight)
     assert periods - 1 <= late <= periods, (late, periods)
     # zero-order hold: the last command stays applied while it is fresh, command_timeout_s

@@ -102,17 +102,32 @@ def test_due_and_config_rules():
         PlayerConfig(file="x.mcap", remap=("joint_states:=/x",))
 
 
+FAKE_TICK_S = 2.0 ** -8  # the injected clock advances ~3.9 ms (exact in binary: the tick
+#                          times are exact) at each of the player's readings
+
+
 def test_player_node_republishes_then_ends(ros_context, recording):
+    """The node on an injected clock (FAKE_TICK_S per reading: one a tick): every message leaves at
+    the first tick at which its offset / rate has passed, none before (the pacing in counted
+    ticks, not in wall time, issue 26); every message arrives, in order."""
+    fake = {"t": 1024.0, "calls": [], "player": None}
+
+    def now():
+        p = fake["player"]
+        fake["calls"].append((fake["t"], None if p is None else p.sent))
+        fake["t"] += FAKE_TICK_S
+        return fake["calls"][-1][0]
     got = []
     listener = Node("listener", context=ros_context)
     subs = [listener.create_subscription(JointState, "/replayed", lambda m: got.append(
         (time.monotonic(), m)), qos.SENSOR_QOS)]
     clocks = []
     subs.append(listener.create_subscription(Clock, topics.CLOCK, clocks.append, DEEP_CLOCK_QOS))
-    player = PlayerNode(context=ros_context, parameter_overrides=[
+    player = PlayerNode(context=ros_context, now=now, parameter_overrides=[
         Parameter("file", value=str(recording.path)), Parameter("rate", value=2.0),
         Parameter("remap", value=[f"{topics.JOINT_STATES}:=/replayed"]),
         Parameter("start_delay_s", value=0.0)])
+    fake["player"] = player
     ex = make_executor(ros_context)
     ex.add_node(listener)
     # the player's timer runs only in an executor: it starts once both sides of both topics
@@ -133,9 +148,18 @@ def test_player_node_republishes_then_ends(ros_context, recording):
     assert player.sent == 2 * N
     assert [int(m.position[0]) for _, m in got] == list(range(N))
     assert len(clocks) == N  # the recorded /clock is replayed by default
-    # recorded 19 x 20 ms at rate 2 -> 0.19 s; generous bounds for a loaded machine
-    span = got[-1][0] - got[0][0]
-    assert 0.15 < span < 1.0, span
+    # the pacing on the injected clock: tick i read T_i with S_i messages sent before it
+    ticks = fake["calls"][1:]  # (the first reading is the node's creation)
+    T = np.array([t for t, _ in ticks]) - ticks[0][0]  # from the start (no start delay)
+    S = [n for _, n in ticks] + [player.sent]
+    rate = 2.0
+    for i in range(len(ticks)):
+        for j in range(S[i], S[i + 1]):  # the messages tick i sent
+            due_s = player.outgoing[j].offset_s / rate
+            assert T[i] * rate >= player.outgoing[j].offset_s, (j, T[i], due_s)  # not early
+            assert i == 0 or T[i - 1] * rate < player.outgoing[j].offset_s, (j, i)  # nor late
+    # recorded 19 x 20 ms at rate 2: the last left at the first tick at or after 0.19 s
+    assert T[S.index(2 * N) - 1] == pytest.approx(0.19, abs=FAKE_TICK_S)
 
 
 CLI_N = 20
@@ -205,9 +229,7 @@ def test_tripod_play_command_line_rate_topics_and_remap(ros_context, tmp_path):
     assert [int(m.position[0]) for _, m in got["/replayed"]] == list(range(CLI_N))
     assert [conv.stamp_to_ns(m.clock) for _, m in got[topics.CLOCK]] == \
         [round(0.002 * k * 1e9) for k in range(CLI_N)]
-    # rate: the player sends no message before offset / rate (recorded 1.9 s -> 0.475 s);
-    # delivery adds a few ms of jitter to either end (10 % allowed below). Above, 2x: still
-    # far from the 1.9 s of rate 1, which a player ignoring --rate would take
-    span = got["/replayed"][-1][0] - got["/replayed"][0][0]
-    expected = (CLI_N - 1) * CLI_SPACING_NS / 1e9 / CLI_RATE
-    assert 0.9 * expected <= span <= 2.0 * expected, (span, expected)
+    # rate: --rate reaches the node (its start line says so); how the node paces at a rate is
+    # test_player_node_republishes_then_ends's, on an injected clock (no wall-time span here,
+    # issue 26: a loaded machine stretches it)
+    assert f"at rate {CLI_RATE:g} on" in out, out

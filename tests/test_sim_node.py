@@ -1,15 +1,13 @@
 """sim_node's handling of commands from the past, and its free-run pacing (issue 17; README:
 "stamp from the past | lock-step: counted in late_commands, ignored; free run: a command
 older than the held one is rejected", and "Free run paces the simulator at
-real_time_factor").
+real_time_factor": its tick schedule).
 
 The simulator runs alone, answered by the stand-in controller of test_faults_timing (a fixed
 torque TAU per measurement, stamped with it); the test stops the stand-in, sends its own
 commands, and waits until the simulator has received every one of them.
 """
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -88,38 +86,38 @@ def test_free_run_rejects_a_command_older_than_the_held_one(ros_context):
 
 
 @pytest.mark.parametrize("factor", [0.5, 1.0])
-def test_free_run_keeps_the_real_time_factor(ros_context, factor):
-    """Sim time over wall time over 300 periods (0.6 s of sim time, 0.6 to 1.2 s of wall
-    time), after a start-up of 50 periods, read from the simulation itself between executor
-    turns (a turn runs one callback: well under a millisecond). The pacing ticks every
-    period / factor of wall time and never runs ahead of that schedule (a tick at most a
-    quarter period early, not cumulative): the ratio is at most the factor, up to the
-    sampling of the window's two ends (< 2 ms in ≥ 0.6 s: 5 % allowed). Below it by at most
-    25 %: the simulator and the stand-in cost ~0.6 ms of a 2 ms period (README, performance),
-    so a machine lending the test half a core still holds 1.0 within that (measured at load
-    average 4.5 on 2 cores: 0.4998-0.5000 and 0.962-0.9999; with the fault probe of
-    faults_support also listening, 1.0 fell to 0.74: it is taken out); a loop that ignored
-    the factor, or lost periods, is far outside."""
+def test_free_run_steps_one_period_per_tick_of_its_real_time_factors_schedule(ros_context,
+                                                                            factor):
+    """The free run's pace is its tick schedule: `TickPacer` with the control period divided
+    by the factor (on an injected clock, tests/test_stepping.py: a tick every period /
+    factor, never ahead, no catch-up burst), and every tick steps one period. Counted here
+    over 300 periods after a start-up of 50: the node's ticks and the periods it stepped
+    agree to the one period in flight (a period is stepped when its command comes and sent
+    at its tick). No wall-clock ratio is asserted (issue 26: it depends on the machine's
+    load); the measured real-time factor of a free run is bench/soak.py's calibration
+    figure, and /diagnostics report it."""
     pipe, probe, ctrl = _sim_with_stand_in(
         ros_context, launcher=("--free-run", "--real-time-factor", str(factor)))
-    ex, sim = pipe.executor, pipe.nodes["sim_node"].sim
-    ex.remove_node(probe)  # nothing but the loop itself: no probe's share of the core
-    window = []
+    ex, node = pipe.executor, pipe.nodes["sim_node"]
+    sim = node.sim
+    assert node.pacer.period_s == pytest.approx(PERIOD_S / factor, rel=1e-12)
+    ticks = [0]
+    due = node.pacer.due
 
-    def sample(k):
-        if sim.k >= k and len(window) < (2 if k > 50 else 1):
-            window.append((time.monotonic(), sim.t_s))
-        return len(window) == (2 if k > 50 else 1)
-
+    def counted(now_s):
+        d = due(now_s)
+        ticks[0] += d
+        return d
     try:
-        assert spin_until(ex, lambda: sample(50), WAIT_S)
-        assert spin_until(ex, lambda: sample(350), WAIT_S)
+        assert spin_until(ex, lambda: sim.k >= 50, WAIT_S)
+        node.pacer.due = counted
+        k0 = sim.k
+        assert spin_until(ex, lambda: sim.k >= k0 + 300, WAIT_S)
+        stepped = sim.k - k0
     finally:
-        ex.add_node(probe)
         pipe.close()
-    (wall0, sim0), (wall1, sim1) = window
-    ratio = (sim1 - sim0) / (wall1 - wall0)
-    assert 0.75 * factor <= ratio <= 1.05 * factor, (factor, ratio)
+    print(f"factor {factor}: {ticks[0]} ticks, {stepped} periods stepped")
+    assert abs(ticks[0] - stepped) <= 1, (ticks[0], stepped)
 
 
 def test_a_free_run_sends_every_period_up_to_its_end(ros_context):

@@ -1,9 +1,10 @@
 """The lock-step / free-run protocol (tripod_sim.simulation.Stepping), without ROS."""
+import numpy as np
 import pytest
 
 from tripod_msgs_py.errors import MessageError
 from tripod_sim.simulation import (
-    STARTUP_RESEND_S, Action, SimConfig, SimCounters, Stepping)
+    STARTUP_RESEND_S, Action, SimConfig, SimCounters, Stepping, TickPacer)
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
@@ -92,3 +93,43 @@ def test_a_pause_is_no_lock_step_timeout():
     assert s.counters.lock_step_timeouts == 0
     s.resumed(wall_s=20.0)                   # nothing waiting: nothing to restart
     assert not s.waiting and s.tick(30.0) is Action.NONE
+
+
+# --- the tick schedule (TickPacer), on an injected clock (issue 26: no wall time in tests) ---
+CONTROL_PERIOD_S = 0.002
+
+
+@pytest.mark.parametrize("factor", [0.25, 0.5, 1.0, 2.0])
+def test_free_run_ticks_at_the_real_time_factor_and_never_ahead_of_it(factor):
+    """A timer asked every 0.1 ms of the injected clock for 2 s: after the first tick at the
+    start, a tick every period / factor exactly (the earliest call within a quarter period
+    of it), so the ticks over the clock's span are span / period, plus the one at the start and
+    the quarter period the first is early. The spacing is exact up to the 0.1 ms grid of the
+    calls (floats of 100 + k·1e-4)."""
+    period = CONTROL_PERIOD_S / factor
+    pacer = TickPacer(period, start_s=100.0)
+    now = 100.0 + np.arange(0, 20000) * 1e-4
+    ticks = now[[pacer.due(t) for t in now]]
+    assert 0 <= len(ticks) - (now[-1] - now[0]) / period <= 1.25 + 1e-6
+    np.testing.assert_allclose(np.diff(ticks[1:]), period, atol=1.01e-4)  # never ahead
+    assert ticks[1] - ticks[0] == pytest.approx(0.75 * period, abs=1e-4)
+
+
+def test_a_late_tick_moves_the_schedule_without_a_burst_of_catch_up_ticks():
+    pacer = TickPacer(0.008, start_s=0.0)
+    assert pacer.due(0.0)                   # the first tick at the start
+    assert not pacer.due(0.005)             # 3 ms early: more than a quarter period
+    assert pacer.due(0.0061)                # 1.9 ms early (within 2 ms): ticks, next at 16 ms
+    assert pacer.next_s == pytest.approx(0.016)
+    # a stall of 84 ms (ten ticks missed): the late call ticks and the schedule restarts
+    # from it: one more tick is due at once, then the period again; not ten catch-up ticks
+    assert pacer.due(0.100) and pacer.next_s == pytest.approx(0.100)
+    assert pacer.due(0.1001) and pacer.next_s == pytest.approx(0.108)
+    assert not pacer.due(0.1002) and not pacer.due(0.1059) and pacer.due(0.1061)
+
+
+def test_as_fast_as_possible_ticks_at_every_call_and_a_bad_period_is_refused():
+    pacer = TickPacer(0.0, start_s=5.0)
+    assert all(pacer.due(5.0) for _ in range(10))  # real_time_factor 0: no waiting
+    with pytest.raises(ValueError, match="tick period"):
+        TickPacer(float("nan"), start_s=0.0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 import time
 from functools import partial
+from typing import Callable
 
 from rclpy.node import Node
 
@@ -25,8 +26,11 @@ END_LINGER_S = 0.5  # after the last message, let reliable readers take it befor
 
 
 class PlayerNode(Node):
-    def __init__(self, **kwargs):
+    """``now``: the steady clock of the pacing (a test injects one; default time.monotonic)."""
+
+    def __init__(self, *, now: Callable[[], float] = time.monotonic, **kwargs):
         super().__init__("player_node", **node_options(**kwargs))
+        self._now = now
         self.cfg: PlayerConfig = declare_config(self, {"": PlayerConfig})[""]
         if not self.cfg.file:
             raise ParameterError("player_node: parameter 'file' must name an MCAP recording")
@@ -51,13 +55,13 @@ class PlayerNode(Node):
         self.exit_code = 0
         self._start = None
         self._finished_s = None
-        self._t_created = time.monotonic()
+        self._t_created = self._now()
         self._timer = self.create_timer(TICK_S, self._tick)
         self.get_logger().info(f"playing {len(self.outgoing)} messages of {self.cfg.file} at "
                                f"rate {self.cfg.rate:g} on {sorted(self._pubs)}")
 
     def _tick(self) -> None:
-        now = time.monotonic()
+        now = self._now()
         if self._start is None:
             if now - self._t_created < self.cfg.start_delay_s:
                 return

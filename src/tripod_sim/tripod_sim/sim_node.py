@@ -42,7 +42,7 @@ from tripod_msgs_py.ros_runtime import (
 from tripod_msgs_py.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
-from tripod_sim.simulation import Action, SimConfig, Simulation
+from tripod_sim.simulation import Action, SimConfig, Simulation, TickPacer
 
 SECTIONS = {"": SimConfig, "sensors": SensorSpec, "scenario": ScenarioConfig,
             "markers": MarkersConfig, "graph": GraphConfig, "drives": DrivesConfig}
@@ -101,16 +101,16 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
         period = self.sim.scenario.control_period_s
-        # The protocol's clock: a tick every `_tick_period_s` of wall time. The timer gives
+        # The protocol's clock: a tick every `pacer.period_s` of wall time. The timer gives
         # the ticks when all is quiet; every command also checks whether a tick is due,
         # because the EventsExecutor runs a timer only after the messages queued before it
         # (issue 11: a flood must not stop the free run or the lock-step re-sends).
         rtf = self.cfg.real_time_factor
-        self._tick_period_s = min(0.01, self.cfg.lock_step_resend_s / 4) if self.cfg.lock_step \
-            else (period / rtf if rtf > 0 else 0.0)
-        self._next_tick_s = time.monotonic()
+        self.pacer = TickPacer(
+            min(0.01, self.cfg.lock_step_resend_s / 4) if self.cfg.lock_step
+            else (period / rtf if rtf > 0 else 0.0), start_s=time.monotonic())
         self.published = PublishCounts(self)  # every publisher is made by now
-        steady_timer(self, self._tick_period_s, self._pace)
+        steady_timer(self, self.pacer.period_s, self._pace)
         steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
         mode = ("lock-step" if self.cfg.lock_step else
                 f"free run at {self.cfg.real_time_factor:g}x real time")
@@ -262,14 +262,9 @@ class SimNode(Node):
 
     def _pace(self) -> None:
         """A protocol tick if one is due (the timer's and every command's call, see
-        __init__): the ticks keep their period whoever calls, one at a time (a late one
-        moves the schedule, no burst of catch-up ticks follows; a timer up to a quarter
-        period early still ticks)."""
-        now = time.monotonic()
-        if now < self._next_tick_s - 0.25 * self._tick_period_s:
-            return
-        self._next_tick_s = max(self._next_tick_s + self._tick_period_s, now)
-        self._on_tick()
+        __init__; the schedule is `TickPacer`'s)."""
+        if self.pacer.due(time.monotonic()):
+            self._on_tick()
 
     def _on_tick(self) -> None:
         # (a period stepped early is still sent at its tick, the last one of a run included)
