@@ -1,20 +1,21 @@
 """The compiled steps of the stance UKF (issue 24) against the formulas they re-implement.
 
-- the stance kinematics (leg angles, rates, rolling) against the kernel before issue 24 (the
-  frozen copy in bench/baseline/stance_ukf_v0), also where a leg's pitch passes π and where
-  rows repeat row 0 (taken from it, not computed);
+- the stance kinematics (leg angles, rates, rolling) against the kernel before issue 24 (what
+  the frozen copy in bench/baseline/stance_ukf_v0 computed on these states, golden data in
+  tests/data/stance_kinematics_v0.npz written once by tools/make_golden.py), also where a
+  leg's pitch passes π, and where rows repeat row 0 (taken from it, not computed);
 - the prediction that uses the linear rows of the stance dynamics (`predict_moments`)
   against the textbook unscented transform of every propagated sigma point
   (`predict_from`);
 - the IMU and base-pose conversions against `tripod_estimator.rotations`.
 """
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tripod_description import NQ, RobotModel
+from tripod_description import stance as stance_module
 from tripod_description.stance import StanceKinematics, stance_kinematics_rows
 from tripod_estimator import rotations, sigma_kernels, step_kernels
 from tripod_estimator.estimator import Estimator
@@ -22,8 +23,8 @@ from tripod_estimator.estimator import Estimator
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench" / "baseline"))
-from stance_ukf_v0 import stance as old_stance  # noqa: E402 (the frozen baseline)
+# the old kernel's outputs on seeded states, from the frozen copy (tools/make_golden.py)
+GOLDEN_KINEMATICS = ROOT / "tests" / "data" / "stance_kinematics_v0.npz"
 
 ROBOT = RobotModel.load()
 
@@ -35,6 +36,21 @@ def _states(n, rng, spread=1.0):
                                                           [0.005] * 6]
     v = rng.normal(0, 1, (n, 9)) * np.r_[[0.1] * 3, [0.5] * 3, [1.0] * 3]
     return kin, np.ascontiguousarray(c), np.ascontiguousarray(v)
+
+
+def _pitch_states():
+    """Leg 1's foot just above its hip and behind the pitch axis, 40 heights (the pitch
+    test's states)."""
+    kin = StanceKinematics(ROBOT)
+    c0, _ = kin.stance_of(ROBOT.stance_q(), np.zeros(NQ))
+    rows = []
+    for lz in np.linspace(0.002, 0.25, 40):
+        c = c0[0].copy()
+        c[0:6] = [0.0, 0.0, kin.foot_heights[0] - lz, 0.0, 0.0, 0.0]  # level base, low
+        c[9:11] = [kin.legs[0, 0] + 0.002, 0.0]   # 2 mm out from leg 1's yaw axis
+        rows.append(c)
+    c = np.ascontiguousarray(rows)
+    return kin, c, np.zeros((len(c), 9))
 
 
 def _kinematics(module, kin, c, v):
@@ -50,9 +66,13 @@ def test_the_kinematics_are_the_kernel_before_issue_24(spread):
     cosines of the pitch angles from the leg's triangle instead of calling sin and cos, and
     the pitch is one atan2 of them; 1e-13 relative is a few hundred ulps, measured 1e-15 (at
     8x the spread, a sigma point's tail, the legs reach far from the stance)."""
-    kin, c, v = _states(200, np.random.default_rng(20), spread)
-    new, old = _kinematics(sys.modules["tripod_description.stance"], kin, c, v), \
-        _kinematics(old_stance, kin, c, v)
+    g = np.load(GOLDEN_KINEMATICS)
+    tag = f"spread{spread:g}"
+    kin = StanceKinematics(ROBOT)
+    np.testing.assert_array_equal(kin.legs, g["legs"])  # the same robot's legs
+    c, v = g[f"{tag}_c"], g[f"{tag}_v"]
+    new = _kinematics(stance_module, kin, c, v)
+    old = (g[f"{tag}_angles"], g[f"{tag}_rates"], g[f"{tag}_rolling"])
     for a, b in zip(new, old):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.abs(b).max())
 
@@ -63,19 +83,11 @@ def test_the_pitch_passes_pi_without_a_jump():
     there α + β passes π, the one atan2 of the new kernel returns it less 2π, and the kernel
     puts it back; the sum of the two atan2 of the old kernel, which has no such branch, is
     the reference (to rounding: 1e-12 rad)."""
+    g = np.load(GOLDEN_KINEMATICS)
     kin = StanceKinematics(ROBOT)
-    c0, _ = kin.stance_of(ROBOT.stance_q(), np.zeros(NQ))
-    rows = []
-    for lz in np.linspace(0.002, 0.25, 40):
-        c = c0[0].copy()
-        c[0:6] = [0.0, 0.0, kin.foot_heights[0] - lz, 0.0, 0.0, 0.0]  # level base, low
-        c[9:11] = [kin.legs[0, 0] + 0.002, 0.0]   # 2 mm out from leg 1's yaw axis
-        rows.append(c)
-    c = np.ascontiguousarray(rows)
-    v = np.zeros((len(c), 9))
-    new, old = _kinematics(sys.modules["tripod_description.stance"], kin, c, v), \
-        _kinematics(old_stance, kin, c, v)
-    pitch_new, pitch_old = new[0][:, 1], old[0][:, 1]
+    np.testing.assert_array_equal(kin.legs, g["legs"])
+    new = _kinematics(stance_module, kin, g["pitch_c"], g["pitch_v"])
+    pitch_new, pitch_old = new[0][:, 1], g["pitch_angles"][:, 1]
     assert pitch_old.min() < np.pi < pitch_old.max()  # the branch is exercised, both sides
     np.testing.assert_allclose(pitch_new, pitch_old, rtol=0, atol=1e-12)
 
