@@ -11,7 +11,7 @@ import pytest
 from tripod_bringup.closed_loop import ClosedLoop
 from tripod_bringup.metrics import compute_metrics, from_loop
 from tripod_controller.controller import make_controller
-from tripod_controller.laws import CONTROLLERS, dhsmc_reaching
+from tripod_controller.laws import CONTROLLERS
 from tripod_controller.reference import ReferenceTrajectory
 from tripod_description import RobotModel
 from tripod_scenario.scenario import ScenarioConfig, load_scenario
@@ -127,7 +127,7 @@ def _projected_pairs(robot, settled, name, designed, n_steps=60):
         robot.set_state(data, q, qd)
         J = robot.contact_jacobian(data)
         P = np.eye(18) - np.linalg.pinv(J) @ J
-        lhs, rhs = designed(ctrl.law.cfg, out, qd, qdd)
+        lhs, rhs = designed(ctrl.law.cfg, out, q, qd, qdd)
         measured.append(P @ lhs)
         wanted.append(P @ rhs)
         full_measured.append(lhs)
@@ -152,9 +152,15 @@ def test_dhsmc_surface_follows_the_reaching_law_in_the_allowed_subspace(robot, s
     horizontal ones (base x, y, yaw, hip yaws) the contacts are stiff (measured residual 6 %).
     A wrong reaching law (e.g. k2 = 0 or s without Λ) moves the slope by far more.
     """
-    def designed(cfg, out, qd, qdd):
-        ed = qd - out.ref.qd
-        return qdd - out.ref.qdd + cfg.lambda_ * ed, dhsmc_reaching(out.s, cfg)
+    def designed(cfg, out, q, qd, qdd):
+        # written here from the paper, not taken from laws.py (issue 26: no oracle from the
+        # code under test): e, ė from the plant's state and the reference, S = ė + Λe
+        # (eq. 3), and eq. (2)'s ṡ = −K₁ tanh(aS) − K₂|S| asinh(bS^q)
+        e, ed = q - out.ref.q, qd - out.ref.qd
+        S = ed + cfg.lambda_ * e
+        reaching = -cfg.k1 * np.tanh(cfg.a * S) \
+            - cfg.k2 * np.abs(S) * np.arcsinh(cfg.b * S ** cfg.q)
+        return qdd - out.ref.qdd + cfg.lambda_ * ed, reaching
 
     P_meas, P_want, meas, want = _projected_pairs(robot, settled, "dhsmc", designed)
     slope, resid = _fit(P_want, P_meas)
@@ -175,9 +181,9 @@ def test_id_error_dynamics_in_the_allowed_subspace(robot, settled):
     in the first 50 ms where the command jumps (ZOH over 2 ms and contact compliance, as in
     the DHSMC test); the tolerance below allows about twice that.
     """
-    def designed(cfg, out, qd, qdd):
-        ed = qd - out.ref.qd
-        return qdd - out.ref.qdd, -(cfg.kd * ed + cfg.kp * out.e)
+    def designed(cfg, out, q, qd, qdd):
+        e, ed = q - out.ref.q, qd - out.ref.qd  # from the state, not the law's outputs
+        return qdd - out.ref.qdd, -(cfg.kd * ed + cfg.kp * e)
 
     P_meas, P_want, meas, want = _projected_pairs(robot, settled, "id", designed)
     slope, resid = _fit(P_want, P_meas)

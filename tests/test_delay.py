@@ -20,11 +20,13 @@ from tripod_scenario import SensorSpec, load_scenario
 
 DELAY_PERIODS = 3
 DURATION_S = 3.0
-# issue 15's target, 2 mm, for DHSMC and ISMC (bench/delay.py, whole scenario: 0.39 and 0.50 mm
-# at d = 3, 0.38 and 0.47 mm without delay); ID's static error under the load is already ~2 mm
-# without any delay (eps/Kp, test_control_closed_loop; 1.95 mm over this span, 2.20 mm over the
-# whole run), so its bound is that figure with a quarter of headroom.
-RMSE_BOUND_MM = {"dhsmc": 2.0, "ismc": 2.0, "id": 2.5}
+# Issue 15's target was 2 mm for DHSMC and ISMC; measured over this span (seed 0, d = 3,
+# compensated): DHSMC 0.369, ISMC 0.499, ID 1.966 mm (bench/delay.py, whole scenario: 0.39 and
+# 0.50 mm at d = 3, 0.38 and 0.47 mm without delay). Bounds about 2x the measured (issue 26):
+# a prediction that lost a period shows far above (uncompensated DHSMC falls, below). ID's
+# error is its static error under the load (eps/Kp, test_control_closed_loop), there without
+# any delay: its bound keeps a quarter of headroom.
+RMSE_BOUND_MM = {"dhsmc": 0.75, "ismc": 1.0, "id": 2.5}
 
 
 def run(law: str, *, compensate: bool):

@@ -140,20 +140,27 @@ def test_time_averaged_nees_in_band_around_the_state_dimension(which, request):
     assert N_KIN / 2 <= mean <= 2 * N_KIN
 
 
-def test_without_motion_capture_the_base_estimate_stays_within_2_mm(own_sensors_run):
-    # Issue 14: encoders + IMU only. Before the stance filter the estimate jumped 100 mm in
-    # the shock and stayed there (RMSE 89 mm). Targets: RMSE < 2 mm (measured 0.16 mm) and
-    # no step larger than 1 mm during the shock.
+# Issue 14's targets were 2 mm RMSE and no 1 mm step in the shock (the old 36-state filter:
+# 89 mm); measured on encoders + IMU, whole scenario: RMSE 0.117 mm with this test's seed 1,
+# 0.307 and 0.351 mm with seeds 0 and 2 (seed 1 is a lucky draw); the largest change of the
+# error during the shock 0.106 mm (seed 1), 0.088 and 0.097 mm (seeds 0, 2). Bounds (issue
+# 26): 2x the largest over the three seeds, so a legitimate change that moves seed 1 within
+# the seeds' spread passes, a filter that lost the feet as landmarks does not.
+OWN_SENSORS_BASE_RMSE_M = 0.7e-3
+OWN_SENSORS_SHOCK_STEP_M = 0.22e-3
+
+
+def test_without_motion_capture_the_base_estimate_stays_within_0_7_mm(own_sensors_run):
     run = own_sensors_run
     sc = run.loop.scenario
     print(f"base x-y estimate error: RMSE {rms(run.base_xy_est) * 1e3:.3f} mm, "
           f"max {run.base_xy_est.max() * 1e3:.3f} mm")
-    assert rms(run.base_xy_est) < 2e-3
+    assert rms(run.base_xy_est) < OWN_SENSORS_BASE_RMSE_M
     shock = (run.t >= sc.shock_start_s) & (run.t <= sc.shock_end_s)
     k0 = np.searchsorted(run.t, sc.shock_start_s)
     step = np.abs(run.base_xy_est[shock] - run.base_xy_est[k0]).max()
     print(f"largest change of the error during the shock: {step * 1e3:.3f} mm")
-    assert step < 1e-3
+    assert step < OWN_SENSORS_SHOCK_STEP_M
 
 
 def test_estimated_feet_move_no_more_than_three_times_the_true_slip(own_sensors_run):

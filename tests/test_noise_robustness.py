@@ -17,7 +17,10 @@ from tripod_estimator.config import EstimatorConfig
 from tripod_scenario import SensorSpec, load_scenario
 
 SCALES = (3.0, 5.0)
-DHSMC_RMSE_AT_3X_MM = 2.0   # issue 19's target (measured 0.35 mm)
+# DHSMC's base RMSE at 3x and 5x the noise: issue 19's target was 2 mm; measured (seed 0)
+# 0.35 and 0.44 mm; the bounds are 2x those (issue 26), and still under ISMC's 1x 0.47 mm
+# doubled: a filter that lets the noise through (raw DHSMC loses its footing from 2x) fails.
+DHSMC_RMSE_MM = {3.0: 0.7, 5.0: 0.9}
 
 
 @pytest.fixture(scope="module")
@@ -49,5 +52,8 @@ def test_every_law_keeps_its_footing_on_the_filtered_noisy_encoders(runs, law, s
     assert m["est_raw_q_ratio"] < 1 and m["est_raw_qd_ratio"] < 1
 
 
-def test_dhsmc_tracks_within_2_mm_at_three_times_the_noise(runs):
-    assert runs["dhsmc", 3.0]["base_xy_rmse_mm"] <= DHSMC_RMSE_AT_3X_MM
+@pytest.mark.parametrize("scale", SCALES)
+def test_dhsmc_tracks_within_twice_its_measured_error_on_noisier_encoders(runs, scale):
+    rmse = runs["dhsmc", scale]["base_xy_rmse_mm"]
+    print(f"DHSMC at {scale:g}x noise: base RMSE {rmse:.3f} mm")
+    assert rmse <= DHSMC_RMSE_MM[scale]

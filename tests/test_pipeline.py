@@ -23,12 +23,14 @@ from conftest import next_domain_id
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 DURATION_S = 2.0
-# The reference moves the base 45 mm diagonally by t = 1 s; with the UKF in the loop every law
-# stays within a few mm of it (issue 3 measured < 2.3 mm RMSE on the true state; the estimate
-# adds < 1 mm here). 5 mm RMSE and 12 mm peak are bounds that a fall (base z drops) or a
-# diverging filter break by far.
-XY_RMSE_BOUND_M = 5e-3
-XY_PEAK_BOUND_M = 12e-3
+# The reference moves the base 45 mm diagonally by t = 1 s, the shock comes at 1.0 s and the
+# load at 1.5 s. Measured (the in-process run is the ClosedLoop run bit for bit, below; seeds
+# 0 and 3): x-y RMSE DHSMC 0.332 / 0.392 mm, ISMC 0.406 / 0.413, ID 1.971 / 1.995; peak DHSMC
+# 0.948 / 1.001 mm, ISMC 1.033 / 0.971, ID 5.495 / 5.496. Bounds per law about 2x the larger
+# (issue 26; was 5 mm and 12 mm for all): a law that lost its tuning, a fall (base z drops)
+# or a diverging filter break them by far.
+XY_RMSE_BOUND_M = {"dhsmc": 0.8e-3, "ismc": 0.85e-3, "id": 4.0e-3}
+XY_PEAK_BOUND_M = {"dhsmc": 2.0e-3, "ismc": 2.1e-3, "id": 11e-3}
 MIN_BASE_Z_M = 0.09  # stance 0.11 m: a fall ends below
 
 
@@ -92,7 +94,8 @@ def test_in_process_lock_step_tracks(ros_context, controller, law):
     rmse, peak, zmin, n = probe.tracking()
     assert n >= DURATION_S * 500 * 0.99  # every period answered (500 Hz)
     assert sim.counters.lock_step_timeouts == 0
-    assert rmse < XY_RMSE_BOUND_M and peak < XY_PEAK_BOUND_M, (rmse, peak)
+    assert rmse < XY_RMSE_BOUND_M[controller] and peak < XY_PEAK_BOUND_M[controller], \
+        (rmse, peak)
     assert zmin > MIN_BASE_Z_M
 
 
@@ -159,7 +162,9 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     rmse, peak, zmin, n = probe.tracking()
     # The probe joins by discovery while the run starts; it must still see most of it.
     assert n > DURATION_S * 500 * 0.5
-    assert rmse < XY_RMSE_BOUND_M and peak < XY_PEAK_BOUND_M, (rmse, peak)
+    # (the lock-step run is seed 0's; seen from 1.0 s on only, its RMSE is 0.458 mm: within
+    # the bound, which is 1.75x that)
+    assert rmse < XY_RMSE_BOUND_M["dhsmc"] and peak < XY_PEAK_BOUND_M["dhsmc"], (rmse, peak)
     assert zmin > MIN_BASE_Z_M
     # The recording holds the run from t = 0 (the simulator held it until the recorder had
     # matched the true state) and every period of it (the publishers' deep history), and the
