@@ -152,6 +152,33 @@ def test_the_ukf_cuts_dhsmcs_torque_total_variation_five_fold(metrics, seed):
     assert ratio <= TV_RATIO_MAX
 
 
+# High-frequency torque power (above 50 Hz, metrics.high_frequency_power) UKF / raw (DHSMC):
+# measured 0.0178 (seed 0: 0.0862 / 4.847 (N m)²) and 0.0178 (seed 1: 0.0860 / 4.825), the
+# README's "cut of about 55 times". The bound is twice the measured: the power is a square of
+# the torque's noise, so a filter that passed a third more of the encoder noise through would
+# already reach it.
+HF_POWER_RATIO_MAX = 0.036
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_ukf_cuts_the_high_frequency_torque_power(metrics, seed):
+    ukf, raw = metrics["dhsmc", "ukf", 1.0, seed], metrics["dhsmc", "raw", 1.0, seed]
+    ratio = ukf["torque_hf_power_nm2"] / raw["torque_hf_power_nm2"]
+    print(f"seed {seed}: torque power above 50 Hz UKF / raw {ratio:.4f}")
+    assert ratio <= HF_POWER_RATIO_MAX
+
+
+# At the nominal noise the UKF barely changes base tracking (README: 0.38 vs 0.42 mm): measured
+# UKF / raw base RMSE 0.900 (seed 0) and 0.837 (seed 1). Bounded at 1: the filter's lag must
+# not cost the tracking what it gains on the noise.
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_ukf_does_not_cost_base_tracking_at_the_nominal_noise(metrics, seed):
+    ukf, raw = metrics["dhsmc", "ukf", 1.0, seed], metrics["dhsmc", "raw", 1.0, seed]
+    print(f"seed {seed}: base RMSE UKF {ukf['base_xy_rmse_mm']:.3f}, raw "
+          f"{raw['base_xy_rmse_mm']:.3f} mm")
+    assert ukf["base_xy_rmse_mm"] < raw["base_xy_rmse_mm"]
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_raw_sensor_dhsmc_loses_its_footing_at_twice_the_noise(metrics, seed):
     """README (sweep findings): from 2x encoder noise on, DHSMC on the raw encoders loses its

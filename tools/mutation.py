@@ -48,6 +48,18 @@ MODULES = {
     "tripod_description.robot_model": "tripod_description/robot_model.py",
     "tripod_sim.sensors": "tripod_sim/sensors.py",
     "tripod_scenario.sensors": "tripod_scenario/sensors.py",
+    # the rest of the loop's path (issue 26); mutmut 3.8 leaves decorated functions alone, so
+    # of a module of numba kernels only its undecorated Python is mutated
+    "tripod_controller.id_kernel": "tripod_controller/id_kernel.py",
+    "tripod_controller.controller": "tripod_controller/controller.py",
+    "tripod_controller.reference": "tripod_controller/reference.py",
+    "tripod_controller.safe_hold": "tripod_controller/safe_hold.py",
+    "tripod_estimator.sigma_kernels": "tripod_estimator/sigma_kernels.py",
+    "tripod_estimator.estimator": "tripod_estimator/estimator.py",
+    "tripod_description.stance": "tripod_description/stance.py",
+    "tripod_description.stance_dynamics": "tripod_description/stance_dynamics.py",
+    "tripod_scenario.disturbance": "tripod_scenario/disturbance.py",
+    "tripod_bringup.metrics": "tripod_bringup/metrics.py",
 }
 # Left out of the run for its length: each takes 4 to 10 s (a closed-loop scenario, a planned
 # gait, a filter comparison) and would run again for every mutant of the many functions it
@@ -71,8 +83,9 @@ TIMEOUT_CONSTANT_S = 10.0
 # (the robot model, a settled plant) would not be run against mutants of the functions that
 # built it. In the staging copy every fixture is function-scoped: built for each test.
 WIDE_SCOPE = re.compile(r"@pytest\.fixture\(scope=\"(session|module)\"\)")
-# Data the selected tests read through paths relative to the repository.
-DATA_DIRS = ("config",)
+# Data the selected tests read through paths relative to the repository (tests/data: the
+# golden files of tools/make_golden.py).
+DATA_DIRS = ("config", "tests/data")
 
 # mutmut's exit-code classes (mutmut.stats.status_by_exit_code, mutmut 3.8)
 KILLED = {1, 3}
