@@ -1,4 +1,4 @@
-"""Write the golden data of the tests (issue 26) to tests/data/, once, from the code that defines it.
+"""Write the golden data of the tests (issue 26) to tests/data/, once, from the frozen code.
 
 Usage: .venv/bin/python tools/make_golden.py [--out tests/data] [--only NAME ...]
 
