@@ -1,12 +1,15 @@
 """controller_node's own parameters (DESIGN.md sections 6, 8), validated without ROS."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
-from tripod_controller.laws import CONTROLLERS, make_law
+import numpy as np
+
+from tripod_controller.laws import CONFIGS, CONTROLLERS, make_law
 from tripod_controller.safe_hold import SAFE_MODES
 from tripod_msgs_py.params import (
-    ROS_BUILTIN_PARAMETERS, ParameterError, build_sections, finite_positive)
+    ROS_BUILTIN_PARAMETERS, ParameterError, build_sections, defaults_as_parameters,
+    finite_positive)
 from tripod_scenario import ScenarioConfig
 
 
@@ -52,9 +55,29 @@ def node_parameters(node: str, given: dict):
     own = {k: v for k, v in given.items()
            if k.startswith("scenario.") or k in ControllerNodeConfig.__dataclass_fields__
            or k in ROS_BUILTIN_PARAMETERS}
-    c = build_sections(node, {"": ControllerNodeConfig, "scenario": ScenarioConfig}, own)
+    c = build_sections(node, SECTIONS, own)
     try:
         law = make_law(c[""].controller, {k: v for k, v in given.items() if k not in own} or None)
     except ValueError as exc:
         raise ParameterError(f"{node}: {exc}") from exc
     return c[""], c["scenario"], law
+
+
+SECTIONS = {"": ControllerNodeConfig, "scenario": ScenarioConfig}
+
+
+def law_gain_names(controller: str) -> frozenset[str]:
+    """The gains of law ``controller`` (its config's fields): the parameters that change
+    while the node runs (issue 30); everything else is fixed at start."""
+    return frozenset(f.name for f in fields(CONFIGS[controller]))
+
+
+def parameter_defaults(law) -> dict:
+    """Every parameter of controller_node with its value as a ROS parameter: the defaults
+    of its sections and the gains of ``law`` (18 floats each, ``q`` an integer), so that
+    ``ros2 param list`` and Foxglove's Parameters panel show every one."""
+    out = defaults_as_parameters(SECTIONS)
+    for name in sorted(law_gain_names(law.name)):
+        v = getattr(law.cfg, name)
+        out[name] = [float(x) for x in v] if isinstance(v, np.ndarray) else int(v)
+    return out

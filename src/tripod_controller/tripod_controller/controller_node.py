@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from tripod_controller.config import node_parameters
+from tripod_controller.config import law_gain_names, node_parameters, parameter_defaults
 from tripod_controller.controller import Controller
 from tripod_controller.reference import ReferenceTrajectory
 from tripod_controller.safe_hold import SafeAction
@@ -30,8 +30,8 @@ from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, guard_sim_clock,
-    node_options, run, steady_timer)
+    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
+    contract_publisher, declare_defaults, guard_sim_clock, node_options, run, steady_timer)
 from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
@@ -44,6 +44,7 @@ class ControllerNode(Node):
         self.cfg, scenario, law = node_parameters(self.get_name(), {
             n: p.value for n, p in self.get_parameters_by_prefix("").items()})
         cfg = self.cfg
+        declare_defaults(self, parameter_defaults(law))
         robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
         self.ctrl = Controller(law, robot, ReferenceTrajectory(robot, scenario),
                                delay_periods=scenario.command_delay_periods,
@@ -85,6 +86,10 @@ class ControllerNode(Node):
         self._diag_pub = contract_publisher(self, topics.DIAGNOSTICS)
         self.published = PublishCounts(self)  # every publisher is made by now
         steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        gains = law_gain_names(cfg.controller)  # live: taken at the next estimate
+        self.live = accept_live_changes(
+            self, lambda values: node_parameters(self.get_name(), values)[2].cfg, gains,
+            live_what=f"live: the {cfg.controller} gains {', '.join(sorted(gains))}")
         delay = self.ctrl.delay_periods
         self.get_logger().info(f"{cfg.controller} on {topics.ESTIMATOR_STATE}, scenario of "
                                f"{scenario.duration_s:g} s" + (
@@ -95,6 +100,9 @@ class ControllerNode(Node):
         """An estimate's CDR bytes: its stamp is judged first (a stale or early one costs that
         read, issue 11), then the message read, then what the supervisor says is done."""
         sup = self.supervisor
+        gains = self.live.take()  # a parameter change since the last period
+        if gains is not None:
+            self.ctrl.law.retune(gains)
         try:
             t_s = cdr_stamp_s(data)
             sup.check_stamp(t_s, max_future_s=RESET_MAX_LEAD_S if self._after_reset
@@ -207,7 +215,8 @@ class ControllerNode(Node):
                   "plan_resyncs": self.ctrl.plan.resyncs,
                   "plan_offset_s": round(self.ctrl.plan.offset_periods * self.ctrl.period_s, 6),
                   "rejected_messages": self.rejections.total, **self.rejections.as_counters(),
-                  **self._mujoco.counters(), **self.published.as_counters()}
+                  **self.live.as_counters(), **self._mujoco.counters(),
+                  **self.published.as_counters()}
         level = conv.DIAG_WARN if holding else conv.DIAG_OK
         message = f"estimate stale: {self.cfg.safe_mode}" if holding else ""
         if self.sources.check():

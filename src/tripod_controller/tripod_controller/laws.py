@@ -194,7 +194,21 @@ def _add_dhsmc_reaching(s, tanh_a_s, k1, k2, b, q, qdd):  # pragma: no cover - c
         qdd[i] += -k1[i] * tanh_a_s[i] - k2[i] * abs(s[i]) * math.asinh(b[i] * math.pow(s[i], q))
 
 
-class IdLaw:
+class _Law:
+    """What the three laws share: their gains ``cfg`` and a live change of them."""
+
+    name = ""
+
+    def retune(self, cfg) -> None:
+        """New gains from the next `compute` on (a live parameter change, issue 30); the
+        law's memory (the ISMC integral) is kept."""
+        if type(cfg) is not CONFIGS[self.name]:
+            raise ValueError(f"{self.name}: gains must be a {CONFIGS[self.name].__name__}, "
+                             f"got {type(cfg).__name__}")
+        self.cfg = cfg
+
+
+class IdLaw(_Law):
     """Inverse dynamics (computed torque) feedback: q̈* = q̈_d − K_d ė − K_p e."""
 
     name = "id"
@@ -214,7 +228,7 @@ class IdLaw:
         return LawOutput(qdd_star=qdd, e=e, ed=ed, s=s)
 
 
-class IsmcLaw:
+class IsmcLaw(_Law):
     """Integral sliding mode: s = ė + Λe + K_i∫e, q̈* = q̈_d − Λė − K_i e − K sat(s/φ).
 
     The integral of e starts at zero at the first call after construction or `reset` and is
@@ -256,7 +270,7 @@ def dhsmc_reaching(s, cfg: DhsmcConfig) -> np.ndarray:
     return -cfg.k1 * np.tanh(cfg.a * s) - cfg.k2 * np.abs(s) * np.arcsinh(cfg.b * s ** cfg.q)
 
 
-class DhsmcLaw:
+class DhsmcLaw(_Law):
     """Double hyperbolic SMC: q̈* = q̈_r + ṡ_des(s), q̈_r = q̈_d − Λė, eq. (7) [GEA]."""
 
     name = "dhsmc"

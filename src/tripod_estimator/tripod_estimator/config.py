@@ -162,6 +162,12 @@ class EstimatorConfig:
         return load_config(path, NODE_KEY, {"": cls}, ignore_unknown=True)[""]
 
 
+# What changes while the filter runs (issue 30): Q and the R overrides, taken by
+# `Estimator.retune_noise`; the rest shapes the filter (sigma points, gates) or its start.
+NOISE_PARAMETERS = frozenset(f.name for f in fields(EstimatorConfig)
+                             if f.name.startswith(("q_", "r_")))
+
+
 @dataclass(frozen=True)
 class MeasurementNoise:
     """Standard deviations R is built from (one sample of each sensor)."""

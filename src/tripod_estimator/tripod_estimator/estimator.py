@@ -45,7 +45,7 @@ References
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
 import numpy as np
@@ -55,7 +55,7 @@ from tripod_description import NQ, NU, RobotModel
 from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
                                        standing_foot_heights)
 from tripod_description.stance_dynamics import NX, StanceDynamics
-from tripod_estimator.config import EstimatorConfig
+from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
 from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator import step_kernels as steps
@@ -180,7 +180,6 @@ class Estimator:
                  q0=None, qd0=None):
         self.config = cfg = config if config is not None else EstimatorConfig()
         self.sensors = sensors if sensors is not None else SensorSpec()
-        self.noise = cfg.noise(self.sensors)
         self.robot = robot_nominal
         # the feet where the nominal robot's soft contacts let them sink when standing
         self.kinematics = StanceKinematics(robot_nominal,
@@ -189,11 +188,8 @@ class Estimator:
         points = RobustSigmaPoints(NX, cfg.alpha, cfg.beta, cfg.kappa,
                                    jitter=cfg.cholesky_jitter, min_eigenvalue=cfg.min_eigenvalue)
         self.ukf = BatchedUKF(NX, control_period_s, points, self.model.propagate)
-        self.ukf.Q = np.ascontiguousarray(cfg.Q(), dtype=np.float64)
+        self._set_noise(cfg)
         self._P0 = cfg.P0()
-        n = self.noise
-        self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
-                                        NU) ** 2)
         # what the compiled steps take (`step_kernels`): the sigma points' scale n + λ, the
         # legs' constants, the period
         self._scale = float(points.alpha ** 2 * (NX + points.kappa))
@@ -218,6 +214,24 @@ class Estimator:
         self.status = EstimatorStatus()
         q0 = robot_nominal.stance_q() if q0 is None else q0
         self.initialize(q0, np.zeros(NQ) if qd0 is None else qd0)
+
+    def _set_noise(self, cfg: EstimatorConfig) -> None:
+        """Q [33x33] and the measurement noise (R) of ``cfg``."""
+        self.config = cfg
+        self.noise = n = cfg.noise(self.sensors)
+        self.ukf.Q = np.ascontiguousarray(cfg.Q(), dtype=np.float64)
+        self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
+                                        NU) ** 2)
+
+    def retune_noise(self, cfg: EstimatorConfig) -> None:
+        """Q and R of ``cfg`` from the next prediction and update on (a live change of the
+        ``q_*`` and ``r_*`` parameters, issue 30); the state and its covariance are kept.
+        Raises ValueError if ``cfg`` differs from the current config in anything else."""
+        other = [f.name for f in fields(cfg) if f.name not in NOISE_PARAMETERS
+                 and getattr(cfg, f.name) != getattr(self.config, f.name)]
+        if other:
+            raise ValueError(f"retune_noise changes Q and R only, got new {', '.join(other)}")
+        self._set_noise(cfg)
 
     def _warm_up(self, q0: np.ndarray) -> None:
         """Run each step once at construction (the filter is initialized afterwards): the

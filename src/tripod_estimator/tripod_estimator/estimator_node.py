@@ -25,7 +25,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from tripod_description import RobotModel
-from tripod_estimator.config import EstimatorConfig
+from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.odometry import base_odometry
 from tripod_estimator.stream import STAMP_MAX_FUTURE_S, SensorStream
@@ -36,8 +36,9 @@ from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import COORDINATES
 from tripod_msgs_py.markers import MarkersConfig, estimate_markers
 from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, declare_config,
-    guard_sim_clock, node_options, run, steady_timer)
+    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
+    contract_publisher, declare_config, guard_sim_clock, node_options, run, steady_timer)
+from tripod_msgs_py.params import build_sections
 from tripod_scenario import ScenarioConfig, SensorSpec
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig, "sensors": SensorSpec,
@@ -90,6 +91,12 @@ class EstimatorNode(Node):
         if self._markers is not None:
             self._markers_pub = contract_publisher(self, topics.ROBOT_MARKERS)
         self.published = PublishCounts(self)  # every publisher is made by now
+        # live: Q and R, taken at the next sample (none with the filter disabled)
+        self.live = accept_live_changes(
+            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""],
+            NOISE_PARAMETERS if self.ukf else (),
+            live_what="live: the noise q_*, r_*" if self.ukf else
+            "the UKF is disabled: nothing is live")
         self.get_logger().info("UKF on the stance state (33 states, the feet as landmarks)"
                                if self.ukf else "UKF disabled: passing raw measurements through")
 
@@ -105,6 +112,13 @@ class EstimatorNode(Node):
         for p in parameters:
             if p.name == "use_sim_time" and not p.value:
                 self._clock_s = None  # (the TimeSource stops taking /clock)
+
+    def _take_changes(self) -> None:
+        """A parameter change accepted since the last sample: the filter's new Q and R."""
+        cfg = self.live.take()
+        if cfg is not None:
+            self.cfg = cfg
+            self.ukf.retune_noise(cfg)
 
     # --- inputs: CDR bytes, judged by their stamp before they are decoded (issue 11) ----
     def _screen(self, topic: str, sensor: str, data: bytes, now_s: float | None
@@ -142,6 +156,7 @@ class EstimatorNode(Node):
             return self.rejections.reject(topics.BASE_POSE, exc)
 
     def _on_joints(self, data: bytes) -> None:
+        self._take_changes()
         now_s = self._now_s()
         if self._screen(topics.JOINT_STATES, "joints", data, now_s) is None:
             return
@@ -167,6 +182,7 @@ class EstimatorNode(Node):
     def _on_command(self, data: bytes) -> None:
         """The controller's answer to the last estimate: the coming period predicted now,
         before its /joint_states (judged by its stamp first: any other costs a stamp read)."""
+        self._take_changes()  # (the period predicted ahead is the next one)
         try:
             t_s = cdr_stamp_s(data)
             if not self.stream.wants_command(t_s):
@@ -212,7 +228,8 @@ class EstimatorNode(Node):
                   "duplicate_samples": self._duplicates, "gap_restarts": st.gap_restarts,
                   "lagging_samples": st.lagging_samples, "missing_periods": st.missing_periods,
                   **{f"late_{k}": v for k, v in st.late_samples.items()},
-                  **self._mujoco.counters(), **self.published.as_counters()}
+                  **self.live.as_counters(), **self._mujoco.counters(),
+                  **self.published.as_counters()}
         level, message = conv.DIAG_OK, ""
         if self.ukf is not None:
             s = self.ukf.status

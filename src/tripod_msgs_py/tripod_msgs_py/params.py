@@ -193,3 +193,55 @@ def finite_nonnegative(name: str, value) -> None:
     if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
                                        and value >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+class LiveParameters:
+    """A node's parameters as they stand and the changes it takes while running (issue 30).
+
+    Pure: the node's on-set-parameters callback hands each requested change ``{name: value}``
+    to `propose`, which answers "" (accepted) or the reason it is refused: a name outside
+    ``live`` (what cannot change at run time: topic names, the law, the scenario, rates the
+    run was planned on), or values that ``build`` (the flat parameters to the node's config,
+    as at start) refuses with its ValueError, whose text is the reason. What an accepted
+    change builds waits in `take` for the node's next period, so a change never lands in
+    the middle of one. The ROS built-ins (``use_sim_time``) are rclpy's and always accepted.
+    """
+
+    def __init__(self, node: str, values: dict[str, typing.Any], build, live, *,
+                 live_what: str):
+        self.node = node
+        self.values = dict(values)  # every parameter as it stands (accepted changes in)
+        self.live = frozenset(live)
+        self._build = build
+        self._live_what = live_what  # what the refusal says does change live (a phrase)
+        self._pending = None
+        self.accepted = 0  # changes accepted (each request counts once)
+        self.refused = 0
+
+    def propose(self, changes: dict[str, typing.Any]) -> str:
+        """"" if ``changes`` are taken (then `take` returns what they build), else why not."""
+        fixed = sorted(n for n in changes if n not in self.live
+                       and n not in ROS_BUILTIN_PARAMETERS)
+        if fixed:
+            self.refused += 1
+            return (f"{self.node}: {', '.join(fixed)} cannot change at run time "
+                    f"({self._live_what}); restart the node with the new value")
+        values = {**self.values, **changes}
+        if any(n in self.live for n in changes):
+            try:
+                built = self._build(values)
+            except ValueError as exc:  # ParameterError included: names node and parameter
+                self.refused += 1
+                return str(exc)
+            self._pending = built
+        self.values = values
+        self.accepted += 1
+        return ""
+
+    def as_counters(self) -> dict[str, int]:
+        return {"parameter_changes": self.accepted, "parameter_changes_refused": self.refused}
+
+    def take(self):
+        """What the changes accepted since the last call build (None: nothing changed)."""
+        built, self._pending = self._pending, None
+        return built

@@ -33,7 +33,8 @@ from rclpy.task import Future
 
 from tripod_msgs_py import topics
 from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.params import ParameterError, build_sections, defaults_as_parameters
+from tripod_msgs_py.params import (
+    LiveParameters, ParameterError, build_sections, defaults_as_parameters)
 from tripod_msgs_py.stamps import ClockGuard
 from tripod_msgs_py.sources import (
     UNKNOWN_NODE, SecondSimulator, SecondSource, node_fqn, second_sources)
@@ -73,12 +74,47 @@ def declare_config(node: Node, sections: dict[str, type]) -> dict:
     The node must be created with `node_options()`. Raises ParameterError (unknown name,
     wrong type, broken rule).
     """
-    given = {name: p.value for name, p in node.get_parameters_by_prefix("").items()}
-    built = build_sections(node.get_name(), sections, given)
-    for name, default in defaults_as_parameters(sections).items():
+    built = build_sections(node.get_name(), sections, given_parameters(node))
+    declare_defaults(node, defaults_as_parameters(sections))
+    return built
+
+
+def given_parameters(node: Node) -> dict:
+    """{name: value} of every parameter the node has (flat, dotted names)."""
+    return {name: p.value for name, p in node.get_parameters_by_prefix("").items()}
+
+
+def declare_defaults(node: Node, defaults: dict) -> None:
+    """Declare each parameter of ``defaults`` the node was not given, with its default."""
+    for name, default in defaults.items():
         if not node.has_parameter(name):
             node.declare_parameter(name, default)
-    return built
+
+
+def accept_live_changes(node: Node, build, live, *, live_what: str) -> LiveParameters:
+    """The node's `LiveParameters` over its parameters as they stand, answering every
+    parameter change (``ros2 param set``, the SetParameters service, tripod-view's
+    Foxglove parameters) with its verdict: refused with the reason (rclpy leaves the
+    parameter as it was), or accepted, and built for the node to `LiveParameters.take` at
+    its next period. Registered after the node declared its parameters (a declaration is
+    no change)."""
+    from rcl_interfaces.msg import SetParametersResult
+    changes = LiveParameters(node.get_name(), given_parameters(node), build, live,
+                             live_what=live_what)
+
+    def on_set(parameters) -> SetParametersResult:
+        reason = changes.propose({p.name: p.value for p in parameters})
+        names = ", ".join(p.name for p in parameters)
+        if reason:
+            node.get_logger().warning(f"parameter change refused: {reason}",
+                                      throttle_duration_sec=WARN_THROTTLE_S)
+        else:
+            node.get_logger().info(f"parameter {names} changed: in use from the next period",
+                                   throttle_duration_sec=WARN_THROTTLE_S)
+        return SetParametersResult(successful=not reason, reason=reason)
+
+    node.add_on_set_parameters_callback(on_set)
+    return changes
 
 
 SPIN_TIMEOUT_S = 0.1  # every executor wait is bounded (the EventsExecutor's are not, otherwise)

@@ -37,8 +37,10 @@ from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, declare_config,
-    node_options, refuse_second_simulator, run, steady_timer)
+    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
+    contract_publisher, declare_config, node_options, refuse_second_simulator, run,
+    steady_timer)
+from tripod_msgs_py.params import build_sections
 from tripod_msgs_py.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
@@ -110,7 +112,13 @@ class SimNode(Node):
             else (period / rtf if rtf > 0 else 0.0)
         self._next_tick_s = time.monotonic()
         self.published = PublishCounts(self)  # every publisher is made by now
-        steady_timer(self, self._tick_period_s, self._pace)
+        self._tick_timer = steady_timer(self, self._tick_period_s, self._pace)
+        # live: a free run's pace, taken at the next tick (a lock-step run has none)
+        self.live = accept_live_changes(
+            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""],
+            () if self.cfg.lock_step else ("real_time_factor",),
+            live_what="a lock-step run is paced by its commands: nothing is live"
+            if self.cfg.lock_step else "live: real_time_factor of a free run")
         steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
         mode = ("lock-step" if self.cfg.lock_step else
                 f"free run at {self.cfg.real_time_factor:g}x real time")
@@ -265,11 +273,25 @@ class SimNode(Node):
         __init__): the ticks keep their period whoever calls, one at a time (a late one
         moves the schedule, no burst of catch-up ticks follows; a timer up to a quarter
         period early still ticks)."""
+        cfg = self.live.take()
+        if cfg is not None:
+            self._repace(cfg)
         now = time.monotonic()
         if now < self._next_tick_s - 0.25 * self._tick_period_s:
             return
         self._next_tick_s = max(self._next_tick_s + self._tick_period_s, now)
         self._on_tick()
+
+    def _repace(self, cfg) -> None:
+        """A free run's new real_time_factor (a live change): ticks at its period from now
+        on, the measured factor and the overrun warning started afresh."""
+        self.cfg = cfg
+        rtf, period = cfg.real_time_factor, self.sim.scenario.control_period_s
+        self._tick_period_s = period / rtf if rtf > 0 else 0.0
+        self._tick_timer.timer_period_ns = round(self._tick_period_s * 1e9)
+        self._next_tick_s = time.monotonic()
+        self._rtf = (time.monotonic(), self.sim.t_s, float("nan"))
+        self._overrun_said = False
 
     def _on_tick(self) -> None:
         # (a period stepped early is still sent at its tick, the last one of a run included)
@@ -356,8 +378,8 @@ class SimNode(Node):
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else -1.0,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 4) if lat.size else -1.0,
             "diverged": self.sim.diverged or "no", **self.rejections.as_counters(),
-            **self._mujoco.counters(), **self.published.as_counters(),
-            "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
+            **self.live.as_counters(), **self._mujoco.counters(),
+            **self.published.as_counters(), "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
         }
         second = self.sources.check()
         values.update(self.sources.as_counters())
