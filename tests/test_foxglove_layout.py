@@ -29,7 +29,8 @@ def test_layout_shows_contract_topics():
     panels = {p["panelType"]: [] for p in _panels(layout["content"])}
     for p in _panels(layout["content"]):
         panels[p["panelType"]].append(p)
-    assert set(panels) == {"ThreeDee", "Plot"} and len(panels["Plot"]) == 3
+    assert set(panels) == {"ThreeDee", "Plot", "Parameters"} and len(panels["Plot"]) == 3
+    assert len(panels["Parameters"]) == 1  # live tuning (issue 29): tripod-view serves them
     assert list(panels["ThreeDee"][0]["config"]["topics"]) == [topics.ROBOT_MARKERS]
     for plot in panels["Plot"]:
         for series in plot["config"]["paths"]:

@@ -6,7 +6,9 @@ tests/test_foxglove_layout.py checks that the committed file is what this builds
 
 Panels: a 3D panel on /robot/markers (the truth solid, the estimate see-through), plots of the
 base x-y error against the reference (a user script: truth − the latest reference, mm), the 12
-commanded torques, and the estimate against the truth for the base x and the front knee.
+commanded torques, and the estimate against the truth for the base x and the front knee; below
+the 3D panel, Foxglove's Parameters panel: the run's nodes' parameters, live (tripod-view serves
+them, docs/live_tuning.md).
 """
 from __future__ import annotations
 
@@ -82,10 +84,14 @@ def build_layout() -> fl.Layout:
     plots = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(content=error), fl.SplitItem(content=torques),
         fl.SplitItem(content=estimate)])
+    parameters = fl.ParametersPanel(title="parameters of the run's nodes (live)", config={})
+    left = fl.SplitContainer(direction="column", items=[
+        fl.SplitItem(proportion=3, content=three_d),
+        fl.SplitItem(proportion=2, content=parameters)])
     return fl.Layout(
         content=fl.SplitContainer(direction="row", items=[
-            fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2,
-                                                                     content=plots)]),
+            fl.SplitItem(proportion=3, content=left), fl.SplitItem(proportion=2,
+                                                                  content=plots)]),
         user_scripts={"base_error": fl.UserScript(name="tripod base error",
                                                   source_code=BASE_ERROR_SCRIPT)})
 
