@@ -5,8 +5,9 @@ A lock-step run of the three nodes in this process, in a namespace, paused after
 (sim_node ~/pause) so that the test sees a change wait for the next period; tripod-view in a
 process of its own in the same namespace. The client lists every node's parameters, sets a
 DHSMC gain (the node's value is the new one at once, the law's from the first period after the
-pause), sends a float array as JSON integers (taken as floats), and a negative gain, refused:
-the value stays, and the node's reason comes back as an error status.
+pause), sends a float array as JSON integers (taken as floats), follows a change made on the
+ROS side (subscribed), and sends a negative gain and a new law, refused: the values stay, and
+the node's reason comes back as an error status.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import sys
 import threading
 import time
 
+from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 from websockets.sync.client import connect
 
@@ -43,6 +45,7 @@ class Session:
     def __init__(self, ws, deadline: float):
         self.ws, self.deadline = ws, deadline
         self.statuses: list[dict] = []
+        self.updates: list[dict] = []  # parameterValues of no request: subscribed updates
         self.server_info: dict = {}
 
     def _next(self) -> dict | None:
@@ -54,6 +57,8 @@ class Session:
             self.server_info = m
         elif m["op"] == "status":
             self.statuses.append(m)
+        elif m["op"] == "parameterValues" and not m.get("id"):
+            self.updates.extend(m["parameters"])
         return m
 
     def request(self, op: str, rid: str, **fields) -> dict:
@@ -63,6 +68,11 @@ class Session:
             m = self._next()
             if m and m["op"] == "parameterValues" and m.get("id") == rid:
                 return {p["name"]: p.get("value") for p in m["parameters"]}
+
+    def update(self, name: str, value) -> None:
+        """Wait for a subscribed update of ``name`` to ``value``."""
+        while not any(p["name"] == name and p.get("value") == value for p in self.updates):
+            self._next()
 
     def status_containing(self, text: str) -> dict:
         while not any(text in s["message"] for s in self.statuses):
@@ -126,11 +136,18 @@ def test_foxglove_lists_sets_and_sees_a_refusal_of_the_run_s_parameters(ros_cont
             answer = s.request("setParameters", "ints", parameters=[
                 {"name": "/controller_node.k2", "value": [150] * 18}])
             assert answer == {"/controller_node.k2": [150.0] * 18}
+            # a change made on the ROS side reaches a client subscribed to the parameter
+            ws.send(json.dumps({"op": "subscribeParameterUpdates",
+                                "parameterNames": ["/controller_node.k2"]}))
+            s.request("getParameters", "sync", parameterNames=[])  # (the subscription is in)
+            [result] = ctrl.set_parameters([Parameter("k2", value=[160.0] * 18)])
+            assert result.successful, result.reason
+            s.update("/controller_node.k2", [160.0] * 18)
             resumed = pause.call_async(SetBool.Request(data=False))
             assert _wait(resumed.done, deadline)
             assert _wait(lambda: sim.sim.t_s >= t_paused + 0.004, deadline)  # 2 periods
             assert list(ctrl.ctrl.law.cfg.k1) == k1_new
-            assert list(ctrl.ctrl.law.cfg.k2) == [150.0] * 18
+            assert list(ctrl.ctrl.law.cfg.k2) == [160.0] * 18
 
             # a negative gain: refused by the node, the value stays, its reason reported
             bad = [-1.0] + k1_new[1:]

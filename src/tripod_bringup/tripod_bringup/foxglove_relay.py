@@ -10,7 +10,8 @@ the server also advertises the ``Time`` capability and sends /clock as its time.
 With a `ParameterBackend` (view_node's: the run's nodes over their own parameter services) it
 also offers Foxglove's ``Parameters`` capability (issue 29): the app's Parameters panel lists,
 gets and sets every parameter of the run's nodes, named ``/<node>.<parameter>`` (the run's
-namespace left out, as its topics are). A set is answered with each parameter's value as the
+namespace left out, as its topics are), and follows a change made anywhere (``ros2 param
+set`` too: view_node reads /parameter_events). A set is answered with each parameter's value as the
 node then has it; a change the node refused keeps its old value, and the node's reason goes
 to the client as an error status, ``/<node>.<parameter>: <reason>``. The backend's calls
 block the SDK's thread that asked (bounded by the backend's timeout), never the relay's
@@ -176,6 +177,11 @@ class FoxgloveRelay:
         if topic == topics.CLOCK and log_ns != self._last_time_ns:
             self._last_time_ns = log_ns
             self.server.broadcast_time(log_ns)
+
+    def parameters_changed(self, values: dict) -> None:
+        """{app name: value} changed on a node (its /parameter_events): to every client
+        subscribed to one of them (the app's panel follows a change made anywhere)."""
+        self.server.publish_parameter_values([_app_parameter(n, v) for n, v in values.items()])
 
     def close(self) -> None:
         self.server.stop()

@@ -14,10 +14,11 @@ import sys
 import time
 from functools import partial
 
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
 
 from tripod_bringup.foxglove_relay import (
     FoxgloveRelay, ViewConfig, app_hint, like, parameter_name, split_parameter_name)
@@ -136,6 +137,10 @@ class ViewNode(Node):
         self.cfg: ViewConfig = declare_config(self, {"": ViewConfig})[""]
         self.relay = FoxgloveRelay(self.cfg, RunParameters(
             self, self.cfg.parameter_nodes, self.cfg.parameter_timeout_s))
+        ns = self.get_namespace().rstrip("/")
+        self._watched = {f"{ns}/{n}": n for n in self.cfg.parameter_nodes}  # full name: name
+        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event,
+                                 qos_profile_parameter_events)  # (rclpy's: not namespaced)
         for topic in self.cfg.topics:
             self.create_subscription(topics.topic_type(topic), topics.node_topic(topic),
                                      partial(self._on_message, topic), _view_qos(topic),
@@ -149,6 +154,15 @@ class ViewNode(Node):
     def _on_message(self, topic: str, data: bytes, info) -> None:
         received_ns = int(info.get("received_timestamp", 0)) or time.time_ns()
         self.relay.forward(topic, data, received_ns=received_ns)
+
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        node = self._watched.get(event.node)
+        if node is None:
+            return
+        changed = {parameter_name(node, p.name): parameter_value_to_python(p.value)
+                   for p in (*event.new_parameters, *event.changed_parameters)}
+        if changed:
+            self.relay.parameters_changed(changed)
 
     def destroy_node(self):
         self.relay.close()
