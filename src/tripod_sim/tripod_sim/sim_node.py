@@ -284,13 +284,12 @@ class SimNode(Node):
 
     def _repace(self, cfg) -> None:
         """A free run's new real_time_factor (a live change): ticks at its period from now
-        on, the measured factor and the overrun warning started afresh."""
+        on; the overrun warning may come again, for the new pace."""
         self.cfg = cfg
         rtf, period = cfg.real_time_factor, self.sim.scenario.control_period_s
         self._tick_period_s = period / rtf if rtf > 0 else 0.0
         self._tick_timer.timer_period_ns = round(self._tick_period_s * 1e9)
         self._next_tick_s = time.monotonic()
-        self._rtf = (time.monotonic(), self.sim.t_s, float("nan"))
         self._overrun_said = False
 
     def _on_tick(self) -> None:
