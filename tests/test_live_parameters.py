@@ -12,6 +12,8 @@ and refuses anything else with the reason, over rclpy's own SetParameters servic
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters
@@ -155,6 +157,9 @@ def test_the_estimator_takes_new_noise_and_the_simulator_refuses_a_pace_in_lock_
         # the base's unmodelled acceleration rows (stance state 24..26) only, std squared
         changed = np.flatnonzero(np.diag(Q) != np.diag(q_old))
         assert list(changed) == [24, 25, 26] and np.allclose(np.diag(Q)[24:27], std ** 2)
+        # the core takes the noise only: anything else would be a new filter
+        with pytest.raises(ValueError, match="retune_noise changes Q and R only, got new alpha"):
+            est.ukf.retune_noise(dataclasses.replace(est.cfg, alpha=0.4))
         [result] = set_remote(ex, client, "estimator_node", r_imu_gyro_rad_s=-1.0)
         assert not result.successful
         assert result.reason == "estimator_node: r_imu_gyro_rad_s: must be >= 0 (0: the " \

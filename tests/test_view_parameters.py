@@ -21,13 +21,32 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 from websockets.sync.client import connect
 
+import pytest
+
 from faults_support import Pipeline, node_args
 from test_view import SUBPROTOCOL, _read_url
+from tripod_bringup.foxglove_relay import like, parameter_name, split_parameter_name
 from tripod_msgs_py import topics
 
 NAMESPACE = "/tuned"
 WALL_DEADLINE_S = 90.0  # against a hang only
 STATUS_ERROR = 2        # level of an error status in Foxglove's protocol
+
+
+@pytest.mark.core
+def test_app_names_and_values():
+    assert parameter_name("controller_node", "k1") == "/controller_node.k1"
+    assert split_parameter_name("/controller_node.scenario.laps") == \
+        ("controller_node", "scenario.laps")  # the node's name has no dot; the rest is its
+    for bad in ("controller_node.k1", "/controller_node", "/.k1", "/controller_node."):
+        with pytest.raises(ValueError, match="expected /<node>.<parameter>"):
+            split_parameter_name(bad)
+    # JSON's numbers in the parameter's own type where nothing is lost, else as sent
+    assert like(25.0, 30) == 30.0 and isinstance(like(25.0, 30), float)
+    assert like([1.0, 2.0], [3, 4]) == [3.0, 4.0]
+    assert like(1, 3) == 3 and like(1, 2.5) == 2.5  # an integer parameter: the node judges
+    assert like(25.0, True) is True and like([1.0], ["a"]) == ["a"]
+    assert like("dhsmc", "id") == "id"
 
 
 def _wait(predicate, deadline: float) -> bool:
