@@ -126,8 +126,11 @@ def test_a_free_run_sends_every_period_up_to_its_end(ros_context):
     included, and each carries the stand-in's torque as the effort applied during it (the
     period stepped on the command that answered the one before). A run of 0.2 s: 100
     periods."""
+    # (the drives' command watchdog off: on a loaded machine a stand-in late for 5 periods
+    # would put the drives in their stance hold, tests/test_drives.py's subject, not this one's)
     pipe, probe, ctrl = _sim_with_stand_in(
-        ros_context, launcher=("--free-run", "--real-time-factor", "0.5", "--duration", "0.2"))
+        ros_context, launcher=("--free-run", "--real-time-factor", "0.5", "--duration", "0.2",
+                               "--set", "sim_node", "drives.command_timeout_s:=10.0"))
     try:
         ex, sim = pipe.executor, pipe.nodes["sim_node"].sim
         last = lambda: max((conv.stamp_to_s(m.header.stamp)  # noqa: E731

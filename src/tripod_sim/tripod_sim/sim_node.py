@@ -37,8 +37,10 @@ from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, declare_config,
-    node_options, refuse_second_simulator, run, steady_timer)
+    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
+    contract_publisher, declare_config, node_options, refuse_second_simulator, run,
+    steady_timer)
+from tripod_msgs_py.params import build_sections
 from tripod_msgs_py.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
@@ -110,7 +112,13 @@ class SimNode(Node):
             min(0.01, self.cfg.lock_step_resend_s / 4) if self.cfg.lock_step
             else (period / rtf if rtf > 0 else 0.0), start_s=time.monotonic())
         self.published = PublishCounts(self)  # every publisher is made by now
-        steady_timer(self, self.pacer.period_s, self._pace)
+        self._tick_timer = steady_timer(self, self.pacer.period_s, self._pace)
+        # live: a free run's pace, taken at the next tick (a lock-step run has none)
+        self.live = accept_live_changes(
+            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""],
+            () if self.cfg.lock_step else ("real_time_factor",),
+            live_what="a lock-step run is paced by its commands: nothing is live"
+            if self.cfg.lock_step else "live: real_time_factor of a free run")
         steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
         mode = ("lock-step" if self.cfg.lock_step else
                 f"free run at {self.cfg.real_time_factor:g}x real time")
@@ -263,8 +271,20 @@ class SimNode(Node):
     def _pace(self) -> None:
         """A protocol tick if one is due (the timer's and every command's call, see
         __init__; the schedule is `TickPacer`'s)."""
+        cfg = self.live.take()
+        if cfg is not None:
+            self._repace(cfg)
         if self.pacer.due(time.monotonic()):
             self._on_tick()
+
+    def _repace(self, cfg) -> None:
+        """A free run's new real_time_factor (a live change): ticks at its period from now
+        on; the overrun warning may come again, for the new pace."""
+        self.cfg = cfg
+        rtf, period = cfg.real_time_factor, self.sim.scenario.control_period_s
+        self.pacer = TickPacer(period / rtf if rtf > 0 else 0.0, start_s=time.monotonic())
+        self._tick_timer.timer_period_ns = round(self.pacer.period_s * 1e9)
+        self._overrun_said = False
 
     def _on_tick(self) -> None:
         # (a period stepped early is still sent at its tick, the last one of a run included)
@@ -352,8 +372,8 @@ class SimNode(Node):
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else -1.0,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 4) if lat.size else -1.0,
             "diverged": self.sim.diverged or "no", **self.rejections.as_counters(),
-            **self._mujoco.counters(), **self.published.as_counters(),
-            "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
+            **self.live.as_counters(), **self._mujoco.counters(),
+            **self.published.as_counters(), "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
         }
         second = self.sources.check()
         values.update(self.sources.as_counters())
