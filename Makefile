@@ -1,4 +1,6 @@
-# make demo: the main job (the paper's comparison, written to results/)
+# make demo: the main job (the paper's comparison, written to results/), then make readme
+# make readme: README.md's and docs/results.md's results from results/metrics.json
+#   (tools/readme_results.py; the metrics copied to docs/results/)
 # make test: the whole pytest suite
 # make sweep: the robustness grid config/sweep.yaml on a LocalCluster, written to sweep/
 # make tune: every law tuned with the same budget (config/tune.yaml, Optuna on a LocalCluster),
@@ -17,7 +19,7 @@ STAMP := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 57
 
-.PHONY: demo test bench sweep tune mutation venv clean
+.PHONY: demo readme test bench sweep tune mutation venv clean
 
 venv: $(STAMP)
 
@@ -30,6 +32,10 @@ $(STAMP): requirements.txt pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/tripod-demo
+	$(PY) tools/readme_results.py --from results/metrics.json
+
+readme: $(STAMP)
+	$(PY) tools/readme_results.py --from results/metrics.json
 
 # SWEEP_WORKERS: LocalCluster worker processes (default: one per CPU)
 sweep: $(STAMP)
