@@ -48,6 +48,7 @@ PENDING_PAGES = {"docs/live_tuning.md": "written by issue 29 part 3 (live tuning
 # directory), not files of the repository.
 OUTPUT_DIRS = ("results/", "sweep/", "tune/", "build/", "report/", "runs/", "f/", "dist/",
                "share/", "DIR/")
+ROS_ARGUMENTS = {"--ros-args", "--params-file", "--remap", "--param", "--log-level", "--enclave"}
 NODE_SCRIPTS = {"tripod-sim": "sim_node", "tripod-estimator": "estimator_node",
                 "tripod-controller": "controller_node"}
 
@@ -413,3 +414,74 @@ def test_every_function_of_the_equation_map_is_where_it_says():
                 assert _defined(part, sources), f"equation map: {name} is not in {files}"
             checked += 1
     assert checked >= 15
+
+
+# --- commands named in the prose ------------------------------------------------------------
+
+def inline_commands() -> list[tuple[str, list[str]]]:
+    """(page, argv) of every backquoted span of the prose that starts with a command: a
+    ``tripod-*`` executable, ``make``, a ``bench/`` or ``tools/`` script, ``python -m``. Its
+    values may be placeholders (``--out DIR``); its command and its options are checked."""
+    dist = tomllib.loads(_text(REPO / "pyproject.toml"))["project"]["name"]
+    found = []
+    for page in DOCS:
+        for span in re.findall(r"`([^`\n]+)`", prose(page)):
+            m = re.match(r"(\.venv/bin/)?(tripod-[a-z]+|make|bench/\w+\.py|tools/\w+\.py|"
+                         r"(\.venv/bin/)?python -m [\w.]+)( |$)", span)
+            if m and span != dist and not re.match(r"tripod-[a-z]+:", span) \
+                    and span not in ("make -n", "python -m"):
+                found.append((_rel(page), shlex.split(span.replace("<", "").replace(">", ""))))
+    return found
+
+
+INLINE = inline_commands()
+
+
+def _help(argv: list[str], monkeypatch, capsys) -> str:
+    """What ``argv --help`` prints (its parser's options), run in this process."""
+    exe = Path(argv[0]).name
+    if exe == "tripod-launch":
+        from tripod_bringup import launch
+        run = lambda: launch.parse_args(["--help"])  # noqa: E731
+    elif exe in _entry_points():
+        module, func = _entry_points()[exe].split(":")
+        main = getattr(importlib.import_module(module), func)
+        monkeypatch.setattr(sys, "argv", [exe, "--help"])
+        run = (lambda: main(["--help"])) if inspect.signature(main).parameters else main
+    elif exe.startswith("python"):
+        monkeypatch.setattr(sys, "argv", [argv[2], "--help"])
+        run = lambda: runpy.run_module(argv[2], run_name="__main__")  # noqa: E731
+    else:
+        assert "argparse" in _text(REPO / argv[0]), f"{argv[0]} has no options to check"
+        monkeypatch.setattr(sys, "argv", [argv[0], "--help"])
+        monkeypatch.syspath_prepend(str((REPO / argv[0]).parent))
+        run = lambda: runpy.run_path(str(REPO / argv[0]), run_name="__main__")  # noqa: E731
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        run()
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize("where,argv", INLINE, ids=[f"{w}:{' '.join(a)}" for w, a in INLINE])
+def test_every_command_named_in_the_prose_exists_with_its_options(where, argv, monkeypatch,
+                                                                  capsys):
+    monkeypatch.chdir(REPO)
+    exe = Path(argv[0]).name
+    if exe == "make":
+        targets = set(re.findall(r"^([\w-]+):", _text(REPO / "Makefile"), flags=re.M))
+        goals = [a for a in argv[1:] if "=" not in a and not a.startswith("-")]
+        assert set(goals) <= targets, f"{where}: make {goals}: no such target"
+        return
+    if exe.startswith("tripod-"):
+        assert exe in _entry_points(), f"{where}: {exe}: no such executable (pyproject.toml)"
+    elif exe.startswith("python"):
+        assert importlib.util.find_spec(argv[2]), f"{where}: no module {argv[2]}"
+    else:
+        assert (REPO / argv[0]).is_file(), f"{where}: {argv[0]}: no such script"
+    flags = [a.split("=")[0] for a in argv[1:] if a.startswith("--")]
+    if exe in NODE_SCRIPTS:  # a node takes ROS arguments only (rclpy, no parser of ours)
+        assert set(flags) <= ROS_ARGUMENTS, f"{where}: {' '.join(argv)}: not ROS arguments"
+    elif flags:
+        shown = _help(argv, monkeypatch, capsys)
+        unknown = [f for f in flags if not re.search(rf"{re.escape(f)}\b", shown)]
+        assert not unknown, f"{where}: {' '.join(argv)}: {unknown} are not options of {exe}"
