@@ -382,6 +382,19 @@ def test_the_generator_refuses_a_document_without_its_markers(tmp_path):
 
 
 @pytest.mark.core
+def test_the_generator_refuses_metrics_without_the_demos_runs(tmp_path):
+    """A metrics file of some other analysis (tripod-analyze of one recording) is not the
+    demo's: refused, naming the runs it lacks, before anything is copied."""
+    import json
+    rr = _readme_results()
+    one = json.loads(rr.METRICS.read_text())[:1]
+    (tmp_path / "metrics.json").write_text(json.dumps(one))
+    with pytest.raises(rr.DocsError, match="no metrics for the demo's runs ismc_ukf"):
+        rr.load_metrics(tmp_path / "metrics.json")
+    assert rr.main(["--check"]) == 0  # and the committed documents are up to date
+
+
+@pytest.mark.core
 def test_the_topic_table_is_the_contract():
     from tripod_msgs_py.topics import TOPIC_TYPES
     page = _text(REPO / "docs" / "contract_and_failures.md")
