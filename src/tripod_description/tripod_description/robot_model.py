@@ -59,6 +59,11 @@ _HINGE_OR_SLIDE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_S
 _MASS_SCALE_MUST_BE_POSITIVE = "mass_scale must be a finite number > 0, got {!r}"
 
 
+def mjcf_text() -> str:
+    """The robot's MJCF, tripod.xml, as text."""
+    return resources.files("tripod_description").joinpath(MJCF_FILE).read_text()
+
+
 def _f64(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
@@ -245,10 +250,13 @@ class RobotModel:
     feet: tuple[tuple[int, int], ...] = ()
 
     @classmethod
-    def load(cls, *, mass_scale: float = 1.0) -> "RobotModel":
+    def load(cls, *, mass_scale: float = 1.0, xml: str | None = None) -> "RobotModel":
+        """The robot of tripod.xml, or of ``xml`` (the same robot in another world: the
+        plant's terrain and payload, `tripod_scenario.terrain`)."""
         if not (np.isfinite(mass_scale) and mass_scale > 0):
             raise ValueError(_MASS_SCALE_MUST_BE_POSITIVE.format(mass_scale))
-        xml = resources.files("tripod_description").joinpath(MJCF_FILE).read_text()
+        if xml is None:
+            xml = mjcf_text()
         mj = mujoco.MjModel.from_xml_string(xml)
         if mass_scale != 1.0:
             mj.body_mass[:] *= mass_scale

@@ -1,4 +1,5 @@
-"""The paper's scenario as one validated config: timing, trajectory, disturbance, model mismatch.
+"""The paper's scenario as one validated config: timing, trajectory, disturbance, model mismatch,
+terrain and payload.
 
 The bottom layer of the stack (DESIGN.md section 1): the simulator, the estimator, the
 controller, the closed loop and the sweep all read it, and each value has this one owner (the
@@ -15,6 +16,15 @@ import numpy as np
 from tripod_msgs_py.params import finite_nonnegative, finite_positive, read_params
 
 PROFILES = ("min_jerk", "step")
+# Terrain and payload bounds (issue 28). A foot's ground height is a sanity bound here: what
+# the legs reach is the stance's to decide (`tripod_scenario.terrain.start_configuration`
+# names the foot it cannot place; every foot reaches -0.14 to +0.2 m on level ground, the
+# issue's roughness is 3 cm). A slope up to 10 degrees. The payload: arm joint 3 (3 N m)
+# holds its own links' 0.56 N m and 1.5 kg 0.14 m out with the arm at 90 degrees (2.6 N m).
+MAX_TERRAIN_HEIGHT_M = 0.2
+MAX_SLOPE_DEG = 10.0
+MAX_PAYLOAD_KG = 1.5
+MJCF_FRICTION = 1.0  # the feet's and the floor's sliding friction in tripod.xml
 SECTION = "scenario"  # parameter namespace: every node reads scenario.* from config/scenario.yaml
 
 
@@ -55,8 +65,59 @@ class ScenarioConfig:
     # lock-step transport delay (issue 15): the simulator applies the command answering the
     # measurement of period k during period k + command_delay_periods
     command_delay_periods: int = 0
+    # terrain, in the plant only (issue 28; tripod_scenario.terrain): the ground under each
+    # foot (legs 1-3) raised by terrain_heights_m above a plane through the origin tilted by
+    # slope_deg about the horizontal axis at slope_axis_deg from the world x axis; the
+    # sliding friction of each foot. The defaults are tripod.xml's flat floor, unchanged.
+    terrain_heights_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+    slope_deg: float = 0.0
+    slope_axis_deg: float = 0.0
+    foot_friction: tuple[float, ...] = (MJCF_FRICTION,) * 3
+    # a payload the gripper takes at payload_attach_s and, unless payload_release_s is 0,
+    # lets go of at payload_release_s (plant only: no model is told)
+    payload_mass_kg: float = 0.0
+    payload_attach_s: float = 0.0
+    payload_release_s: float = 0.0
 
     def __post_init__(self):
+        for name in ("terrain_heights_m", "foot_friction"):
+            v = getattr(self, name)
+            try:
+                v = tuple(float(x) for x in v) if not isinstance(v, (str, bytes)) else None
+            except (TypeError, ValueError):
+                v = None
+            if v is None or len(v) != 3:
+                raise ValueError(f"{name} must be 3 numbers (legs 1, 2, 3), got "
+                                 f"{getattr(self, name)!r}")
+            object.__setattr__(self, name, v)  # (a YAML list: a tuple, so configs compare)
+        for leg, h in enumerate(self.terrain_heights_m, 1):
+            if not (math.isfinite(h) and abs(h) <= MAX_TERRAIN_HEIGHT_M):
+                raise ValueError(f"terrain_heights_m of leg{leg} must be within "
+                                 f"±{MAX_TERRAIN_HEIGHT_M} m, got {h!r}")
+        for leg, mu in enumerate(self.foot_friction, 1):
+            if not (math.isfinite(mu) and mu > 0):
+                raise ValueError(f"foot_friction of leg{leg} must be a finite number > 0, "
+                                 f"got {mu!r}")
+        if isinstance(self.slope_deg, bool) or not isinstance(self.slope_deg, (int, float)) \
+                or not 0.0 <= self.slope_deg <= MAX_SLOPE_DEG:
+            raise ValueError(f"slope_deg must be in [0, {MAX_SLOPE_DEG}] degrees, got "
+                             f"{self.slope_deg!r}")
+        if isinstance(self.slope_axis_deg, bool) or \
+                not isinstance(self.slope_axis_deg, (int, float)) or \
+                not math.isfinite(self.slope_axis_deg):
+            raise ValueError(f"slope_axis_deg must be a finite angle in degrees, got "
+                             f"{self.slope_axis_deg!r}")
+        if isinstance(self.payload_mass_kg, bool) or \
+                not isinstance(self.payload_mass_kg, (int, float)) or \
+                not 0.0 <= self.payload_mass_kg <= MAX_PAYLOAD_KG:
+            raise ValueError(f"payload_mass_kg must be in [0, {MAX_PAYLOAD_KG}] kg (arm joint "
+                             f"3's torque limit), got {self.payload_mass_kg!r}")
+        finite_nonnegative("payload_attach_s", self.payload_attach_s)
+        finite_nonnegative("payload_release_s", self.payload_release_s)
+        if self.payload_release_s != 0 and self.payload_release_s <= self.payload_attach_s:
+            raise ValueError(f"payload_release_s must be 0 (held to the end) or > "
+                             f"payload_attach_s ({self.payload_attach_s}), got "
+                             f"{self.payload_release_s}")
         if self.profile not in PROFILES:
             raise ValueError(f"profile must be one of {PROFILES}, got {self.profile!r}")
         for name in ("control_period_s", "square_side_m", "to_corner_s", "side_s", "back_s",
@@ -108,6 +169,12 @@ class ScenarioConfig:
     def control_period_ns(self) -> int:
         """The control period in integer nanoseconds: stamps are whole multiples of it."""
         return int(round(self.control_period_s * 1e9))
+
+    @property
+    def flat(self) -> bool:
+        """tripod.xml's own ground: level, every foot at z = 0, the MJCF's friction."""
+        return self.slope_deg == 0 and not any(self.terrain_heights_m) and \
+            all(mu == MJCF_FRICTION for mu in self.foot_friction)
 
     def with_disturbance_scale(self, k: float) -> "ScenarioConfig":
         """The same scenario with the shock and the load scaled by ``k`` (the sweep's axis)."""

@@ -31,7 +31,8 @@ class Plant:
     1 ms physics timestep).
     """
 
-    def __init__(self, robot: RobotModel, *, control_period_s: float = 0.002, q0=None):
+    def __init__(self, robot: RobotModel, *, control_period_s: float = 0.002, q0=None,
+                 payload_mass_kg: float = 0.0):
         self.robot = robot
         dt = float(robot.mj.opt.timestep)
         n = round(control_period_s / dt)
@@ -48,11 +49,43 @@ class Plant:
         set_inputs(d.ctrl, np.zeros(NU), d.qfrc_applied, _NO_DISTURBANCE)
         state_ok(*self._views[3:], self._bad_warning_kinds)
         self._foot_geoms = [robot.mj.geom(f"{leg}_foot").id for leg in LEGS]
-        self._floor = robot.mj.geom("floor").id
-        self.reset(q0)
+        # the ground: the floor and, on uneven terrain, the pads under the feet
+        # (tripod_scenario.terrain)
+        m = robot.mj
+        self._ground = frozenset(
+            g for g in range(m.ngeom) if m.geom_bodyid[g] == 0 and
+            (m.geom(g).name == "floor" or m.geom(g).name.startswith("ground_")))
+        # the payload body (tripod_scenario.terrain.plant_mjcf): its mass and inertia when held
+        self._payload = None
+        if payload_mass_kg > 0:
+            body = m.body("payload").id
+            scale = payload_mass_kg / float(m.body_mass[body])  # (the MJCF's, mass-scaled)
+            self._payload = (body, float(payload_mass_kg), m.body_inertia[body] * scale)
+        self.payload_held = False
+        self._q_start = None if q0 is None else np.array(q0, dtype=np.float64)
+        self.reset()
+
+    def set_payload(self, held: bool) -> None:
+        """The gripper holds its payload (its mass and inertia on the plant's last arm link)
+        or lets go of it (massless). MuJoCo's constants that depend on the masses (subtree
+        masses, the constraint solver's inverse weights) are computed again, as
+        `RobotModel.load` does for a mass scale. Only this plant's model changes."""
+        if self._payload is None:
+            raise ValueError("set_payload: this plant has no payload (payload_mass_kg 0)")
+        body, mass, inertia = self._payload
+        m = self.robot.mj
+        m.body_mass[body] = mass if held else 0.0
+        m.body_inertia[body] = inertia if held else 0.0
+        mujoco.mj_setConst(m, mujoco.MjData(m))
+        self.payload_held = bool(held)
 
     def reset(self, q0=None, qd0=None) -> None:
+        """To the start: the stance keyframe, or the plant's own start configuration ``q0``
+        (of the constructor), or ``q0`` given here; the payload not held."""
         mujoco.mj_resetDataKeyframe(self.robot.mj, self.data, self.robot.mj.key("stance").id)
+        if self._payload is not None:
+            self.set_payload(False)
+        q0 = self._q_start if q0 is None else q0
         if q0 is not None:
             self.data.qpos[:] = q0
         if qd0 is not None:
@@ -112,7 +145,8 @@ class Plant:
         touching = [False, False, False]
         for c in self.data.contact[: self.data.ncon]:
             for i, g in enumerate(self._foot_geoms):
-                if {int(c.geom1), int(c.geom2)} == {g, self._floor}:
+                if {int(c.geom1), int(c.geom2)} - {g} <= self._ground and \
+                        g in (int(c.geom1), int(c.geom2)):
                     touching[i] = True
         return tuple(touching)
 

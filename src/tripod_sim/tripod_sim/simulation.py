@@ -20,6 +20,7 @@ from tripod_description import NU, RobotModel
 from tripod_msgs_py.params import finite_positive
 from tripod_msgs_py.stamps import check_stamp_order, ns_to_s
 from tripod_scenario import DisturbanceSchedule, ScenarioConfig, SensorSpec
+from tripod_scenario.terrain import plant_mjcf, plant_robot, start_configuration
 from tripod_sim.drives import CommandWatchdog, DrivesConfig
 from tripod_sim.plant import Plant
 from tripod_sim.sensors import Measurements, SensorSuite
@@ -104,11 +105,16 @@ class Simulation:
         self.sensor_spec = sensors
         self.scenario = scenario
         self.period_ns = scenario.control_period_ns
-        self.robot = RobotModel.load(mass_scale=scenario.plant_mass_scale)
-        self.plant = Plant(self.robot, control_period_s=scenario.control_period_s)
+        # the plant on the scenario's ground, with its payload (issue 28): the nodes' models
+        # stay tripod.xml's
+        self.robot = plant_robot(scenario)
+        self.q_start = start_configuration(self.robot, scenario)
+        self.plant = Plant(self.robot, control_period_s=scenario.control_period_s,
+                           q0=self.q_start, payload_mass_kg=scenario.payload_mass_kg)
         self.disturbance = DisturbanceSchedule(scenario, enabled=cfg.disturbance_enabled)
         # the drives' command watchdog (free run only), on the nominal model
         nominal = self.robot if scenario.nominal_mass_scale == scenario.plant_mass_scale \
+            and plant_mjcf(scenario) is None \
             else RobotModel.load(mass_scale=scenario.nominal_mass_scale)
         self.drives = CommandWatchdog(nominal, drives or DrivesConfig(),
                                       period_s=scenario.control_period_s,
@@ -170,6 +176,8 @@ class Simulation:
                                      self.plant.data.qpos, self.plant.data.qvel)
         d = self.disturbance_now()
         t_before = self.t_s
+        if self.scenario.payload_mass_kg > 0:
+            self._grip(t_before)
         self.diverged = self.plant.step(applied, d)
         self.k += 1
         self.counters.periods += 1
@@ -178,6 +186,15 @@ class Simulation:
             # the data, time included, so the plant's time no longer tells
             self.diverged_at_s = t_before
         return self.diverged
+
+    def _grip(self, t_s: float) -> None:
+        """The gripper holds the payload during [payload_attach_s, payload_release_s) (to the
+        end if the release is 0), from the first period that starts in it."""
+        sc = self.scenario
+        held = t_s >= sc.payload_attach_s - 1e-9 and \
+            (sc.payload_release_s == 0 or t_s < sc.payload_release_s - 1e-9)
+        if held != self.plant.payload_held:
+            self.plant.set_payload(held)
 
     def _delayed(self, command: np.ndarray) -> np.ndarray:
         """The command to apply now: the one given command_delay_periods periods ago."""

@@ -32,3 +32,18 @@
       # and of the plant; 1.0 / 1.0 is the exact model
       nominal_mass_scale: 1.0
       plant_mass_scale: 1.0
+      # --- terrain, in the plant only (issue 28, tripod_scenario.terrain): the ground under
+      # each foot (legs 1, 2, 3) raised by terrain_heights_m (the issue's roughness: up to
+      # ±0.03 m) above a plane tilted by slope_deg (0-10) about the horizontal axis at
+      # slope_axis_deg from world x; each foot's sliding friction. The robot starts on it with
+      # its base level at the nominal height, the legs solved by the leg IK (a foot out of
+      # reach is refused by name). All zero and 1.0: tripod.xml's floor, unchanged.
+      terrain_heights_m: [0.0, 0.0, 0.0]
+      slope_deg: 0.0
+      slope_axis_deg: 0.0
+      foot_friction: [1.0, 1.0, 1.0]
+      # --- payload, in the plant only: the gripper takes payload_mass_kg (at most 1.5 kg) at
+      # payload_attach_s and lets go of it at payload_release_s (0: held to the end)
+      payload_mass_kg: 0.0
+      payload_attach_s: 0.0
+      payload_release_s: 0.0
