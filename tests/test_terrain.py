@@ -165,3 +165,53 @@ def test_a_held_payload_loads_the_arm_as_its_weight_says():
         bias.append(d.qfrc_bias[16])
     lever = (0.15 + 0.14 + 0.015) * np.sin(0.5)
     assert abs(bias[1] - bias[0]) == pytest.approx(1.0 * 9.81 * lever, rel=1e-9)
+
+
+def test_the_feet_roll_with_the_foot_radius_on_uneven_ground():
+    """Each foot centre moves, as a point of its shank, by what the stance kinematics call
+    its rolling, with its contact point still (MuJoCo's Jacobians), on a foot 3 cm up and
+    one 3 cm down: the rolling radius is the foot's, not its centre's height above z = 0."""
+    from tripod_description.stance import StanceKinematics, ground_under_feet
+    robot = RobotModel.load()
+    q0 = start_configuration(robot, ROUGH)
+    ground = ground_under_feet(robot, q0)
+    np.testing.assert_allclose(ground, ROUGH.terrain_heights_m, atol=1e-9)  # IK rounding
+    kin = StanceKinematics(robot, foot_heights=robot.feet_fk(q0)[:, 2], ground_heights=ground)
+    c, _ = kin.stance_of(q0, np.zeros(18))
+    v = np.array([[0.01, 0.02, 0.0, 0.1, -0.2, 0.3, 0.5, 0.0, 0.0]])
+    q, qd = kin.generalized(c, v)
+    _, _, rolling = kin.kinematics(c, v)
+    d = robot.make_data()
+    robot.set_state(d, q[0], qd[0])
+    # the contact points stand still (to rounding: 1e-12 m/s against rates of 1e-2 m/s)
+    np.testing.assert_allclose(robot.contact_jacobian(d) @ qd[0], 0.0, atol=1e-12)
+    jac = np.zeros((3, 18))
+    for i, (site, _) in enumerate(robot.feet):
+        mujoco.mj_jacSite(robot.mj, d, jac, None, site)
+        np.testing.assert_allclose(rolling[0, 2 * i:2 * i + 2], (jac @ qd[0])[:2], rtol=0,
+                                   atol=1e-12)
+
+
+def test_the_estimator_takes_its_landmark_heights_from_the_start_configuration():
+    from tripod_description.stance import standing_foot_heights
+    from tripod_estimator.estimator import Estimator
+    robot = RobotModel.load()
+    standing = standing_foot_heights(robot)
+    flat = Estimator(robot)
+    # flat ground: today's table, bit for bit (the rolling radius is the foot height)
+    assert np.array_equal(flat.kinematics.foot_heights, standing)
+    assert np.array_equal(flat.kinematics.legs[:, 9], standing)
+    q0 = start_configuration(robot, ROUGH)
+    rough = Estimator(robot, q0=q0)
+    np.testing.assert_allclose(rough.kinematics.foot_heights,
+                               standing + np.array(ROUGH.terrain_heights_m), atol=1e-9)
+    np.testing.assert_allclose(rough.kinematics.legs[:, 9], standing, atol=1e-9)
+    np.testing.assert_allclose(rough.foot_centres, robot.feet_fk(q0) -
+                               [0.0, 0.0, robot.foot_radius] + standing[:, None] *
+                               [0.0, 0.0, 1.0], atol=1e-9)
+    # the start: the base where q0 has it, the legs as they stand but for the sink of the
+    # soft contacts the landmarks allow for (0.45 mm over the 0.15 m links: 3 mrad), as on
+    # flat ground
+    assert np.array_equal(rough.q[:6], q0[:6])
+    assert np.abs(rough.q[6:15] - q0[6:15]).max() < 5e-3
+    assert np.abs(flat.q[6:15] - robot.stance_q()[6:15]).max() < 5e-3

@@ -28,6 +28,7 @@ from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.stream import SensorStream
 from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_scenario.terrain import start_configuration
 from tripod_sim.simulation import SimConfig, Simulation
 
 ESTIMATORS = ("ukf", "raw", "truth")
@@ -93,16 +94,17 @@ class ClosedLoop:
         self.sim = Simulation(cfg, self.sensors, scenario)
         robot = nominal_robot or RobotModel.load(mass_scale=scenario.nominal_mass_scale)
         self.robot = robot
+        # where the robot stands at start (on the scenario's terrain), as the nodes know it
+        q0 = start_configuration(robot, scenario)
         self.controller: Controller = controller if isinstance(controller, Controller) else \
-            make_controller(controller, robot, scenario, law_params, reference=reference)
+            make_controller(controller, robot, scenario, law_params, reference=reference, q0=q0)
         self.mode = estimator
         ukf = None
         if estimator == "ukf":
             ukf = Estimator(robot, estimator_config, self.sensors,
-                            control_period_s=scenario.control_period_s)
+                            control_period_s=scenario.control_period_s, q0=q0)
         self.estimator = ukf
-        self.stream = SensorStream(ukf, robot.stance_q(),
-                                   control_period_s=scenario.control_period_s)
+        self.stream = SensorStream(ukf, q0, control_period_s=scenario.control_period_s)
         self.log = LoopLog()
 
     @property

@@ -33,6 +33,7 @@ from tripod_controller.reference import ReferenceTrajectory
 from tripod_description import COORDINATES, RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_scenario import ScenarioConfig, SensorSpec, load_scenario
+from tripod_scenario.terrain import start_configuration
 
 SWEEP_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "truth")  # what a robot has: ukf, raw
 FALL_M = 0.03  # a base more than 3 cm below its reference has fallen: the cell is cut there
@@ -265,14 +266,18 @@ def load_grid(path) -> Grid:
 def _nominal(scenario: ScenarioConfig) -> tuple[RobotModel, ReferenceTrajectory]:
     """The nominal model and the reference of a scenario's trajectory, built once per worker
     process (0.5 s of a 5 s cell): neither depends on the disturbance, the plant or the
-    delay, and the reference is immutable, so cells share it."""
+    delay, and the reference is immutable, so cells share it. The terrain's heights and
+    slope do: the robot starts in its stance on them (`start_configuration`)."""
     robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
-    return robot, ReferenceTrajectory(robot, scenario)
+    return robot, ReferenceTrajectory(robot, scenario, q0=start_configuration(robot, scenario))
 
 
 def _trajectory_only(scenario: ScenarioConfig) -> ScenarioConfig:
+    d = ScenarioConfig()
     return replace(scenario, shock_torque_nm=0.0, load_torque_nm=0.0, plant_mass_scale=1.0,
-                   command_delay_periods=0, disturbance_joint=DEFAULT_DISTURBANCE_JOINT)
+                   command_delay_periods=0, disturbance_joint=DEFAULT_DISTURBANCE_JOINT,
+                   foot_friction=d.foot_friction, payload_mass_kg=0.0, payload_attach_s=0.0,
+                   payload_release_s=0.0)
 
 
 def base_fell(log) -> str:

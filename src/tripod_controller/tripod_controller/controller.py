@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from tripod_description import ACTUATED, NQ, NU, RobotModel
-from tripod_description.stance import NV
+from tripod_description.stance import NV, StanceKinematics
 from tripod_description.stance_dynamics import A, V, StanceDynamics
 
 from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics
@@ -177,6 +177,9 @@ class Controller:
         self.delay_periods = int(delay_periods) if compensate_delay else 0
         self.predictor = DelayPredictor(robot, delay_periods=self.delay_periods,
                                         period_s=self.period_s)
+        # the ground under the feet where the plan starts (issue 28: the feet roll on it)
+        self.predictor.dynamics.kinematics = StanceKinematics(
+            robot, ground_heights=reference.kinematics.ground_heights)
         self._data = robot.make_data()
 
     def reset(self) -> None:

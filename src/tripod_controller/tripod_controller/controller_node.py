@@ -33,6 +33,7 @@ from tripod_msgs_py.ros_runtime import (
     MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, guard_sim_clock,
     node_options, run, steady_timer)
 from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
+from tripod_scenario.terrain import start_configuration
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
@@ -45,7 +46,8 @@ class ControllerNode(Node):
             n: p.value for n, p in self.get_parameters_by_prefix("").items()})
         cfg = self.cfg
         robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
-        self.ctrl = Controller(law, robot, ReferenceTrajectory(robot, scenario),
+        q0 = start_configuration(robot, scenario)  # where it stands at start (issue 28)
+        self.ctrl = Controller(law, robot, ReferenceTrajectory(robot, scenario, q0=q0),
                                delay_periods=scenario.command_delay_periods,
                                compensate_delay=cfg.compensate_delay,
                                lapse_s=cfg.stale_timeout_s)
@@ -58,7 +60,7 @@ class ControllerNode(Node):
         self.rejections = Rejections(self)
         self._mujoco = MujocoReport(self)  # MuJoCo's warnings: counted, not printed
         self._after_reset = False  # no estimate taken since the sim clock jumped back
-        self._last_q = robot.stance_q()  # q of the last estimate: the plan's re-sync
+        self._last_q = q0  # q of the last estimate: the plan's re-sync
         self._last_qd = np.zeros(robot.mj.nv)  # q̇ of the last estimate, for the damping hold
         self._encoders = None  # CDR bytes of the newest /joint_states, for stance_hold
         self._infeasible = self._control_failures = 0

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from tripod_description import ACTUATED, ARM, NQ, RobotModel
-from tripod_description.stance import FEET, StanceKinematics
+from tripod_description.stance import FEET, StanceKinematics, ground_under_feet
 from tripod_scenario import ScenarioConfig
 
 LEGS_ALL = slice(6, 15)
@@ -67,7 +67,8 @@ class ReferenceTrajectory:
         if self.q0.shape != (NQ,):
             raise ValueError(f"q0: expected shape ({NQ},), got {self.q0.shape}")
         # the feet stand where q0 has them (on the plant's soft contacts: a little sunk)
-        self.kinematics = StanceKinematics(robot, foot_heights=robot.feet_fk(self.q0)[:, 2])
+        self.kinematics = StanceKinematics(robot, foot_heights=robot.feet_fk(self.q0)[:, 2],
+                                           ground_heights=ground_under_feet(robot, self.q0))
         self._data = robot.make_data()  # scratch of the leg accelerations
         self.duration_s = scenario.duration_s
         c = self.q0[0:2]

@@ -44,17 +44,18 @@ NV = 9   # stance velocities
 FEET = slice(9, 15)  # foot centre x, y in c, leg 1 first
 C_ARM = slice(6, 9)
 V_ARM = slice(6, 9)
-# legs [3] x (hip x, y, z, cos yaw0, sin yaw0, l0, l1, l2, foot centre height) in
-# `stance_kinematics_rows`' constant table
-_HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H = range(9)
+# legs [3] x (hip x, y, z, cos yaw0, sin yaw0, l0, l1, l2, foot centre height, rolling
+# radius) in `stance_kinematics_rows`' constant table
+_HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H, _R = range(10)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
     """For each state n: if angles has rows, leg angles [n, 9]; if v has rows, leg rates
     [n, 9] and rolling [n, 6]. c [N, 15], v [N, 9] or [0, 9]; angles [N, 9] or [0, 9]; legs
-    [3, 9] constants (the last the height r of the foot centre, which is also the rolling
-    radius: the contact point is r below it). (What is computed follows from the arrays'
+    [3, 10] constants (the last two the height of the foot centre and the rolling radius r:
+    the contact point is r below the centre; on flat ground the two are one number, the
+    centre's height above z = 0). (What is computed follows from the arrays'
     shapes, not from flags: a constant flag would make numba compile the kernel once for
     each of its values.)
 
@@ -116,8 +117,8 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
             rd, pd, yd = v[n, 3], v[n, 4], v[n, 5]
             wx, wy, wz = cp * cy * rd + sy * pd, -cp * sy * rd + cy * pd, sp * rd + yd
         for i in range(3):
-            r = legs[i, _H]
-            dx, dy, dz = c[n, 9 + 2 * i] - px, c[n, 10 + 2 * i] - py, r - pz
+            r = legs[i, _R]
+            dx, dy, dz = c[n, 9 + 2 * i] - px, c[n, 10 + 2 * i] - py, legs[i, _H] - pz
             # foot centre in the base frame, f = Rᵀ d
             fx = r00 * dx + r10 * dy + r20 * dz
             fy = r01 * dx + r11 * dy + r21 * dz
@@ -217,25 +218,35 @@ class StanceKinematics:
     vector) and never raises: a foot target out of reach is clipped to the straight or
     folded knee (a sigma point far in a tail may ask for it; a standing robot never does).
 
-    ``foot_heights`` [3]: the height of each foot centre above the ground, by default the
-    foot radius; a soft contact lets a loaded sphere sink a little (`standing_foot_heights`),
+    ``foot_heights`` [3]: the height of each foot centre (world z), by default the foot
+    radius; a soft contact lets a loaded sphere sink a little (`standing_foot_heights`),
     and where the plant's feet stand is where the kinematics must put them.
+    ``ground_heights`` [3] (default 0): the ground under each foot (issue 28, uneven
+    terrain), so that each foot rolls with the radius foot height − ground height (on flat
+    ground the foot height itself, bit for bit). The ground is taken level under each foot:
+    on a slope s the contact point is off by r sin s (2.6 mm at 10 degrees) and a foot's
+    rolling by that share of its rate.
     """
 
-    def __init__(self, robot: RobotModel, foot_heights=None):
+    def __init__(self, robot: RobotModel, foot_heights=None, ground_heights=None):
         self._robot = robot
         self.r = float(robot.foot_radius)
         heights = np.full(3, self.r) if foot_heights is None else \
             np.asarray(foot_heights, dtype=np.float64).reshape(3)
+        ground = np.zeros(3) if ground_heights is None else \
+            np.asarray(ground_heights, dtype=np.float64).reshape(3)
         self.foot_heights = heights
+        self.ground_heights = ground
         # the compiled kernel's constant table (`stance_kinematics_rows`)
         self.legs = np.array([[g.hip[0], g.hip[1], g.hip[2], np.cos(g.yaw0), np.sin(g.yaw0),
-                                g.l0, g.l1, g.l2, h] for g, h in zip(robot.legs, heights)])
+                                g.l0, g.l1, g.l2, h, h - z]
+                               for g, h, z in zip(robot.legs, heights, ground)])
         self._no_v = np.zeros((0, NV))
 
     def with_foot_heights(self, foot_heights) -> "StanceKinematics":
-        """The same robot with its feet at other heights [3] (a state's own, from FK)."""
-        return StanceKinematics(self._robot, foot_heights)
+        """The same robot on the same ground with its feet at other heights [3] (a state's
+        own, from FK)."""
+        return StanceKinematics(self._robot, foot_heights, self.ground_heights)
 
     def kinematics(self, c, v=None):
         """(leg angles [N, 9], leg rates [N, 9] or None, rolling ċ_xy [N, 6] or None)."""
@@ -310,6 +321,13 @@ def base_pose_from_feet(robot: RobotModel, foot_centres, joint_angles) -> np.nda
     rpy = np.array([math.atan2(-R[1, 2], R[2, 2]), math.asin(np.clip(R[0, 2], -1.0, 1.0)),
                     math.atan2(-R[0, 1], R[0, 0])])
     return np.concatenate([t, rpy])
+
+
+def ground_under_feet(robot: RobotModel, q_start) -> np.ndarray:
+    """[3] the ground height under each foot as a robot standing at ``q_start`` [18] knows it
+    (issue 28): its feet stand as the stance keyframe's touch the ground z = 0, so each
+    foot's ground is where its centre is above the keyframe's (exactly 0 at the keyframe)."""
+    return robot.feet_fk(q_start)[:, 2] - robot.feet_fk(robot.stance_q())[:, 2]
 
 
 def standing_foot_heights(robot: RobotModel, *, settle_s: float = 0.4) -> np.ndarray:

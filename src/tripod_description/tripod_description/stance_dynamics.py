@@ -42,7 +42,10 @@ def propagate_kernel(X, vdot, T, legs, out):  # pragma: no cover - compiled
     """Step (2) for every row of X [N, 33] into out (one compiled pass: numpy's slicing of
     a 67 x 33 batch cost more than its arithmetic, issue 10). Only the rolling of the feet
     is asked of the kinematics (no joint angles), and rows whose legs read what row 0's
-    read (`stance_kinematics_rows`) take row 0's rolling."""
+    read (`stance_kinematics_rows`) take row 0's rolling. legs [3, 10]: the kinematics'
+    table (foot heights and rolling radii apart since issue 28). Numba compiles the callee
+    into this kernel and keys its cache on this file alone: a change of the kinematics needs
+    a change here for a cached build to see it."""
     n_rows = X.shape[0]
     v_mid = np.empty((n_rows, NV))
     for n in range(n_rows):

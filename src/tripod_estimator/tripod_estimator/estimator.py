@@ -53,7 +53,7 @@ from scipy.stats import chi2
 
 from tripod_description import NQ, NU, RobotModel
 from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
-                                       standing_foot_heights)
+                                       ground_under_feet, standing_foot_heights)
 from tripod_description.stance_dynamics import NX, StanceDynamics
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.robust import CholeskyPath, symmetrize
@@ -182,9 +182,15 @@ class Estimator:
         self.sensors = sensors if sensors is not None else SensorSpec()
         self.noise = cfg.noise(self.sensors)
         self.robot = robot_nominal
-        # the feet where the nominal robot's soft contacts let them sink when standing
-        self.kinematics = StanceKinematics(robot_nominal,
-                                           foot_heights=standing_foot_heights(robot_nominal))
+        q_start = robot_nominal.stance_q() if q0 is None else _check("q0", q0, NQ)
+        # the feet as 3-D landmarks: where the nominal robot's soft contacts let them sink when
+        # standing at its keyframe, moved by the heights at which the start configuration's
+        # leg kinematics put them (issue 28: uneven ground; at the keyframe a difference of
+        # exactly 0, the numbers of flat ground). Held, not filtered: see `foot_centres`.
+        ground = ground_under_feet(robot_nominal, q_start)
+        self.kinematics = StanceKinematics(
+            robot_nominal, foot_heights=standing_foot_heights(robot_nominal) + ground,
+            ground_heights=ground)
         self.model = StanceDynamics(robot_nominal, self.kinematics, period_s=control_period_s)
         points = RobustSigmaPoints(NX, cfg.alpha, cfg.beta, cfg.kappa,
                                    jitter=cfg.cholesky_jitter, min_eigenvalue=cfg.min_eigenvalue)
@@ -216,8 +222,7 @@ class Estimator:
         self.status = EstimatorStatus()
         self._warm_up(robot_nominal.stance_q())
         self.status = EstimatorStatus()
-        q0 = robot_nominal.stance_q() if q0 is None else q0
-        self.initialize(q0, np.zeros(NQ) if qd0 is None else qd0)
+        self.initialize(q_start, np.zeros(NQ) if qd0 is None else qd0)
 
     def _warm_up(self, q0: np.ndarray) -> None:
         """Run each step once at construction (the filter is initialized afterwards): the
@@ -296,7 +301,10 @@ class Estimator:
 
     @property
     def foot_centres(self) -> np.ndarray:
-        """[3x3] estimated world foot centres (z = the foot radius)."""
+        """[3x3] estimated world foot centres: x, y filtered (the feet roll and slip), z the
+        landmarks' heights from the start configuration's kinematics, held (issue 28: a
+        foot's height changes only by its rolling on a slope, r ω tan(slope), micrometres;
+        without motion capture the common height of feet and base is unobservable)."""
         return self.kinematics.foot_centres(self.ukf.x[:15])[0]
 
     @property

@@ -39,6 +39,7 @@ from tripod_msgs_py.ros_runtime import (
     MujocoReport, PublishCounts, Rejections, SourceCheck, contract_publisher, declare_config,
     guard_sim_clock, node_options, run, steady_timer)
 from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_scenario.terrain import start_configuration
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig, "sensors": SensorSpec,
             "markers": MarkersConfig}
@@ -51,10 +52,11 @@ class EstimatorNode(Node):
         c = declare_config(self, SECTIONS)
         self.cfg, scenario = c[""], c["scenario"]
         robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
+        q0 = start_configuration(robot, scenario)  # where it stands at start (issue 28)
         self.ukf = Estimator(robot, self.cfg, c["sensors"],
-                             control_period_s=scenario.control_period_s) if self.cfg.enabled \
-            else None
-        self.stream = SensorStream(self.ukf, robot.stance_q(),
+                             control_period_s=scenario.control_period_s, q0=q0) \
+            if self.cfg.enabled else None
+        self.stream = SensorStream(self.ukf, q0,
                                    control_period_s=scenario.control_period_s,
                                    max_lag_s=self.cfg.max_lag_s)
         self.rejections = Rejections(self)

@@ -16,7 +16,10 @@ stance state x [33], P [33 x 33] (layout `estimator.Sx`), between the sigma poin
 - `base_pose_measurement`: the same conversion and R for the base pose.
 
 Each is a leaf called from Python (none calls another of them: numba compiles a callee
-again into every caller, and a cold cache then took a minute). IEEE arithmetic
+again into every caller, and a cold cache then took a minute). Numba keys each cached kernel
+on its own file: a change of `stance.stance_kinematics_rows` (issue 28: legs [3, 10], the
+foot heights and the rolling radii apart) needs a change of this file for a cached build to
+see it. IEEE arithmetic
 (error_model "numpy"): a degenerate sigma point gives NaN, which the estimator's checks count,
 never an exception. The numbers are those of the numpy steps to rounding
 (`tests/test_step_kernels.py`, `tests/test_estimator_exactness.py`).
