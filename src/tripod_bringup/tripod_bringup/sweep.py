@@ -262,6 +262,8 @@ def main(argv=None) -> int:
     try:
         grid = load_grid(opts.grid)
         base = SweepBase.from_config_dir(opts.config_dir, grid.scenario_overrides)
+        if not grid.motion_capture:
+            base = base.without_motion_capture()
     except (OSError, ValueError) as exc:
         print(f"tripod-sweep: {exc}", file=sys.stderr)
         return 2

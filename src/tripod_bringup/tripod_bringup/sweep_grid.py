@@ -2,7 +2,8 @@
 
 Pure (no rclpy, no Dask): a `Grid` is a union of blocks, each block the product of its axes
 (controller, estimator, disturbance scale, plant mass scale, encoder noise scale, command
-delay, seed, the joint the disturbance acts on, the speed of the square: issue 27); a `Cell`
+delay, seed, the joint the disturbance acts on, the speed of the square: issue 27; terrain
+roughness, slope and an unknown payload: issue 28); a `Cell`
 is one point of it, and `run_cell` runs it as one lock-step
 `ClosedLoop` run of the paper scenario and returns the metrics of `compute_metrics`. Every
 input of a cell travels with it (`SweepBase`: the scenario, sensors, estimator and gains read
@@ -40,15 +41,22 @@ FALL_M = 0.03  # a base more than 3 cm below its reference has fallen: the cell 
 # the paper's joint (leg 1's hip yaw): a cell on it keeps the key it had before the axis
 DEFAULT_DISTURBANCE_JOINT = ScenarioConfig().disturbance_joint
 AXES = ("controller", "estimator", "disturbance_scale", "mass_scale", "noise_scale",
-        "delay_periods", "seed", "disturbance_joint", "speed_scale")
+        "delay_periods", "seed", "disturbance_joint", "speed_scale", "roughness_m",
+        "slope_deg", "payload_kg")
+# issue 28: a roughness r puts the front foot's ground r/2 up and the back left one's r/2
+# down (r the largest height difference between the feet), the back right one's at 0
+ROUGHNESS_PATTERN = (0.5, -0.5, 0.0)
 AXIS_DEFAULTS = {"controller": list(CONTROLLERS), "estimator": ["ukf"],
                  "disturbance_scale": [1.0], "mass_scale": [1.0], "noise_scale": [1.0],
                  "delay_periods": [0], "seed": [0],
-                 "disturbance_joint": [DEFAULT_DISTURBANCE_JOINT], "speed_scale": [1.0]}
+                 "disturbance_joint": [DEFAULT_DISTURBANCE_JOINT], "speed_scale": [1.0],
+                 "roughness_m": [0.0], "slope_deg": [0.0], "payload_kg": [0.0]}
 # a scenario field that an axis sets: a grid's ``scenario:`` must not set it too
 AXIS_OWNED_SCENARIO_FIELDS = {"disturbance_joint": "disturbance_joint",
-                              "command_delay_periods": "delay_periods"}
-GRID_KEYS = ("scenario", "blocks", *AXES)
+                              "command_delay_periods": "delay_periods",
+                              "terrain_heights_m": "roughness_m", "slope_deg": "slope_deg",
+                              "payload_mass_kg": "payload_kg"}
+GRID_KEYS = ("scenario", "motion_capture", "blocks", *AXES)
 BLOCK_KEYS = ("name", *AXES)
 
 
@@ -67,7 +75,10 @@ class Cell:
     command_delay_periods; disturbance_joint the coordinate the shock and the load act on
     (default the paper's, leg 1's hip yaw); speed_scale how much faster the base drives the
     square (its segments take 1/speed_scale of their time; the arm, the shock and the load
-    keep theirs)."""
+    keep theirs); roughness_m the largest height difference between the feet's grounds
+    (`ROUGHNESS_PATTERN`), slope_deg the ground's tilt about the scenario's slope axis,
+    payload_kg the object the gripper takes at the scenario's payload_attach_s (issue 28;
+    the plant's alone: the models are not told)."""
 
     controller: str
     estimator: str
@@ -78,6 +89,9 @@ class Cell:
     seed: int
     disturbance_joint: str = DEFAULT_DISTURBANCE_JOINT
     speed_scale: float = 1.0
+    roughness_m: float = 0.0
+    slope_deg: float = 0.0
+    payload_kg: float = 0.0
 
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
@@ -86,7 +100,9 @@ class Cell:
             raise ValueError(f"estimator must be one of {SWEEP_ESTIMATORS}, got "
                              f"{self.estimator!r}")
         for name, low, closed in (("disturbance_scale", 0.0, True), ("mass_scale", 0.0, False),
-                                  ("noise_scale", 0.0, False), ("speed_scale", 0.0, False)):
+                                  ("noise_scale", 0.0, False), ("speed_scale", 0.0, False),
+                                  ("roughness_m", 0.0, True), ("slope_deg", 0.0, True),
+                                  ("payload_kg", 0.0, True)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or not (v >= low if closed else v > low):
@@ -97,6 +113,12 @@ class Cell:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        try:  # the scenario's own bounds (a slope up to 10 degrees, a payload up to 1.5 kg)
+            ScenarioConfig(terrain_heights_m=tuple(self.roughness_m * f
+                                                   for f in ROUGHNESS_PATTERN),
+                           slope_deg=self.slope_deg, payload_mass_kg=self.payload_kg)
+        except ValueError as exc:
+            raise ValueError(f"roughness_m, slope_deg, payload_kg: {exc}") from None
         if self.disturbance_joint not in COORDINATES:
             raise ValueError(f"disturbance_joint must be one of {COORDINATES}, got "
                              f"{self.disturbance_joint!r}")
@@ -111,7 +133,10 @@ class Cell:
                 f"-c{self.delay_periods}-s{self.seed}"
                 + (f"-j{self.disturbance_joint}"
                    if self.disturbance_joint != DEFAULT_DISTURBANCE_JOINT else "")
-                + (f"-v{_num(self.speed_scale)}" if self.speed_scale != 1.0 else ""))
+                + (f"-v{_num(self.speed_scale)}" if self.speed_scale != 1.0 else "")
+                + (f"-r{_num(self.roughness_m)}" if self.roughness_m else "")
+                + (f"-a{_num(self.slope_deg)}" if self.slope_deg else "")
+                + (f"-p{_num(self.payload_kg)}" if self.payload_kg else ""))
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -154,6 +179,13 @@ class SweepBase:
             except TypeError as exc:  # an unknown field
                 known = [f.name for f in fields(ScenarioConfig)]
                 raise ValueError(f"grid scenario: {exc}; known: {known}") from None
+        flat = ScenarioConfig()
+        for name, axis in (("terrain_heights_m", "roughness_m"), ("slope_deg", "slope_deg"),
+                           ("payload_mass_kg", "payload_kg")):
+            if getattr(scenario, name) != getattr(flat, name):
+                raise ValueError(f"{d / 'scenario.yaml'}: {name} is {getattr(scenario, name)!r}; "
+                                 f"in a sweep it is the grid's {axis} axis (default "
+                                 f"{AXIS_DEFAULTS[axis][0]}): set it there")
         if scenario.disturbance_joint != DEFAULT_DISTURBANCE_JOINT:
             raise ValueError(f"{d / 'scenario.yaml'}: disturbance_joint is "
                              f"{scenario.disturbance_joint!r}; in a sweep the joint is the "
@@ -178,6 +210,12 @@ class SweepBase:
         text = json.dumps(self.as_dict(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
+    def without_motion_capture(self) -> "SweepBase":
+        """The same base on the robot's own sensors: no base pose sensor, and an estimator
+        that does not wait for one (a grid's ``motion_capture: false``). Another digest."""
+        return replace(self, sensors=self.sensors.without_base_pose(),
+                       estimator_config=replace(self.estimator_config, use_base_pose=False))
+
     def with_law_params(self, law: str, params) -> "SweepBase":
         """The same base with ``law``'s gains replaced by ``params`` (its config dataclass,
         validated): the base of a cell with given gains (tripod-tune's trials). The digest
@@ -194,7 +232,9 @@ class SweepBase:
                        command_delay_periods=cell.delay_periods,
                        disturbance_joint=cell.disturbance_joint,
                        to_corner_s=sc.to_corner_s / k, side_s=sc.side_s / k,
-                       back_s=sc.back_s / k)
+                       back_s=sc.back_s / k,
+                       terrain_heights_m=tuple(cell.roughness_m * f for f in ROUGHNESS_PATTERN),
+                       slope_deg=cell.slope_deg, payload_mass_kg=cell.payload_kg)
 
     def sensors_of(self, cell: Cell) -> SensorSpec:
         return self.sensors.with_encoder_noise_scale(cell.noise_scale)
@@ -207,6 +247,7 @@ class Grid:
     cells: tuple[Cell, ...]
     scenario_overrides: dict
     blocks: tuple[str, ...]  # block names, for the report
+    motion_capture: bool = True  # false: every cell on the robot's own sensors (issue 28)
 
     def __post_init__(self):
         if not self.cells:
@@ -253,7 +294,11 @@ def parse_grid(doc: dict) -> Grid:
     overrides = doc.get("scenario") or {}
     if not isinstance(overrides, dict):
         raise ValueError("grid: scenario must be a mapping of ScenarioConfig fields")
+    mocap = doc.get("motion_capture", True)
+    if not isinstance(mocap, bool):
+        raise ValueError(f"grid: motion_capture must be true or false, got {mocap!r}")
     return Grid(cells=tuple(cells.values()), scenario_overrides=dict(overrides),
+                motion_capture=mocap,
                 blocks=tuple(names))
 
 

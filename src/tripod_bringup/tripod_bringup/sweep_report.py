@@ -8,6 +8,8 @@ Pure (no rclpy; matplotlib with the Agg backend). The cells' results in, files o
 - ``footing_boundary.png``: the largest disturbance each law survives at each mass scale;
 - ``ukf_effect.png``: base RMSE and torque total variation over the noise scale, UKF against
   the raw sensors, per law; ``delay_effect.png`` when the grid has a command delay axis;
+- ``roughness_effect.png``, ``slope_effect.png``, ``payload_effect.png`` (issue 28) when the
+  grid has that axis: footing, base x-y RMSE and the estimate's base error over it, per law;
 - ``report.md``: the tables behind the figures and, in plain words computed from them, where
   DHSMC wins, where it loses and by how much, each law's footing boundary and noise margin.
 
@@ -35,7 +37,17 @@ CELL_COLUMNS = AXES
 PREFERRED = {"estimator": "ukf", "noise_scale": 1.0, "delay_periods": 0,
              "disturbance_scale": 1.0, "mass_scale": 1.0,
              "disturbance_joint": DEFAULT_DISTURBANCE_JOINT,
-             "speed_scale": 1.0}  # tie-break of the slices
+             "speed_scale": 1.0, "roughness_m": 0.0, "slope_deg": 0.0,
+             "payload_kg": 0.0}  # tie-break of the slices
+# issue 28's axes: (heading, axis label, the level as the table writes it)
+TERRAIN_AXES = {
+    "roughness_m": ("Terrain roughness", "roughness: largest height difference between feet (cm)",
+                    lambda v: f"{100 * v:g} cm"),
+    "slope_deg": ("Ground slope", "slope (degrees)", lambda v: f"{v:g}°"),
+    "payload_kg": ("Unknown payload", "payload in the gripper (kg)", lambda v: f"{v:g} kg"),
+}
+TERRAIN_FIGURES = {"roughness_m": "roughness_effect.png", "slope_deg": "slope_effect.png",
+                   "payload_kg": "payload_effect.png"}
 
 
 def rows_of(results: dict[str, dict]) -> list[dict]:
@@ -265,6 +277,99 @@ def figure_delay(delay_pts, path: Path) -> None:
     plt.close(fig)
 
 
+def figure_terrain_axis(pts: dict, axis: str, path: Path) -> None:
+    """Base x-y RMSE (tracking, truth against reference) and the estimate's base error over
+    one of issue 28's axes, per law; a level where the law lost its footing is an x on the
+    axis (its RMSE over a cut run means nothing)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    scale = 100.0 if axis == "roughness_m" else 1.0
+    for ax, metric, title in zip(axes, ("base_xy_rmse_mm", "est_base_xy_rmse_mm"),
+                                 ("base x-y RMSE, truth vs reference (mm)",
+                                  "base x-y error of the estimate, RMS (mm)")):
+        for law, p in pts.items():
+            levels = sorted(p)
+            kept = [v for v in levels if p[v]["kept"]]
+            ax.plot([scale * v for v in kept], [p[v][metric] for v in kept], "-o",
+                    color=LAW_COLOUR[law], label=LAW_LABEL[law])
+            lost = [v for v in levels if not p[v]["kept"]]
+            if lost:
+                ax.plot([scale * v for v in lost], [0.02] * len(lost), "x", ms=11, mew=2,
+                        color=LAW_COLOUR[law], transform=ax.get_xaxis_transform())
+        ax.set_xlabel(TERRAIN_AXES[axis][1])
+        ax.set_title(title, fontsize=10)
+        if any(math.isfinite(p[v][metric]) and p[v][metric] > 0
+               for p in pts.values() for v in p):
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend(title="x: footing lost", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def terrain_axis_points(rows: list[dict], axis: str) -> tuple[dict, dict]:
+    """(fixed values of the other axes, {law: {level: {kept, lost, base_xy_rmse_mm,
+    est_base_xy_rmse_mm, com_margin_min_mm, foot_slip_max_mm}}}) on the best slice of
+    ``axis``; empty when the grid has one level of it."""
+    fixed, sl = best_slice(rows, (axis,), need_laws=1)
+    if len({r[axis] for r in sl}) < 2:
+        return fixed, {}
+    pts = {}
+    for law in CONTROLLERS:
+        g = [r for r in sl if r["controller"] == law]
+        if not g:
+            continue
+        agg = {m: aggregate(g, (axis,), m) for m in (
+            "base_xy_rmse_mm", "est_base_xy_rmse_mm", "com_margin_min_mm", "foot_slip_max_mm")}
+        pts[law] = {k[0]: {"kept": a["kept"], "lost": a["lost"],
+                           **{m: agg[m][k]["value"] for m in agg}}
+                    for k, a in agg["base_xy_rmse_mm"].items()}
+    return fixed, pts
+
+
+def terrain_axis_section(axis: str, fixed: dict, pts: dict) -> list[str]:
+    """The table and the words of one of issue 28's axes: where each law keeps its footing,
+    how its base error and its estimate's error grow, why it is lost where it is."""
+    heading, _, level = TERRAIN_AXES[axis]
+    levels = sorted({v for p in pts.values() for v in p})
+    md = [f"## {heading} ({_fixed_words(fixed)})", "",
+          "Base x-y RMSE (truth against reference) / RMS base x-y error of the estimate, mm; "
+          "the smallest CoM margin, mm; *lost*: the law lost its footing.", "",
+          "| law | " + " | ".join(level(v) for v in levels) + " |",
+          "|---|" + "---|" * len(levels)]
+    for law, p in pts.items():
+        md.append(f"| {LAW_LABEL[law]} | " + " | ".join(
+            ("" if v not in p else
+             f"{_fmt(p[v]['base_xy_rmse_mm'])} / {_fmt(p[v]['est_base_xy_rmse_mm'])} "
+             f"(margin {_fmt(p[v]['com_margin_min_mm'], 0)})" if p[v]["kept"] else "lost")
+            for v in levels) + " |")
+    md.append("")
+    for law, p in pts.items():
+        lv = sorted(p)
+        kept = [v for v in lv if p[v]["kept"]]
+        lost = [v for v in lv if not p[v]["kept"]]
+        words = f"- {LAW_LABEL[law]}: "
+        if lost:
+            words += f"loses its footing from {level(lost[0])} ({p[lost[0]]['lost']})"
+            words += f"; kept up to {level(kept[-1])}" if kept and kept[-1] < lost[0] else ""
+        else:
+            words += f"keeps its footing at every level tried, up to {level(lv[-1])}"
+        if len(kept) > 1:
+            a, b = p[kept[0]], p[kept[-1]]
+            words += (f"; from {level(kept[0])} to {level(kept[-1])} its base RMSE goes "
+                      f"{_fmt(a['base_xy_rmse_mm'])} -> {_fmt(b['base_xy_rmse_mm'])} mm "
+                      f"({_ratio(b['base_xy_rmse_mm'], a['base_xy_rmse_mm'])}), the "
+                      f"estimate's base error {_fmt(a['est_base_xy_rmse_mm'])} -> "
+                      f"{_fmt(b['est_base_xy_rmse_mm'])} mm "
+                      f"({_ratio(b['est_base_xy_rmse_mm'], a['est_base_xy_rmse_mm'])})")
+        md.append(words + ".")
+    return md + [""]
+
+
+def _ratio(b: float, a: float) -> str:
+    return f"{b / a:.2f}x" if a and math.isfinite(a) and math.isfinite(b) else "–"
+
+
 # ---- the report ---------------------------------------------------------------------------
 
 def _ratio_words(r: float) -> str:
@@ -456,6 +561,15 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
         findings["delay"] = {law: {d: p["value"] for d, p in pts.items()}
                              for law, pts in delay_pts.items()}
         md.append("")
+    # (4) issue 28: terrain roughness, slope, payload
+    for axis in TERRAIN_AXES:
+        fixed_t, pts = terrain_axis_points(rows, axis)
+        if not pts:
+            continue
+        figure_terrain_axis(pts, axis, out / TERRAIN_FIGURES[axis])
+        figures_md.append(f"![{TERRAIN_AXES[axis][0].lower()}]({TERRAIN_FIGURES[axis]})")
+        md += terrain_axis_section(axis, fixed_t, pts)
+        findings[axis] = {law: {v: dict(q) for v, q in p.items()} for law, p in pts.items()}
     md += ["## Figures", ""] + figures_md + [""]
     (out / "report.md").write_text("\n".join(md) + "\n")
     return findings
@@ -475,7 +589,10 @@ def _fixed_words(fixed: dict) -> str:
              "disturbance_scale": lambda v: f"disturbance {_x(v)}",
              "mass_scale": lambda v: f"mass {_x(v)}",
              "disturbance_joint": lambda v: f"disturbance on {v}",
-             "speed_scale": lambda v: f"square at {_x(v)} speed"}
+             "speed_scale": lambda v: f"square at {_x(v)} speed",
+             "roughness_m": lambda v: f"roughness {100 * v:g} cm",
+             "slope_deg": lambda v: f"slope {v:g}°",
+             "payload_kg": lambda v: f"payload {v:g} kg"}
     return ", ".join(words[k](v) for k, v in fixed.items())
 
 
