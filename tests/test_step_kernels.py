@@ -60,6 +60,14 @@ def _kinematics(module, kin, c, v):
     return out
 
 
+def assert_the_golden_legs(kin, g) -> None:
+    """The same robot's legs as the golden data's; the table's last column (issue 28: the
+    rolling radius, the foot centre's height above its ground) is on flat ground the foot
+    centre's height, which the old kernel took for it."""
+    np.testing.assert_array_equal(kin.legs[:, :9], g["legs"])
+    np.testing.assert_array_equal(kin.legs[:, 9], kin.legs[:, 8])
+
+
 @pytest.mark.parametrize("spread", [1.0, 8.0])
 def test_the_kinematics_are_the_kernel_before_issue_24(spread):
     """The same leg angles, rates and rolling to rounding: the rates now take the sines and
@@ -69,7 +77,7 @@ def test_the_kinematics_are_the_kernel_before_issue_24(spread):
     g = np.load(GOLDEN_KINEMATICS)
     tag = f"spread{spread:g}"
     kin = StanceKinematics(ROBOT)
-    np.testing.assert_array_equal(kin.legs, g["legs"])  # the same robot's legs
+    assert_the_golden_legs(kin, g)
     c, v = g[f"{tag}_c"], g[f"{tag}_v"]
     new = _kinematics(stance_module, kin, c, v)
     old = (g[f"{tag}_angles"], g[f"{tag}_rates"], g[f"{tag}_rolling"])
@@ -85,7 +93,7 @@ def test_the_pitch_passes_pi_without_a_jump():
     the reference (to rounding: 1e-12 rad)."""
     g = np.load(GOLDEN_KINEMATICS)
     kin = StanceKinematics(ROBOT)
-    np.testing.assert_array_equal(kin.legs, g["legs"])
+    assert_the_golden_legs(kin, g)
     new = _kinematics(stance_module, kin, g["pitch_c"], g["pitch_v"])
     pitch_new, pitch_old = new[0][:, 1], g["pitch_angles"][:, 1]
     assert pitch_old.min() < np.pi < pitch_old.max()  # the branch is exercised, both sides
