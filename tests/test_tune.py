@@ -258,3 +258,19 @@ def test_an_interrupted_tuning_resumes_into_the_same_study(first, plan, client, 
     # trial 1's finished cell was read back, not rerun, nor was the baseline: trial 1's
     # failed cell and trial 2's two ran
     assert len(resumed.keys) == 1 + 2
+
+
+def test_the_best_trial_is_chosen_within_the_budget_every_law_gets():
+    # a study interrupted one trial ahead of the others (the studies advance together, one
+    # trial per law per round) is judged on the same number of trials as the others
+    import optuna
+    from optuna.distributions import FloatDistribution
+    study = optuna.create_study(storage=None)
+    dist = {"x": FloatDistribution(0.0, 1.0)}
+    for value, feasible in ((3.0, True), (2.0, False), (1.0, True)):  # the best one last
+        study.add_trial(optuna.trial.create_trial(params={"x": value / 4}, distributions=dist,
+                                                  value=value,
+                                                  user_attrs={"feasible": feasible}))
+    assert tune.best_trial(study)[0].value == 1.0
+    assert tune.best_trial(study, 2) == (study.trials[0], True)  # feasible beats a lower J
+    assert tune.best_trial(study, 1)[0].number == 0

@@ -207,9 +207,11 @@ def completed(study) -> list:
     return [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
 
 
-def best_trial(study):
-    """(the best feasible COMPLETE trial, True), else (the lowest J's, False); None if none."""
-    done = completed(study)
+def best_trial(study, trials: int | None = None):
+    """(the best feasible COMPLETE trial, True), else (the lowest J's, False); None if none.
+    ``trials``: only the first that many COMPLETE trials (the budget every law gets: a study
+    interrupted one trial ahead of the others is not judged on more)."""
+    done = sorted(completed(study), key=lambda t: t.number)[:trials]
     if not done:
         return None, False
     feasible = [t for t in done if t.user_attrs.get("feasible")]
@@ -415,7 +417,7 @@ def tune(plan: TunePlan, config_dir, out, *, client, laws=CONTROLLERS, trials=No
     # (4) the tuned files, read back by every later step
     best = {}
     for law in laws:
-        trial, feasible = best_trial(studies[law])
+        trial, feasible = best_trial(studies[law], trials)
         cfg = sp[law].config(trial.params)
         write_tuned(tuned_dir, config_dir, law, cfg,
                     header=tuned_header(law, trial, feasible, plan, eps_info, trials=trials))
