@@ -100,9 +100,6 @@ class ControllerNode(Node):
         """An estimate's CDR bytes: its stamp is judged first (a stale or early one costs that
         read, issue 11), then the message read, then what the supervisor says is done."""
         sup = self.supervisor
-        gains = self.live.take()  # a parameter change since the last period
-        if gains is not None:
-            self.ctrl.law.retune(gains)
         try:
             t_s = cdr_stamp_s(data)
             sup.check_stamp(t_s, max_future_s=RESET_MAX_LEAD_S if self._after_reset
@@ -123,6 +120,9 @@ class ControllerNode(Node):
             self.ctrl.law.resume()
             self.get_logger().info(f"{self.cfg.resume_after_estimates} fresh estimates in a "
                                    f"row at t = {est.t_s:.3f} s: control resumed")
+        gains = self.live.take()  # a parameter change since the last period
+        if gains is not None:
+            self.ctrl.law.retune(gains)
         resyncs = self.ctrl.plan.resyncs
         try:
             out = self.ctrl.compute(est.t_s, est.position, est.velocity)

@@ -156,10 +156,10 @@ class EstimatorNode(Node):
             return self.rejections.reject(topics.BASE_POSE, exc)
 
     def _on_joints(self, data: bytes) -> None:
-        self._take_changes()
         now_s = self._now_s()
         if self._screen(topics.JOINT_STATES, "joints", data, now_s) is None:
             return
+        self._take_changes()
         try:
             t_s, z, effort = conv.encoder_measurement_from_cdr(data)
             est = self.stream.joints(t_s, z, effort, now_s=now_s)
@@ -182,11 +182,11 @@ class EstimatorNode(Node):
     def _on_command(self, data: bytes) -> None:
         """The controller's answer to the last estimate: the coming period predicted now,
         before its /joint_states (judged by its stamp first: any other costs a stamp read)."""
-        self._take_changes()  # (the period predicted ahead is the next one)
         try:
             t_s = cdr_stamp_s(data)
             if not self.stream.wants_command(t_s):
                 return
+            self._take_changes()  # (the period predicted ahead is the next one)
             _, tau = conv.effort_command_from_cdr(data)
             self.stream.command(t_s, tau)
         except MessageError as exc:

@@ -273,12 +273,12 @@ class SimNode(Node):
         __init__): the ticks keep their period whoever calls, one at a time (a late one
         moves the schedule, no burst of catch-up ticks follows; a timer up to a quarter
         period early still ticks)."""
-        cfg = self.live.take()
-        if cfg is not None:
-            self._repace(cfg)
         now = time.monotonic()
         if now < self._next_tick_s - 0.25 * self._tick_period_s:
             return
+        cfg = self.live.take()  # a parameter change: from this tick on (a flood costs none)
+        if cfg is not None:
+            self._repace(cfg)
         self._next_tick_s = max(self._next_tick_s + self._tick_period_s, now)
         self._on_tick()
 
@@ -289,7 +289,6 @@ class SimNode(Node):
         rtf, period = cfg.real_time_factor, self.sim.scenario.control_period_s
         self._tick_period_s = period / rtf if rtf > 0 else 0.0
         self._tick_timer.timer_period_ns = round(self._tick_period_s * 1e9)
-        self._next_tick_s = time.monotonic()
         self._overrun_said = False
 
     def _on_tick(self) -> None:
