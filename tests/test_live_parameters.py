@@ -22,7 +22,8 @@ from rclpy.parameter import Parameter
 from faults_support import Pipeline, node_args, spin_until
 from test_controller_node import Feeder, _clock, _estimate, _state
 from tripod_controller.config import node_parameters
-from tripod_controller.laws import DhsmcConfig, DhsmcLaw, IdConfig
+from tripod_controller.laws import DhsmcConfig, DhsmcLaw, IdConfig, IsmcConfig, IsmcLaw
+from tripod_controller.reference import Reference
 from tripod_msgs_py.params import LiveParameters, build_sections
 from tripod_sim.simulation import SimConfig
 
@@ -60,6 +61,20 @@ def test_a_law_takes_new_gains_of_its_own_kind_only():
     assert np.all(law.cfg.k1 == 1.0)
     with pytest.raises(ValueError, match="dhsmc: gains must be a DhsmcConfig, got IdConfig"):
         law.retune(IdConfig())
+
+
+@pytest.mark.core
+def test_ismc_keeps_its_integral_across_new_gains():
+    """A retuned ISMC goes on from the error it integrated (no bump from a reset), and its
+    next output is the law's own with the new gains: s = ė + Λe + K_i ∫e."""
+    ref = Reference(q=np.zeros(18), qd=np.zeros(18), qdd=np.zeros(18))
+    e = np.full(18, 0.01)
+    law = IsmcLaw()
+    for k in range(3):  # ∫e = 2 periods of e (explicit Euler: the last e not yet in)
+        law.compute(0.002 * k, e, np.zeros(18), ref)
+    law.retune(IsmcConfig(ki=50.0))
+    out = law.compute(0.006, e, np.zeros(18), ref)
+    np.testing.assert_allclose(out.s, 25.0 * e + 50.0 * 3 * 0.002 * e, rtol=1e-12)
 
 
 # --- controller_node -----------------------------------------------------------------------
