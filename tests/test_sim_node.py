@@ -12,8 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import JointState
 
 from faults_support import spin_until
 from test_faults_timing import TAU, _sim_with_stand_in
@@ -151,36 +150,28 @@ def test_a_free_run_sends_every_period_up_to_its_end(ros_context):
         np.testing.assert_array_equal(e, TAU)
 
 
-class _Order(Node):
-    """The order in which one process receives the simulator's measurements and clock."""
-
-    def __init__(self, *, context):
-        super().__init__("order_probe", context=context)
-        self.seen: list[tuple[str, float]] = []
-        for topic, kind in ((topics.IMU, Imu), (topics.JOINT_STATES, JointState),
-                            (topics.CLOCK, Clock)):
-            self.create_subscription(kind, topic, self._note(topic), qos.SENSOR_QOS
-                                     if topic != topics.CLOCK else qos.CLOCK_QOS)
-
-    def _note(self, topic):
-        def callback(msg):
-            stamp = msg.clock if topic == topics.CLOCK else msg.header.stamp
-            self.seen.append((topic, conv.stamp_to_s(stamp)))
-        return callback
-
-
 def test_each_period_sends_the_imu_then_the_encoders_then_the_clock(ros_context):
     # /clock last (issue 10): at the tick the estimator's samples go first, the other nodes'
-    # clock callbacks after them. In one process the callbacks run in the order of sending.
+    # clock callbacks after them. What the simulator's own publishers are handed, in order
+    # (the order of delivery is the middleware's: one process on a loaded machine saw a
+    # period's /clock before its /joint_states now and then)
+    from tripod_msgs_py.cdr import cdr_stamp_s
     pipe, probe, ctrl = _sim_with_stand_in(ros_context)
+    sent: list[tuple[str, float]] = []
     try:
-        order = pipe.add(_Order(context=ros_context))
+        pubs = pipe.nodes["sim_node"]._pub
+        for key, topic in (("imu", topics.IMU), ("joints", topics.JOINT_STATES),
+                           ("clock", topics.CLOCK)):
+            def publish(msg, _topic=topic, _publish=pubs[key].publish):
+                sent.append((_topic, cdr_stamp_s(bytes(msg))))
+                return _publish(msg)
+            pubs[key].publish = publish
         assert spin_until(pipe.executor, lambda: sum(
-            t == topics.CLOCK for t, _ in order.seen) >= 60, WAIT_S)
+            t == topics.CLOCK for t, _ in sent) >= 60, WAIT_S)
     finally:
         pipe.close()
     first = {}
-    for i, (topic, t) in enumerate(order.seen):
+    for i, (topic, t) in enumerate(sent):
         first.setdefault((topic, round(t / PERIOD_S)), i)
     periods = sorted({k for topic, k in first if topic == topics.JOINT_STATES} &
                      {k for topic, k in first if topic == topics.CLOCK} - {0})  # (0: re-sent)
@@ -189,6 +180,7 @@ def test_each_period_sends_the_imu_then_the_encoders_then_the_clock(ros_context)
         assert first[topics.JOINT_STATES, k] < first[topics.CLOCK, k], k
         if (topics.IMU, k) in first:  # (250 Hz: every other period)
             assert first[topics.IMU, k] < first[topics.JOINT_STATES, k], k
+    assert sum(topic == topics.IMU for topic, _ in first) >= 25
 
 
 def test_the_start_hold_waits_for_the_recorder_not_any_subscriber(ros_context):

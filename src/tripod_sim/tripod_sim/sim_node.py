@@ -271,19 +271,21 @@ class SimNode(Node):
     def _pace(self) -> None:
         """A protocol tick if one is due (the timer's and every command's call, see
         __init__; the schedule is `TickPacer`'s)."""
-        cfg = self.live.take()
+        if not self.pacer.due(time.monotonic()):
+            return
+        cfg = self.live.take()  # a parameter change: from this tick on (a flood costs none)
         if cfg is not None:
             self._repace(cfg)
-        if self.pacer.due(time.monotonic()):
-            self._on_tick()
+        self._on_tick()
 
     def _repace(self, cfg) -> None:
         """A free run's new real_time_factor (a live change): ticks at its period from now
         on; the overrun warning may come again, for the new pace."""
         self.cfg = cfg
         rtf, period = cfg.real_time_factor, self.sim.scenario.control_period_s
-        self.pacer = TickPacer(period / rtf if rtf > 0 else 0.0, start_s=time.monotonic())
-        self._tick_timer.timer_period_ns = round(self.pacer.period_s * 1e9)
+        tick_s = period / rtf if rtf > 0 else 0.0
+        self.pacer = TickPacer(tick_s, start_s=time.monotonic() + tick_s)  # (this tick is now)
+        self._tick_timer.timer_period_ns = round(tick_s * 1e9)
         self._overrun_said = False
 
     def _on_tick(self) -> None:
