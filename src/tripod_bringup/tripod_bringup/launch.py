@@ -765,7 +765,7 @@ def report(codes: dict[str, int], failed: str, progress: Progress, opts) -> int:
 
 
 def exit_code(bad: dict[str, int], failed: str) -> int:
-    """What the launcher promises (docs/running.md, exit codes): 2 when a node refused its parameters (a node
+    """What the launcher promises (docs/running.md): 2 when a node refused its parameters (a node
     exits 2 for nothing else; the launcher's own check comes first and should have said it),
     1 when a node failed, 130 when interrupted, else 0; a conflict with another run (3) is
     decided before. ``bad``: the nodes' non-zero exit codes; ``failed``: why the run stopped

@@ -320,7 +320,7 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
           "lock-step `ClosedLoop` run of the paper scenario"
           + (f" (overrides: {grid.scenario_overrides})" if grid.scenario_overrides else "")
           + f", {base.scenario.duration_s:g} s; base digest `{base.digest}`. Metrics: "
-          "`compute_metrics` (docs/results.md, metric definitions); a cell *kept its footing* when it "
+          "`compute_metrics` (docs/results.md); a cell *kept its footing* when it "
           "ran to the end without divergence, with the CoM margin > 0 and the foot slip < "
           "3 mm; a run whose base fell 3 cm below its reference was cut there and lost.", ""]
     if not rows:

@@ -10,7 +10,7 @@
 #   delay_periods      lock-step command delay (issue 15), compensated by the controller
 # Budget: a paper-scenario cell costs about 5-7 s of CPU with the UKF, 3 s on the raw sensors
 # (less when the robot falls: the run is cut); these 84 cells about 530 s, so about 5 minutes
-# on 2 idle cores with 2 workers (docs/sweep_and_tuning.md, "Robustness sweep"). The plant mass barely moves any
+# on 2 idle cores with 2 workers (docs/sweep_and_tuning.md). The plant mass barely moves any
 # law's error, so it has three levels; the disturbance, which decides, has six.
 seed: [0]
 blocks:

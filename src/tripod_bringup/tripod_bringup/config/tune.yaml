@@ -5,7 +5,7 @@
 # coordinate the shock and load act on, default the paper's leg1_hip_yaw; speed_scale: how
 # much faster the square is driven). No `controller` axis: every law runs every cell.
 #
-# Budget (docs/sweep_and_tuning.md, "Fair tuning"): 3 laws x 30 trials x 8 training cells = 720 cells, plus
+# Budget (docs/sweep_and_tuning.md): 3 laws x 30 trials x 8 training cells = 720 cells, plus
 # the hand-tuned gains on the training cells (24), then hand-tuned and tuned gains on the
 # held-out and statistics cells (6 x 16 UKF + 6 x 10 raw): about 900 cells. At 2.5 s of CPU
 # per UKF cell (raw: about half) that is about 2200 s of CPU, 19 minutes on 2 workers.
@@ -41,7 +41,7 @@ held_out:
   - {name: faster square, speed_scale: 1.5, seed: 0}
   - {name: faster square hip pitch heavier and noisy, disturbance_joint: leg2_hip_pitch, disturbance_scale: 1.5, mass_scale: 1.2, noise_scale: 2.0, speed_scale: 1.5, seed: 0}
 
-# The headline ratios of docs/results.md (DHSMC/ID, DHSMC/ISMC, the UKF's chattering cut) over these
+# docs/results.md's headline ratios (DHSMC/ID, DHSMC/ISMC, the UKF's chattering cut) over these
 # seeds of the paper cell, hand-tuned and tuned gains, on the UKF and the raw sensors.
 statistics:
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
