@@ -42,8 +42,6 @@ UNCHECKED = {
     "optuna-dashboard": "a third-party web server, installed by the user on demand",
 }
 SHELL_BUILTINS = {"cd", "export"}  # change only the shell's own state
-# Pages other branches write (issue 29 part 3): a link to one may precede the page.
-PENDING_PAGES = {"docs/live_tuning.md": "written by issue 29 part 3 (live tuning), another branch"}
 # Backquoted paths under these are outputs of a run (or a colcon install, or a placeholder
 # directory), not files of the repository.
 OUTPUT_DIRS = ("results/", "sweep/", "tune/", "build/", "report/", "runs/", "f/", "dist/",
@@ -318,8 +316,6 @@ def test_every_link_and_picture_resolves(page):
         file, _, anchor = target.partition("#")
         path = (page.parent / file).resolve() if file else page
         rel = _rel(path) if path.is_relative_to(REPO) else str(path)
-        if rel in PENDING_PAGES and not path.exists():
-            continue
         assert path.exists(), f"{_rel(page)}: link {target}: {rel} does not exist"
         if anchor:
             assert path.suffix == ".md" and anchor in anchors(path), \
