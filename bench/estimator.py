@@ -272,7 +272,8 @@ def measure_steps(recording: Recording) -> dict:
                 c["estimate out"].append(tt() - c0)
             old, new = filters["old"], filters["new"]
             sd = np.sqrt(np.maximum(np.diag(old.P), 1e-300))
-            worst["x_over_std"] = max(worst["x_over_std"], float(np.max(np.abs(new.x - old.x) / sd)))
+            worst["x_over_std"] = max(worst["x_over_std"],
+                                      float(np.max(np.abs(new.x - old.x) / sd)))
             worst["P_over_scale"] = max(worst["P_over_scale"], float(np.max(
                 np.abs(new.P - old.P) / np.outer(sd, sd))))
             worst["q_rad"] = max(worst["q_rad"], float(np.max(np.abs(new.q - old.q))))

@@ -38,11 +38,11 @@ import tempfile
 import time
 from pathlib import Path
 
+
 # each stack runs in a namespace of its own (tripod-launch --namespace): the flood goes there
 def run_namespace(mode: str) -> str:
     return f"/bench_faults_{os.getpid()}_{mode.replace('-', '_')}"
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
 from domains import bench_domain_id  # noqa: E402
@@ -61,6 +61,7 @@ WARMUP_S = 3.0  # wall seconds of stepping before the first window (JIT, caches,
 def flood_messages() -> dict:
     """{topic: [message]}: the malformed cases of every flooded topic (stamped when sent)."""
     from sensor_msgs.msg import Imu, JointState
+
     from tripod_msgs_py import topics
     from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 
@@ -107,12 +108,14 @@ def flood_messages() -> dict:
 
 def run_flooder(stamps: str, rate_hz: float, namespace: str, only=None) -> int:
     """Publish the cases at ``rate_hz`` per topic until SIGINT/SIGTERM; print what was sent."""
+    import threading
+
     import rclpy
     from builtin_interfaces.msg import Time
-    from rosgraph_msgs.msg import Clock
-    from tripod_msgs_py import qos, topics
-    import threading
     from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+
+    from tripod_msgs_py import qos, topics
     from tripod_msgs_py.ros_runtime import make_executor, spin_while
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("flooder")
@@ -169,7 +172,9 @@ class Probe:
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
-        from tripod_msgs_py import conversions as conv, qos, topics
+
+        from tripod_msgs_py import conversions as conv
+        from tripod_msgs_py import qos, topics
         self._conv = conv
         self.clock: list[tuple[float, float]] = []
         self.outputs = 0
@@ -256,6 +261,7 @@ def process_tree(pid: int) -> list[int]:
 def run_stack(mode: str, opts, log_dir: Path) -> list[dict]:
     """Windows quiet, flood (stamps 0), quiet, flood (current stamps), quiet of one run."""
     import rclpy
+
     from tripod_msgs_py.ros_runtime import make_executor
     from tripod_scenario.scenario import load_scenario
     period_s = load_scenario(CONFIG / "scenario.yaml").control_period_s

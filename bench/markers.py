@@ -39,6 +39,7 @@ def _ms(samples) -> dict:
 
 def _sim_node(ctx, rate_hz: float, namespace: str):
     from rclpy.parameter import Parameter
+
     from tripod_sim.sim_node import SimNode
     # each simulator in a namespace of its own: the graph may still show the one before
     return SimNode(context=ctx, namespace=namespace, parameter_overrides=[
@@ -60,12 +61,13 @@ def marker_cost(periods: int = 1500, *, domain_id: int | None = None) -> dict:
     """All figures in ms: baseline (Simulation.step), to_msg, publish, and the sim_node period
     with markers off and on; ``off_check_ns`` the per-period cost of markers off."""
     import rclpy
-    from tripod_scenario.scenario import ScenarioConfig
+    from visualization_msgs.msg import MarkerArray
+
     from tripod_msgs_py import qos, topics
     from tripod_msgs_py.markers import MarkersConfig, truth_markers
     from tripod_scenario import SensorSpec
+    from tripod_scenario.scenario import ScenarioConfig
     from tripod_sim.simulation import SimConfig, Simulation
-    from visualization_msgs.msg import MarkerArray
 
     sim = Simulation(SimConfig(), SensorSpec(), ScenarioConfig())
     tau = np.zeros(12)

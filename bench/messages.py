@@ -31,7 +31,6 @@ Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and its own ROS_DOMAIN_ID for the n
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -76,6 +75,7 @@ def message_pairs(old_conv) -> tuple[dict, dict]:
     from rclpy.serialization import deserialize_message, serialize_message
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu
+
     from tripod_msgs_py import cdr
     from tripod_msgs_py import conversions as conv
     from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
@@ -234,7 +234,9 @@ def node_costs(old_node_module, rounds: int, periods: int, domain_id: int, *,
     listener takes /ground_truth/state and /disturbance too, as the recorder does."""
     import rclpy
     from rclpy.parameter import Parameter
-    from tripod_msgs_py import conversions as conv, qos, topics
+
+    from tripod_msgs_py import conversions as conv
+    from tripod_msgs_py import qos, topics
     from tripod_msgs_py.names import ACTUATED_JOINTS
     from tripod_sim import sim_node as new_node_module
 

@@ -152,7 +152,9 @@ class Probe:
     def __init__(self, node, namespace: str = "/"):
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
-        from tripod_msgs_py import conversions as conv, qos, topics
+
+        from tripod_msgs_py import conversions as conv
+        from tripod_msgs_py import qos, topics
         self._conv = conv
         self.t_s = 0.0
         self.first = None    # (wall, sim time) of the first /clock after t = 0
@@ -224,6 +226,7 @@ def new_context(domain_id: int):
 def in_process_lock_step(duration_s: float, *, no_ukf: bool, domain_id: int) -> dict:
     """The three nodes in one EventsExecutor, lock-step, every callback timed."""
     import rclpy
+
     from tripod_bringup.pipeline import build_nodes
     from tripod_msgs_py.ros_runtime import freeze_start_up_objects, make_executor, spin_while
     t_build = time.monotonic()
@@ -292,10 +295,10 @@ def chain_costs(run: dict) -> dict:
 
 def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
                            log_dir: Path, rt_priority: str = "auto") -> dict:
-    from tripod_bringup.launch import NODES
     import rclpy
-    from tripod_msgs_py.ros_runtime import make_executor
-    from tripod_msgs_py.ros_runtime import PARENT_ENV
+
+    from tripod_bringup.launch import NODES
+    from tripod_msgs_py.ros_runtime import PARENT_ENV, make_executor
     # the nodes stop when this bench dies, even by SIGKILL (as under tripod-launch)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **{PARENT_ENV: str(os.getpid())})
     tag = ("raw" if no_ukf else "ukf") + ("" if rt_priority == "auto" else f"_rt{rt_priority}")
@@ -396,6 +399,7 @@ def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: 
     24's judged run); RTF from /clock as received by a probe here, and the recording judged
     as the reviewer does (`recording_timing`)."""
     import rclpy
+
     from tripod_msgs_py.ros_runtime import make_executor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     tag = "free_run_recorded" if free_run else "lock_step"
@@ -528,6 +532,7 @@ def measure_controller(rec) -> dict:
     """Controller.compute (DHSMC, config/dhsmc.yaml) on the recorded true states, and its
     pieces on a second controller, in Controller.compute's order; wall and CPU medians."""
     import mujoco
+
     from tripod_controller.controller import make_controller
     whole = make_controller("dhsmc", rec.robot, rec.scenario, CONFIG / "dhsmc.yaml")
     parts = make_controller("dhsmc", rec.robot, rec.scenario, CONFIG / "dhsmc.yaml",
@@ -789,7 +794,8 @@ def main(argv=None) -> int:
             "what": "a paper-scenario ClosedLoop cell of the sweep (DHSMC + UKF, 7.3 s, 3650 "
                     "periods, seed 0; run_cell's process CPU)",
             "measured": f"{cell['cpu_s']:.2f} s CPU (wall {cell['wall_s']:.2f} s; base RMSE "
-                        f"{cell['rmse_mm']:.3f} mm{', lost: ' + cell['lost'] if cell['lost'] else ''})",
+                        f"{cell['rmse_mm']:.3f} mm"
+                        f"{', lost: ' + cell['lost'] if cell['lost'] else ''})",
             "baseline": f"the worker's first cell (reference built, kernels loaded): "
                         f"{cell['first_cpu_s']:.2f} s",
             "target": f"≤ {TARGETS['cell_cpu_s']} s",

@@ -59,6 +59,7 @@ def payloads() -> dict[str, bytes]:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu
     from visualization_msgs.msg import Marker, MarkerArray
+
     from tripod_msgs_py import conversions as conv
     q18, q12 = np.linspace(-1, 1, 18), np.linspace(-1, 1, 12)
     coords = serialize_message(conv.coordinates_to_msg(1.0, q18, q18))
@@ -87,6 +88,7 @@ def serve_baseline(out: str, topic_names: list[str]) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
+
     from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter, SequenceGaps
     from tripod_bringup.recording import RECORDER_METADATA
     from tripod_msgs_py import qos, topics
@@ -152,6 +154,7 @@ def measure(kind: str, out: Path, opts, data: dict[str, bytes]) -> dict:
     """Start recorder ``kind``, send the traffic, stop it; its CPU and what it lost."""
     import rclpy
     from rclpy.duration import Duration
+
     from tripod_bringup.recording import open_recording
     from tripod_msgs_py import qos, topics
     names = list(data)

@@ -90,7 +90,9 @@ class Follower:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
-        from tripod_msgs_py import conversions as conv, qos, topics
+
+        from tripod_msgs_py import conversions as conv
+        from tripod_msgs_py import qos, topics
         from tripod_msgs_py.ros_runtime import make_executor
         self._conv = conv
         self.ctx = rclpy.Context()
@@ -184,7 +186,9 @@ def recording_counts(path: Path):
     from diagnostic_msgs.msg import DiagnosticArray
     from mcap.reader import make_reader
     from rclpy.serialization import deserialize_message
-    from tripod_msgs_py import conversions as conv, topics
+
+    from tripod_msgs_py import conversions as conv
+    from tripod_msgs_py import topics
     counts: dict[str, int] = {}
     last: dict[str, dict] = {}
     diag_n: dict[str, int] = {}
@@ -243,7 +247,8 @@ def main(argv=None) -> int:
     while opts.real_time_factor is None:
         ok, info = holds(rtf, opts.domain_id, log_dir, opts.calibrate_s)
         tried.append(info)
-        print(f"  free run at {rtf:g}x for {opts.calibrate_s:g} s: measured {info['measured']:.3f}x, "
+        print(f"  free run at {rtf:g}x for {opts.calibrate_s:g} s: measured "
+              f"{info['measured']:.3f}x, "
               f"late share {info['late_share']} -> {'holds' if ok else 'does not hold'}",
               flush=True)
         if ok or rtf < 0.05:

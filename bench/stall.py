@@ -53,11 +53,12 @@ def judge(record: Path, until_s: float) -> dict:
     footing up to ``until_s`` (sim time of the SIGCONT or the restart: through the hold)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
+
     from tripod_bringup import analysis as an
     from tripod_bringup.recording import open_recording
-    from tripod_description import RobotModel
-    from tripod_msgs_py import conversions as conv, topics
-    from tripod_description import support_margin
+    from tripod_description import RobotModel, support_margin
+    from tripod_msgs_py import conversions as conv
+    from tripod_msgs_py import topics
     robot = RobotModel.load()
     run = an.load_file(record)
     m = an.compute_metrics(run, robot)
@@ -71,7 +72,8 @@ def judge(record: Path, until_s: float) -> dict:
             "tripod_sim", sim)
     return {"kept_footing": m["kept_footing"], "margin_mm": m["com_margin_min_mm"],
             "slip_mm": m["foot_slip_max_mm"], "duration_s": m["duration_s"],
-            "held_margin_mm": 1e3 * min(margin), "held_slip_mm": 1e3 * an.foot_slip(robot, upto).max(),
+            "held_margin_mm": 1e3 * min(margin),
+            "held_slip_mm": 1e3 * an.foot_slip(robot, upto).max(),
             "command_timeouts": sim.get("command_timeouts", "-"),
             "drive_hold_s": sim.get("drive_hold_s", "-"),
             "late_commands": sim.get("late_commands", "-"),

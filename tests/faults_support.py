@@ -8,9 +8,8 @@ from collections import defaultdict
 
 import numpy as np
 from rcl_interfaces.msg import Log
-from tripod_msgs_py.ros_runtime import make_executor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -18,6 +17,7 @@ from tripod_bringup import launch
 from tripod_bringup.pipeline import build_nodes
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.ros_runtime import make_executor
 
 ADVERSARY_FRAME = "adversary"  # frame_id of the test's bad messages: the probe skips them
 WARN = 30  # rcl_interfaces/Log level of a warning

@@ -19,14 +19,14 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import next_domain_id
 
 REPO = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).parent / "colcon"
 EXECUTABLES = {"sim_node": "tripod_sim", "estimator_node": "tripod_estimator",
                "controller_node": "tripod_controller"}
-PACKAGES = tuple(sorted(p.name for p in (Path(__file__).resolve().parents[1] / "src").glob("tripod_*")
+PACKAGES = tuple(sorted(p.name for p in
+                        (Path(__file__).resolve().parents[1] / "src").glob("tripod_*")
                         if p.is_dir()))
 BUILD_TIMEOUT_S = 120.0   # ~5 s on this machine; generous for a loaded CI box
 # A hang guard, not a speed bound: warm start-up is ~5 s, but a fresh install compiles the
@@ -88,7 +88,9 @@ class ClockProbe:
     def __init__(self, domain_id: int):
         import rclpy
         from rosgraph_msgs.msg import Clock
-        from tripod_msgs_py import conversions as conv, qos, topics
+
+        from tripod_msgs_py import conversions as conv
+        from tripod_msgs_py import qos, topics
         self._rclpy = rclpy
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)

@@ -7,8 +7,7 @@ prescribed ṡ, on errors of both signs, inside and outside the ISMC boundary la
 import numpy as np
 import pytest
 
-from tripod_controller.laws import (
-    DhsmcConfig, DhsmcLaw, IdConfig, IdLaw, IsmcConfig, IsmcLaw)
+from tripod_controller.laws import DhsmcConfig, DhsmcLaw, IdConfig, IdLaw, IsmcConfig, IsmcLaw
 from tripod_controller.reference import Reference
 
 pytestmark = pytest.mark.core
@@ -20,7 +19,7 @@ def _ref(rng):
     return Reference(q=rng.normal(size=18), qd=rng.normal(size=18), qdd=rng.normal(size=18))
 
 
-@pytest.mark.parametrize("law", [IdLaw(), IsmcLaw(), DhsmcLaw()], ids=lambda l: l.name)
+@pytest.mark.parametrize("law", [IdLaw(), IsmcLaw(), DhsmcLaw()], ids=lambda law: law.name)
 def test_every_law_reports_the_tracking_error_it_acts_on(law):
     rng = np.random.default_rng(1)
     ref, q, qd = _ref(rng), rng.normal(size=18), rng.normal(size=18)
@@ -162,7 +161,7 @@ def test_the_compiled_laws_are_their_numpy_formulas_bit_for_bit():
             out.qdd_star, ref.qdd - c.lambda_ * ed - c.ki * e - c.k * np.clip(s / c.phi, -1, 1))
 
 
-@pytest.mark.parametrize("law", [IdLaw(), IsmcLaw(), DhsmcLaw()], ids=lambda l: l.name)
+@pytest.mark.parametrize("law", [IdLaw(), IsmcLaw(), DhsmcLaw()], ids=lambda law: law.name)
 def test_a_state_of_the_wrong_shape_is_refused_naming_it(law):
     ref = _ref(np.random.default_rng(4))
     with pytest.raises(ValueError, match=r"^qd: expected shape \(18,\), got \(17,\)"):

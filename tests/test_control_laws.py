@@ -3,8 +3,18 @@ import numpy as np
 import pytest
 
 from tripod_controller.laws import (
-    CONFIGS, CONTROLLERS, DhsmcConfig, DhsmcLaw, IdConfig, IdLaw, IsmcConfig, IsmcLaw,
-    dhsmc_reaching, load_law_params, make_law)
+    CONFIGS,
+    CONTROLLERS,
+    DhsmcConfig,
+    DhsmcLaw,
+    IdConfig,
+    IdLaw,
+    IsmcConfig,
+    IsmcLaw,
+    dhsmc_reaching,
+    load_law_params,
+    make_law,
+)
 from tripod_controller.reference import Reference
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

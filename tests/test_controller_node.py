@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from faults_support import Pipeline, Probe, node_args, spin_until
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from faults_support import Pipeline, Probe, node_args, spin_until
 from tripod_controller.controller_node import STAMP_MAX_FUTURE_S
 from tripod_description import RobotModel
 from tripod_msgs_py import conversions as conv
@@ -83,7 +83,8 @@ def controller(ros_context):
 def _clock(ex, ctrl, feeder, t_s):
     """Publish /clock t_s and wait until the controller has taken it."""
     feeder.clock.publish(conv.clock_to_msg(t_s))
-    assert spin_until(ex, lambda: ctrl.supervisor.clock_s == t_s, WAIT_S), (t_s, ctrl.supervisor.clock_s)
+    assert spin_until(ex, lambda: ctrl.supervisor.clock_s == t_s, WAIT_S), \
+        (t_s, ctrl.supervisor.clock_s)
 
 
 def _estimate(feeder, t_s, q, qd, order=None):

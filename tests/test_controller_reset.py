@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 import rclpy
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-
 from test_node_features import call, close, pipeline, spin_until
+
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from sensor_msgs.msg import JointState
 
 RUN_S = 0.3  # 150 periods: the ISMC integral has grown, the shock (1 s) is far
 

@@ -7,7 +7,6 @@ shock (1.0-1.25 s), the onset of the constant load (1.5 s) and the first corner 
 from dataclasses import replace
 
 import numpy as np
-
 import pytest
 
 from tripod_bringup.closed_loop import ClosedLoop

@@ -6,10 +6,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from tripod_description.robot_model import MJCF_FILE
 from tripod_description import (
-    ACTUATED_JOINTS, COORDINATES, LEG_SLICES, NQ, NU, RobotModel, UnreachableError,
-    support_margin)
+    ACTUATED_JOINTS,
+    COORDINATES,
+    LEG_SLICES,
+    NQ,
+    NU,
+    RobotModel,
+    UnreachableError,
+    support_margin,
+)
+from tripod_description.robot_model import MJCF_FILE
 from tripod_sim.plant import Plant
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

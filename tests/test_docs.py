@@ -401,7 +401,8 @@ def test_the_topic_table_is_the_contract():
 
 
 def _defined(name: str, source: str) -> bool:
-    return re.search(rf"^\s*(def|class) {name}\b|^\s*{name}(\[[^]]*\])?\s*[:=]", source, flags=re.M) is not None
+    pattern = rf"^\s*(def|class) {name}\b|^\s*{name}(\[[^]]*\])?\s*[:=]"
+    return re.search(pattern, source, flags=re.M) is not None
 
 
 @pytest.mark.core

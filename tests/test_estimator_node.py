@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from faults_support import node_args, spin_until
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from faults_support import node_args, spin_until
 from tripod_description import ACTUATED, RobotModel
 from tripod_estimator.estimator_node import EstimatorNode
 from tripod_estimator.stream import PENDING_MAX, STAMP_MAX_FUTURE_S

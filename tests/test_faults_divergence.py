@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from faults_support import Pipeline, Probe, spin_until
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-
-from faults_support import Pipeline, Probe, spin_until
 from test_faults_timing import StandInController
+
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 

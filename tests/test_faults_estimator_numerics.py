@@ -9,10 +9,10 @@ it on /diagnostics, and never re-initialize for an outlier (issue 24).
 from __future__ import annotations
 
 import numpy as np
+from faults_support import Pipeline, Probe, spin_until
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from faults_support import Pipeline, Probe, spin_until
 from tripod_description import ACTUATED, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics

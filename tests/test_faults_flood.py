@@ -23,11 +23,11 @@ import sys
 import time
 
 import numpy as np
+from faults_support import Pipeline, Probe, node_args, spin_until
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from faults_support import Pipeline, Probe, node_args, spin_until
 from tripod_description import ACTUATED, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics

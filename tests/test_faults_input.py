@@ -13,14 +13,13 @@ import copy
 import math
 
 import numpy as np
-import pytest
 from builtin_interfaces.msg import Time
+from faults_support import ADVERSARY_FRAME, Pipeline, Probe, node_args, spin_until
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from faults_support import ADVERSARY_FRAME, Pipeline, Probe, node_args, spin_until
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES

@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import next_domain_id
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from faults_support import Pipeline, Probe, node_args, spin_until
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from faults_support import Pipeline, Probe, node_args, spin_until
 from tripod_description import ACTUATED_JOINTS, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
@@ -198,7 +198,6 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
         node = pipe.nodes["sim_node"]
         assert spin_until(ex, lambda: node._commands_received >= ctrl.answered, 60.0), \
             (node._commands_received, ctrl.answered)
-        t_stop = probe.sim_time_s()
         last_stamp_s = sim.stepping.held_stamp_s  # the newest command the simulator took
         timeouts0 = sim.drives.command_timeouts  # (a loaded machine may have held before)
         before = (sim.counters.periods, sim.counters.late_commands)
@@ -291,7 +290,8 @@ def test_a_two_second_estimator_outage_holds_the_stance_and_tracking_resumes(ros
     # ...and the law is back: commands answer fresh estimates, and over the last 0.4 s the base
     # tracks the reference within 5 mm (the hold servoes the plan, so the law takes over
     # 2-3 mm off; nominal runs track to < 1 mm with DHSMC and ISMC, ~2 mm with ID under load)
-    estimates = {_stamp_s(e) for e in probe.messages[topics.ESTIMATOR_STATE] if _stamp_s(e) > t_back}
+    estimates = {_stamp_s(e) for e in probe.messages[topics.ESTIMATOR_STATE]
+                 if _stamp_s(e) > t_back}
     answers = [c for c in probe.messages[topics.CONTROLLER_EFFORT_COMMANDS]
                if _stamp_s(c) in estimates]
     assert len(answers) > 0.5 * AFTER_S / PERIOD_S

@@ -5,8 +5,7 @@ import re
 
 import pytest
 
-from tripod_bringup.foxglove_layout import (
-    BASE_ERROR_TOPIC, LAYOUT_FILE, build_layout, layout_json)
+from tripod_bringup.foxglove_layout import BASE_ERROR_TOPIC, LAYOUT_FILE, build_layout, layout_json
 from tripod_msgs_py import topics
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

@@ -15,8 +15,14 @@ import numpy as np
 import pytest
 
 from tripod_bringup.closed_loop import ClosedLoop
-from tripod_controller.gain_condition import (LEG_JOINTS, disturbance_acceleration, epsilon,
-                                              main, peak_torque_nm, violations)
+from tripod_controller.gain_condition import (
+    LEG_JOINTS,
+    disturbance_acceleration,
+    epsilon,
+    main,
+    peak_torque_nm,
+    violations,
+)
 from tripod_controller.laws import DhsmcConfig
 from tripod_description import COORDINATES
 from tripod_scenario import ScenarioConfig

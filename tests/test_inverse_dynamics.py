@@ -163,7 +163,8 @@ def test_the_compiled_steps_are_the_numpy_steps_and_refuse_a_singular_stance(rob
     rng = np.random.default_rng(11)
     d = robot.make_data()
     for _ in range(30):
-        terms = robot.terms(d, standing_plant.q + rng.normal(0.0, 0.02, 18), rng.normal(0.0, 0.3, 18))
+        terms = robot.terms(d, standing_plant.q + rng.normal(0.0, 0.02, 18),
+                            rng.normal(0.0, 0.3, 18))
         qdd_star = rng.normal(0.0, 5.0, 18)
         tau, qdd_c, lam, ok = constrained_inverse_dynamics(
             terms.M, terms.h, terms.J_c, terms.Jdot_qdot, qdd_star, 6, idm.rcond,

@@ -17,8 +17,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import next_domain_id
+
 from tripod_bringup import launch
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

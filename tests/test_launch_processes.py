@@ -17,9 +17,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from faults_support import spin_until
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 
@@ -29,8 +29,6 @@ from tripod_description import RobotModel, support_margin
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.ros_runtime import make_executor
-
-from faults_support import spin_until
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DEADLINE_S = 300.0  # wall seconds, against a hang only (a loaded 2-core machine)

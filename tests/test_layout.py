@@ -8,7 +8,8 @@ import pytest
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = tuple(sorted(p.name for p in (Path(__file__).resolve().parents[1] / "src").glob("tripod_*")
+PACKAGES = tuple(sorted(p.name for p in
+                        (Path(__file__).resolve().parents[1] / "src").glob("tripod_*")
                         if p.is_dir()))
 # Shell modules: the nodes, and the bringup tools that drive nodes. rclpy.qos is plain data
 # (profiles) and rclpy.serialization the C (de)serializer of the messages (no node, no init),

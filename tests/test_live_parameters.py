@@ -16,11 +16,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from faults_support import Pipeline, node_args, spin_until
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-
-from faults_support import Pipeline, node_args, spin_until
 from test_controller_node import Feeder, _clock, _estimate, _state
+
 from tripod_controller.config import node_parameters
 from tripod_controller.laws import DhsmcConfig, DhsmcLaw, IdConfig, IsmcConfig, IsmcLaw
 from tripod_controller.reference import Reference

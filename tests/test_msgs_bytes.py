@@ -26,8 +26,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-
 from test_mcap_schema import fields_equal
+
 from tripod_msgs_py import cdr, mcap_schema
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py.errors import MessageError

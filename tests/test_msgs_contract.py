@@ -4,7 +4,6 @@ Round trips go through rclpy.serialization (CDR bytes), so "exact" means what a 
 another process receives. No rclpy.init anywhere: the contract must be usable without it.
 """
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +18,6 @@ from sensor_msgs.msg import Imu, JointState, TimeReference
 from visualization_msgs.msg import MarkerArray
 
 import tripod_description
-import tripod_msgs_py
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import names, topics
 from tripod_msgs_py.errors import REASONS, MessageError
@@ -109,8 +107,14 @@ def test_topic_table_is_design_section_6():
 # --- QoS ----------------------------------------------------------------------------------------
 
 def test_qos_profiles_and_yaml():
-    from rclpy.qos import (DurabilityPolicy, QoSCompatibility, QoSProfile, ReliabilityPolicy,
-                           qos_check_compatible)
+    from rclpy.qos import (
+        DurabilityPolicy,
+        QoSCompatibility,
+        QoSProfile,
+        ReliabilityPolicy,
+        qos_check_compatible,
+    )
+
     from tripod_msgs_py import qos
     assert set(qos.TOPIC_QOS) == set(topics.TOPIC_TYPES)
     for topic, profile in qos.TOPIC_QOS.items():

@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from conftest import next_domain_id
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from test_analysis import bump, write_run
 
 from tripod_bringup import analysis as an
 from tripod_bringup import launch
@@ -30,9 +32,6 @@ from tripod_msgs_py import qos, topics
 from tripod_msgs_py.ros_runtime import EXIT_SECOND_RUN, make_executor
 from tripod_msgs_py.sources import SecondSimulator, SecondSource, node_fqn, second_sources
 from tripod_sim.sim_node import SimNode
-
-from conftest import next_domain_id
-from test_analysis import bump, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -202,6 +201,7 @@ def test_plain_ns_remap_puts_every_topic_and_the_clock_under_the_namespace(ros_c
 
 def test_a_nodes_clock_follows_its_namespace_unless_the_user_remaps_it(ros_context):
     from rclpy.parameter import Parameter
+
     from tripod_msgs_py.ros_runtime import _ros_arguments, node_options
     sim_time = [Parameter("use_sim_time", value=True)]
 

@@ -24,18 +24,18 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import netns_support
 import numpy as np
 import pytest
-
-import netns_support
 from conftest import next_domain_id
+
 from tripod_bringup import analysis
 from tripod_bringup.closed_loop import ClosedLoop
 from tripod_bringup.launch import parse_args, plan
 from tripod_bringup.metrics import compute_metrics, from_loop
 from tripod_description import RobotModel
-from tripod_msgs_py import topics
 from tripod_estimator.config import EstimatorConfig
+from tripod_msgs_py import topics
 from tripod_scenario import SensorSpec, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,17 +1,16 @@
 """sim_node services (only its reset restarts the pipeline), the estimator's raw pass-through,
 and the launcher's exit status."""
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
-import shutil
 
 import numpy as np
 import pytest
 import rclpy
-from tripod_msgs_py.ros_runtime import make_executor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_srvs.srv import SetBool, Trigger
@@ -21,6 +20,7 @@ from tripod_bringup.pipeline import build_nodes
 from tripod_description import ACTUATED
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.ros_runtime import make_executor
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -221,6 +221,7 @@ def test_the_clock_guard_takes_what_the_simulator_could_have_run_and_resets_once
     node held up follows the simulation again); a clock going back is refused unless the
     simulator announced a newer run, and then taken as a reset exactly once."""
     import pytest
+
     from tripod_msgs_py.errors import MessageError
     from tripod_msgs_py.stamps import ClockGuard
     guard = ClockGuard(0.5, max_speed=100.0)

@@ -13,8 +13,15 @@ import numpy as np
 import pytest
 
 from tripod_controller.laws import (
-    DISTURBANCE_BOUND, LAMBDA, LAYER_SLOPE, SWITCHING_GAIN, DhsmcConfig, IdConfig, IsmcConfig,
-    load_law_params)
+    DISTURBANCE_BOUND,
+    LAMBDA,
+    LAYER_SLOPE,
+    SWITCHING_GAIN,
+    DhsmcConfig,
+    IdConfig,
+    IsmcConfig,
+    load_law_params,
+)
 from tripod_description import ACTUATED, COORDINATES, RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import Estimator

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from tripod_msgs_py.ros_runtime import make_executor
+from conftest import next_domain_id
 from sensor_msgs.msg import JointState
 
 from tripod_bringup.launch import parse_args, plan
@@ -17,8 +17,7 @@ from tripod_bringup.pipeline import build_nodes
 from tripod_controller.laws import DhsmcLaw, IdLaw, IsmcLaw
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-
-from conftest import next_domain_id
+from tripod_msgs_py.ros_runtime import make_executor
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"

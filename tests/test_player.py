@@ -5,8 +5,6 @@ import time
 import numpy as np
 import pytest
 from rclpy.executors import ExternalShutdownException
-
-from tripod_msgs_py.ros_runtime import make_executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -21,6 +19,7 @@ from tripod_bringup.recording import open_recording
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.mcap_schema import ros2msg_schema
+from tripod_msgs_py.ros_runtime import make_executor
 
 N = 20
 # The contract's /clock reader keeps only the newest clock (depth 1): a listener that counts
@@ -175,6 +174,7 @@ def test_tripod_play_command_line_rate_topics_and_remap(ros_context, tmp_path):
     import os
     import subprocess
     import sys
+
     from sensor_msgs.msg import Imu
     path = tmp_path / "cli.mcap"
     _write_recording(path, CLI_N, CLI_SPACING_NS, imu=True)

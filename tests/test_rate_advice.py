@@ -4,8 +4,7 @@ import math
 
 import pytest
 
-from tripod_bringup.rate_advice import (
-    FACTOR_LADDER, LATENCY_MARGIN, MIN_FACTOR, advise, next_probe)
+from tripod_bringup.rate_advice import FACTOR_LADDER, LATENCY_MARGIN, MIN_FACTOR, advise, next_probe
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 

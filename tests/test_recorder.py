@@ -1,4 +1,5 @@
-"""recorder_node: rosbag2-compatible MCAP, readable by mcap and rosbags, robust to kills (issue 6)."""
+"""recorder_node: rosbag2-compatible MCAP, readable by mcap and rosbags, robust to kills
+(issue 6)."""
 import os
 import re
 import signal
@@ -10,26 +11,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
-from tripod_msgs_py.ros_runtime import make_executor
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-import tripod_bringup
 from tripod_bringup.recorder import SequenceGaps, recover
-from tripod_msgs_py.cdr import cdr_leading_stamp_ns
 from tripod_bringup.recorder_node import RecorderNode
 from tripod_bringup.recording import RecordingError, open_recording
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.cdr import cdr_leading_stamp_ns
 from tripod_msgs_py.mcap_schema import ros2msg_schema
+from tripod_msgs_py.ros_runtime import make_executor
 
 RATE_HZ = 100.0
 N_MSGS = 60               # 0.6 s of /joint_states at 100 Hz, stamps k / RATE_HZ

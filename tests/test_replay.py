@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from conftest import next_domain_id
 from geometry_msgs.msg import PoseWithCovarianceStamped
-from tripod_msgs_py.ros_runtime import make_executor
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
@@ -15,8 +15,7 @@ from tripod_bringup.pipeline import build_nodes
 from tripod_bringup.recording import open_recording
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-
-from conftest import next_domain_id
+from tripod_msgs_py.ros_runtime import make_executor
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DURATION_S = 0.6  # 300 control periods, the shock-free start of the scenario

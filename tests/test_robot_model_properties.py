@@ -195,7 +195,8 @@ def _kkt_numpy(terms, f):
 @pytest.mark.parametrize("seed", range(3))
 def test_constrained_acceleration_is_numpys_kkt_solution(robot, seed):
     # the solve is LAPACK's dgesv (scipy's), the routine numpy's solve calls; measured bit
-    # for bit on the pinned wheels. The tolerance (1e-12 relative) leaves room for another BLAS build's rounding
+    # for bit on the pinned wheels. The tolerance (1e-12 relative) leaves room for another BLAS
+    # build's rounding
     # while any error in assembling the system (a sign, a transposed block) is O(1)
     q, qd = _moving_state(robot, seed=20 + seed)
     terms = robot.terms(robot.make_data(), q, qd)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from conftest import next_domain_id
 from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
 from rosbags.highlevel import AnyReader
@@ -17,8 +18,6 @@ from tripod_bringup.pipeline import build_nodes
 from tripod_msgs_py import topics
 from tripod_msgs_py.markers import ESTIMATE_ALPHA
 from tripod_msgs_py.mcap_schema import ros2msg_schema
-
-from conftest import next_domain_id
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION_S = 0.4          # 12 marker periods at 30 Hz; the run is lock-step, so exact
@@ -187,10 +186,11 @@ def test_snapshots_are_at_the_start_the_corners_and_the_end(robot):
 
 
 def test_robot_pictures_from_the_recording(recording, robot, tmp_path):
+    from matplotlib.colors import to_rgb
     from PIL import Image
+
     from tripod_bringup import analysis as an
     from tripod_bringup.robot_figures import COM_COLOR, GIF_FPS, frame_indices, robot_figures
-    from matplotlib.colors import to_rgb
     run = an.load_file(recording)
     png, gif = robot_figures([run], robot, tmp_path)
     assert (png.name, gif.name) == ("robot_run.png", "robot_run.gif")

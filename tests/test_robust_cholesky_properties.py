@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 
 from tripod_estimator.robust import (
-    CholeskyPath, cholesky_or_none, clip_eigenvalues, robust_cholesky)
+    CholeskyPath,
+    cholesky_or_none,
+    clip_eigenvalues,
+    robust_cholesky,
+)
 
 pytestmark = pytest.mark.core
 

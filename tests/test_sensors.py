@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from tripod_sim.plant import Plant
 from tripod_scenario.sensors import BasePoseNoise, EncoderNoise, SensorSpec
+from tripod_sim.plant import Plant
 from tripod_sim.sensors import SensorSuite, quat_multiply
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

@@ -17,9 +17,9 @@ import sys
 import mujoco
 import numpy as np
 import pytest
-
 from faults_support import spin_until
 from test_faults_timing import StandInController
+
 from tripod_description import NQ, NU, RobotModel
 from tripod_msgs_py.ros_runtime import make_executor
 from tripod_sim.plant import Plant

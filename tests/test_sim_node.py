@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from faults_support import spin_until
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-
-from faults_support import spin_until
 from test_faults_timing import TAU, _sim_with_stand_in
+
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 

@@ -4,7 +4,13 @@ import pytest
 
 from tripod_msgs_py.errors import MessageError
 from tripod_sim.simulation import (
-    STARTUP_RESEND_S, Action, SimConfig, SimCounters, Stepping, TickPacer)
+    STARTUP_RESEND_S,
+    Action,
+    SimConfig,
+    SimCounters,
+    Stepping,
+    TickPacer,
+)
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 

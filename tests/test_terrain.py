@@ -6,8 +6,13 @@ import pytest
 
 from tripod_description import RobotModel
 from tripod_scenario import ScenarioConfig, SensorSpec, load_scenario
-from tripod_scenario.terrain import (STANCE_LIMIT_MARGIN_RAD, distance_to_ground, plant_mjcf,
-                                     plant_robot, start_configuration)
+from tripod_scenario.terrain import (
+    STANCE_LIMIT_MARGIN_RAD,
+    distance_to_ground,
+    plant_mjcf,
+    plant_robot,
+    start_configuration,
+)
 from tripod_sim.plant import Plant
 from tripod_sim.simulation import SimConfig, Simulation
 

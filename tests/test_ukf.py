@@ -412,7 +412,9 @@ def test_the_stance_filter_is_at_least_as_good_as_a_plain_ukf_on_the_same_data(r
         plain.update(z)
         plain_x.append(plain.x.copy())
     pre = slice(100, 500)
-    err = lambda xs, idx: np.sqrt(np.mean((np.array(xs)[pre][:, idx] - truth[pre][:, idx]) ** 2))
+
+    def err(xs, idx):
+        return np.sqrt(np.mean((np.array(xs)[pre][:, idx] - truth[pre][:, idx]) ** 2))
     q_idx, qd_idx = ENCODER_IDX[:12], ENCODER_IDX[12:]
     print(f"q RMSE ours {err(ours_x, q_idx):.2e}, plain {err(plain_x, q_idx):.2e}; "
           f"q̇ ours {err(ours_x, qd_idx):.4f}, plain {err(plain_x, qd_idx):.4f}")

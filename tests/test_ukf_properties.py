@@ -6,8 +6,12 @@ import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from tripod_estimator.robust import CholeskyPath
-from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints, \
-    unscented_transform
+from tripod_estimator.ukf import (
+    BatchedUKF,
+    CovarianceFailure,
+    RobustSigmaPoints,
+    unscented_transform,
+)
 
 pytestmark = pytest.mark.core
 

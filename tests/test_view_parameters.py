@@ -17,14 +17,13 @@ import sys
 import threading
 import time
 
+import pytest
+from faults_support import Pipeline, node_args
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
+from test_view import SUBPROTOCOL, _read_url
 from websockets.sync.client import connect
 
-import pytest
-
-from faults_support import Pipeline, node_args
-from test_view import SUBPROTOCOL, _read_url
 from tripod_bringup.foxglove_relay import like, parameter_name, split_parameter_name
 from tripod_msgs_py import topics
 

@@ -23,8 +23,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
 from conftest import next_domain_id
+
 from tripod_bringup.recording import open_recording
 
 REPO = Path(__file__).resolve().parents[1]

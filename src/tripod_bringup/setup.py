@@ -22,7 +22,8 @@ setup(
     zip_safe=True,
     maintainer='tripod stack maintainers',
     maintainer_email='maintainers@tripod-stack.invalid',
-    description="Launcher, MCAP recorder and player, offline analysis and plots for the tripod stack.",
+    description=("Launcher, MCAP recorder and player, offline analysis and plots for "
+                 "the tripod stack."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

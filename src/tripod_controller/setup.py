@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='tripod stack maintainers',
     maintainer_email='maintainers@tripod-stack.invalid',
-    description="Reference trajectory, constrained inverse dynamics and the DHSMC, ISMC and ID control laws.",
+    description=("Reference trajectory, constrained inverse dynamics and the DHSMC, "
+                 "ISMC and ID control laws."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

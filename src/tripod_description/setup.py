@@ -15,7 +15,8 @@ setup(
     zip_safe=True,
     maintainer='tripod stack maintainers',
     maintainer_email='maintainers@tripod-stack.invalid',
-    description="The tripod's MuJoCo description (MJCF) and RobotModel: kinematics, dynamics, contact Jacobians, support margin.",
+    description=("The tripod's MuJoCo description (MJCF) and RobotModel: kinematics, "
+                 "dynamics, contact Jacobians, support margin."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

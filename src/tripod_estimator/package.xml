@@ -3,7 +3,7 @@
 <package format="3">
   <name>tripod_estimator</name>
   <version>0.1.0</version>
-  <description>Unscented Kalman filter on the tripod's 36-dimensional state with the nonlinear dynamics as process model.</description>
+  <description>The stance unscented Kalman filter of the tripod (33 states, the feet as landmarks) on its noisy sensors.</description>
   <maintainer email="maintainers@tripod-stack.invalid">tripod stack maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='tripod stack maintainers',
     maintainer_email='maintainers@tripod-stack.invalid',
-    description="Unscented Kalman filter on the tripod's 36-dimensional state with the nonlinear dynamics as process model.",
+    description=("The stance unscented Kalman filter of the tripod (33 states, the "
+                 "feet as landmarks) on its noisy sensors."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

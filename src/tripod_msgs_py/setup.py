@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='tripod stack maintainers',
     maintainer_email='maintainers@tripod-stack.invalid',
-    description="The interface contract: topic names, QoS, canonical names and numpy/ROS message conversions.",
+    description=("The interface contract: topic names, QoS, canonical names and "
+                 "numpy/ROS message conversions."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='tripod stack maintainers',
     maintainer_email='maintainers@tripod-stack.invalid',
-    description="MuJoCo plant of the tripod with seeded sensor noise and the paper's disturbance schedule.",
+    description=("MuJoCo plant of the tripod with seeded sensor noise and the "
+                 "paper's disturbance schedule."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,1 +1,2 @@
-"""tripod_bringup: Launcher, MCAP recorder and player, offline analysis and plots for the tripod stack."""
+"""tripod_bringup: Launcher, MCAP recorder and player, offline analysis and plots for the tripod
+stack."""

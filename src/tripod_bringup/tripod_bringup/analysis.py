@@ -24,16 +24,22 @@ from mcap_ros2.decoder import DecoderFactory
 
 from tripod_bringup import metrics
 from tripod_bringup.metrics import (  # noqa: F401 (the analysis API re-exports them)
-    METRIC_DEFINITIONS, AnalysisConfig, RunArrays, com_path, contact_points, foot_slip,
-    json_safe, settling_time)
-from tripod_bringup.recording import (
-    RecorderAccount, Recording, RecordingError, open_recording)
+    METRIC_DEFINITIONS,
+    AnalysisConfig,
+    RunArrays,
+    com_path,
+    contact_points,
+    foot_slip,
+    json_safe,
+    settling_time,
+)
+from tripod_bringup.recording import RecorderAccount, Recording, RecordingError, open_recording
 from tripod_description import RobotModel
-from tripod_scenario.scenario import ScenarioConfig
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.stamps import NS_PER_S
+from tripod_scenario.scenario import ScenarioConfig
 
 STAMP_KEY_US = 1e6  # stamps are matched at 1 us resolution (sim stamps are ms multiples)
 REQUIRED_TOPICS = (topics.GROUND_TRUTH_STATE, topics.CONTROLLER_REFERENCE,

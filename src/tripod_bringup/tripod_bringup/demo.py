@@ -25,7 +25,13 @@ from typing import NamedTuple
 from tripod_bringup import launch
 from tripod_bringup.recording import RecordingError
 from tripod_bringup.report import (
-    analysis_pool, analyze_one, comparison_table, refuse_holes, run_names, write_report)
+    analysis_pool,
+    analyze_one,
+    comparison_table,
+    refuse_holes,
+    run_names,
+    write_report,
+)
 from tripod_bringup.version import add_version_argument
 
 

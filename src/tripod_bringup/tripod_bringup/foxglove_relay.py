@@ -27,8 +27,8 @@ import foxglove
 from foxglove import Parameter, ParameterType
 from foxglove.websocket import Capability, ServerListener, StatusLevel
 
-from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES, cdr_leading_stamp_ns
 from tripod_msgs_py import topics
+from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES, cdr_leading_stamp_ns
 from tripod_msgs_py.mcap_schema import ros2msg_schema
 
 SERVER_NAME = "tripod"

@@ -60,14 +60,27 @@ from tripod_bringup.version import add_version_argument
 from tripod_controller.laws import CONTROLLERS
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.params import ParameterError, build_sections, read_params
 from tripod_msgs_py.ros_runtime import (
-    EXIT_SECOND_RUN, PARENT_ENV, RT_PRIORITY_ENV, freeze_start_up_objects, make_executor,
-    node_options, observe_publishers, realtime_priority_from_env, spin_while, wait_for_graph,
-    wait_for_publishers)
-from tripod_msgs_py.params import (
-    ParameterError, build_sections, read_params)
+    EXIT_SECOND_RUN,
+    PARENT_ENV,
+    RT_PRIORITY_ENV,
+    freeze_start_up_objects,
+    make_executor,
+    node_options,
+    observe_publishers,
+    realtime_priority_from_env,
+    spin_while,
+    wait_for_graph,
+    wait_for_publishers,
+)
 from tripod_msgs_py.sources import (
-    UNKNOWN_NODE, GraphConfig, SecondSimulator, node_fqn, second_sources)
+    UNKNOWN_NODE,
+    GraphConfig,
+    SecondSimulator,
+    node_fqn,
+    second_sources,
+)
 from tripod_scenario.scenario import load_scenario
 
 NODES = {  # node name -> module with main()
@@ -724,7 +737,8 @@ def stop(procs: dict) -> dict[str, int]:
     issue 18, or a node restarted near the end) dies quietly of that SIGTERM instead of
     printing a KeyboardInterrupt traceback, and counts as stopped (0), as asked."""
     codes = {}
-    groups = [[n for n in procs if n != "recorder_node"], [n for n in procs if n == "recorder_node"]]
+    groups = [[n for n in procs if n != "recorder_node"],
+              [n for n in procs if n == "recorder_node"]]
     for group in groups:
         asked = set()
         for name in group:
@@ -931,7 +945,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                     "recorder are never restarted: their end stops the run (exit 1)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--set", nargs=2, action="append", default=[], metavar=("NODE", "NAME:=VALUE"),
-                    help="set a parameter of one node, e.g. --set sim_node lock_step_timeout_s:=2.0 "
+                    help="set a parameter of one node, e.g. --set sim_node "
+                    "lock_step_timeout_s:=2.0 "
                     "(the value is YAML; it overrides the parameter files)")
     opts = ap.parse_args(argv)
     if not opts.duration > 0:

@@ -88,6 +88,7 @@ def cli_main(argv=None):
     """``tripod-play FILE.mcap [--rate R] [--topics T ...] [--remap /a:=/b ...] [--no-clock]
     [--ros-args ...]``."""
     import argparse
+
     from tripod_bringup.version import add_version_argument
     argv = sys.argv[1:] if argv is None else list(argv)
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []

@@ -15,17 +15,18 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tripod_bringup import analysis as an  # noqa: E402
-from tripod_scenario.scenario import ScenarioConfig  # noqa: E402
 from tripod_description import RobotModel  # noqa: E402
 from tripod_msgs_py import topics  # noqa: E402
 from tripod_msgs_py.names import COORDINATES, coordinate_index  # noqa: E402
+from tripod_scenario.scenario import ScenarioConfig  # noqa: E402
 
 DPI = 110
 EST_COORDINATE = "leg1_knee"  # the coordinate shown in the estimation plot
 
 
 def _label(run: an.RunData) -> str:
-    return f"{run.name} ({run.run_info.get('controller', '?')}/{run.run_info.get('estimator', '?')})"
+    info = run.run_info
+    return f"{run.name} ({info.get('controller', '?')}/{info.get('estimator', '?')})"
 
 
 def _save(fig, path: Path) -> Path:

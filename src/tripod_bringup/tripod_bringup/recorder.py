@@ -39,8 +39,13 @@ import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
 from tripod_bringup.recording import (
-    PROFILE, ROSBAG2_METADATA, ROSBAG2_METADATA_KEY, RUN_INFO_METADATA, Recording,
-    open_recording)
+    PROFILE,
+    ROSBAG2_METADATA,
+    ROSBAG2_METADATA_KEY,
+    RUN_INFO_METADATA,
+    Recording,
+    open_recording,
+)
 from tripod_msgs_py.mcap_schema import MESSAGE_ENCODING, SCHEMA_ENCODING
 from tripod_msgs_py.topics import ALL_TOPICS
 

@@ -19,9 +19,10 @@ writes it). Gaps in a publisher's sequence numbers are the recorder's own losses
 ``max_queued_mb``), the end of a stream its publishers counted on /diagnostics but that
 never came, and a receive thread that could not run (``stall_s``) they are warned, throttled,
 and written at the end with the count received per topic (``tripod_recorder`` metadata
-record, read back as `recording.RecorderAccount`), and said on stderr when the node stops. On SIGINT or SIGTERM it first takes what is still queued
-for it (until nothing came for DRAIN_QUIET_S, at most DRAIN_MAX_S), then finishes the file
-(`destroy_node`, also on shutdown): every message handed to the writer is written first.
+record, read back as `recording.RecorderAccount`), and said on stderr when the node stops. On
+SIGINT or SIGTERM it first takes what is still queued for it (until nothing came for
+DRAIN_QUIET_S, at most DRAIN_MAX_S), then finishes the file (`destroy_node`, also on
+shutdown): every message handed to the writer is written first.
 
 Namespaces (issue 18): it records the run of its own namespace (``-r __ns:=/run1``:
 /run1/joint_states, ...) under the contract's names (/joint_states), so that every recording
@@ -40,14 +41,24 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from tripod_bringup.recorder import (
-    ChannelSpec, McapRecordingWriter, RecorderConfig, RecordingSink, name_os_thread,
-    parse_run_info)
+    ChannelSpec,
+    McapRecordingWriter,
+    RecorderConfig,
+    RecordingSink,
+    name_os_thread,
+    parse_run_info,
+)
 from tripod_bringup.recording import RECORDER_METADATA
-from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES
 from tripod_msgs_py.mcap_schema import ros2msg_schema
 from tripod_msgs_py.ros_runtime import (
-    Rejections, declare_config, node_options, realtime_priority_from_env, run)
+    Rejections,
+    declare_config,
+    node_options,
+    realtime_priority_from_env,
+    run,
+)
 
 DRAIN_QUIET_S = 0.3  # on SIGINT/SIGTERM: take what is queued until nothing came for this long
 TAKE_WAIT_NS = 50_000_000  # the receive thread looks for new subscriptions and a stop this often

@@ -24,7 +24,8 @@ TABLE_COLUMNS = (
     ("shock_peak_err_mm", "shock peak (mm)", "{:.2f}"),
     ("load_mean_err_mm", "load mean (mm)", "{:.2f}"), ("arm_rmse_deg", "arm RMSE (°)", "{:.2f}"),
     ("settling_time_s", "settling (s)", "{:.2f}"), ("torque_tv_per_s", "τ TV (N m/s)", "{:.0f}"),
-    ("torque_hf_power_nm2", "τ HF power ((N m)²)", "{:.3g}"), ("torque_rms_nm", "τ RMS (N m)", "{:.2f}"), ("com_margin_min_mm", "CoM margin (mm)", "{:.1f}"),
+    ("torque_hf_power_nm2", "τ HF power ((N m)²)", "{:.3g}"),
+    ("torque_rms_nm", "τ RMS (N m)", "{:.2f}"), ("com_margin_min_mm", "CoM margin (mm)", "{:.1f}"),
     ("foot_slip_max_mm", "slip max (mm)", "{:.2f}"), ("kept_footing", "kept footing", "yes"),
     ("est_q_rmse", "est q RMSE", "{:.2e}"),
     ("raw_q_rmse", "raw q RMSE", "{:.2e}"), ("est_qd_rmse", "est q̇ RMSE", "{:.2e}"),
@@ -51,7 +52,8 @@ def comparison_table(metrics: Sequence[dict]) -> str:
     lines = ["| " + " | ".join(h for _, h, _ in TABLE_COLUMNS) + " |",
              "|" + "---|" * len(TABLE_COLUMNS)]
     for m in metrics:
-        lines.append("| " + " | ".join(format_cell(m.get(k), f) for k, _, f in TABLE_COLUMNS) + " |")
+        cells = (format_cell(m.get(k), f) for k, _, f in TABLE_COLUMNS)
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

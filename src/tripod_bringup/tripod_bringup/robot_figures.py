@@ -21,9 +21,9 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from tripod_bringup import analysis as an  # noqa: E402
-from tripod_scenario.scenario import ScenarioConfig  # noqa: E402
 from tripod_description import RobotModel  # noqa: E402
 from tripod_msgs_py import topics  # noqa: E402
+from tripod_scenario.scenario import ScenarioConfig  # noqa: E402
 
 PT_PER_M = 330.0          # line widths and dot sizes: points per metre at the figures' scale
 CYLINDER_SIDES = 12

@@ -21,7 +21,13 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
 
 from tripod_bringup.foxglove_relay import (
-    FoxgloveRelay, ViewConfig, app_hint, like, parameter_name, split_parameter_name)
+    FoxgloveRelay,
+    ViewConfig,
+    app_hint,
+    like,
+    parameter_name,
+    split_parameter_name,
+)
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.ros_runtime import declare_config, node_options, run
 

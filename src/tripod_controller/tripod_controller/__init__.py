@@ -1,1 +1,2 @@
-"""tripod_controller: Reference trajectory, constrained inverse dynamics and the DHSMC, ISMC and ID control laws."""
+"""tripod_controller: Reference trajectory, constrained inverse dynamics and the DHSMC, ISMC and ID
+control laws."""

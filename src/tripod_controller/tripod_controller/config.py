@@ -8,8 +8,12 @@ import numpy as np
 from tripod_controller.laws import CONFIGS, CONTROLLERS, make_law
 from tripod_controller.safe_hold import SAFE_MODES
 from tripod_msgs_py.params import (
-    ROS_BUILTIN_PARAMETERS, ParameterError, build_sections, defaults_as_parameters,
-    finite_positive)
+    ROS_BUILTIN_PARAMETERS,
+    ParameterError,
+    build_sections,
+    defaults_as_parameters,
+    finite_positive,
+)
 from tripod_scenario import ScenarioConfig
 
 

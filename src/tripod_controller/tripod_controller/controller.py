@@ -19,16 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from tripod_description import ACTUATED, NQ, NU, RobotModel
-from tripod_description.stance import NV, StanceKinematics
-from tripod_description.stance_dynamics import A, V, StanceDynamics
-
 from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics
 from tripod_controller.laws import DISTURBANCE_BOUND, make_law
 from tripod_controller.reference import Reference, ReferenceTrajectory
 from tripod_controller.supervisor import PlanClock
+from tripod_description import ACTUATED, NQ, NU, RobotModel
+from tripod_description.stance import NV, StanceKinematics
+from tripod_description.stance_dynamics import A, StanceDynamics, V
 from tripod_scenario import ScenarioConfig
-
 
 # A command stream that lapsed this long (5 periods at 500 Hz: the simulated drives' command
 # timeout, after which they hold the stance) re-synchronizes the plan (`PlanClock`).

@@ -30,8 +30,18 @@ from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
-    contract_publisher, declare_defaults, guard_sim_clock, node_options, run, steady_timer)
+    MujocoReport,
+    PublishCounts,
+    Rejections,
+    SourceCheck,
+    accept_live_changes,
+    contract_publisher,
+    declare_defaults,
+    guard_sim_clock,
+    node_options,
+    run,
+    steady_timer,
+)
 from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
 from tripod_scenario.terrain import start_configuration
 

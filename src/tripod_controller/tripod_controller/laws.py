@@ -23,9 +23,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from tripod_description import NQ
-
 from tripod_controller.reference import Reference
+from tripod_description import NQ
 from tripod_msgs_py.params import read_params
 
 CONTROLLERS = ("dhsmc", "ismc", "id")

@@ -15,11 +15,10 @@ References
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
-
-import math
 
 import mujoco
 import numpy as np

@@ -197,7 +197,8 @@ stance_kinematics_kernel = stance_kinematics_rows  # (its name before issue 24)
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def generalized_kernel(c, v, legs, q, qd):  # pragma: no cover - compiled
-    """q [N, 18], q̇ [N, 18] of stance states c [N, 15], v [N, 9] (`StanceKinematics.generalized`)."""
+    """q [N, 18], q̇ [N, 18] of stance states c [N, 15], v [N, 9]
+    (`StanceKinematics.generalized`)."""
     n = c.shape[0]
     angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))
     stance_kinematics_rows(c, v, legs, angles, rates, rolling)

@@ -28,8 +28,13 @@ import numpy as np
 from numba import njit
 
 from tripod_description.robot_model import NQ, NU, RobotModel, constrained_acceleration
-from tripod_description.stance import (NC, NV, StanceKinematics, generalized_kernel,
-                                       stance_kinematics_rows)
+from tripod_description.stance import (
+    NC,
+    NV,
+    StanceKinematics,
+    generalized_kernel,
+    stance_kinematics_rows,
+)
 
 C = slice(0, NC)               # stance position
 V = slice(NC, NC + NV)         # stance velocity

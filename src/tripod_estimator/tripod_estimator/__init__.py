@@ -1,1 +1,2 @@
-"""tripod_estimator: Unscented Kalman filter on the tripod's 36-dimensional state with the nonlinear dynamics as process model."""
+"""tripod_estimator: The stance unscented Kalman filter of the tripod (33 states, the feet as
+landmarks) on its noisy sensors."""

@@ -52,15 +52,18 @@ import numpy as np
 from scipy.stats import chi2
 
 from tripod_description import NQ, NU, RobotModel
-from tripod_description.stance import (StanceKinematics, base_pose_from_feet,
-                                       ground_under_feet, standing_foot_heights)
+from tripod_description.stance import (
+    StanceKinematics,
+    base_pose_from_feet,
+    ground_under_feet,
+    standing_foot_heights,
+)
 from tripod_description.stance_dynamics import NX, StanceDynamics
-from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
-from tripod_estimator.robust import CholeskyPath, symmetrize
 from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator import step_kernels as steps
-from tripod_estimator.state_checks import (
-    all_finite, finite_with_positive_variances, standing_state)
+from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
+from tripod_estimator.robust import CholeskyPath, symmetrize
+from tripod_estimator.state_checks import all_finite, finite_with_positive_variances, standing_state
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
 

@@ -4,19 +4,20 @@ A thin shell around tripod_estimator.stream.SensorStream, which orders the sampl
 filter: /joint_states drives it, and /estimator/state (and /estimator/odom, while somebody
 subscribes) go out with its stamp. The controller's command answering an estimate is followed
 too: the coming period is predicted with it before its /joint_states arrives (``predict_ahead``,
-issue 10), and, while periods come late, with the torque the plant holds when the command
-misses its period (`SensorStream.predict_held`). The IMU and base pose subscriptions are created first, so in one process their
-samples (published before /joint_states) are taken at the same step: a lock-step run is
-reproducible. A repeated /joint_states stamp re-publishes the last estimate. Every input
-arrives as CDR bytes and is judged by its stamp before it is decoded, so a flood of stale or
-repeated messages costs a stamp read each, and the rest is read from the bytes without rclpy's
-deserialization (issue 11). R comes from the sensor specification (``sensors.*`` of config/noise.yaml, issue 19).
-A second publisher of the clock or of a measurement (a second run in the namespace) is counted
-and reported on /diagnostics (issue 18). A late loop (issue 24) costs answers time, never the
-filter its consistency: every /joint_states is filtered and answered, however far behind the
-clock (`SensorStream`); late IMU and pose samples are dropped and counted, not rejected;
-re-initializations are counted by cause (``reinitializations_inconsistent``, ``_gap``,
-``_implausible``, ``_requested``), apart from gating (``gated_*``, ``gate_recoveries``).
+issue 10), and, while periods come late, with the torque the plant holds when the command misses
+its period (`SensorStream.predict_held`). The IMU and base pose subscriptions are created first,
+so in one process their samples (published before /joint_states) are taken at the same step: a
+lock-step run is reproducible. A repeated /joint_states stamp re-publishes the last estimate.
+Every input arrives as CDR bytes and is judged by its stamp before it is decoded, so a flood of
+stale or repeated messages costs a stamp read each, and the rest is read from the bytes without
+rclpy's deserialization (issue 11). R comes from the sensor specification (``sensors.*`` of
+config/noise.yaml, issue 19). A second publisher of the clock or of a measurement (a second run
+in the namespace) is counted and reported on /diagnostics (issue 18). A late loop (issue 24)
+costs answers time, never the filter its consistency: every /joint_states is filtered and
+answered, however far behind the clock (`SensorStream`); late IMU and pose samples are dropped
+and counted, not rejected; re-initializations are counted by cause
+(``reinitializations_inconsistent``, ``_gap``, ``_implausible``, ``_requested``), apart from
+gating (``gated_*``, ``gate_recoveries``).
 """
 from __future__ import annotations
 
@@ -30,15 +31,25 @@ from tripod_estimator.estimator import Estimator
 from tripod_estimator.odometry import base_odometry
 from tripod_estimator.stream import STAMP_MAX_FUTURE_S, SensorStream
 from tripod_msgs_py import conversions as conv
-from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.names import COORDINATES
 from tripod_msgs_py.markers import MarkersConfig, estimate_markers
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
-    contract_publisher, declare_config, guard_sim_clock, node_options, run, steady_timer)
+from tripod_msgs_py.names import COORDINATES
 from tripod_msgs_py.params import build_sections
+from tripod_msgs_py.ros_runtime import (
+    MujocoReport,
+    PublishCounts,
+    Rejections,
+    SourceCheck,
+    accept_live_changes,
+    contract_publisher,
+    declare_config,
+    guard_sim_clock,
+    node_options,
+    run,
+    steady_timer,
+)
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_scenario.terrain import start_configuration
 

@@ -23,8 +23,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg.lapack import dpotrs
 
 from tripod_estimator import sigma_kernels as kernels
-from tripod_estimator.robust import (
-    CholeskyPath, cholesky_or_none, robust_cholesky, symmetrize)
+from tripod_estimator.robust import CholeskyPath, cholesky_or_none, robust_cholesky, symmetrize
 
 
 class CovarianceFailure(RuntimeError):

@@ -27,7 +27,6 @@ import struct
 from dataclasses import dataclass
 from typing import Sequence
 
-
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.stamps import ns_to_s
 

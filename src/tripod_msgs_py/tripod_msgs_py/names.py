@@ -14,7 +14,14 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from tripod_description.robot_model import (
-    ACTUATED, ACTUATED_JOINTS, BASE, BASE_COORDINATES, COORDINATES, NQ, NU)
+    ACTUATED,
+    ACTUATED_JOINTS,
+    BASE,
+    BASE_COORDINATES,
+    COORDINATES,
+    NQ,
+    NU,
+)
 from tripod_msgs_py.errors import MessageError
 
 __all__ = [

@@ -16,7 +16,11 @@ from typing import Iterable, Mapping
 
 import yaml
 from rclpy.qos import (
-    DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy)
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 
 from tripod_msgs_py import topics
 

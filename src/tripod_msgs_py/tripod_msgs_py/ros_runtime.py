@@ -34,10 +34,19 @@ from rclpy.task import Future
 from tripod_msgs_py import topics
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.params import (
-    LiveParameters, ParameterError, build_sections, defaults_as_parameters)
-from tripod_msgs_py.stamps import ClockGuard
+    LiveParameters,
+    ParameterError,
+    build_sections,
+    defaults_as_parameters,
+)
 from tripod_msgs_py.sources import (
-    UNKNOWN_NODE, SecondSimulator, SecondSource, node_fqn, second_sources)
+    UNKNOWN_NODE,
+    SecondSimulator,
+    SecondSource,
+    node_fqn,
+    second_sources,
+)
+from tripod_msgs_py.stamps import ClockGuard
 
 WARN_THROTTLE_S = 2.0  # at most one warning per kind and node every 2 s
 EXIT_SECOND_RUN = 3  # exit code of a simulator (and tripod-launch) meeting another run
@@ -258,6 +267,7 @@ def guard_sim_clock(node: Node, rejections: Rejections, *, max_jump_s: float,
     switched on at run time is guarded too.
     """
     from sensor_msgs.msg import TimeReference
+
     from tripod_msgs_py import qos
     from tripod_msgs_py.conversions import clock_from_msg, run_start_from_msg
     from tripod_msgs_py.topics import CLOCK, SIM_RUN

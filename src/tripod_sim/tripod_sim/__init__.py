@@ -1,1 +1,2 @@
-"""tripod_sim: MuJoCo plant of the tripod with seeded sensor noise and the paper's disturbance schedule."""
+"""tripod_sim: MuJoCo plant of the tripod with seeded sensor noise and the paper's disturbance
+schedule."""

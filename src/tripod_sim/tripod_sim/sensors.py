@@ -29,8 +29,8 @@ import numpy as np
 from tripod_description import NU, RobotModel
 from tripod_msgs_py.schedule import RateSchedule
 from tripod_scenario.sensors import SensorSpec
-from tripod_sim.kernels import (
-    SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp)
+from tripod_sim.kernels import SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp
+
 
 # --- quaternion helpers (w, x, y, z) --------------------------------------------------------
 def quat_multiply(a, b) -> np.ndarray:

@@ -31,16 +31,25 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from tripod_msgs_py import conversions as conv
-from tripod_msgs_py.cdr import cdr_stamp_s
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py.cdr import cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport, PublishCounts, Rejections, SourceCheck, accept_live_changes,
-    contract_publisher, declare_config, node_options, refuse_second_simulator, run,
-    steady_timer)
 from tripod_msgs_py.params import build_sections
+from tripod_msgs_py.ros_runtime import (
+    MujocoReport,
+    PublishCounts,
+    Rejections,
+    SourceCheck,
+    accept_live_changes,
+    contract_publisher,
+    declare_config,
+    node_options,
+    refuse_second_simulator,
+    run,
+    steady_timer,
+)
 from tripod_msgs_py.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
@@ -368,14 +377,16 @@ class SimNode(Node):
             "drive_hold": self.sim.drives.holding,
             "drive_hold_s": round(self.sim.drives.hold_s, 6),
             "rejected_commands": self.rejections.total,
-            "rejected_messages": self.rejections.total, "commands_received": self._commands_received,
+            "rejected_messages": self.rejections.total,
+            "commands_received": self._commands_received,
             "real_time_factor": round(rtf, 4) if rtf == rtf else -1.0,  # NaN before a window
             "late_share": round(stepping.late_share, 4), "overrun": overrun,
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else -1.0,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 4) if lat.size else -1.0,
             "diverged": self.sim.diverged or "no", **self.rejections.as_counters(),
             **self.live.as_counters(), **self._mujoco.counters(),
-            **self.published.as_counters(), "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
+            **self.published.as_counters(),
+            "diverged_at_s": round(self.sim.diverged_at_s, 6) if self.sim.diverged else -1.0,
         }
         second = self.sources.check()
         values.update(self.sources.as_counters())
