@@ -58,8 +58,9 @@ def test_the_terrain_grid_runs_on_the_robots_own_sensors(base):
     assert own.digest != base.digest  # never mixed with cells that had motion capture
     levels = {a: sorted({getattr(c, a) for c in grid.cells})
               for a in ("roughness_m", "slope_deg", "payload_kg")}
-    assert levels == {"roughness_m": [0.0, 0.01, 0.02, 0.03], "slope_deg": [0.0, 5.0, 10.0],
-                      "payload_kg": [0.0, 0.25, 0.5, 1.0]}
+    assert levels == {"roughness_m": [0.0, 0.01, 0.02, 0.03, 0.06, 0.1],
+                      "slope_deg": [0.0, 5.0, 10.0],
+                      "payload_kg": [0.0, 0.25, 0.5, 1.0, 1.5]}
 
 
 def _fake(cell: Cell, rmse: float, kept: bool = True) -> dict:

@@ -1,5 +1,7 @@
 """Terrain and payload in the plant (issue 28): scenario keys, the plant's MJCF, the stance on
 the ground, the payload's mass, flat ground unchanged."""
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -215,3 +217,38 @@ def test_the_estimator_takes_its_landmark_heights_from_the_start_configuration()
     assert np.array_equal(rough.q[:6], q0[:6])
     assert np.abs(rough.q[6:15] - q0[6:15]).max() < 5e-3
     assert np.abs(flat.q[6:15] - robot.stance_q()[6:15]).max() < 5e-3
+
+
+def test_a_recordings_run_info_tells_the_pictures_the_terrain(tmp_path):
+    """tripod-launch writes the terrain keys off their defaults into the run info, the
+    analysis reads them back, and the pictures draw that plant's pads and payload."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tripod_bringup import analysis, robot_figures
+    from tripod_bringup.demo import RUNS, _config_of
+    from tripod_bringup.launch import RUN_INFO_TERRAIN_KEYS, _run_info_value
+    run = next(r for r in RUNS if r.scenario)
+    config = _config_of(run, Path("config"), tmp_path)
+    sc = load_scenario(config / "scenario.yaml")
+    assert sc.terrain_heights_m == (0.03, -0.03, 0.0) and sc.payload_mass_kg == 1.0
+    info = {k: _run_info_value(getattr(sc, k)) for k in RUN_INFO_TERRAIN_KEYS
+            if getattr(sc, k) != getattr(ScenarioConfig(), k)}
+    assert info["terrain_heights_m"] == "0.03 -0.03 0.0"
+    scenario, source = analysis._scenario(info)
+    assert source.startswith("defaults of ScenarioConfig")  # (no timing keys given here)
+    terrain = analysis.terrain_of(scenario)
+    assert terrain.terrain_heights_m == sc.terrain_heights_m
+    assert terrain.payload_mass_kg == 1.0 and terrain.payload_attach_s == 2.0
+    assert analysis.terrain_of(analysis._scenario({})[0]) is None  # flat: tripod.xml's floor
+    # the pictures: three pads, the payload only while held
+    robot = plant_robot(terrain)
+    fig = plt.figure()
+    ax = robot_figures._axes3d(fig, 111, "", robot_figures._zmin(terrain))
+    n = len(ax.collections)
+    robot_figures.draw_terrain(ax, robot)
+    assert len(ax.collections) - n == 3
+    assert robot_figures._hidden(terrain, 1.0) == ("payload",)
+    assert robot_figures._hidden(terrain, 2.0) == ()
+    plt.close(fig)

@@ -110,7 +110,31 @@ def _scenario(run_info: Mapping[str, str]) -> tuple[dict, str]:
             out[k] = float(getattr(d, k))
             source = "defaults of ScenarioConfig for " + ", ".join(
                 x for x in keys if x not in run_info)
+    # the plant's world (issue 28): recorded off its defaults only, flat ground without
+    for k in TERRAIN_KEYS:
+        if k in run_info:
+            try:
+                v = [float(x) for x in run_info[k].split()]
+            except ValueError:
+                continue
+            out[k] = tuple(v) if isinstance(getattr(d, k), tuple) else v[0]
     return out, source
+
+
+TERRAIN_KEYS = ("terrain_heights_m", "slope_deg", "slope_axis_deg", "foot_friction",
+                "payload_mass_kg", "payload_attach_s", "payload_release_s")
+
+
+def terrain_of(scenario: dict) -> ScenarioConfig | None:
+    """The run's ground and payload as a ScenarioConfig, None on flat ground without one (or
+    values no scenario takes: the pictures then draw tripod.xml's floor)."""
+    kw = {k: scenario[k] for k in TERRAIN_KEYS if k in scenario}
+    if not kw:
+        return None
+    try:
+        return ScenarioConfig(**kw)
+    except ValueError:
+        return None
 
 
 def load_run(recording: Recording, name: str | None = None) -> RunData:

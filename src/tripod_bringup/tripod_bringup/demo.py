@@ -1,8 +1,11 @@
 """`tripod-demo` / `make demo`: the paper's comparison, the project's main job (issue 6).
 
 Runs the paper scenario in lock-step with DHSMC + UKF, ISMC + UKF, ID + UKF, DHSMC on the
-raw sensors and DHSMC + UKF on the robot's own sensors only (encoders and IMU: the simulator's
-motion-capture base pose sensor off, issue 14), each as separate node processes recorded to
+raw sensors, DHSMC + UKF on the robot's own sensors only (encoders and IMU: the simulator's
+motion-capture base pose sensor off, issue 14) and DHSMC + UKF on them on rough terrain with
+an unknown 1 kg payload taken at 2 s (issue 28: the front foot's ground 3 cm up, the back
+left one's 3 cm down; its parameter files are the others' with that scenario, written to
+``results/config_<run>/``), each as separate node processes recorded to
 ``results/<run>.mcap``, then analyzes the recordings into ``results/metrics.json``,
 ``results/report.md``, the PNG figures and the pictures of the robot (``robot_<run>.png``,
 ``robot_<run>.gif``), and prints the comparison table, each run's wall time and real-time
@@ -35,6 +38,7 @@ class DemoRun(NamedTuple):
     ukf: bool             # False: the estimator passes the raw sensors through
     sensors: str          # what the run's estimator reads, for the progress line
     launch_args: tuple = ()  # more tripod-launch arguments
+    scenario: tuple = ()     # (key, value) of config/scenario.yaml this run changes
 
 
 NO_MOCAP = ("--set", "sim_node", "sensors.base_pose.enabled:=false")
@@ -44,6 +48,10 @@ RUNS = (
     DemoRun("id_ukf", "id", True, "UKF"),
     DemoRun("dhsmc_raw", "dhsmc", False, "raw sensors"),
     DemoRun("dhsmc_ukf_no_mocap", "dhsmc", True, "UKF, encoders and IMU only", NO_MOCAP),
+    DemoRun("dhsmc_ukf_rough_payload", "dhsmc", True,
+            "UKF, encoders and IMU only, rough terrain, 1 kg payload at 2 s", NO_MOCAP,
+            (("terrain_heights_m", [0.03, -0.03, 0.0]), ("payload_mass_kg", 1.0),
+             ("payload_attach_s", 2.0))),
 )
 TIMING_FILE = "demo_timing.json"
 
@@ -114,8 +122,10 @@ def _run_all(runs, opts, config: Path, duration_s: float, out: Path, files: list
     for i, run in enumerate(runs, 1):
         path = out / f"{run.name}.mcap"
         path.unlink(missing_ok=True)
+        run_config = _config_of(run, config, out)
         args = ["--controller", run.controller, "--seed", str(opts.seed), "--record", str(path),
-                "--duration", str(duration_s), "--config-dir", str(config), *run.launch_args]
+                "--duration", str(duration_s), "--config-dir", str(run_config),
+                *run.launch_args]
         if not run.ukf:
             args.append("--no-ukf")
         print(f"\n=== run {i}/{len(runs)}: {run.name} ({run.controller}, {run.sensors}) -> "
@@ -136,6 +146,28 @@ def _run_all(runs, opts, config: Path, duration_s: float, out: Path, files: list
         files.append(path)
         analyses.append(pool.submit(analyze_one, str(path), names[i - 1], out))
     return 0
+
+
+def _config_of(run: DemoRun, config: Path, out: Path) -> Path:
+    """The parameter files of ``run``: ``config``'s, or, for a run that changes the scenario,
+    a copy of them in ``out/config_<run>/`` with those scenario values (checked here, as
+    tripod-launch would: a bad one fails before any node starts)."""
+    if not run.scenario:
+        return config
+    import shutil
+
+    import yaml
+    from tripod_scenario.scenario import load_scenario
+    target = out / f"config_{run.name}"
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.copytree(config, target)
+    doc = yaml.safe_load((config / "scenario.yaml").read_text())
+    doc["/**"]["ros__parameters"]["scenario"].update(dict(run.scenario))
+    (target / "scenario.yaml").write_text(
+        f"# {config / 'scenario.yaml'} with the scenario of the demo run {run.name}\n"
+        + yaml.safe_dump(doc, sort_keys=False))
+    load_scenario(target / "scenario.yaml")
+    return target
 
 
 def print_timing(out: Path, runs, metrics, run_wall: dict, analysis_s: float,

@@ -67,7 +67,7 @@ from tripod_msgs_py.params import (
     ParameterError, build_sections, read_params)
 from tripod_msgs_py.sources import (
     UNKNOWN_NODE, GraphConfig, SecondSimulator, node_fqn, second_sources)
-from tripod_scenario.scenario import load_scenario
+from tripod_scenario.scenario import ScenarioConfig, load_scenario
 
 NODES = {  # node name -> module with main()
     "sim_node": "tripod_sim.sim_node",
@@ -85,6 +85,9 @@ EXIT_FAILED, EXIT_BAD_PARAMETERS, EXIT_INTERRUPTED = 1, 2, 130
 DEFAULT_RT_PRIORITY = 10  # above every normal process, below the kernel's threaded IRQs (50)
 RECORDER_PRIORITY_BELOW = 5  # the recorder's SCHED_FIFO priority: the loop's less this
 RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "square_side_m")
+# the plant's world (issue 28), recorded off its defaults only: the pictures draw the ground
+RUN_INFO_TERRAIN_KEYS = ("terrain_heights_m", "slope_deg", "slope_axis_deg", "foot_friction",
+                         "payload_mass_kg", "payload_attach_s", "payload_release_s")
 STOP_GRACE_S = 10.0     # after SIGTERM, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
 IN_PROCESS_POLL_S = 0.01  # --in-process: the run's end and failures are checked this often
@@ -204,6 +207,11 @@ def rt_priority(opts: argparse.Namespace) -> int:
     return DEFAULT_RT_PRIORITY if opts.free_run and opts.real_time_factor > 0 else 0
 
 
+def _run_info_value(v) -> str:
+    """A scenario value as a run_info string: a number, or numbers joined by spaces."""
+    return " ".join(repr(float(x)) for x in v) if isinstance(v, tuple) else repr(v)
+
+
 def plan(opts: argparse.Namespace) -> LaunchPlan:
     """Each node gets the config files, then a file of the values this command line sets,
     under the node's own name: node-specific file entries override ``-p`` values (rcl's
@@ -236,7 +244,9 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
             f"seed={opts.seed}", f"duration_s={opts.duration}",
             f"scenario={cfg / 'scenario.yaml'}",
             f"lock_step={'false' if opts.free_run else 'true'}",
-            *(f"{k}={getattr(sc, k)}" for k in RUN_INFO_SCENARIO_KEYS)]}
+            *(f"{k}={getattr(sc, k)}" for k in RUN_INFO_SCENARIO_KEYS),
+            *(f"{k}={_run_info_value(getattr(sc, k))}" for k in RUN_INFO_TERRAIN_KEYS
+              if getattr(sc, k) != getattr(ScenarioConfig(), k))]}
     for name, values in opts.set.items():
         if name not in files:
             raise SystemExit(f"tripod-launch: --set {name}: that node is not started "

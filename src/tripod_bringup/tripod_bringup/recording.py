@@ -58,6 +58,13 @@ RUN_INFO_KEYS: Mapping[str, str] = {
     "shock_end_s": "end of the shock disturbance (sim time, s)",
     "load_start_s": "start of the constant load disturbance (sim time, s), lasting to the end",
     "square_side_m": "side of the base's square path (m)",
+    "terrain_heights_m": "the ground under legs 1-3 (m, space-separated; issue 28), when not 0",
+    "slope_deg": "the ground's slope (degrees), when not 0",
+    "slope_axis_deg": "the slope's horizontal axis from world x (degrees), when not 0",
+    "foot_friction": "the sliding friction of feet 1-3 (space-separated), when not 1",
+    "payload_mass_kg": "the payload the gripper takes (kg), when not 0",
+    "payload_attach_s": "when the gripper takes it (sim time, s), when not 0",
+    "payload_release_s": "when it lets go of it (sim time, s; 0: never), when not 0",
     "started_wall_ns": "wall-clock start of the recording (ns since the epoch), set by the "
                        "recorder",
     "recorder_topics": "space-separated topics the recorder subscribed to, set by the recorder",

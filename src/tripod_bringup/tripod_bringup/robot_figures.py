@@ -4,7 +4,9 @@ Pure, headless: matplotlib's Agg backend and Pillow, no OpenGL. Every shape is a
 MJCF placed by `RobotModel.geom_shapes` at the recorded true state (/ground_truth/state), the
 same geometry the 3D markers show. Cylinders and boxes are drawn as polygons, capsules as thick
 lines, spheres as dots; on the ground the reference square (blue), the support triangle of the
-contact points (green) and the CoM's ground projection (orange).
+contact points (green) and the CoM's ground projection (orange). A run on the scenario's terrain
+(issue 28, from its recording's run info) is drawn in the plant's world: the pads under the
+feet, the tilted floor, the payload in the gripper while it is held.
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from PIL import Image  # noqa: E402
 
 from tripod_bringup import analysis as an  # noqa: E402
 from tripod_scenario.scenario import ScenarioConfig  # noqa: E402
+from tripod_scenario.terrain import PAYLOAD_BODY, plant_robot  # noqa: E402
 from tripod_description import RobotModel  # noqa: E402
 from tripod_msgs_py import topics  # noqa: E402
 
@@ -62,16 +65,19 @@ def _box_faces(p, R, half) -> list[np.ndarray]:
     return [w[list(f)] for f in idx]
 
 
-def draw_robot(ax, robot: RobotModel, data, *, alpha: float = 1.0) -> None:
-    """Every geom of the robot at the state in ``data`` (after `RobotModel.set_state`)."""
+def draw_robot(ax, robot: RobotModel, data, *, alpha: float = 1.0, hidden=()) -> None:
+    """Every geom of the robot at the state in ``data`` (after `RobotModel.set_state`) but
+    those named in ``hidden``."""
     shapes = robot.geom_shapes(data)
     # painter's order, farthest geom first (the axes draw in zorder, so that the ground
     # overlays can be drawn over the robot)
     el, az = np.radians(ax.elev), np.radians(ax.azim)
     toward_viewer = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     rank = np.argsort(np.argsort(shapes.pos @ toward_viewer))
-    for kind, s, p, q, rgba, z in zip(shapes.kinds, shapes.size, shapes.pos, shapes.quat_wxyz,
-                                      shapes.rgba, rank):
+    for name, kind, s, p, q, rgba, z in zip(shapes.names, shapes.kinds, shapes.size, shapes.pos,
+                                            shapes.quat_wxyz, shapes.rgba, rank):
+        if name in hidden:
+            continue
         color = (*rgba[:3], alpha * rgba[3])
         R = _rotation(q)
         if kind in ("cylinder", "box"):
@@ -85,6 +91,54 @@ def draw_robot(ax, robot: RobotModel, data, *, alpha: float = 1.0) -> None:
                     linewidth=2 * s[0] * PT_PER_M, zorder=z)
         else:  # sphere
             ax.scatter(*p, color=color, s=(2 * s[0] * PT_PER_M) ** 2, depthshade=False, zorder=z)
+
+
+def draw_terrain(ax, robot: RobotModel) -> None:
+    """The plant's ground (`tripod_scenario.terrain.plant_mjcf`): its pads under the feet as
+    boxes, and a tilted floor as the outline of the square the view spans."""
+    m = robot.mj
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] != 0:
+            continue
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        R = R.reshape(3, 3)
+        name = m.geom(g).name
+        if name.startswith("ground_"):
+            faces = _box_faces(m.geom_pos[g], R, m.geom_size[g])
+            ax.add_collection3d(Poly3DCollection(
+                faces, facecolor=(*m.geom_rgba[g][:3], 0.55), edgecolor=(0, 0, 0, 0.4),
+                linewidth=0.3, zorder=0))
+        elif name == "floor" and R[2, 2] < 1.0:
+            a = HALF_WIDTH_M
+            corners = np.array([[-a, -a], [a, -a], [a, a], [-a, a], [-a, -a]])
+            n, p0 = R[:, 2], m.geom_pos[g]
+            z = (n @ p0 - n[0] * corners[:, 0] - n[1] * corners[:, 1]) / n[2]
+            ax.plot(corners[:, 0], corners[:, 1], z, color="0.45",
+                    linewidth=0.8, zorder=0)
+
+
+def _plant(run: an.RunData, robot: RobotModel) -> tuple[RobotModel, "ScenarioConfig | None"]:
+    """The robot to draw a run with: the plant's own on the run's terrain (its pads, the
+    payload body), else ``robot``."""
+    sc = an.terrain_of(run.scenario)
+    if sc is None:
+        return robot, None
+    return plant_robot(sc), sc
+
+
+def _zmin(sc) -> float:
+    """The view's floor: z = 0, or under the lowest ground of an uneven terrain."""
+    return 0.0 if sc is None else min(0.0, min(sc.terrain_heights_m) - 0.01)
+
+
+def _hidden(sc, t_s: float) -> tuple[str, ...]:
+    """The payload is drawn only while the gripper holds it."""
+    if sc is None or sc.payload_mass_kg == 0:
+        return ()
+    held = t_s >= sc.payload_attach_s - 1e-9 and \
+        (sc.payload_release_s == 0 or t_s < sc.payload_release_s - 1e-9)
+    return () if held else (PAYLOAD_BODY,)
 
 
 def _closed(a: np.ndarray) -> np.ndarray:
@@ -102,13 +156,13 @@ def draw_ground(ax, square_xy, contact_points, com) -> None:
     ax.scatter(com[0], com[1], 0.0, color=COM_COLOR, s=25, depthshade=False, **top)
 
 
-def _axes3d(fig, spec, title: str):
+def _axes3d(fig, spec, title: str, zmin: float = 0.0):
     ax = fig.add_subplot(spec, projection="3d")
     ax.computed_zorder = False  # draw_robot orders the geoms; the overlays go on top
     ax.view_init(**VIEW)
     ax.set(xlim=(-HALF_WIDTH_M, HALF_WIDTH_M), ylim=(-HALF_WIDTH_M, HALF_WIDTH_M),
-           zlim=(0.0, HEIGHT_M))
-    ax.set_box_aspect((2 * HALF_WIDTH_M, 2 * HALF_WIDTH_M, HEIGHT_M))
+           zlim=(zmin, HEIGHT_M))
+    ax.set_box_aspect((2 * HALF_WIDTH_M, 2 * HALF_WIDTH_M, HEIGHT_M - zmin))
     ax.set_title(title, fontsize=8)
     ax.tick_params(labelsize=5, pad=0)
     return ax
@@ -137,12 +191,15 @@ def robot_snapshots(run: an.RunData, robot: RobotModel, out: Path) -> Path:
     """``robot_<run>.png``: the robot at the start, at the four corners and at the end."""
     tr = an.tracking(run)
     square = _square(run, tr["q_d"][0, 0:2])
+    robot, terrain = _plant(run, robot)
     data = robot.make_data()
     fig = plt.figure(figsize=(10.5, 6.6))
     for k, (label, i) in enumerate(snapshot_indices(run)):
-        ax = _axes3d(fig, 231 + k, f"{label}, t = {tr['t'][i]:.2f} s")
+        ax = _axes3d(fig, 231 + k, f"{label}, t = {tr['t'][i]:.2f} s", _zmin(terrain))
         robot.set_state(data, tr["q"][i], np.zeros(robot.mj.nv))
-        draw_robot(ax, robot, data)
+        if terrain is not None:
+            draw_terrain(ax, robot)
+        draw_robot(ax, robot, data, hidden=_hidden(terrain, tr["t"][i]))
         draw_ground(ax, square, robot.contact_points(data), robot.com(data))
     fig.suptitle(f"{an_label(run)}: the robot at the start, the corners of the square and the "
                  f"end (true state)", fontsize=9)
@@ -191,6 +248,7 @@ def robot_animation(run: an.RunData, robot: RobotModel, out: Path, *,
     tr = an.tracking(run)
     t, q = tr["t"], tr["q"]
     square = _square(run, tr["q_d"][0, 0:2])
+    robot, terrain = _plant(run, robot)
     data = robot.make_data()
     zero = np.zeros(robot.mj.nv)
     com = an.com_path(robot, q)
@@ -199,10 +257,12 @@ def robot_animation(run: an.RunData, robot: RobotModel, out: Path, *,
     fig = plt.figure(figsize=(8.0, 4.0))
     for k, i in enumerate(frame_indices(t, fps)):
         fig.clear()
-        ax = _axes3d(fig, 121, f"{an_label(run)}   t = {t[i]:.1f} s")
+        ax = _axes3d(fig, 121, f"{an_label(run)}   t = {t[i]:.1f} s", _zmin(terrain))
         robot.set_state(data, q[i], zero)
         cp = robot.contact_points(data)
-        draw_robot(ax, robot, data)
+        if terrain is not None:
+            draw_terrain(ax, robot)
+        draw_robot(ax, robot, data, hidden=_hidden(terrain, t[i]))
         draw_ground(ax, square, cp, com[i])
         top = fig.add_subplot(122)
         sq, tri = _closed(square) * 1e3, _closed(cp[:, 0:2]) * 1e3

@@ -7,7 +7,9 @@
 #   slope_deg    the ground tilted about the world x axis (scenario slope_axis_deg 0)
 #   payload_kg   taken by the gripper at 2.0 s (scenario payload_attach_s), mid-square, with
 #                the arm still turning; neither the controller nor the estimator is told
-# Budget: 3 laws x (4 + 3 + 4 - 2 shared) = 27 cells at 5-7 s of CPU each, about 3 minutes
+# Beyond the issue's ranges, to find where footing is lost: roughness 6 and 10 cm (the legs
+# reach every foot's ground up to ±10 cm), the 1.5 kg the arm's torque limits allow.
+# Budget: 3 laws x (6 + 3 + 5 - 2 shared) = 36 cells at 4-7 s of CPU each, about 4 minutes
 # of CPU.
 scenario:
   payload_attach_s: 2.0
@@ -17,8 +19,8 @@ estimator: [ukf]
 seed: [0]
 blocks:
   - name: roughness
-    roughness_m: [0.0, 0.01, 0.02, 0.03]
+    roughness_m: [0.0, 0.01, 0.02, 0.03, 0.06, 0.1]
   - name: slope
     slope_deg: [0.0, 5.0, 10.0]
   - name: payload
-    payload_kg: [0.0, 0.25, 0.5, 1.0]
+    payload_kg: [0.0, 0.25, 0.5, 1.0, 1.5]
