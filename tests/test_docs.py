@@ -179,6 +179,8 @@ def _check_launch(where: str, args: list[str]) -> None:
         if exc.code == 0:  # --version, --help: accepted, and nothing to plan
             return
         pytest.fail(f"{where}: tripod-launch {' '.join(args)}: refused by parse_args ({exc})")
+    if opts.real_time_factor == "auto":  # as `launch.main`: the files checked at 1x first
+        opts.real_time_factor = 1.0
     p = launch.plan(opts)
     try:
         launch.check_parameter_files(p)
