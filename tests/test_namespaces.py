@@ -365,10 +365,12 @@ def test_two_runs_at_once_give_the_metrics_of_each_alone(tmp_path, robot):
         code, err = _finish(proc)
         assert code == 0, err[-3000:]
     recs = {name: open_recording(files["both", name]) for name in procs}
-    # they did run at once (their log-time spans overlap by most of the shorter one), apart
+    # they did run at once (their log-time spans overlap), apart. How much they overlap is
+    # the machine's load, not the code's (issue 26: measured 3.7 s of 7.6 s at load average
+    # 11-14, most of the shorter run when idle): only that they overlapped is asserted
     spans = [(r.messages[0].log_time_ns, r.messages[-1].log_time_ns) for r in recs.values()]
     overlap = min(e for _, e in spans) - max(s for s, _ in spans)
-    assert overlap > 0.5 * min(e - s for s, e in spans), spans
+    assert overlap > 0, spans
     assert recs["a"].namespace != recs["b"].namespace
     for name in procs:
         solo, both = an.load_file(files["solo", name]), an.load_file(files["both", name])
