@@ -336,8 +336,10 @@ def test_imu_flood_into_the_estimator(ros_context):
     assert any(topics.IMU in f for f in second), second
     # every sample answered exactly once, quiet or flooded
     assert ans_q == ans_f == n, (ans_q, ans_f)
-    # quiet, each step used its IMU sample; flooded, most did
-    assert imu_q == n, imu_q
+    # quiet, each step used its IMU sample; flooded, most did. (A flood sample still in flight
+    # when the flood is turned off may be taken once more at the next quiet block's first
+    # step: seen once, 501 of 500, on a loaded machine; at most one a pair)
+    assert n <= imu_q <= n + PAIRS, imu_q
     assert imu_f >= IMU_KEPT * imu_q, (imu_f, imu_q)
     # the IMU samples it keeps between steps are bounded (the newest few)
     assert max(pending.values()) <= 4
