@@ -55,6 +55,17 @@ def test_the_launcher_asks_for_it_in_a_paced_free_run_only():
         parse_args(["--rt-priority", "urgent"])
 
 
+@pytest.mark.core
+def test_on_a_single_cpu_auto_leaves_the_loop_to_the_normal_scheduler():
+    # (taskset -c 0: three real-time processes of one priority starved each other and the
+    # recorder; measured p50 command latency 2.3 s at 1x) an explicit priority is still given
+    from tripod_bringup.launch import rt_priority
+    paced = parse_args(["--quiet", "--free-run"])
+    assert rt_priority(paced, cpus=2) == DEFAULT_RT_PRIORITY
+    assert rt_priority(paced, cpus=1) == 0
+    assert rt_priority(parse_args(["--quiet", "--free-run", "--rt-priority", "7"]), cpus=1) == 7
+
+
 def _policies(pid: int) -> set[tuple[int, int]]:
     out = set()
     for tid in os.listdir(f"/proc/{pid}/task"):

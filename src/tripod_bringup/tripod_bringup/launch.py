@@ -220,13 +220,20 @@ def pacing(opts: argparse.Namespace) -> tuple[float, float] | None:
         load_scenario(Path(opts.config_dir) / "scenario.yaml").control_period_s
 
 
-def rt_priority(opts: argparse.Namespace) -> int:
+def rt_priority(opts: argparse.Namespace, cpus: int | None = None) -> int:
     """The SCHED_FIFO priority of the loop's three processes: ``--rt-priority``, or with
-    "auto" DEFAULT_RT_PRIORITY in a paced free run (the run that must keep real time), none
-    in lock-step or as fast as possible (a process that never sleeps must not be real-time)."""
+    "auto" DEFAULT_RT_PRIORITY in a paced free run (the run that must keep real time) on two
+    CPUs or more, none in lock-step or as fast as possible (a process that never sleeps must
+    not be real-time), and none on a single CPU (``cpus``: the launcher's affinity, e.g.
+    ``taskset -c 0``): there three real-time processes of one priority starve each other and
+    the recorder as soon as one falls behind (measured, 1x on one core: command latency p50
+    2.3 s, the recorder stopped for 3.5 s), where the normal scheduler shares the core."""
     if opts.rt_priority != "auto":
         return int(opts.rt_priority)
-    return DEFAULT_RT_PRIORITY if opts.free_run and opts.real_time_factor > 0 else 0
+    if cpus is None:
+        cpus = len(os.sched_getaffinity(0))
+    paced = opts.free_run and opts.real_time_factor > 0
+    return DEFAULT_RT_PRIORITY if paced and cpus >= 2 else 0
 
 
 def _run_info_value(v) -> str:
