@@ -7,8 +7,8 @@
 #
 # Budget (docs/sweep_and_tuning.md): 3 laws x 30 trials x 8 training cells = 720 cells, plus
 # the hand-tuned gains on the training cells (24), then hand-tuned and tuned gains on the
-# held-out and statistics cells (6 x 16 UKF + 6 x 10 raw): about 900 cells. At 2.5 s of CPU
-# per UKF cell (raw: about half) that is about 2200 s of CPU, 19 minutes on 2 workers.
+# held-out and statistics cells (6 x 16 UKF + 6 x 10 raw): about 900 cells. Measured: 3144 s
+# of CPU in the workers on a shared machine (3.5 s a cell), about 26 minutes on 2 workers.
 trials: 30            # per law, the same for every law
 seed: 0               # the samplers' seed: the studies are reproducible from it
 startup_trials: 8     # TPE's random start-up trials (trial 0 is each law's hand-tuning rule)
