@@ -9,8 +9,9 @@ seed 0. Per period the run records the torque the plant applied during the perio
 at the sample (what /joint_states carries as effort), the command that answered it, and the
 noisy encoder, IMU and base pose samples.
 
-1. Per step (issue 24), ours against the stance UKF as it was before issue 24 (a frozen copy,
-   bench/baseline/stance_ukf_v0), each doing per period what estimator_node does with it:
+1. Per step (issue 24), ours against the stance UKF as it was before issue 24 (its
+   tripod_estimator and tripod_description at bench/baseline.py's BASELINE_REV, loaded from
+   git beside the current ones), each doing per period what estimator_node does with it:
    ``predict_ahead`` with the command of the period before (on the command, off the critical
    path), ``predict`` with the applied torque (which takes that prediction), the encoder
    update, the IMU update (every 2nd period), the base pose update (every 5th), and the
@@ -43,7 +44,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-BASELINE = Path(__file__).resolve().parent / "baseline"  # the frozen stance_ukf_v0
 WARMUP_PERIODS = 20       # not timed (first calls, caches)
 SETTLE_S = 0.2            # accuracy from here (the filters' initial covariance)
 TARGET_MS = 0.6           # issue 10: median of one predict + encoder update
@@ -206,12 +206,18 @@ def measure_estimator(seconds: float = 1.0, *, seed: int = 0,
     return out
 
 
+OLD_PACKAGES = ("tripod_estimator", "tripod_description")  # the stance UKF and its kinematics
+
+
 def baseline_estimator_class():
-    """`Estimator` of the frozen stance UKF before issue 24 (bench/baseline/stance_ukf_v0)."""
-    if str(BASELINE) not in sys.path:
-        sys.path.insert(0, str(BASELINE))
-    import stance_ukf_v0
-    return stance_ukf_v0.Estimator
+    """`Estimator` of the stance UKF before issue 24 (`baseline.load_baseline` of
+    OLD_PACKAGES at BASELINE_REV)."""
+    import importlib
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from baseline import BASELINE_REV, load_baseline
+    if "baseline_tripod_estimator" not in sys.modules:
+        load_baseline(BASELINE_REV, OLD_PACKAGES)
+    return importlib.import_module("baseline_tripod_estimator.estimator").Estimator
 
 
 def measure_steps(recording: Recording) -> dict:
@@ -228,7 +234,7 @@ def measure_steps(recording: Recording) -> dict:
     if rec.tau is None or not rec.imu:
         raise ValueError("measure_steps needs a recording with commands and IMU samples")
     old_class = baseline_estimator_class()
-    import stance_ukf_v0.stance_dynamics as old_dynamics
+    import baseline_tripod_description.stance_dynamics as old_dynamics
     cfg = EstimatorConfig.from_yaml(CONFIG / "estimator.yaml")
     period = rec.scenario.control_period_s
     filters = {"old": old_class(rec.robot, cfg, rec.sensors, control_period_s=period),
@@ -278,9 +284,10 @@ def measure_steps(recording: Recording) -> dict:
                 np.abs(new.P - old.P) / np.outer(sd, sd))))
             worst["q_rad"] = max(worst["q_rad"], float(np.max(np.abs(new.q - old.q))))
             a, b = asdict(old.status), asdict(new.status)
-            for c in (a, b):  # (the causes are new; the window's mean leaves gated samples
-                c.pop("nis_mean")  # out now: tests/test_estimator_exactness.py)
+            for c in (a, b):  # (the causes and the mid-run start are new; the window's mean
+                c.pop("nis_mean")  # leaves gated samples out now: test_estimator_exactness)
                 c.pop("reinitializations_by_cause", None)
+                c.pop("started_mid_run", None)
             worst["counters_equal"] &= a == b
     finally:
         for name, module in modules.items():
@@ -326,8 +333,8 @@ def _timed_solve(solve, log: list):
 def print_steps(r: dict) -> None:
     o, n = r["old"], r["new"]
     print(f"per step on {r['periods']} recorded periods (CPU per call, thread_time, median; "
-          "old: the stance UKF before issue 24, bench/baseline/stance_ukf_v0; both in the same "
-          "loop)")
+          "old: the stance UKF before issue 24 (git, bench/baseline.py's BASELINE_REV); "
+          "both in the same loop)")
     print(f"{'step':<34} {'old ms':>8} {'new ms':>8} {'new/old':>8}")
     for step in STEPS:
         per = PER_PERIOD.get(step)

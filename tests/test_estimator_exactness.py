@@ -1,7 +1,7 @@
 """The compiled stance UKF (issue 24) computes what the stance UKF before it computed.
 
-`bench/baseline/stance_ukf_v0` is a frozen copy of the estimator before issue 24 (numpy
-steps around smaller compiled kernels); what it computed is golden data here
+The estimator before issue 24 (numpy steps around smaller compiled kernels; bench/baseline.py's
+BASELINE_REV, loaded from git) is golden data here: what it computed
 (tests/data/stance_ukf_v0.npz, written once from it by tools/make_golden.py, issue 26: the
 tests no longer import old code). Both filters are fed, call for call, what a
 closed-loop run's SensorStream hands the filter (predictions with the applied torque, encoder,

@@ -1,7 +1,7 @@
 """The compiled steps of the stance UKF (issue 24) against the formulas they re-implement.
 
 - the stance kinematics (leg angles, rates, rolling) against the kernel before issue 24 (what
-  the frozen copy in bench/baseline/stance_ukf_v0 computed on these states, golden data in
+  the code at bench/baseline.py's BASELINE_REV computed on these states, golden data in
   tests/data/stance_kinematics_v0.npz written once by tools/make_golden.py), also where a
   leg's pitch passes π, and where rows repeat row 0 (taken from it, not computed);
 - the prediction that uses the linear rows of the stance dynamics (`predict_moments`)

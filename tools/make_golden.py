@@ -1,21 +1,21 @@
-"""Write the golden data of the tests (issue 26) to tests/data/, once, from the frozen code.
+"""Write the golden data of the tests (issue 26) to tests/data/, once, from the old code.
 
 Usage: .venv/bin/python tools/make_golden.py [--out tests/data] [--only NAME ...]
 
-- ``stance_ukf_v0.npz``: the stance UKF before issue 24 (the frozen copy in
-  bench/baseline/stance_ukf_v0) fed, call for call, what a closed-loop run's SensorStream
+- ``stance_ukf_v0.npz``: the stance UKF before issue 24 (its code at bench/baseline.py's
+  BASELINE_REV, from git) fed, call for call, what a closed-loop run's SensorStream
   handed the filter over 1.4 s of the paper scenario (DHSMC on the UKF, seed 2: the shock from
   1.0 s gates the encoder updates, reopens the unmodelled acceleration and inflates the
   covariance). Kept: every call's input in order, the old filter's counters after every
   period, and its x, diag P, q, q̇ every STATE_EVERY periods and its whole P at FULL_P_AT.
   tests/test_estimator_exactness.py replays the calls into today's filter.
-- ``stance_kinematics_v0.npz``: the stance kinematics kernel before issue 24 (the same frozen
-  copy) on the seeded states of tests/test_step_kernels.py: inputs and outputs.
+- ``stance_kinematics_v0.npz``: the stance kinematics kernel before issue 24 (the same
+  revision) on the seeded states of tests/test_step_kernels.py: inputs and outputs.
 - ``sensor_samples.npz``: the first samples of the seeded sensors (config/noise.yaml, seed
   SENSOR_SEED) at the keyframe: noise = measurement − truth (the orientations as measured),
   so a flipped or rescaled noise fails tests/test_pinned_constants.py.
 
-The data are the frozen code's: regenerate only to add a case (a run of today's code would
+The data are the old code's: regenerate only to add a case (a run of today's code would
 make the tests test it against itself).
 """
 from __future__ import annotations
@@ -40,9 +40,17 @@ METHODS = ("predict", "update_encoders", "update_imu", "update_base_pose")
 
 
 def _old():
-    sys.path.insert(0, str(ROOT / "bench" / "baseline"))
-    import stance_ukf_v0  # noqa: E402 (the frozen baseline, by path)
-    return stance_ukf_v0
+    """The stance UKF before issue 24 and its kinematics: tripod_estimator and
+    tripod_description at bench/baseline.py's BASELINE_REV, loaded from git beside today's."""
+    import importlib
+    import types
+    sys.path.insert(0, str(ROOT / "bench"))
+    from baseline import BASELINE_REV, load_baseline
+    if "baseline_tripod_estimator" not in sys.modules:
+        load_baseline(BASELINE_REV, ("tripod_estimator", "tripod_description"))
+    return types.SimpleNamespace(
+        Estimator=importlib.import_module("baseline_tripod_estimator.estimator").Estimator,
+        stance=importlib.import_module("baseline_tripod_description.stance"))
 
 
 def counter_vector(status) -> tuple[list[str], list[int], str]:
@@ -120,7 +128,7 @@ def stance_kinematics() -> dict:
         tag = f"spread{spread:g}"
         out.update({f"{tag}_c": c, f"{tag}_v": v, f"{tag}_angles": res[0],
                     f"{tag}_rates": res[1], f"{tag}_rolling": res[2]})
-        out["legs"] = kin.legs
+        out["legs"] = kin.legs[:, :9]  # the old table: today's less its rolling radius (issue 28)
     kin, c, v = _pitch_states()
     res = np.empty((len(c), 9)), np.empty((len(c), 9)), np.empty((len(c), 6))
     old_stance.stance_kinematics_kernel(c, v, kin.legs, *res)
