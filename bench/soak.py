@@ -207,14 +207,13 @@ def recording_counts(path: Path):
 
 
 def _factor(text: str) -> float | None:
-    """``--real-time-factor``: a factor > 0, or "auto" (None: found by short runs)."""
-    if text == "auto":
+    """``--real-time-factor``: the launcher's (`launch.real_time_factor_argument`), but > 0
+    (a soak is paced), or "auto" (None: found by short runs)."""
+    from tripod_bringup.launch import real_time_factor_argument
+    rtf = real_time_factor_argument(text)
+    if rtf == "auto":
         return None
-    try:
-        rtf = float(text)
-    except ValueError:
-        rtf = math.nan
-    if not (math.isfinite(rtf) and rtf > 0):
+    if not rtf > 0:
         raise argparse.ArgumentTypeError(f"expected a factor > 0 or auto, got {text!r}")
     return rtf
 

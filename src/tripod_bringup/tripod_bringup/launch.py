@@ -896,7 +896,7 @@ def run_in_process(p: LaunchPlan, opts, outcome: dict | None = None) -> int:
     return code
 
 
-def _real_time_factor_argument(text: str):
+def real_time_factor_argument(text: str):
     if text == "auto":
         return text
     try:
@@ -926,7 +926,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--record", metavar="FILE.mcap", help="record the run with recorder_node")
     ap.add_argument("--no-ukf", action="store_true", help="estimator passes raw sensors through")
     ap.add_argument("--free-run", action="store_true", help="free run instead of lock-step")
-    ap.add_argument("--real-time-factor", type=_real_time_factor_argument, default=1.0,
+    ap.add_argument("--real-time-factor", type=real_time_factor_argument, default=1.0,
                     metavar="F|auto",
                     help="free-run pacing (0: as fast as possible); auto: short probe runs "
                     "find the largest factor this machine holds (under 1 %% of the periods "
