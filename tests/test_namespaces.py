@@ -303,6 +303,7 @@ def _diagnostics(path: Path) -> list[dict]:
 
 RUN_A = ("--controller", "dhsmc", "--seed", "0", "--duration", "1.0")
 RUN_B = ("--controller", "id", "--seed", "1", "--duration", "1.0")
+OVERLAP_DURATION = "5.0"  # sim s of each of the two runs at once
 # Cross-process reproducibility: across processes an IMU (or base pose) sample can reach the
 # estimator after the /joint_states of its period and is then used one period later, so two
 # lock-step runs of one seed are mostly bit-identical but now and then differ a little. Solo
@@ -360,7 +361,12 @@ def test_two_runs_at_once_give_the_metrics_of_each_alone(tmp_path, robot):
     procs = {}
     for name, run in (("a", RUN_A), ("b", RUN_B)):
         files["both", name] = tmp_path / f"both_{name}.mcap"
-        procs[name] = _launch(*run, "--record", str(files["both", name]), env=env)
+        # at once, 5 s each (the solo runs' first second is what is compared): two runs
+        # started together begin up to ~5 s apart on 2 idle cores (their 8 processes' start-up
+        # shares them), and 1 s runs then did not overlap at all (measured in CI)
+        longer = [OVERLAP_DURATION if prev == "--duration" else a
+                  for prev, a in zip(("",) + run[:-1], run)]
+        procs[name] = _launch(*longer, "--record", str(files["both", name]), env=env)
     for proc in procs.values():
         code, err = _finish(proc)
         assert code == 0, err[-3000:]
