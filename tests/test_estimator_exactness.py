@@ -9,7 +9,7 @@ IMU and base pose updates) through the paper's shock, where the encoder updates 
 the unmodelled acceleration reopened and the covariance inflated: the counters must be equal
 throughout and the numbers equal to rounding.
 """
-from dataclasses import asdict
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,9 @@ from tripod_scenario import SensorSpec
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+from make_golden import counter_vector  # noqa: E402 (the one list the golden data were stored by)
+
 CONFIG = ROOT / "config"
 # the old filter's run, written once from the frozen copy by tools/make_golden.py
 GOLDEN = ROOT / "tests" / "data" / "stance_ukf_v0.npz"
@@ -44,16 +47,7 @@ def counters(est) -> tuple[list[str], list[int], str]:
     are new), but the consistency window's mean: the old one averaged the gated samples in,
     the new one leaves them out (issue 24), so they differ by design while a gated sample is
     in the window. As tools/make_golden.py stores them: names, values, the last event."""
-    c = asdict(est.status)
-    for k in ("nis_mean", "reinitializations_by_cause", "started_mid_run"):
-        c.pop(k, None)
-    last = c.pop("last_event")
-    names, values = [], []
-    for k, v in c.items():
-        for kk, vv in (v.items() if isinstance(v, dict) else [(None, v)]):
-            names.append(k if kk is None else f"{k}.{kk}")
-            values.append(int(vv))
-    return names, values, last
+    return counter_vector(est.status)
 
 
 def test_the_compiled_filter_is_the_old_filter_to_rounding():
