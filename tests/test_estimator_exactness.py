@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from make_golden import counter_vector  # noqa: E402 (the one list the golden data were stored by)
 
 CONFIG = ROOT / "config"
-# the old filter's run, written once from the frozen copy by tools/make_golden.py
+# the old filter's run, written once from its revision by tools/make_golden.py
 GOLDEN = ROOT / "tests" / "data" / "stance_ukf_v0.npz"
 METHODS = ("predict", "update_encoders", "update_imu", "update_base_pose")
 
