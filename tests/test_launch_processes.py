@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from faults_support import spin_until
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
 from tripod_bringup import analysis as an
 from tripod_bringup.recording import open_recording
@@ -38,12 +39,20 @@ _runs = iter(range(1_000_000))
 
 class LaunchRun:
     """A tripod-launch process in a namespace of its own, followed by a node of the test:
-    ``t_s`` the run's newest /clock, ``diagnostics`` the newest /diagnostics per status."""
+    ``t_s`` the run's newest /clock, ``diagnostics`` the newest /diagnostics per status.
+
+    The simulator holds t = 0 until the follower (and the recorder, with --record) subscribed
+    to the truth (SimConfig.start_wait_nodes): a lock-step run of 0.5 s is over in about a
+    second, less than discovery can take (up to 3.4 s), and a CI run's follower saw none of
+    it."""
+
+    FOLLOWER = "launch_test_follower"
 
     def __init__(self, ros_context, *args: str):
         import rclpy
         self.namespace = f"/launch_test_{os.getpid()}_{next(_runs)}"
-        self.node = rclpy.create_node("launch_test_follower", context=ros_context)
+        self.node = rclpy.create_node(self.FOLLOWER, namespace=self.namespace,
+                                      context=ros_context)
         self.t_s = 0.0
         self.diagnostics: dict[str, dict] = {}
         self.node.create_subscription(Clock, topics.in_namespace(self.namespace, topics.CLOCK),
@@ -51,11 +60,17 @@ class LaunchRun:
         self.node.create_subscription(
             DiagnosticArray, topics.in_namespace(self.namespace, topics.DIAGNOSTICS),
             lambda m: self.diagnostics.update(conv.counters_from_msg(m)), qos.DIAGNOSTICS_QOS)
+        self.node.create_subscription(
+            JointState, topics.in_namespace(self.namespace, topics.GROUND_TRUTH_STATE),
+            lambda m: None, qos.STATE_QOS)
         self.executor = make_executor(ros_context)
         self.executor.add_node(self.node)
+        waited = [*(["recorder_node"] if "--record" in args else []), self.FOLLOWER]
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "tripod_bringup.launch", "--config-dir", str(CONFIG),
-             "--quiet", "--namespace", self.namespace, "--discovery-wait", "0", *args],
+             "--quiet", "--namespace", self.namespace, "--discovery-wait", "0",
+             "--set", "sim_node", f"start_wait_s:={DEADLINE_S}",
+             "--set", "sim_node", f"start_wait_nodes:=[{', '.join(waited)}]", *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.pids: dict[str, int] = {}
 

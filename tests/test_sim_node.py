@@ -188,7 +188,7 @@ def test_the_start_hold_waits_for_the_recorder_not_any_subscriber(ros_context):
     # test's probe, which subscribes to it first, does not start the run (a clean-clone run
     # recorded from 0.72 s on when any subscriber ended the hold)
     pipe, probe, ctrl = _sim_with_stand_in(ros_context, "start_wait_s:=30.0",
-                                           "start_wait_node:=recorder_node")
+                                           "start_wait_nodes:=[recorder_node]")
     try:
         ex, node = pipe.executor, pipe.nodes["sim_node"]
         truth = node._pub["truth"]

@@ -264,7 +264,7 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
         sc = load_scenario(cfg / "scenario.yaml")
         # the simulator holds t = 0 until the recorder is matched: a recording from the start
         overrides["sim_node"]["start_wait_s"] = RECORDER_WAIT_S
-        overrides["sim_node"]["start_wait_node"] = "recorder_node"  # (not a viewer's)
+        overrides["sim_node"]["start_wait_nodes"] = ["recorder_node"]  # (not a viewer's)
         files["recorder_node"] = []
         overrides["recorder_node"] = {"output": str(opts.record), "matched_first": [
             topics.JOINT_STATES, topics.ESTIMATOR_STATE, topics.CONTROLLER_EFFORT_COMMANDS,

@@ -250,7 +250,7 @@ class SimNode(Node):
 
     def _awaiting_recorder(self) -> bool:
         """With ``start_wait_s``: True until /ground_truth/state has a matched subscriber, the
-        recorder (``start_wait_node``), or the wait is over (said once). Until then t = 0 is
+        recorder (``start_wait_nodes``), or the wait is over (said once). Until then t = 0 is
         held: nothing is sent (a message nobody records would be missing from the recording)
         and no command steps."""
         if self._start_deadline is None:
@@ -258,24 +258,24 @@ class SimNode(Node):
         if not self._start_subscriber():
             if time.monotonic() < self._start_deadline:
                 return True
+            names = ", ".join(self.cfg.start_wait_nodes)
             self.get_logger().warning(
                 f"no subscriber of {topics.GROUND_TRUTH_STATE}"
-                f"{' from ' + self.cfg.start_wait_node if self.cfg.start_wait_node else ''} "
-                "matched within "
+                f"{' from each of ' + names if names else ''} matched within "
                 f"{self.cfg.start_wait_s:g} s: starting without it")
         self._start_deadline = None
         return False
 
     def _start_subscriber(self) -> bool:
-        """Whether the subscriber the start hold waits for is there (SimConfig.start_wait_node:
-        that node's, in this namespace; else any)."""
+        """Whether the subscribers the start hold waits for are there
+        (SimConfig.start_wait_nodes: one of each of those nodes, in this namespace; else
+        any)."""
         truth = self._pub["truth"]
         if not truth.get_subscription_count():
             return False
-        name = self.cfg.start_wait_node
-        return not name or any(
-            i.node_name == name and i.node_namespace == self.get_namespace()
-            for i in self.get_subscriptions_info_by_topic(truth.topic_name))
+        names = set(self.cfg.start_wait_nodes)
+        return names <= {i.node_name for i in self.get_subscriptions_info_by_topic(
+            truth.topic_name) if i.node_namespace == self.get_namespace()}
 
     def _pace(self) -> None:
         """A protocol tick if one is due (the timer's and every command's call, see

@@ -51,10 +51,11 @@ class SimConfig:
     start_wait_s: float = 0.0         # hold t = 0 (re-sending) until /ground_truth/state has a
     #                                   matched subscriber, the recorder, for at most this wall
     #                                   time (tripod-launch --record: a recording from t = 0)
-    start_wait_node: str = ""         # ...a subscriber of this node name (in the simulator's
-    #                                   namespace), not any ("": any; tripod-launch --record:
-    #                                   recorder_node, so a viewer or probe that subscribed
-    #                                   first does not start the run before the recorder)
+    start_wait_nodes: tuple[str, ...] = ()  # ...a subscriber from each of these nodes (in
+    #                                   the simulator's namespace), not any (empty: any;
+    #                                   tripod-launch --record: recorder_node, so a viewer or
+    #                                   probe that subscribed first does not start the run
+    #                                   before the recorder; a test adds its own follower)
 
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
