@@ -177,3 +177,30 @@ def test_a_late_period_turns_on_the_held_prediction():
 
 
 SCENARIO_Q_ACT = RobotModel.load().stance_q()[6:]
+
+
+@pytest.mark.parametrize("then", ["command", "held"])
+def test_a_prediction_ahead_that_restarts_the_filter_then_another_alternative(then):
+    # A free run at 1x with its controller paused (bench/stall.py pause): a command's
+    # prediction made ahead was implausible, the guard re-initialized the filter inside
+    # predict_ahead, and the held torque's prediction after it left the command's with no
+    # snapshot to go back to: the estimator died on the next predict (TypeError). The restart
+    # stands for both alternatives; whichever torque is applied, the filter is the one that
+    # never predicted ahead, bit for bit, when that torque is the one that restarted it.
+    plain, ahead = stepped_pair(200)
+    a, b = plain.estimator, ahead.estimator
+    tau = plain.sim.plant.applied_torque()
+    wild = tau + 1e4  # N m: a prediction no standing robot survives (the guard restarts)
+    before = b.status.reinitializations
+    b.predict_ahead(wild)
+    assert b.status.reinitializations == before + 1
+    b.predict_ahead(tau, "held")
+    if then == "command":  # the restarting torque applied: exactly the plain filter's step
+        b.predict(wild)
+        a.predict(wild)
+        assert_same_filter(a, b)
+    else:  # the held torque applied: predicted from the restarted filter, finite, counted
+        b.predict(tau)
+        assert np.isfinite(b.x).all() and np.isfinite(b.P).all()
+        assert b.status.reinitializations == before + 1
+        assert b.status.predictions_ahead_unused >= 1

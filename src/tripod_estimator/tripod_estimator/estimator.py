@@ -377,6 +377,14 @@ class Estimator:
             self._x_good = self.ukf.x  # (replaced, never written in place: no copy)
             return
         self.status.implausible_states += 1
+        if self._before is not None:
+            # a prediction made ahead: the restart below settles it, and is not undone
+            # (`predict_ahead`), so this step's counts stand as `predict` leaves them
+            kept = _copy_status(self.status)
+            self._settle()
+            for key in _AHEAD_COUNTERS:
+                setattr(kept, key, getattr(self.status, key))
+            self.status = kept
         after = event if event == "predict" else f"{event} update"
         self.reinitialize_from(self._last_encoders, f"implausible state after {after}",
                                cause="implausible")
@@ -436,6 +444,11 @@ class Estimator:
             self._restore(self._before)
             self.status.predictions_ahead_unused += alternative in self._ahead
         info = self._predict(tau)
+        if self._before is None:
+            # the prediction re-initialized the filter (`_guard`) or reset its covariance,
+            # which settled the predictions made ahead: that restart cannot be undone, so it
+            # is what every alternative predicts from now (as `predict` would have done it)
+            self._before = self._snapshot()
         self._ahead.pop(alternative, None)  # (re-inserted last: the filter holds it now)
         self._ahead[alternative] = _Ahead(key, info)
         return info
