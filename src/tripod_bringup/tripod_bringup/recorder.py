@@ -52,6 +52,7 @@ from tripod_msgs_py.topics import ALL_TOPICS
 ROSBAG2_METADATA_VERSION = 9  # Jazzy
 ROS_DISTRO = "jazzy"
 LIBRARY = "tripod_bringup.recorder (python mcap)"
+CHUNK_SIZE_BYTES = 4 * 1024 * 1024  # (RecorderConfig.chunk_size_bytes says why)
 SOURCE_HEAD_BYTES = 256  # of a message the sink could not keep: enough for `publisher_source`
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD,
                 "lz4": CompressionType.LZ4}
@@ -68,7 +69,11 @@ class RecorderConfig:
     matched_first_s: float = 10.0
     run_info: tuple[str, ...] = ()    # "key=value" strings for the tripod_run record
     flush_period_s: float = 0.5       # close the chunk and flush at least this often
-    chunk_size_bytes: int = 256 * 1024
+    # a chunk's upper size; at 1x the flush period closes chunks first (the loop writes ~3 MB/s
+    # uncompressed). The MCAP writer keeps each chunk's index in memory until the file ends
+    # (~1.1 kB a chunk): 256 kB chunks grew a 10-minute 1x recording's writer by 8.2 MB,
+    # 4 MB ones by 0.9 MB (issue 25: memory flat; bench/recording_memory.py)
+    chunk_size_bytes: int = CHUNK_SIZE_BYTES
     compression: str = "zstd"         # none | zstd | lz4 (chunk compression)
     # the recorder's reader queue per topic (KEEP_LAST): what the middleware holds for it
     # while its receive thread waits for the CPU (1000: 2 s at 500 Hz)
@@ -341,7 +346,7 @@ class McapRecordingWriter:
 
     def __init__(self, path: str | Path, channels: Sequence[ChannelSpec], *,
                  run_info: Mapping[str, str] | None = None, flush_period_s: float = 0.5,
-                 chunk_size_bytes: int = 256 * 1024, compression: str = "zstd",
+                 chunk_size_bytes: int = CHUNK_SIZE_BYTES, compression: str = "zstd",
                  clock: Callable[[], float] = time.monotonic):
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {sorted(COMPRESSIONS)}, got "
