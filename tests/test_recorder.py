@@ -489,3 +489,36 @@ def test_a_recorder_that_could_not_run_until_its_publishers_were_gone_says_so(
     account = open_recording(out).recorder_account
     assert not account.lost and not account.whole
     assert "could not run" in account.error and topics.JOINT_STATES in account.error
+
+
+def test_at_1x_chunks_close_by_the_flush_period_not_by_size(tmp_path):
+    """Issue 25, memory flat: the MCAP writer keeps every chunk's index in memory until the
+    file ends (~1.1 kB a chunk), so a long recording's growth is its chunk count. The loop's
+    traffic at 1x (about 3 MB/s uncompressed: 24 joint values and stamps on eleven topics at
+    500 Hz) must make a chunk per flush period (0.5 s), not one per 256 kB (twelve a second:
+    8 MB over 10 minutes, bench/recording_memory.py)."""
+    from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter, RecorderConfig
+    q18 = np.linspace(-1.0, 1.0, 18)
+    one = serialize_message(conv.coordinates_to_msg(1.0, q18, q18))
+    names = ("/ground_truth/state", "/estimator/state", "/controller/reference")
+    specs = [ChannelSpec(t, s.name, s.data, qos.topic_offered_qos_yaml(t))
+             for t in names for s in [ros2msg_schema(topics.topic_type(t))]]
+    cfg = RecorderConfig()
+    wall = [0.0]
+    w = McapRecordingWriter(tmp_path / "chunks.mcap", specs, clock=lambda: wall[0],
+                            flush_period_s=cfg.flush_period_s,
+                            chunk_size_bytes=cfg.chunk_size_bytes)
+    periods, per_period = 1500, 4  # 3 s at 1x; 12 messages of 636 B a period: 3.8 MB/s
+    for k in range(periods):
+        t = k * 2_000_000
+        wall[0] = t * 1e-9
+        for topic in names:
+            for _ in range(per_period):
+                w.write(topic, one, log_time_ns=t, publish_time_ns=t)
+    w.close()
+    with open(tmp_path / "chunks.mcap", "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    size = sum(c.uncompressed_size for c in chunks)
+    assert size > 3.0 * 3e6, size  # (at least the loop's 3 MB/s, over the 3 s)
+    # 3 s / 0.5 s flush period = 6 chunks, +1 for the one closed at the end
+    assert len(chunks) <= 3.0 / cfg.flush_period_s + 1, (len(chunks), size)
