@@ -264,3 +264,33 @@ def test_spin_while_in_chunks_handles_every_event_and_stops_on_its_condition(ros
     finally:
         ex.remove_node(node)
         node.destroy_node()
+
+
+def test_spin_while_in_chunks_keeps_its_memory_flat(ros_context):
+    # issue 25: a node spins in chunks for a whole run (`run`); each chunk's wait must leave
+    # nothing behind. With one future kept for the whole spin, the SingleThreadedExecutor
+    # (the recorder's: it reads the message info) added two done callbacks to it per chunk,
+    # ~490 B: 975 kB over these 2000 chunks (the recorder grew 7.6 % in a 10-minute soak).
+    # Measured now: 1.5 kB. The bound, 58 kB, is ~17x under the leak and ~40x over that
+    # (tracemalloc counts Python allocations only; an iterator counts the chunks, no list)
+    import tracemalloc
+
+    from tripod_msgs_py.ros_runtime import spin_while
+    node = rclpy.create_node("spin_memory_probe", context=ros_context)
+    ex = make_executor(ros_context, message_info=True)
+    ex.add_node(node)
+    try:
+        def chunks(n):
+            left = iter(range(n))
+            return lambda: next(left, None) is not None
+
+        assert spin_while(ex, chunks(200), timeout_s=60.0, poll_s=1e-4)  # (warm-up)
+        tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        assert spin_while(ex, chunks(2000), timeout_s=60.0, poll_s=1e-4)
+        grown = tracemalloc.get_traced_memory()[0] - before
+        tracemalloc.stop()
+        assert grown < 58_000, grown
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()

@@ -149,17 +149,19 @@ def spin_while(executor, keep_going, *, timeout_s: float = float("inf"),
     after every event, or, with ``poll_s``, every ``poll_s`` seconds (module docstring)."""
     deadline = time.monotonic() + timeout_s
     context = executor.context if hasattr(executor, "context") else None
-    never = Future() if poll_s else None
     while keep_going():
         if context is not None and not context.ok():
             return False
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return False
-        if never is None:
+        if not poll_s:
             executor.spin_once(timeout_sec=min(SPIN_TIMEOUT_S, remaining))
         else:
-            executor.spin_until_future_complete(never, timeout_sec=min(poll_s, remaining))
+            # a future of each chunk's own, never done: every call adds a done callback to
+            # the future it is given, and one future kept for the whole spin grew by two
+            # callbacks a chunk (issue 25: the nodes' memory grew 7 kB/s in a soak)
+            executor.spin_until_future_complete(Future(), timeout_sec=min(poll_s, remaining))
     return True
 
 
