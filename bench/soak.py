@@ -181,8 +181,8 @@ def holds(rtf: float, domain_id: int, log_dir: Path, seconds: float) -> tuple[bo
 
 
 def recording_counts(path: Path):
-    """(messages per topic, last /diagnostics values per status, their count per status,
-    the recorder's own record) of the recording."""
+    """(messages per topic, first and last /diagnostics values per status, their count per
+    status, the recorder's own record) of the recording."""
     from diagnostic_msgs.msg import DiagnosticArray
     from mcap.reader import make_reader
     from rclpy.serialization import deserialize_message
@@ -190,6 +190,7 @@ def recording_counts(path: Path):
     from tripod_msgs_py import conversions as conv
     from tripod_msgs_py import topics
     counts: dict[str, int] = {}
+    first: dict[str, dict] = {}
     last: dict[str, dict] = {}
     diag_n: dict[str, int] = {}
     with path.open("rb") as fh:
@@ -200,10 +201,11 @@ def recording_counts(path: Path):
         for _, channel, message in reader.iter_messages(topics=[topics.DIAGNOSTICS]):
             for status, values in conv.counters_from_msg(
                     deserialize_message(message.data, DiagnosticArray)).items():
+                first.setdefault(status, values)
                 last[status] = values
                 diag_n[status] = diag_n.get(status, 0) + 1
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    return counts, last, diag_n, meta.get("tripod_recorder", {})
+    return counts, (first, last), diag_n, meta.get("tripod_recorder", {})
 
 
 def _factor(text: str) -> float | None:
@@ -291,16 +293,23 @@ def main(argv=None) -> int:
     codes_ok = code == 130  # stopped by SIGINT, every node exited cleanly (launch.report)
 
     # 3. the figures
-    counts, last, diag_n, recorder = recording_counts(out)
+    counts, (first, last), diag_n, recorder = recording_counts(out)
     published: dict[str, int] = {}
     for node, status in NODE_STATUS.items():
         for key, n in last.get(status, {}).items():
             if key.startswith("published /"):
                 topic = key.split(" ", 1)[1]
                 published[topic] = published.get(topic, 0) + int(n)
-    # a node's /diagnostics: its last one counts the ones before it
-    published["/diagnostics"] = sum(int(last.get(s, {}).get("published /diagnostics", -1)) + 1
-                                    for s in NODE_STATUS.values())
+    # a node's /diagnostics: its last one counts the ones before it. Those it sent before the
+    # recorder's subscription had matched it (a node's first, on a wall-clock timer from its
+    # start, while the simulator holds t = 0 for the recorder) are before the recording: its
+    # first recorded one counts them, and they are said apart, not as missing
+    def _sent(values: dict) -> int:
+        return int(values.get("published /diagnostics", -1))
+
+    before = {n: _sent(first[s]) for n, s in NODE_STATUS.items() if s in first}
+    published["/diagnostics"] = sum(_sent(last.get(s, {})) + 1 for s in NODE_STATUS.values()) \
+        - sum(before.values())
     recorded_diag = sum(diag_n.get(s, 0) for s in NODE_STATUS.values())
     factors = ", ".join(f"{t['rtf']:g}" for t in tried)
     tried_text = f"tried {factors}" if tried else "as given"
@@ -323,6 +332,8 @@ def main(argv=None) -> int:
     gaps = {t: n for t, n in lost.items() if n}
     print(f"  recorder's own account: {received} received, sequence gaps "
           f"{sum(gaps.values())}" + (f" {gaps}" if gaps else ""))
+    print("  /diagnostics sent before the recorder had matched their node (not in the run): "
+          + ", ".join(f"{n} {k}" for n, k in before.items()))
     print(f"  target none missing: {'PASS' if missing_total == 0 else 'FAIL'} "
           f"({missing_total} missing)")
 

@@ -160,7 +160,8 @@ def spin_while(executor, keep_going, *, timeout_s: float = float("inf"),
         else:
             # a future of each chunk's own, never done: every call adds a done callback to
             # the future it is given, and one future kept for the whole spin grew by two
-            # callbacks a chunk (issue 25: the nodes' memory grew 7 kB/s in a soak)
+            # callbacks a chunk under the SingleThreadedExecutor (issue 25: the recorder grew
+            # 7 kB/s in a soak)
             executor.spin_until_future_complete(Future(), timeout_sec=min(poll_s, remaining))
     return True
 
