@@ -303,7 +303,7 @@ def _diagnostics(path: Path) -> list[dict]:
 
 RUN_A = ("--controller", "dhsmc", "--seed", "0", "--duration", "1.0")
 RUN_B = ("--controller", "id", "--seed", "1", "--duration", "1.0")
-OVERLAP_DURATION = "5.0"  # sim s of each of the two runs at once
+OVERLAP_DURATION = "2.0"  # sim s of each of the two runs at once (started together)
 # Cross-process reproducibility: across processes an IMU (or base pose) sample can reach the
 # estimator after the /joint_states of its period and is then used one period later, so two
 # lock-step runs of one seed are mostly bit-identical but now and then differ a little. Solo
@@ -351,24 +351,50 @@ def _common_stamps(a: an.RunData, b: an.RunData) -> np.ndarray:
     return np.array(sorted(set.intersection(*keys)), dtype=np.int64)
 
 
-def test_two_runs_at_once_give_the_metrics_of_each_alone(tmp_path, robot):
-    env = _own_env()  # one domain for all: only the namespaces keep the runs apart
+def test_two_runs_at_once_give_the_metrics_of_each_alone(tmp_path, robot, ros_context):
+    # one domain for all (the context's): only the namespaces keep the runs apart
+    env = {k: v for k, v in os.environ.items() if k != launch.NAMESPACE_ENV}
     files = {}
     for name, run in (("a", RUN_A), ("b", RUN_B)):
         files["solo", name] = tmp_path / f"solo_{name}.mcap"
         code, err = _finish(_launch(*run, "--record", str(files["solo", name]), env=env))
         assert code == 0, err[-3000:]
+    # at once: each simulator holds t = 0 until its recorder and a gate node of this test have
+    # subscribed (SimConfig.start_wait_nodes); the gates open together once both simulators
+    # are up. Started only together, two runs began up to ~5 s apart on 2 idle cores (their
+    # 8 processes' start-up shares them) and 1 s runs did not overlap (CI); new endpoints of a
+    # participant both simulators know reach them within milliseconds
+    ns = {name: f"/two_runs_{os.getpid()}_{name}" for name in ("a", "b")}
+    gate = "two_runs_gate"
     procs = {}
     for name, run in (("a", RUN_A), ("b", RUN_B)):
         files["both", name] = tmp_path / f"both_{name}.mcap"
-        # at once, 5 s each (the solo runs' first second is what is compared): two runs
-        # started together begin up to ~5 s apart on 2 idle cores (their 8 processes' start-up
-        # shares them), and 1 s runs then did not overlap at all (measured in CI)
         longer = [OVERLAP_DURATION if prev == "--duration" else a
                   for prev, a in zip(("",) + run[:-1], run)]
-        procs[name] = _launch(*longer, "--record", str(files["both", name]), env=env)
-    for proc in procs.values():
-        code, err = _finish(proc)
+        procs[name] = _launch(
+            *longer, "--record", str(files["both", name]), "--namespace", ns[name],
+            "--discovery-wait", "0", "--set", "sim_node", f"start_wait_s:={LAUNCH_TIMEOUT_S}",
+            "--set", "sim_node", f"start_wait_nodes:=[recorder_node, {gate}]", env=env)
+    watcher = rclpy.create_node("two_runs_watcher", context=ros_context)
+    ex = make_executor(ros_context)
+    ex.add_node(watcher)
+    gates = []
+    try:
+        assert spin_until(ex, lambda: all(
+            watcher.count_publishers(topics.in_namespace(n, topics.GROUND_TRUTH_STATE))
+            for n in ns.values()) or any(p.poll() is not None for p in procs.values()),
+            LAUNCH_TIMEOUT_S)
+        for n in ns.values():
+            g = rclpy.create_node(gate, namespace=n, context=ros_context)
+            g.create_subscription(JointState, topics.in_namespace(n, topics.GROUND_TRUTH_STATE),
+                                  lambda m: None, qos.STATE_QOS)
+            gates.append(g)  # (discovery needs no spinning: the middleware's threads)
+        ends = {name: _finish(proc) for name, proc in procs.items()}  # the gates kept open
+    finally:
+        ex.remove_node(watcher)
+        for node in (watcher, *gates):
+            node.destroy_node()
+    for code, err in ends.values():
         assert code == 0, err[-3000:]
     recs = {name: open_recording(files["both", name]) for name in procs}
     # they did run at once (their log-time spans overlap), apart. How much they overlap is
