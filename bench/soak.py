@@ -304,12 +304,12 @@ def main(argv=None) -> int:
     # recorder's subscription had matched it (a node's first, on a wall-clock timer from its
     # start, while the simulator holds t = 0 for the recorder) are before the recording: its
     # first recorded one counts them, and they are said apart, not as missing
-    def _sent(values: dict) -> int:
-        return int(values.get("published /diagnostics", -1))
+    def _sent_before(values: dict) -> int:  # (a count of 0 is not in the message)
+        return int(values.get("published /diagnostics", 0))
 
-    before = {n: _sent(first[s]) for n, s in NODE_STATUS.items() if s in first}
-    published["/diagnostics"] = sum(_sent(last.get(s, {})) + 1 for s in NODE_STATUS.values()) \
-        - sum(before.values())
+    before = {n: _sent_before(first[s]) for n, s in NODE_STATUS.items() if s in first}
+    published["/diagnostics"] = sum(_sent_before(last[s]) + 1 for s in NODE_STATUS.values()
+                                    if s in last) - sum(before.values())
     recorded_diag = sum(diag_n.get(s, 0) for s in NODE_STATUS.values())
     factors = ", ".join(f"{t['rtf']:g}" for t in tried)
     tried_text = f"tried {factors}" if tried else "as given"
