@@ -1,6 +1,7 @@
 # make demo: the main job (the paper's comparison, written to results/), then make readme
 # make readme: README.md's and docs/results.md's results from results/metrics.json
-#   (tools/readme_results.py; the metrics copied to docs/results/)
+#   (tools/readme_results.py; the metrics copied to docs/results/), then every figure the
+#   pages quote from its results file under docs/results/ (tools/doc_figures.py)
 # make test: the whole pytest suite
 # make sweep: the robustness grid config/sweep.yaml on a LocalCluster, written to sweep/
 # make tune: every law tuned with the same budget (config/tune.yaml, Optuna on a LocalCluster),
@@ -33,9 +34,11 @@ $(STAMP): requirements.txt pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/tripod-demo
 	$(PY) tools/readme_results.py --from results/metrics.json
+	$(PY) tools/doc_figures.py
 
 readme: $(STAMP)
 	$(PY) tools/readme_results.py --from results/metrics.json
+	$(PY) tools/doc_figures.py
 
 # SWEEP_WORKERS: LocalCluster worker processes (default: one per CPU)
 sweep: $(STAMP)

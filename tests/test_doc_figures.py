@@ -1,0 +1,126 @@
+"""Every figure the docs quote comes from a results file (issue 29 §2, issue 26 item 2).
+
+tools/doc_figures.py fills each ``<!--fig:SOURCE.KEY-->...<!--/fig-->`` marker of README.md and
+docs/*.md from docs/results/bench/SOURCE.json, docs/results/tests/SOURCE.json or the committed
+tune report. These tests fail when a page's figure differs from its source (a number edited by
+hand, or a results file rewritten without `make readme`), when a marker names no figure, when
+a results file does not say where its figures come from, and when a page of measured figures
+(`CHECKED_PAGES`) quotes a measurement-looking number (a unit, or a decimal) that is neither
+a marker nor on the short allow-list of constants (`CONSTANTS`, `input_scales`).
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.core  # files only: no ROS, no simulation
+
+
+def _tool(name: str):
+    spec = importlib.util.spec_from_file_location(name, REPO / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+df = _tool("doc_figures")
+
+
+def test_every_figure_on_the_pages_is_its_sources():
+    found = df.run(check=True)
+    assert not found, "\n".join(found) + "\n(run `make readme` or tools/doc_figures.py)"
+    assert len(df.used_keys()) > 500  # the pages' figures are markers (about 580 today)
+
+
+@pytest.mark.parametrize("page", df.CHECKED_PAGES, ids=lambda p: str(p.relative_to(REPO)))
+def test_no_measured_figure_is_typed_in(page):
+    found = df.unsourced(page, df.allowed_patterns())
+    assert not found, ("measured figures without a source (put each in a results file and "
+                       "quote it with <!--fig:SOURCE.KEY-->, or, for a constant, extend "
+                       "tools/doc_figures.CONSTANTS with the reason):\n" + "\n".join(found))
+
+
+def test_every_allowed_constant_is_still_quoted():
+    """An allow-list entry that matches nothing is dead weight that could later hide a figure."""
+    text = "\n".join(df.prose_for_figures(p.read_text()) for p in df.CHECKED_PAGES)
+    dead = [pattern for pattern, _ in df.CONSTANTS if not re.search(pattern, text)]
+    assert not dead, dead
+
+
+def test_every_results_file_states_its_provenance():
+    sources = df.load_sources()
+    assert {"pipeline", "delay", "stall_pause", "noise_robustness"} <= set(sources)
+    for name, data in sources.items():
+        assert data["command"] and data["measured"] and data["provenance"], name
+        assert "cpus" in data["machine"] and "load_average" in data["machine"], name
+        assert data["figures"], f"{name}.json quotes nothing"
+    # every figure of a results file is quoted somewhere (a stale key is found, not kept)
+    used = df.used_keys()
+    unused = [f"{n}.{k}" for n, d in sources.items() for k in d["figures"]
+              if f"{n}.{k}" not in used]
+    assert not unused, unused
+
+
+def test_a_changed_figure_fails_the_check(tmp_path, monkeypatch):
+    """The mechanism itself: a page whose figure was edited by hand, and a results file whose
+    figure changed, are both reported, naming the page and the key; --fill rewrites the page."""
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    (bench / "demo.json").write_text(json.dumps({
+        "command": "bench/x.py", "measured": "now", "machine": {"cpus": 2, "load_average": 1},
+        "provenance": "a test", "figures": {"chain_ms": 0.948, "range_pct": [1.0, 1.5]}}))
+    page = tmp_path / "page.md"
+    page.write_text("costs <!--fig:demo.chain_ms .2f-->0.95<!--/fig--> ms, "
+                    "<!--fig:demo.range_pct .1f-->1.0–1.6<!--/fig--> % late\n")
+    monkeypatch.setattr(df, "SOURCE_DIRS", (bench,))
+    monkeypatch.setattr(df, "REPO", tmp_path)
+    found = df.run(check=True, pages=[page])
+    assert found == ["page.md: demo.range_pct: the page says '1.0–1.6', its source '1.0–1.5'"]
+    df.run(check=False, pages=[page])
+    assert "1.0–1.5<!--/fig--> % late" in page.read_text()
+    assert df.run(check=True, pages=[page]) == []
+    page.write_text("<!--fig:demo.nothing-->1<!--/fig-->")
+    with pytest.raises(df.FigureError, match="no figure nothing in demo.json"):
+        df.run(check=True, pages=[page])
+
+
+def test_the_detector_finds_typed_in_figures(tmp_path, monkeypatch):
+    allowed = df.allowed_patterns()
+    monkeypatch.setattr(df, "REPO", tmp_path)
+    page = tmp_path / "p.md"
+    page.write_text("one 2 ms period; costs 0.95 ms, RTF 1.82, 14.7 % late at 0.25x;\n"
+                    "`0.5 ms` in code, <!--fig:a.b-->3.1<!--/fig--> mm quoted\n"
+                    "```\n1.23 ms in a block\n```\n")
+    found = [f.split(": ", 1)[1].split(" in ")[0] for f in df.unsourced(page, allowed)]
+    assert found == ["'0.95 ms'", "'1.82'", "'14.7 %'"]
+
+
+def test_report_figures_read_the_tune_report_by_row_and_column():
+    rep = df.report_figures(df.REPORTS["tune_report"])
+    scores = "scores_hand_tuned_against_tuned"
+    assert rep[f"{scores}.dhsmc.hand_tuned.R"] == "0.57"  # R and r are two columns
+    assert rep[f"{scores}.dhsmc.hand_tuned.r"] == "3.46"
+    assert rep[f"{scores}.dhsmc.hand_tuned.R_2"] == "0.47"  # the held-out half's R
+
+
+def test_a_bench_writes_a_results_file_the_pages_can_quote(tmp_path):
+    sys.path.insert(0, str(REPO / "bench"))
+    try:
+        import bench_results
+    finally:
+        sys.path.remove(str(REPO / "bench"))
+    path = bench_results.write_results("x", {"a_ms": 0.5, "r": [1, 2]}, command="bench/x.py",
+                                       provenance="a test", baseline={"a_ms": 1.0},
+                                       directory=tmp_path, fill_docs=False)
+    data = json.loads(path.read_text())
+    assert set(df.PROVENANCE_KEYS) <= set(data)
+    assert data["machine"]["cpus"] >= 1 and len(data["machine"]["load_average"]) == 3
+    with pytest.raises(ValueError, match="figures"):
+        bench_results.write_results("y", {"a": {"nested": 1}}, command="c", provenance="p",
+                                    directory=tmp_path, fill_docs=False)
