@@ -2,6 +2,7 @@
 
 Usage: .venv/bin/python bench/delay.py [--delays 0,1,2,3,4,5,6] [--laws dhsmc,ismc,id]
                                        [--estimator ukf] [--duration S] [--jobs 2]
+                                       [--write-results]
 
 Each point is one lock-step `ClosedLoop` run of the paper scenario (config/*.yaml, seed 0,
 shock and constant load), with ``command_delay_periods`` = d: the simulator applies each
@@ -13,7 +14,9 @@ reference, torque total variation, whether the robot kept its footing (CoM margi
 foot sliding 3 mm, metrics.py), and the worst CoM margin and foot slide.
 
 Target (issue 15): every law keeps its footing and tracks within 2 mm up to d = 3 (6 ms).
-About 3 min on 2 cores for the full table (42 runs of 7.3 s of simulation).
+About 3 min on 2 cores for the full table (42 runs of 7.3 s of simulation). With
+``--write-results`` (the whole default table only) the figures go to
+docs/results/bench/delay.json, which docs/results.md's delay table quotes.
 """
 from __future__ import annotations
 
@@ -26,6 +29,9 @@ from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+import bench_results  # noqa: E402
+
 CONFIG = ROOT / "config"
 TARGET_D, TARGET_RMSE_MM = 3, 2.0
 
@@ -70,7 +76,12 @@ def main(argv=None) -> int:
     ap.add_argument("--estimator", default="ukf", choices=("ukf", "raw", "truth"))
     ap.add_argument("--duration", type=float, default=None, help="sim s (default: scenario)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    bench_results.add_flag(ap)
     a = ap.parse_args(argv)
+    if a.write_results and (a.delays, a.laws, a.estimator, a.duration) != (
+            "0,1,2,3,4,5,6", "dhsmc,ismc,id", "ukf", None):
+        ap.error("--write-results: the docs quote the default table only (no --delays, "
+                 "--laws, --estimator or --duration)")
     delays = [int(x) for x in a.delays.split(",")]
     laws = a.laws.split(",")
     points = [(law, d, comp) for law in laws for d in delays for comp in (True, False)
@@ -115,7 +126,30 @@ def main(argv=None) -> int:
               f"{max(kept) if kept else 'none'}; RMSE <= {TARGET_RMSE_MM} mm at every d <= "
               f"{TARGET_D} tested: {'yes' if within else 'NO'} ("
               + ", ".join(f"d={d}: {run[d]['base_xy_rmse_mm']:.2f}" for d in delays) + " mm)")
+    if a.write_results:
+        bench_results.write_results("delay", figures(results, laws, delays),
+                                    command=".venv/bin/python bench/delay.py --write-results",
+                                    baseline={f"{law}.d0.compensated_mm": results[(law, 0, True)][
+                                        "base_xy_rmse_mm"] for law in laws},
+                                    provenance="bench/delay.py: each point one ClosedLoop run, "
+                                    "seed 0, exact from the seed; d = 0 is each column's "
+                                    "baseline")
     return 0
+
+
+def figures(results: dict, laws: list[str], delays: list[int]) -> dict:
+    """The keys docs/results.md's delay table quotes: ``<law>.d<d>.compensated_mm`` and
+    ``.uncompensated_mm`` (base x-y RMSE), and DHSMC's torque TV at the ends."""
+    out: dict = {}
+    for d in delays:
+        for law in laws:
+            out[f"{law}.d{d}.compensated_mm"] = round(results[(law, d, True)]["base_xy_rmse_mm"], 4)
+            if d > 0:
+                out[f"{law}.d{d}.uncompensated_mm"] = round(
+                    results[(law, d, False)]["base_xy_rmse_mm"], 4)
+    for d in (delays[0], delays[-1]):
+        out[f"dhsmc.d{d}.torque_tv_nm_s"] = round(results[("dhsmc", d, True)]["torque_tv_per_s"], 1)
+    return out
 
 
 if __name__ == "__main__":
