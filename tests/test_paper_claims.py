@@ -15,8 +15,10 @@ by every test of the module (about 15 s in all on this machine).
         ISMC:                  P(ë + Λė + K_i e) = P(−K sat(s/φ)) + a_d
         ID:                    P ë               = P(−K_d ė − K_p e) + a_d
 
-    with e, ė, s what the law saw (the true state or the estimate), ë measured from the
-    plant's true velocity over each period, and a_d the acceleration the known disturbance
+    with e, ė, s what the law saw (the true state or the estimate); on the true state a
+    sliding law's left-hand side is the change of its own s over each period (the law's
+    surface computation, not this test's), on the estimate ë is measured from the plant's
+    true velocity over each period, and a_d the acceleration the known disturbance
     torque d imposes on the constrained robot (M q̈ = d + J_cᵀλ, J_c q̈ = 0; a_d lies in the
     allowed subspace). The right-hand sides are written here from the paper's equations, not
     taken from laws.py.
@@ -132,12 +134,22 @@ def _designed(law: str, cfg, run: Run) -> np.ndarray:
     return -(cfg.kd * ed + cfg.kp * e)   # ID: ë = −K_d ė − K_p e
 
 
-def _measured(law: str, cfg, run: Run, qdd: np.ndarray) -> np.ndarray:
+def _measured(law: str, cfg, run: Run, qdd: np.ndarray, estimator: str) -> np.ndarray:
     """[n, 18] the left-hand side from the plant's acceleration qdd [n, 18] (the first n
-    periods of the run)."""
+    periods of the run).
+
+    On the true state a sliding law's ṡ is the change of the law's own s from one period to
+    the next (the controller's surface computation, `LawOutput.s`, not a formula of this
+    test): a law whose s were not ė + Λe (+ K_i∫e) fails here. On the UKF's estimate that
+    difference would carry the estimate's period-to-period noise over 2 ms, so there ṡ is
+    taken from the plant's true acceleration with the law's e and ė (the surface's time
+    derivative as DESIGN.md section 3 writes it)."""
     n = len(qdd)
     e, ed = run.e[:n], run.ed[:n]
     edd = qdd - run.qdd_d[:n]
+    if law in ("dhsmc", "ismc") and estimator == "truth":
+        dt = run.loop.scenario.control_period_s
+        return np.diff(run.s[:n + 1], axis=0) / dt
     if law == "dhsmc":
         return edd + cfg.lambda_ * ed
     if law == "ismc":
@@ -145,14 +157,14 @@ def _measured(law: str, cfg, run: Run, qdd: np.ndarray) -> np.ndarray:
     return edd
 
 
-def _allowed_subspace_pairs(law: str, run: Run):
+def _allowed_subspace_pairs(law: str, run: Run, estimator: str):
     """P·(measured − a_d) and P·(designed) [n − 1, 18], from the disturbance's start on."""
     log, robot = run.log, run.loop.sim.plant.robot
     dt = run.loop.scenario.control_period_s
     qdd = np.diff(log["qd"], axis=0) / dt     # mean acceleration over each held period
-    n = len(qdd)
+    n = min(len(qdd), len(run.s) - 1)
     cfg = run.loop.controller.law.cfg
-    lhs, rhs = _measured(law, cfg, run, qdd), _designed(law, cfg, run)[:n]
+    lhs, rhs = _measured(law, cfg, run, qdd[:n], estimator), _designed(law, cfg, run)[:n]
     data = robot.make_data()
     keep = np.flatnonzero(log["t"][:n] >= run.loop.scenario.shock_start_s)
     P_lhs, P_rhs = [], []
@@ -174,11 +186,12 @@ def _fit(x, y):
     return x @ y / (x @ x), np.linalg.norm(y - x) / np.linalg.norm(x)
 
 
-# Relative residual bounds of (3). Measured from the shock on, seeds 0 and 1 alike: truth
-# 0.09-0.13 % for every law (the plant's mean acceleration over a 2 ms period against the
-# instantaneous law, and the 4 ms soft contacts), UKF 0.44-1.08 % (the law's e, ė are the
-# estimate's; the projection and a_d are the true state's); slopes within 0.0004 of 1.
-# Bounds 1 % and 2.5 %: over twice the largest measured value, and below what a law off its
+# Relative residual bounds of (3). Measured from the shock on (seed 0): truth, ṡ as the
+# change of the law's own s per period, DHSMC 0.46 %, ISMC 0.52 % (s over a 2 ms period
+# against the instantaneous law, and the 4 ms soft contacts), ID 0.13 %; UKF 0.44-1.08 %
+# (seeds 0 and 1; the law's e, ė are the estimate's; the projection and a_d are the true
+# state's); slopes within 0.001 of 1.
+# Bounds 1 % and 2.5 %: about twice the largest measured value, and below what a law off its
 # design gives (measured with this test's designed side changed, truth and UKF alike:
 # ISMC without its K_i e 3.4-3.5 %, DHSMC with K₁ 1.2x 13 %, ID with K_d halved 23 %, DHSMC
 # without its K₂ term 30 %, ISMC with φ doubled 99 %).
@@ -189,7 +202,7 @@ RESIDUAL_BOUND = {"truth": 0.01, "ukf": 0.025}
 @pytest.mark.parametrize("law", CONTROLLERS)
 def test_error_dynamics_hold_in_the_allowed_subspace(runs, law, estimator):
     run = runs[law, estimator]
-    P_meas, P_want = _allowed_subspace_pairs(law, run)
+    P_meas, P_want = _allowed_subspace_pairs(law, run, estimator)
     slope, resid = _fit(P_want, P_meas)
     print(f"{law} {estimator}: slope {slope:.4f}, relative residual {resid:.4f}")
     assert abs(slope - 1.0) < RESIDUAL_BOUND[estimator]
