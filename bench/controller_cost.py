@@ -1,7 +1,7 @@
 """Controller.compute and its parts, this tree beside a baseline revision, in the same run.
 
 Usage: .venv/bin/python bench/controller_cost.py [--baseline 51be05b] [--seconds 1.0]
-       [--delay 2] [--repeats 5]
+       [--delay 2] [--repeats 5] [--write-results]
 
 The baseline's tripod_description and tripod_controller are taken from git
 (bench/baseline.py) under the names baseline_tripod_description and baseline_tripod_controller,
@@ -20,6 +20,9 @@ compensation and with ``--delay`` periods compensated, prints the CPU median per
   constrained_acceleration and RobotModel.feet_fk, the other callers' pieces;
 - the largest relative difference of the torques of the two implementations (bit for bit
   where the arithmetic is unchanged; the inverse dynamics' reflections changed its order).
+
+With ``--write-results`` the figures docs/performance.md quotes (the ranges over the laws, in
+ms, and the ratios to the baseline) go to docs/results/bench/controller_cost.json.
 """
 from __future__ import annotations
 
@@ -37,6 +40,7 @@ CONFIG = ROOT / "config"
 LAWS = ("dhsmc", "ismc", "id")
 PACKAGES = ("tripod_description", "tripod_controller")
 sys.path.insert(0, str(ROOT / "bench"))
+import bench_results  # noqa: E402
 from baseline import load_baseline  # noqa: E402
 
 
@@ -110,6 +114,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=1.0, help="recorded seconds of states")
     ap.add_argument("--delay", type=int, default=2, help="compensated delay (periods)")
     ap.add_argument("--repeats", type=int, default=5)
+    bench_results.add_flag(ap)
     args = ap.parse_args(argv)
     from tripod_controller.controller import make_controller
     from tripod_description import RobotModel
@@ -124,6 +129,7 @@ def main(argv=None) -> int:
     makers = {"old": old_ctrl.make_controller, "new": make_controller}
     print(f"{'':40s}{'old':>10s}{'new':>10s}{'new/old':>9s}")
     row = lambda name, a, b: print(f"{name:40s}{a:10.1f}{b:10.1f}{b / a:9.2f}")  # noqa
+    measured: dict[tuple, dict] = {}  # (delay, law) -> {"old", "new", "prediction"} us
     for delay in (0, args.delay):
         sc = replace(scenario, command_delay_periods=delay)
         for law in LAWS:
@@ -140,12 +146,15 @@ def main(argv=None) -> int:
                 cost[v] = cpu_median(lambda k, c=c: c.compute(t[k], q[k], qd[k]), n,
                                      args.repeats, reset=c.reset)
             row(f"{law} compute, delay {delay}", cost["old"], cost["new"])
+            measured[delay, law] = dict(cost)
             split = {v: parts(ctrls[v], t, q, qd, robots[v].make_data())
                      for v in ("old", "new")}
             for name in split["new"]:
-                row(f"  {name}", *(cpu_median(split[v][name], n, args.repeats,
-                                              reset=ctrls[v].reset)
-                                   for v in ("old", "new")))
+                part = [cpu_median(split[v][name], n, args.repeats, reset=ctrls[v].reset)
+                        for v in ("old", "new")]
+                row(f"  {name}", *part)
+                if name == "delay prediction":
+                    measured[delay, law]["prediction"] = part[1]
             print(f"  torques: largest relative difference {dtau:.1e}")
     print("\nthe other callers' pieces")
     data = {v: robots[v].make_data() for v in robots}
@@ -159,7 +168,36 @@ def main(argv=None) -> int:
           for f in (old_rm.constrained_acceleration, constrained_acceleration)))
     row("RobotModel.feet_fk", *(cpu_median(lambda k, v=v: robots[v].feet_fk(q[k]), n,
                                             args.repeats) for v in ("old", "new")))
+    if args.write_results:
+        bench_results.write_results(
+            "controller_cost", figures(measured, args.delay),
+            command=".venv/bin/python bench/controller_cost.py --write-results "
+            f"--baseline {args.baseline} --seconds {args.seconds:g} --delay {args.delay}",
+            baseline={f"{law}.delay{d}.old_us": round(m["old"], 2)
+                      for (d, law), m in measured.items()},
+            provenance=f"bench/controller_cost.py: CPU medians per call (thread_time) over "
+            f"{args.repeats} passes, this tree beside {args.baseline} in the same process")
     return 0
+
+
+def _span(values) -> list[float]:
+    """[min, max] in ms of CPU medians given in us, to the microsecond."""
+    return [round(min(values) / 1e3, 3), round(max(values) / 1e3, 3)]
+
+
+def figures(measured: dict, delay: int) -> dict:
+    """docs/performance.md's figures: over the three laws, without delay and with ``delay``
+    periods compensated, the new code's cost, the old one's and their ratio."""
+    out: dict = {"delay_periods": delay}
+    for d, name in ((0, "no_delay"), (delay, "delay")):
+        ms = [m for (dd, _), m in measured.items() if dd == d]
+        out[f"{name}.compute_ms"] = _span([m["new"] for m in ms])
+        out[f"{name}.old_compute_ms"] = _span([m["old"] for m in ms])
+        ratios = [m["new"] / m["old"] for m in ms]
+        out[f"{name}.ratio"] = [round(min(ratios), 3), round(max(ratios), 3)]
+    out["delay.prediction_ms"] = _span([m["prediction"] for (d, _), m in measured.items()
+                                        if d == delay and "prediction" in m])
+    return out
 
 
 if __name__ == "__main__":

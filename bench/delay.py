@@ -149,6 +149,14 @@ def figures(results: dict, laws: list[str], delays: list[int]) -> dict:
                     results[(law, d, False)]["base_xy_rmse_mm"], 4)
     for d in (delays[0], delays[-1]):
         out[f"dhsmc.d{d}.torque_tv_nm_s"] = round(results[("dhsmc", d, True)]["torque_tv_per_s"], 1)
+    out["max_delay_periods"] = max(delays)
+    kept = [d for d in delays if all(results[(law, e, True)]["kept_footing"]
+                                     for law in laws for e in delays if e <= d)]
+    out["compensated_kept_up_to_periods"] = max(kept) if kept else "none"
+    out["compensated_kept_up_to_ms"] = 2 * max(kept) if kept else "none"
+    for law in ("dhsmc", "ismc"):
+        fell = [d for d in delays if d > 0 and not results[(law, d, False)]["kept_footing"]]
+        out[f"{law}.uncompensated_falls_from_periods"] = min(fell) if fell else "never"
     return out
 
 

@@ -2,7 +2,7 @@
 
 Usage:
   .venv/bin/python bench/stall.py pause [--laws dhsmc ismc id] [--factors 0.25 1]
-                                        [--pauses 0.1 0.5 2] [--at 1.6]
+                                        [--pauses 0.1 0.5 2] [--at 1.6] [--write-results]
   .venv/bin/python bench/stall.py kill  [--laws dhsmc] [--nodes estimator_node controller_node]
                                         [--modes free lock] [--at 1.0] [--no-respawn]
 
@@ -14,7 +14,8 @@ Each run is judged from its recording alone (tripod_bringup.analysis, as ``tripo
 kept_footing (CoM inside the support triangle, no foot slipping 3 mm), the CoM margin
 (target > 50 mm) and the largest slip (target < 3 mm), and the simulator's last
 /diagnostics in the recording (``command_timeouts``, ``drive_hold_s``); with the launcher's
-exit code and its restart line.
+exit code and its restart line. ``pause --write-results`` writes the 0.25x runs' figures, the
+ones docs/contract_and_failures.md's pause table quotes, to docs/results/bench/stall_pause.json.
 
 Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own.
 """
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py, bench/soak.py
+import bench_results  # noqa: E402
 from domains import bench_domain_id  # noqa: E402
 from soak import Follower, node_pids  # noqa: E402
 
@@ -109,7 +111,9 @@ def one_run(domain_id: int, out: Path, name: str, args: list[str], at_s: float, 
             **judge(record, t_back)}
 
 
-def pause(opts, domain_id: int, out: Path) -> None:
+def pause(opts, domain_id: int, out: Path) -> dict:
+    """{(law, factor, pause s): one_run's result}, printed as they finish."""
+    results = {}
     print(f"{'law':<6} {'factor':>6} {'pause s':>7} {'exit':>4} {'footing':>7} "
           f"{'margin mm':>9} {'slip mm':>7} {'timeouts':>8} {'hold s':>7} {'late':>6}  "
           "through the hold: margin mm, slip mm (to t s)")
@@ -129,6 +133,37 @@ def pause(opts, domain_id: int, out: Path) -> None:
                       f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
                       f"{r['drive_hold_s']:>7} {r['late_commands']:>6}  {r['held_margin_mm']:.1f}, "
                       f"{r['held_slip_mm']:.2f} (to {r['t_back']:.3f})", flush=True)
+                results[law, rtf, p] = r
+    return results
+
+
+DOC_FACTOR = 0.25  # the pause table of docs/contract_and_failures.md: the 0.25x runs
+
+
+def pause_figures(results: dict) -> dict:
+    """The pause table's figures: per law and pause P (key ``p0_5`` for 0.5 s) the footing
+    ("kept" or "lost"), the CoM margin and the largest slip of the whole run and through the
+    hold; per P the pause and the drives' hold in ms of sim time, the range over the laws."""
+    out: dict = {}
+    pauses = sorted({p for (_, f, p) in results if f == DOC_FACTOR})
+    for p in pauses:
+        name = f"p{p:g}".replace(".", "_")
+        out[f"{name}.pause_s"] = p
+        held = [r["drive_hold_s"] for (_, f, pp), r in results.items()
+                if f == DOC_FACTOR and pp == p and isinstance(r["drive_hold_s"], (int, float))]
+        if held:
+            out[f"{name}.held_ms"] = [round(min(held) * 1e3), round(max(held) * 1e3)]
+        for (law, f, pp), r in results.items():
+            if f != DOC_FACTOR or pp != p:
+                continue
+            k = f"{law}.{name}"
+            out[f"{k}.footing"] = "kept" if r["kept_footing"] else "lost"
+            out[f"{k}.com_margin_mm"] = round(r["margin_mm"], 3)
+            out[f"{k}.slip_mm"] = round(r["slip_mm"], 3)
+            out[f"{k}.slip_m"] = round(r["slip_mm"] / 1e3, 4)
+            out[f"{k}.hold_com_margin_mm"] = round(r["held_margin_mm"], 3)
+            out[f"{k}.hold_slip_mm"] = round(r["held_slip_mm"], 3)
+    return out
 
 
 def kill(opts, domain_id: int, out: Path) -> None:
@@ -158,6 +193,7 @@ def main(argv=None) -> int:
     p.add_argument("--pauses", nargs="+", type=float, default=[0.1, 0.5, 2.0],
                    help="wall seconds stopped")
     p.add_argument("--at", type=float, default=1.6, help="sim time of the stop")
+    bench_results.add_flag(p)
     k = sub.add_parser("kill", help="kill a node (SIGKILL) in a run with --respawn")
     k.add_argument("--laws", nargs="+", default=["dhsmc"])
     k.add_argument("--nodes", nargs="+", default=["estimator_node", "controller_node"])
@@ -179,7 +215,21 @@ def main(argv=None) -> int:
         ["--set", "sim_node", f"drives.command_timeout_s:={opts.command_timeout:g}"]
     print(f"tripod stall ({opts.what}): load average {os.getloadavg()[0]:.2f}, "
           f"ROS_DOMAIN_ID={opts.domain_id}, recordings in {out}", flush=True)
-    (pause if opts.what == "pause" else kill)(opts, domain_id=opts.domain_id, out=out)
+    if opts.what == "kill":
+        kill(opts, domain_id=opts.domain_id, out=out)
+        return 0
+    if opts.write_results and DOC_FACTOR not in opts.factors:
+        ap.error(f"--write-results: the docs quote the {DOC_FACTOR:g}x runs (--factors)")
+    results = pause(opts, domain_id=opts.domain_id, out=out)
+    if opts.write_results:
+        bench_results.write_results(
+            "stall_pause", pause_figures(results),
+            command=".venv/bin/python bench/stall.py pause --write-results --laws "
+            f"{' '.join(opts.laws)} --factors {' '.join(f'{f:g}' for f in opts.factors)} "
+            f"--pauses {' '.join(f'{p:g}' for p in opts.pauses)} --at {opts.at:g}",
+            provenance=f"bench/stall.py pause: each run once, recorded, judged from the "
+            f"recording alone; the {DOC_FACTOR:g}x runs; the controller stopped (SIGSTOP) at "
+            f"t = {opts.at:g} s for P s of wall time")
     return 0
 
 

@@ -46,6 +46,16 @@ def test_no_measured_figure_is_typed_in(page):
                        "tools/doc_figures.CONSTANTS with the reason):\n" + "\n".join(found))
 
 
+@pytest.mark.parametrize("page", df.PAGES, ids=lambda p: str(p.relative_to(REPO)))
+def test_no_marker_where_markdown_shows_it_as_text(page):
+    """An HTML comment in a code span, a heading, or a link's or picture's text is shown as
+    written (or changes the heading's anchor): a figure there cannot be a marker."""
+    text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
+    bad = [m.group(0)[:80] for pattern in (df.CODE_SPAN, r"^#+ .*$", r"!?\[[^\]]*\]\(")
+           for m in re.finditer(pattern, text, flags=re.M) if "<!--fig:" in m.group(0)]
+    assert not bad, bad
+
+
 def test_every_allowed_constant_is_still_quoted():
     """An allow-list entry that matches nothing is dead weight that could later hide a figure."""
     text = "\n".join(df.prose_for_figures(p.read_text()) for p in df.CHECKED_PAGES)
@@ -60,10 +70,11 @@ def test_every_results_file_states_its_provenance():
         assert data["command"] and data["measured"] and data["provenance"], name
         assert "cpus" in data["machine"] and "load_average" in data["machine"], name
         assert data["figures"], f"{name}.json quotes nothing"
-    # every figure of a results file is quoted somewhere (a stale key is found, not kept)
+    # every figure of a file seeded by hand is quoted somewhere (a stale key is found, not
+    # kept); a file a bench writes may hold more than the pages quote
     used = df.used_keys()
-    unused = [f"{n}.{k}" for n, d in sources.items() for k in d["figures"]
-              if f"{n}.{k}" not in used]
+    unused = [f"{n}.{k}" for n, d in sources.items() if d["provenance"].startswith("seeded")
+              for k in d["figures"] if f"{n}.{k}" not in used]
     assert not unused, unused
 
 
@@ -124,3 +135,48 @@ def test_a_bench_writes_a_results_file_the_pages_can_quote(tmp_path):
     with pytest.raises(ValueError, match="figures"):
         bench_results.write_results("y", {"a": {"nested": 1}}, command="c", provenance="p",
                                     directory=tmp_path, fill_docs=False)
+
+
+def _bench(name: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", REPO / "bench" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _quoted(source: str) -> set[str]:
+    return {k.split(".", 1)[1] for k in df.used_keys() if k.split(".", 1)[0] == source}
+
+
+LAWS = ("dhsmc", "ismc", "id")
+
+
+def test_bench_delay_writes_every_figure_the_pages_quote():
+    """A bench run with --write-results replaces its file: every key the pages quote from it
+    must be one the bench writes (else the next run leaves the page naming a missing
+    figure). Synthetic results in the bench's own shape."""
+    delays = list(range(7))
+    results = {(law, d, c): {"base_xy_rmse_mm": 0.4 + d / 10, "kept_footing": c or d < 3,
+                             "torque_tv_per_s": 500.0}
+               for law in LAWS for d in delays for c in (True, False)}
+    written = _bench("delay").figures(results, list(LAWS), delays)
+    assert _quoted("delay") <= set(written), _quoted("delay") - set(written)
+    assert written["dhsmc.uncompensated_falls_from_periods"] == 3
+
+
+def test_bench_controller_cost_writes_every_figure_the_pages_quote():
+    measured = {(d, law): {"old": 170.0, "new": 62.0, **({"prediction": 280.0} if d else {})}
+                for d in (0, 2) for law in LAWS}
+    written = _bench("controller_cost").figures(measured, 2)
+    assert _quoted("controller_cost") <= set(written), _quoted("controller_cost") - set(written)
+    assert written["no_delay.compute_ms"] == [0.062, 0.062]
+
+
+def test_bench_stall_pause_writes_every_figure_the_pages_quote():
+    results = {(law, f, p): {"kept_footing": p < 0.5, "margin_mm": 96.9, "slip_mm": 0.6,
+                             "held_margin_mm": 96.9, "held_slip_mm": 0.5,
+                             "drive_hold_s": 0.015 + p / 4}
+               for law in LAWS for f in (0.25, 1.0) for p in (0.1, 0.5, 2.0)}
+    written = _bench("stall").pause_figures(results)
+    assert _quoted("stall_pause") <= set(written), _quoted("stall_pause") - set(written)
+    assert written["p0_1.held_ms"] == [40, 40] and written["dhsmc.p2.footing"] == "lost"

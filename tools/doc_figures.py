@@ -16,9 +16,10 @@ output, with its provenance: the command, when, the machine (CPUs, load average)
 figures were obtained. A figure whose source is a test's measured value lives in
 ``docs/results/tests/`` and that test checks its measurement against the file. ``tune_report``
 names the committed `make tune` report, docs/results/tune_report.md, read as it is (see
-`report_figures`). The text between the markers is the value formatted by the marker's format
-(a Python format spec; a list is a range, its ends joined by "–"), else by the shortest form
-that gives the value back.
+`report_figures`); ``metrics`` the committed `make demo` metrics, docs/results/metrics.json
+(``metrics.dhsmc_ukf.base_xy_rmse_mm``). The text between the markers is the value formatted
+by the marker's format (a Python format spec; a list is a range, its ends joined by "–"),
+else by the shortest form that gives the value back.
 
 Without ``--check`` it rewrites every marker's text from its source (`make readme` runs it
 after tools/readme_results.py, a bench with ``--write-results`` after writing its file). With
@@ -38,6 +39,7 @@ REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "docs" / "results"
 SOURCE_DIRS = (RESULTS / "bench", RESULTS / "tests")
 REPORTS = {"tune_report": RESULTS / "tune_report.md"}
+METRICS = RESULTS / "metrics.json"  # `make demo`'s, source ``metrics``
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 # what every results file states besides its figures: how they were obtained
 PROVENANCE_KEYS = ("command", "measured", "machine", "provenance", "figures")
@@ -123,9 +125,21 @@ def report_figures(path: Path) -> dict[str, str]:
     return out
 
 
+def demo_metrics(path: Path = METRICS) -> dict[str, float]:
+    """``<run>.<metric>``: every metric of `make demo`'s committed docs/results/metrics.json
+    (the README's results table, tools/readme_results.py)."""
+    runs = json.loads(path.read_text()) if path.is_file() else []
+    return {f"{m['recording']}.{k}": v for m in runs for k, v in m.items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
 def lookup(key: str, sources: dict[str, dict], reports: dict[str, dict[str, str]]):
     """The value of figure ``source.name``; FigureError naming what is missing."""
     source, _, name = key.partition(".")
+    if source == "metrics":
+        if name not in reports["metrics"]:
+            raise FigureError(f"no metric {name} in {METRICS.relative_to(REPO)}")
+        return reports["metrics"][name]
     if source in REPORTS:
         if name not in reports[source]:
             raise FigureError(f"no figure {name} in {REPORTS[source].relative_to(REPO)}")
@@ -172,9 +186,7 @@ def fill(text: str, where: str, sources, reports) -> tuple[str, list[str]]:
 # --- figures nobody sources ---------------------------------------------------------------
 
 # The pages whose measured figures must all come from a source (issue 29 §2).
-CHECKED_PAGES = [REPO / p for p in ("README.md", "docs/performance.md", "docs/results.md",
-                                    "docs/sweep_and_tuning.md", "docs/contract_and_failures.md",
-                                    "docs/terrain.md")]
+CHECKED_PAGES = PAGES
 UNITS = (r"(?:ms|µs|us|%|mm|cm|m|x|×|s|MB|kB|GB|Hz|kHz|N m/s|N m|min|h|°|kg|rad/s²|rad/s|"
          r"periods|messages|cells|runs|trials|seeds|workers)")
 # a number with a unit of measurement, or any decimal number (a ratio, a real-time factor)
@@ -191,7 +203,7 @@ CONSTANTS = [
     (r"\b2 ms(?= (?:control )?period)|\b2 ms(?= \(|\))|per 2 ms|2 ms control period",
      "the control period (config/scenario.yaml control_period_s; test_pinned_constants)"),
     (r"7\.3 s|3650 periods|the 9 cm square|9 cm square|go to 90°|a 3 N m shock|1\.0 to 1\.25 s|"
-     r"1\.5 N m\s+load from 1\.5 s|unknown 1 kg payload|scenario's 3 N m|"
+     r"1\.5 N m\s+load from 1\.5 s|(?:unknown|with a) 1 kg payload|scenario's 3 N m|"
      r"(?:κ × |a |for κ × )3 N m|3 N m (?:on|disturbance)"
      r"|0\.2 s segment|at 2\.0 s|from 1\.5 s|1\.25 s\b|at t = 1\.[06] s|at 2 s\b",
      "the paper scenario and its disturbance schedule (config/scenario.yaml; pinned by "
@@ -199,7 +211,7 @@ CONSTANTS = [
     (r"6 N m(?: hip-yaw)? motor|arm joint 3's 3 N m|up to 1\.5 kg|9 N m shock|7\.5 N m",
      "the MJCF torque limits (test_pinned_constants) and the scaled disturbance they face"),
     (r"slips? 3 mm|(?:> |the )3 mm(?: limit)?|3 cm below|50 mm requirement|the 1 mm band|"
-     r"inradius 150 mm|100 mm × |1 mm (?:band|motion-capture)|within 2 mm|target 2 mm",
+     r"inradius (?:is )?150 mm|100 mm × |1 mm (?:band|motion-capture)|within 2 mm|target 2 mm",
      "the footing and settling thresholds (AnalysisConfig, metrics.py) and the issues' targets"),
     (r"every 2 s|0\.5 s (?:ahead|plus)|100× the wall|50 ms older|\(25, 50 ms\)|= 10 ms|"
      r"after 0\.1 s|"
@@ -219,8 +231,21 @@ CONSTANTS = [
      r"0\.3\)|≤ 0\.3 ms|≤ 2\.5 s|≤ 60 s|≥ 50 %|≤ 15 us|< 5 %|< 2 %|< 0\.5 % aimed|under 1 %|"
      r"1\.5x over",
      "issue 24's and 25's targets, and the rate advice's rule (tripod_bringup/rate_advice.py)"),
-    (r"Python 3\.11|a 300 s timeout|License 2\.0|127\.0\.0\.1|1e-\d+",
-     "versions, addresses and tolerances of the code, not figures"),
+    (r"Python 3\.11|a 300 s timeout|License 2\.0|127\.0\.0\.1|1e-\d+|\d+\.\d+\.\d+(?:\.\d+)?|"
+     r"§ \d+\.\d+",
+     "versions, addresses, the paper's section numbers and tolerances of the code, not figures"),
+    (r"(?s)\| base \(cylinder r 0\.12.*?\*\*8\.05\*\*|base 0\.11 m high.*?0\.02 N m s damping|"
+     r"10, a 4 ms\s+and two|1 kHz",
+     "the MJCF's own definition: masses, lengths, limits, the stance keyframe, the contact "
+     "parameters (tests/test_description.py pins the total mass and the stance's reach)"),
+    (r"= 1\.5 × the disturbanc|= 1\.5 ε|ds/dt = −100 s|a 2 ms grid|arm joints 1 and 3 to 90°|"
+     r"the next 500 periods|"
+     r"encoders 500 Hz, 1 mrad, 0\.1 rad/s; IMU 250 Hz; base pose 100 Hz, 1 mm|"
+     r"target 80 %|targets are below 0\.5 and 0\.3|bounds it at 0\.7 mm|"
+     r"queues of 1000 per topic, 2 s at 500 Hz|in 2 ms batches|every 0\.1 s|\(default 4 s\)|"
+     r"\(2 s\)|stretched 0\.25 s|beyond 0\.1 s",
+     "the shipped gains' rule, the sensor defaults, node and recorder parameters, the tests' "
+     "own bounds and the reviewer's mutant (config/*.yaml, the nodes, tests/, issue 26)"),
 ]
 
 
@@ -257,6 +282,10 @@ def allowed_patterns() -> list[tuple[str, str]]:
                          "an input scale of a grid or a run (input_scales)")]
 
 
+# a code span, which may run over a line break but not over a paragraph's end
+CODE_SPAN = r"`(?:[^`\n]|\n(?!\n))*`"
+
+
 def _blank(m: re.Match) -> str:
     return re.sub(r"[^\n]", " ", m.group(0))
 
@@ -266,7 +295,7 @@ def prose_for_figures(text: str) -> str:
     blocks and spans, the figure markers, tools/readme_results.py's generated blocks, links'
     targets, HTML comments."""
     for pattern in (r"^```.*?^```", r"<!-- readme_results:(\w+) begin.*?readme_results:\1 end -->",
-                    MARKER.pattern, r"<!--.*?-->", r"`[^`\n]*`", r"\]\([^)\s]*\)"):
+                    MARKER.pattern, r"<!--.*?-->", CODE_SPAN, r"\]\([^)\s]*\)"):
         text = re.sub(pattern, _blank, text, flags=re.S | re.M)
     return text
 
@@ -295,6 +324,7 @@ def run(check: bool, pages=PAGES) -> list[str]:
     """Fill (or, with ``check``, compare) every page; the differences found."""
     sources = load_sources()
     reports = {name: report_figures(path) for name, path in REPORTS.items()}
+    reports["metrics"] = demo_metrics()
     found = []
     for page in pages:
         text = page.read_text()
