@@ -57,3 +57,23 @@ def test_dhsmc_tracks_within_twice_its_measured_error_on_noisier_encoders(runs, 
     rmse = runs["dhsmc", scale]["base_xy_rmse_mm"]
     print(f"DHSMC at {scale:g}x noise: base RMSE {rmse:.3f} mm")
     assert rmse <= DHSMC_RMSE_MM[scale]
+
+
+# The docs' noise table quotes these runs (docs/results/tests/noise_robustness.json, filled
+# into docs/results.md by tools/doc_figures.py): the test is the figures' source. A ClosedLoop
+# run is exact from its seed, so the only tolerance is the table's rounding to 0.01 mm (half
+# of it, and a little for the last bit).
+DOC_ROUNDING_MM = 0.005 + 1e-9
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("law", CONTROLLERS)
+def test_the_docs_noise_table_is_this_measurement(runs, law, scale):
+    import json
+    from pathlib import Path
+    path = Path(__file__).resolve().parent.parent / "docs/results/tests/noise_robustness.json"
+    quoted = json.loads(path.read_text())["figures"][f"{law}.{scale:g}x.base_xy_rmse_mm"]
+    measured = runs[law, scale]["base_xy_rmse_mm"]
+    assert abs(measured - quoted) <= DOC_ROUNDING_MM, (
+        f"{law} at {scale:g}x: measured {measured:.4f} mm, {path.name} quotes {quoted}: "
+        "write the measured value there and run tools/doc_figures.py")

@@ -190,3 +190,22 @@ def test_raw_sensor_dhsmc_loses_its_footing_at_twice_the_noise(metrics, seed):
           f"{m['foot_slip_max_mm']:.0f} mm, {m['samples']} periods")
     assert not m["kept_footing"]
     assert m["samples"] < N_PERIODS  # cut by the fall, not a marginal slip at the end
+
+
+# --- the docs' figures of these runs ---------------------------------------------------------
+# docs/results/tests/closed_loop_seed0.json holds the seed-0 base RMSE docs/results.md quotes
+# (its text and its noise table's 1x column, filled by tools/doc_figures.py): this test is
+# their source. A ClosedLoop run is exact from its seed, so the tolerance is the pages'
+# rounding to 0.01 mm (half of it, and a little for the last bit).
+DOC_ROUNDING_MM = 0.005 + 1e-9
+
+
+@pytest.mark.parametrize("law", CONTROLLERS)
+def test_the_docs_seed_0_figures_are_these_runs(metrics, law):
+    import json
+    path = Path(__file__).resolve().parents[1] / "docs/results/tests/closed_loop_seed0.json"
+    quoted = json.loads(path.read_text())["figures"][f"{law}.base_xy_rmse_mm"]
+    measured = metrics[law, "ukf", 1.0, 0]["base_xy_rmse_mm"]
+    assert abs(measured - quoted) <= DOC_ROUNDING_MM, (
+        f"{law}: measured {measured:.4f} mm, {path.name} quotes {quoted}: write the measured "
+        "value there and run tools/doc_figures.py")

@@ -32,13 +32,35 @@ def flat():
     return base_xy_rmse_mm()
 
 
-def test_the_base_estimate_on_3_cm_of_roughness_is_within_2x_of_flat_ground(flat):
+@pytest.fixture(scope="module")
+def rough():
+    return base_xy_rmse_mm(terrain_heights_m=(0.03, -0.03, 0.0))
+
+
+def test_the_base_estimate_on_3_cm_of_roughness_is_within_2x_of_flat_ground(flat, rough):
     """The issue's bound. Measured (seed 1, the paper's scenario): 0.110 mm flat, 0.097 mm
     with the front foot 3 cm up and the back left one 3 cm down; an estimator that rolled
     its feet with their heights above z = 0 as radius (the kinematics before issue 28) gated
     388 encoder samples there and was 4.9 mm off (44x)."""
-    rough, loop = base_xy_rmse_mm(terrain_heights_m=(0.03, -0.03, 0.0))
+    rough, loop = rough
     assert rough < 2.0 * flat[0]
     # the filter stayed consistent: a few gated samples, as on flat ground (3)
     assert loop.estimator.status.gated["encoders"] < 20
     assert loop.estimator.status.reinitializations == 0
+
+
+# docs/terrain.md quotes these two runs from docs/results/tests/terrain_closed_loop.json
+# (tools/doc_figures.py): this test is their source. ClosedLoop is exact from its seed, so
+# the tolerance is the page's rounding to 0.001 mm (half of it, and a little for the last bit).
+DOC_ROUNDING_MM = 0.0005 + 1e-9
+
+
+def test_the_docs_terrain_estimate_figures_are_these_runs(flat, rough):
+    import json
+    path = Path(__file__).resolve().parents[1] / "docs/results/tests/terrain_closed_loop.json"
+    quoted = json.loads(path.read_text())["figures"]
+    for name, measured in (("flat", flat[0]), ("rough_3cm", rough[0])):
+        want = quoted[f"{name}.base_estimate_xy_rmse_mm"]
+        assert abs(measured - want) <= DOC_ROUNDING_MM, (
+            f"{name}: measured {measured:.4f} mm, {path.name} quotes {want}: write the "
+            "measured value there and run tools/doc_figures.py")
