@@ -2,7 +2,11 @@
 
 Usage: .venv/bin/python bench/pipeline.py [--slowdown 1.5] [--lock-step-s 1.5]
        [--free-run-s 3] [--recorded-free-run-s 10] [--multi-lock-step-s 2] [--estimator-s 1]
-       [--no-baselines] [--domain-id N]
+       [--no-baselines] [--domain-id N] [--write-results]
+
+``--write-results`` writes the figures docs/performance.md's table quotes to
+docs/results/bench/pipeline.json (``pipeline_slowdown_1_5.json`` with ``--slowdown 1.5``) and
+refills the pages (bench/bench_results.py).
 
 ``--slowdown F`` runs every measurement on a machine F times slower (bench/slowdown.py: one
 busy process per CPU takes 1 - 1/F of it, at the loop's SCHED_FIFO priority); the targets
@@ -76,6 +80,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
 from domains import bench_domain_id  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/estimator.py
+import bench_results  # noqa: E402
 from estimator import estimator_row, measure_estimator, record  # noqa: E402
 from markers import marker_cost, print_marker_cost  # noqa: E402
 from slowdown import Slowdown  # noqa: E402
@@ -636,6 +641,7 @@ def parse_args(argv=None):
     ap.add_argument("--slowdown", type=float, default=1.0,
                     help="run everything on a machine this many times slower (bench/slowdown.py: "
                     "busy processes take 1 - 1/F of every CPU at the loop's SCHED_FIFO priority)")
+    bench_results.add_flag(ap)
     ap.add_argument("--domain-id", type=int,
                     default=bench_domain_id(),
                     help="ROS_DOMAIN_ID of this bench (default $ROS_DOMAIN_ID, else from the "
@@ -653,13 +659,63 @@ def parse_args(argv=None):
     return opts
 
 
+def results_name(slowdown: float) -> str:
+    """The results file of a run: pipeline, or pipeline_slowdown_1_5 for --slowdown 1.5."""
+    return "pipeline" if slowdown == 1.0 else f"pipeline_slowdown_{slowdown:g}".replace(".", "_")
+
+
+def figures(*, chain, chain_raw, slowed: bool, inproc, bare, multi, free, recorded, est, ctrl,
+            cell, load_average: float, wall_s: float) -> dict:
+    """The figures docs/performance.md's table quotes, by the keys its markers name: the
+    chain (CPU, or the callbacks' wall time on a slowed machine, and the critical path), the
+    in-process, multi-process and recorded free runs, the UKF step, Controller.compute and a
+    sweep cell; the baselines of the same run beside them."""
+    key, crit = ("total_wall", "critical_wall") if slowed else ("total", "critical")
+    n = chain["nodes"]
+    rr = recorded["recording"]
+    out = {"load_average": round(load_average, 2), "bench_minutes": round(wall_s / 60, 1),
+           "chain.cpu_ms": chain["total"], "chain.sim_cpu_ms": n["sim_node"],
+           "chain.estimator_cpu_ms": n["estimator_node"],
+           "chain.controller_cpu_ms": n["controller_node"],
+           "chain.critical_path_ms": chain[crit],
+           "chain.critical_path_over_target_ms": round(chain[crit] - TARGETS["critical_ms"], 4),
+           "chain.raw_cpu_ms": chain_raw[key],
+           "in_process.rtf": inproc[False]["rtf"], "in_process.raw_rtf": inproc[True]["rtf"],
+           "in_process.bare_plant_rtf": bare["rtf"],
+           "multi_process.rtf": multi["rtf"], "multi_process.latency_p50_ms": multi["p50"],
+           "multi_process.latency_p99_ms": multi["p99"],
+           "free_run_1x.rtf": rr["rtf"], "free_run_1x.late_pct": rr["late_pct"],
+           "free_run_1x.measurements": rr.get("measurements", 0),
+           "free_run_1x.periods_without_estimate_or_command": sum(rr["missing"].values()),
+           "free_run_1x.sim_counted_late_pct": recorded["late"],
+           "free_run_1x.no_recorder_late_pct": free[False, "auto"]["late"],
+           "ukf_step.cpu_median_ms": est["ours"]["cpu_median_ms"],
+           "ukf_step.filterpy_cpu_median_ms": est["plain"]["cpu_median_ms"],
+           "controller_compute.cpu_median_ms": ctrl["cpu"]["compute"],
+           "controller_compute.reference_ms": ctrl["cpu"]["reference lookup"],
+           "controller_compute.law_ms": ctrl["cpu"]["law"],
+           "controller_compute.robot_terms_ms": ctrl["cpu"]["robot terms"],
+           "controller_compute.inverse_dynamics_ms": ctrl["cpu"]["inverse dynamics"],
+           "mj_step_ms": ctrl["mj_step_ms"]}
+    if slowed:
+        out["chain.wall_ms"] = chain["total_wall"]
+    for k, name in (((False, "0"), "normal_priority_late_pct"), ((True, "auto"), "raw_late_pct")):
+        if k in free:
+            out[f"free_run_1x.{name}"] = free[k]["late"]
+    if cell is not None:
+        out["sweep_cell.cpu_s"] = cell["cpu_s"]
+        out["sweep_cell.first_cpu_s"] = cell["first_cpu_s"]
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in out.items()}
+
+
 def main(argv=None) -> int:
     opts = parse_args(argv)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(opts.domain_id)
     t_start = time.monotonic()
+    load_at_start = os.getloadavg()[0]
     print(f"tripod pipeline bench: {os.cpu_count()} CPUs, load average "
-          f"{os.getloadavg()[0]:.2f}, ROS_DOMAIN_ID={opts.domain_id}, {RATE_HZ:g} Hz control",
+          f"{load_at_start:.2f}, ROS_DOMAIN_ID={opts.domain_id}, {RATE_HZ:g} Hz control",
           flush=True)
     log_dir = Path(tempfile.mkdtemp(prefix="tripod_bench_pipeline_"))
 
@@ -836,6 +892,20 @@ def main(argv=None) -> int:
               f"{r['recorder'] or '-'}; launcher: {' | '.join(x['launcher_tail'])}")
     print(f"\nbench wall time {time.monotonic() - t_start:.0f} s; load average at the end "
           f"{os.getloadavg()[0]:.2f}")
+    if opts.write_results:
+        bench_results.write_results(
+            results_name(opts.slowdown),
+            figures(chain=chain, chain_raw=chain_raw, slowed=slowed, inproc=inproc, bare=bare,
+                    multi=multi, free=free, recorded=recorded, est=est, ctrl=ctrl, cell=cell,
+                    load_average=load_at_start, wall_s=time.monotonic() - t_start),
+            command=".venv/bin/python bench/pipeline.py --write-results"
+            + (f" --slowdown {opts.slowdown:g}" if slowed else ""),
+            baseline={"chain.raw_cpu_ms": chain_raw["total"],
+                      "in_process.bare_plant_rtf": bare["rtf"],
+                      "ukf_step.filterpy_cpu_median_ms": est["plain"]["cpu_median_ms"]},
+            provenance="bench/pipeline.py: one run, every figure beside its baseline of the "
+            "same run" + (f"; on bench/slowdown.py's machine {opts.slowdown:g}x slower, the "
+                          "chain as the callbacks' wall time" if slowed else ""))
     return 0
 
 

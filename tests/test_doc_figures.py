@@ -180,3 +180,26 @@ def test_bench_stall_pause_writes_every_figure_the_pages_quote():
     written = _bench("stall").pause_figures(results)
     assert _quoted("stall_pause") <= set(written), _quoted("stall_pause") - set(written)
     assert written["p0_1.held_ms"] == [40, 40] and written["dhsmc.p2.footing"] == "lost"
+
+
+@pytest.mark.parametrize("slowdown", (1.0, 1.5))
+def test_bench_pipeline_writes_every_figure_the_pages_quote(slowdown):
+    chain = {"total": 0.95, "total_wall": 1.75, "critical": 0.6, "critical_wall": 1.1,
+             "nodes": {"sim_node": 0.26, "estimator_node": 0.47, "controller_node": 0.21}}
+    free = {(False, "auto"): {"late": 1.0}, (False, "0"): {"late": 0.9},
+            (True, "auto"): {"late": 0.0}}
+    recorded = {"late": 4.2, "recording": {"rtf": 1.0, "late_pct": 1.0, "measurements": 4451,
+                                           "missing": {"/joint_states": 0}}}
+    ctrl = {"cpu": {"compute": 0.065, "reference lookup": 0.005, "law": 0.011,
+                    "robot terms": 0.023, "inverse dynamics": 0.021}, "mj_step_ms": 0.018}
+    pipeline = _bench("pipeline")
+    written = pipeline.figures(
+        chain=chain, chain_raw=chain, slowed=slowdown > 1, inproc={False: {"rtf": 1.8},
+                                                                   True: {"rtf": 2.8}},
+        bare={"rtf": 20.0}, multi={"rtf": 0.84, "p50": 1.05, "p99": 3.6}, free=free,
+        recorded=recorded, est={"ours": {"cpu_median_ms": 0.26},
+                                "plain": {"cpu_median_ms": 5.2}},
+        ctrl=ctrl, cell={"cpu_s": 1.9, "first_cpu_s": 2.4}, load_average=1.3, wall_s=90.0)
+    name = pipeline.results_name(slowdown)
+    assert name == ("pipeline" if slowdown == 1.0 else "pipeline_slowdown_1_5")
+    assert _quoted(name) <= set(written), _quoted(name) - set(written)

@@ -6,26 +6,30 @@ issue 26 item 2).
 A figure in README.md or docs/*.md is written between two marker comments, invisible on the
 rendered page::
 
-    0.948 ms  ->  <!--fig:pipeline.chain_cpu_ms-->0.948<!--/fig--> ms
-                  <!--fig:pipeline.chain_cpu_ms .2f-->0.95<!--/fig--> ms   (a format of its own)
+    0.948 ms  ->  <!--fig:pipeline.chain.cpu_ms-->0.948<!--/fig--> ms
+                  <!--fig:pipeline.chain.cpu_ms .2f-->0.95<!--/fig--> ms   (a format of its own)
 
-``pipeline.chain_cpu_ms`` names figure ``chain_cpu_ms`` of the results file
+``pipeline.chain.cpu_ms`` names figure ``chain.cpu_ms`` of the results file
 ``docs/results/bench/pipeline.json`` (or ``docs/results/tests/pipeline.json``), written by a
 bench run with ``--write-results`` (`bench/bench_results.py`) or by hand from a run's printed
 output, with its provenance: the command, when, the machine (CPUs, load average) and how the
 figures were obtained. A figure whose source is a test's measured value lives in
-``docs/results/tests/`` and that test checks its measurement against the file. ``tune_report``
+``docs/results/tests/``; where the test reproduces it, the test checks its measurement against
+the file (tests/test_scenario_regression.py, test_noise_robustness.py,
+test_terrain_closed_loop.py). ``tune_report``
 names the committed `make tune` report, docs/results/tune_report.md, read as it is (see
 `report_figures`); ``metrics`` the committed `make demo` metrics, docs/results/metrics.json
-(``metrics.dhsmc_ukf.base_xy_rmse_mm``). The text between the markers is the value formatted
+(``metrics.dhsmc_ukf.base_xy_rmse_mm``), ``demo_timing`` its docs/results/demo_timing.json
+(`demo_timing`). The text between the markers is the value formatted
 by the marker's format (a Python format spec; a list is a range, its ends joined by "–"),
 else by the shortest form that gives the value back.
 
 Without ``--check`` it rewrites every marker's text from its source (`make readme` runs it
 after tools/readme_results.py, a bench with ``--write-results`` after writing its file). With
 ``--check`` it writes nothing and exits 1, naming the page, the figure, what the page says and
-what its source says (`tests/test_doc_figures.py` runs the same check). Exit 2: a marker naming
-no figure, or a malformed results file.
+what its source says, and every measurement-looking number of a page that is neither a marker
+nor an allowed constant (`CONSTANTS`) (`tests/test_doc_figures.py` runs the same checks).
+Exit 2: a marker naming no figure, or a malformed results file.
 """
 from __future__ import annotations
 
@@ -133,9 +137,26 @@ def demo_metrics(path: Path = METRICS) -> dict[str, float]:
             if isinstance(v, (int, float)) and not isinstance(v, bool)}
 
 
+def demo_timing(path: Path = RESULTS / "demo_timing.json") -> dict:
+    """`make demo`'s committed docs/results/demo_timing.json (what the README's timing block
+    says, tools/readme_results.py): ``wall_s``, ``analysis_s``, ``finished`` and, over its
+    runs, ``run_wall_s`` and ``run_rtf`` as [least, largest]."""
+    if not path.is_file():
+        return {}
+    d = json.loads(path.read_text())
+    runs = list(d["runs"].values())
+    span = lambda k: [min(r[k] for r in runs), max(r[k] for r in runs)]  # noqa: E731
+    return {"wall_s": d["wall_s"], "analysis_s": d["analysis_s"], "finished": d["finished"],
+            "run_wall_s": span("wall_s"), "run_rtf": span("real_time_factor")}
+
+
 def lookup(key: str, sources: dict[str, dict], reports: dict[str, dict[str, str]]):
     """The value of figure ``source.name``; FigureError naming what is missing."""
     source, _, name = key.partition(".")
+    if source == "demo_timing":
+        if name not in reports["demo_timing"]:
+            raise FigureError(f"no figure {name} in docs/results/demo_timing.json")
+        return reports["demo_timing"][name]
     if source == "metrics":
         if name not in reports["metrics"]:
             raise FigureError(f"no metric {name} in {METRICS.relative_to(REPO)}")
@@ -325,6 +346,7 @@ def run(check: bool, pages=PAGES) -> list[str]:
     sources = load_sources()
     reports = {name: report_figures(path) for name, path in REPORTS.items()}
     reports["metrics"] = demo_metrics()
+    reports["demo_timing"] = demo_timing()
     found = []
     for page in pages:
         text = page.read_text()
@@ -350,7 +372,10 @@ def main(argv=None) -> int:
     if opts.check:
         for f in found:
             print(f"{f} (make readme)", file=sys.stderr)
-        return 1 if found else 0
+        typed = [u for page in CHECKED_PAGES for u in unsourced(page, allowed_patterns())]
+        for u in typed:
+            print(f"{u}: a measured figure without a source", file=sys.stderr)
+        return 1 if found or typed else 0
     return 0
 
 
