@@ -1,6 +1,6 @@
 """The stance UKF's cost per step, new beside the old implementation, and beside filterpy.
 
-Usage: .venv/bin/python bench/estimator.py [--seconds 1.5] [--seed 0]
+Usage: .venv/bin/python bench/estimator.py [--seconds 1.5] [--seed 0] [--write-results]
 
 All filters run on the same recorded data, in the same loop, period by period (so the
 machine's load falls on all alike): the paper's scenario (config/*.yaml) as a `ClosedLoop`
@@ -29,7 +29,9 @@ noisy encoder, IMU and base pose samples.
 Accuracy validates the speed: q and q̇ RMSE of the 12 joints against the truth, and their
 ratio to the raw encoders', before the shock (0.2 s to shock_start_s: the plain filter has no
 disturbance model, ours has) and over the whole recording. `measure_estimator(seconds)` is
-what bench/pipeline.py imports for its UKF row.
+what bench/pipeline.py imports for its UKF row. ``--write-results`` writes the per-period
+figures docs/performance.md and docs/mathematics.md quote (part 1) to
+docs/results/bench/estimator.json.
 """
 from __future__ import annotations
 
@@ -41,6 +43,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/bench_results.py
+import bench_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -422,18 +427,38 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=1.5,
                     help="recorded scenario length (default 1.5: the shock at 1.0 s included)")
     ap.add_argument("--seed", type=int, default=0)
+    bench_results.add_flag(ap)
     args = ap.parse_args(argv)
     if not args.seconds > 2 * (SETTLE_S + WARMUP_PERIODS * 0.002):
         ap.error(f"--seconds must be > {2 * (SETTLE_S + WARMUP_PERIODS * 0.002):g}")
     t0 = time.perf_counter()
     rec = record(args.seconds, seed=args.seed)
-    print_steps(measure_steps(rec))
+    steps = measure_steps(rec)
+    print_steps(steps)
     print()
     r = measure_estimator(recording=rec)
     print_report(r)
     print(f"\n(recording {r['recording_wall_s']:.1f} s, total {time.perf_counter() - t0:.1f} s "
           f"wall)")
+    if args.write_results:
+        bench_results.write_results(
+            "estimator", figures(steps),
+            command=f".venv/bin/python bench/estimator.py --write-results --seconds "
+            f"{args.seconds:g} --seed {args.seed}",
+            baseline={"old_core_per_period_ms": steps["core"]["old"]},
+            provenance="bench/estimator.py part 1: CPU medians per call (thread_time), the "
+            "stance UKF beside itself before issue 24 (bench/baseline.py's BASELINE_REV) in the "
+            "same loop, on the same recorded periods")
     return 0
+
+
+def figures(steps: dict) -> dict:
+    """The core's CPU per period, new and old, and its split: the nominal robot's dynamics at
+    the mean (both filters call the same) and the rest (`measure_steps`)."""
+    c, d = steps["core"], steps["dynamics"]
+    return {"core_per_period_ms": round(c["new"], 4), "old_core_per_period_ms": round(c["old"], 4),
+            "nominal_dynamics_ms": round(d["new"], 4),
+            "rest_ms": round(c["new"] - d["new"], 4), "old_rest_ms": round(c["old"] - d["old"], 4)}
 
 
 if __name__ == "__main__":

@@ -138,9 +138,15 @@ def test_a_bench_writes_a_results_file_the_pages_can_quote(tmp_path):
 
 
 def _bench(name: str):
+    """bench/<name>.py as a module (registered: its dataclasses look themselves up)."""
     spec = importlib.util.spec_from_file_location(f"bench_{name}", REPO / "bench" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    sys.modules[spec.name] = module
+    path = list(sys.path)
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path[:] = path  # a bench puts bench/ first on the path: not for the other tests
     return module
 
 
@@ -203,3 +209,10 @@ def test_bench_pipeline_writes_every_figure_the_pages_quote(slowdown):
     name = pipeline.results_name(slowdown)
     assert name == ("pipeline" if slowdown == 1.0 else "pipeline_slowdown_1_5")
     assert _quoted(name) <= set(written), _quoted(name) - set(written)
+
+
+def test_bench_estimator_writes_every_figure_the_pages_quote():
+    steps = {"core": {"old": 0.51, "new": 0.29}, "dynamics": {"old": 0.11, "new": 0.11}}
+    written = _bench("estimator").figures(steps)
+    assert _quoted("estimator") <= set(written), _quoted("estimator") - set(written)
+    assert written["rest_ms"] == 0.18
