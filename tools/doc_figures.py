@@ -229,9 +229,9 @@ CONSTANTS = [
      r"|0\.2 s segment|at 2\.0 s|from 1\.5 s|1\.25 s\b|at t = 1\.[06] s|at 2 s\b",
      "the paper scenario and its disturbance schedule (config/scenario.yaml; pinned by "
      "test_pinned_constants), and the times an experiment acts at"),
-    (r"6 N m(?: hip-yaw)? motor|arm joint 3's 3 N m|up to 1\.5 kg|9 N m shock|7\.5 N m",
+    (r"6 N m(?: hip-yaw)? motor|arm joint 3's 3 N m|up to 1\.5 kg|9 N m\s+shock|7\.5 N m",
      "the MJCF torque limits (test_pinned_constants) and the scaled disturbance they face"),
-    (r"slips? 3 mm|(?:> |the )3 mm(?: limit)?|3 cm below|50 mm requirement|the 1 mm band|"
+    (r"slip(?:s|ped)? 3 mm|(?:> |the )3 mm(?: limit)?|3 cm below|50 mm requirement|the 1 mm band|"
      r"inradius (?:is )?150 mm|100 mm × |1 mm (?:band|motion-capture)|within 2 mm|target 2 mm",
      "the footing and settling thresholds (AnalysisConfig, metrics.py) and the issues' targets"),
     (r"every 2 s|0\.5 s (?:ahead|plus)|100× the wall|50 ms older|\(25, 50 ms\)|= 10 ms|"
