@@ -52,7 +52,7 @@ def test_no_marker_where_markdown_shows_it_as_text(page):
     written (or changes the heading's anchor): a figure there cannot be a marker."""
     text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
     bad = [m.group(0)[:80] for pattern in (df.CODE_SPAN, r"^#+ .*$", r"!?\[[^\]]*\]\(")
-           for m in re.finditer(pattern, text, flags=re.M) if "<!--fig:" in m.group(0)]
+           for m in re.finditer(pattern, text, flags=re.M) if df.MARKER.search(m.group(0))]
     assert not bad, bad
 
 

@@ -48,7 +48,8 @@ PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 # what every results file states besides its figures: how they were obtained
 PROVENANCE_KEYS = ("command", "measured", "machine", "provenance", "figures")
 
-MARKER = re.compile(r"<!--fig:([\w.#-]+)(?: ([^>]*?))?-->(.*?)<!--/fig-->", re.S)
+# a figure's text holds no '<': a marker never runs into the next one
+MARKER = re.compile(r"<!--fig:([\w.#-]+)(?: ([^>]*?))?-->([^<]*)<!--/fig-->")
 NUMBER = re.compile(r"(?<![\w.])[−-]?\d+(?:\.\d+)?")
 
 
@@ -226,7 +227,7 @@ CONSTANTS = [
     (r"7\.3 s|3650 periods|the 9 cm square|9 cm square|go to 90°|a 3 N m shock|1\.0 to 1\.25 s|"
      r"1\.5 N m\s+load from 1\.5 s|(?:unknown|with a) 1 kg payload|scenario's 3 N m|"
      r"(?:κ × |a |for κ × )3 N m|3 N m (?:on|disturbance)"
-     r"|0\.2 s segment|at 2\.0 s|from 1\.5 s|1\.25 s\b|at t = 1\.[06] s|at 2 s\b",
+     r"|0\.2 s segment|at 2\.0 s|from 1\.5 s|to 1\.25 s\b|at t = 1\.[06] s|at 2 s\b",
      "the paper scenario and its disturbance schedule (config/scenario.yaml; pinned by "
      "test_pinned_constants), and the times an experiment acts at"),
     (r"6 N m(?: hip-yaw)? motor|arm joint 3's 3 N m|up to 1\.5 kg|9 N m\s+shock|7\.5 N m",
@@ -248,7 +249,7 @@ CONSTANTS = [
     (r"Λ T ≤ 0\.2, σ T ≤ 0\.5 and ω T ≤ 0\.4|κ ∈ \[1\.1, 2\]|a 10 % margin|1\.5 × the bound|"
      r"factor 10|up to 10x|1\.1 ≤|95 %\s+(?:interval|CI)",
      "the tuning space's bounds (tripod_bringup/tune_space.py, config/tune.yaml)"),
-    (r"≤ 1\.0 ms, critical path ≤ 0\.6 ms|≥ 2\b|RTF ≥ 0\.99, < 0\.5 % late|≤ 0\.6 ms \(moonshot "
+    (r"≤ 1\.0 ms, critical path ≤ 0\.6 ms|RTF ≥ 0\.99, < 0\.5 % late|≤ 0\.6 ms \(moonshot "
      r"0\.3\)|≤ 0\.3 ms|≤ 2\.5 s|≤ 60 s|≥ 50 %|≤ 15 us|< 5 %|< 2 %|< 0\.5 % aimed|under 1 %|"
      r"1\.5x over",
      "issue 24's and 25's targets, and the rate advice's rule (tripod_bringup/rate_advice.py)"),
