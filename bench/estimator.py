@@ -78,11 +78,12 @@ class Recording:
     base_pose: tuple = ()
 
 
-def record(seconds: float, *, seed: int = 0) -> Recording:
-    """The paper's scenario under the DHSMC on the true state, ``seconds`` of it."""
+def record(seconds: float, *, seed: int = 0, scenario=None) -> Recording:
+    """The paper's scenario (or ``scenario``, a ScenarioConfig) under the DHSMC on the true
+    state, ``seconds`` of it."""
     from tripod_bringup.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
-    scenario = load_scenario(CONFIG / "scenario.yaml")
+    scenario = scenario or load_scenario(CONFIG / "scenario.yaml")
     sensors = SensorSpec.from_yaml(CONFIG / "noise.yaml")
     t0 = time.perf_counter()
     loop = ClosedLoop(scenario, controller="dhsmc", law_params=CONFIG / "dhsmc.yaml",

@@ -33,8 +33,9 @@ def flat():
 
 
 def test_the_base_estimate_on_3_cm_of_roughness_is_within_2x_of_flat_ground(flat):
-    """The issue's bound. Measured (seed 1, the paper's scenario): 0.110 mm flat, 0.097 mm
-    with the front foot 3 cm up and the back left one 3 cm down; an estimator that rolled
+    """The issue's bound. Measured (seed 1, the paper's scenario): 0.110 mm flat, 0.148 mm
+    with the front foot 3 cm up and the back left one 3 cm down (the foot heights learned,
+    `foot_heights: auto`; 0.097 mm held at the start's exact ones); an estimator that rolled
     its feet with their heights above z = 0 as radius (the kinematics before issue 28) gated
     388 encoder samples there and was 4.9 mm off (44x)."""
     rough, loop = base_xy_rmse_mm(terrain_heights_m=(0.03, -0.03, 0.0))

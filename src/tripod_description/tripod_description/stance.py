@@ -9,6 +9,11 @@ fixes every leg joint rate. The feet move only by rolling (and by the plant's sl
     stance position  c = [p_b (3), rpy (3), arm (3), foot centres x, y (3 x 2)]   (15)
     stance velocity  v = [ṗ_b (3), d rpy/dt (3), arm rates (3)]                    (9)
 
+On uneven ground the feet are 3-D landmarks (issue 28): c may carry the three foot centres'
+heights after its 15 entries, c = [..., foot centre heights (3)] (18); without them the
+heights are the kinematics' constants (``foot_heights``). The heights do not change by rolling
+(the ground is taken level under each foot), so the rates need no more than their values.
+
 `StanceKinematics` maps both ways for a batch of N states at once (the UKF pushes all its
 sigma points through it every period):
 
@@ -41,7 +46,9 @@ from tripod_description.robot_model import ARM, BASE, NQ, RobotModel
 
 NC = 15  # stance position coordinates
 NV = 9   # stance velocities
+NH = 3   # the foot centres' heights, when learned: c's columns NC to NC + NH
 FEET = slice(9, 15)  # foot centre x, y in c, leg 1 first
+HEIGHTS = slice(NC, NC + NH)  # foot centre heights in c [18] (the 3-D landmarks)
 C_ARM = slice(6, 9)
 V_ARM = slice(6, 9)
 # legs [3] x (hip x, y, z, cos yaw0, sin yaw0, l0, l1, l2, foot centre height, rolling
@@ -52,12 +59,14 @@ _HX, _HY, _HZ, _CY0, _SY0, _L0, _L1, _L2, _H, _R = range(10)
 @njit(cache=True, nogil=True, error_model="numpy")
 def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no cover - compiled
     """For each state n: if angles has rows, leg angles [n, 9]; if v has rows, leg rates
-    [n, 9] and rolling [n, 6]. c [N, 15], v [N, 9] or [0, 9]; angles [N, 9] or [0, 9]; legs
-    [3, 10] constants (the last two the height of the foot centre and the rolling radius r:
-    the contact point is r below the centre; on flat ground the two are one number, the
-    centre's height above z = 0). (What is computed follows from the arrays'
-    shapes, not from flags: a constant flag would make numba compile the kernel once for
-    each of its values.)
+    [n, 9] and rolling [n, 6]. c [N, 15] or [N, 18]; v [N, 9] or [0, 9]; angles [N, 9] or
+    [0, 9]; legs [3, 10] constants (the last two the height of the foot centre and the
+    rolling radius r: the contact point is r below the centre; on flat ground the two are one
+    number, the centre's height above z = 0). With 18 columns c's last three are the foot
+    centres' heights (the feet as 3-D landmarks, issue 28) and the table's heights are not
+    read. (What is computed follows from the arrays' shapes, not from flags: a constant flag
+    would make numba compile the kernel once for each of its values; the arrays' types are
+    the same for 15 and 18 columns, so one compiled kernel serves both.)
 
     A row that reads the same inputs as row 0, bit for bit, gets row 0's outputs without
     computing them again: the UKF's sigma points along the directions no leg depends on
@@ -71,9 +80,10 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
     # the bits of the inputs (== alone would equate 0.0 and -0.0): the base pose, the foot
     # centres and, with rates, the base velocity (the arm enters no leg's kinematics)
     c_bits, v_bits = c.view(np.int64), v.view(np.int64)
+    learned = c.shape[1] > 15  # the foot heights in c (columns 15-17), else the table's
     for n in range(c.shape[0]):
         same = n > 0
-        for k in range(15):
+        for k in range(c.shape[1]):
             if same and (k < 6 or k >= 9) and c_bits[n, k] != c_bits[0, k]:
                 same = False
         if with_rates:
@@ -118,7 +128,8 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
             wx, wy, wz = cp * cy * rd + sy * pd, -cp * sy * rd + cy * pd, sp * rd + yd
         for i in range(3):
             r = legs[i, _R]
-            dx, dy, dz = c[n, 9 + 2 * i] - px, c[n, 10 + 2 * i] - py, legs[i, _H] - pz
+            height = c[n, 15 + i] if learned else legs[i, _H]
+            dx, dy, dz = c[n, 9 + 2 * i] - px, c[n, 10 + 2 * i] - py, height - pz
             # foot centre in the base frame, f = Rᵀ d
             fx = r00 * dx + r10 * dy + r20 * dz
             fy = r01 * dx + r11 * dy + r21 * dz
@@ -197,8 +208,8 @@ stance_kinematics_kernel = stance_kinematics_rows  # (its name before issue 24)
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def generalized_kernel(c, v, legs, q, qd):  # pragma: no cover - compiled
-    """q [N, 18], q̇ [N, 18] of stance states c [N, 15], v [N, 9]
-    (`StanceKinematics.generalized`)."""
+    """q [N, 18], q̇ [N, 18] of stance states c [N, 15] (or [N, 18] with the foot heights),
+    v [N, 9] (`StanceKinematics.generalized`)."""
     n = c.shape[0]
     angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))
     stance_kinematics_rows(c, v, legs, angles, rates, rolling)
@@ -226,7 +237,11 @@ class StanceKinematics:
     terrain), so that each foot rolls with the radius foot height − ground height (on flat
     ground the foot height itself, bit for bit). The ground is taken level under each foot:
     on a slope s the contact point is off by r sin s (2.6 mm at 10 degrees) and a foot's
-    rolling by that share of its rate.
+    rolling by that share of its rate. A c of 18 columns carries its own foot heights (the
+    feet as 3-D landmarks, the estimator's learned heights): ``foot_heights`` is then not
+    used, and each foot rolls with the table's radius, ``foot_heights − ground_heights``
+    (the foot's radius less its sink: it does not change when the foot's ground is learned
+    to be a little higher or lower).
     """
 
     def __init__(self, robot: RobotModel, foot_heights=None, ground_heights=None):
@@ -275,19 +290,21 @@ class StanceKinematics:
         return rates, rolling
 
     def foot_centres(self, c) -> np.ndarray:
-        """[N, 3, 3] world foot centres (z: the foot heights) from stance positions c [N, 15]."""
+        """[N, 3, 3] world foot centres from stance positions c [N, 15] (z: the foot heights)
+        or [N, 18] (z: c's own)."""
         c = np.atleast_2d(c)
         out = np.empty((len(c), 3, 3))
-        out[:, :, 2] = self.foot_heights
+        out[:, :, 2] = c[:, HEIGHTS] if c.shape[1] > NC else self.foot_heights
         out[:, :, :2] = c[:, FEET].reshape(-1, 3, 2)
         return out
 
     def generalized(self, c, v):
-        """(q [N, 18], q̇ [N, 18]) of stance states (c [N, 15], v [N, 9])."""
+        """(q [N, 18], q̇ [N, 18]) of stance states (c [N, 15] or [N, 18], v [N, 9])."""
         c = np.ascontiguousarray(np.atleast_2d(c), dtype=np.float64)
         v = np.ascontiguousarray(np.atleast_2d(v), dtype=np.float64)
-        if v.shape != (c.shape[0], NV) or c.shape[1] != NC:
-            raise ValueError(f"c [N, {NC}] and v [N, {NV}] expected, got {c.shape}, {v.shape}")
+        if v.shape != (c.shape[0], NV) or c.shape[1] not in (NC, NC + NH):
+            raise ValueError(f"c [N, {NC} or {NC + NH}] and v [N, {NV}] expected, got "
+                             f"{c.shape}, {v.shape}")
         q, qd = np.empty((len(c), NQ)), np.empty((len(c), NQ))
         generalized_kernel(c, v, self.legs, q, qd)
         return q, qd

@@ -17,11 +17,13 @@ from tripod_msgs_py.params import load_config
 from tripod_scenario import SensorSpec
 
 NODE_KEY = "estimator_node"
+FOOT_HEIGHT_MODES = ("auto", "learned", "held")
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    # --- scaled sigma points [VdM]: 2n+1 = 67 points for the n = 33 stance state ---------
+    # --- scaled sigma points [VdM]: 2n+1 = 67 points for the n = 33 stance state (73 for
+    # the n = 36 of uneven ground, the foot heights learned) ---------------------------
     alpha: float = 0.5         # spread of the sigma points around the mean (0 < alpha <= 1)
     beta: float = 2.0          # prior knowledge of the distribution (2 is optimal for Gaussians)
     kappa: float = 0.0         # secondary scaling
@@ -30,6 +32,9 @@ class EstimatorConfig:
     q_base_orientation_rad: float = 2.0e-5
     q_arm_rad: float = 2.0e-5
     q_foot_position_m: float = 2.0e-6        # the feet's slip (they stand, up to a slow creep)
+    # a foot height, when learned: a random walk of its rolling on a slope, r ω tan(slope),
+    # and its sinking into the soft contact as its load changes (`Estimator`)
+    q_foot_height_m: float = 2.0e-6
     q_base_velocity_m_s: float = 1.0e-3
     q_base_rate_rad_s: float = 1.0e-2
     q_arm_velocity_rad_s: float = 2.0e-2
@@ -51,6 +56,10 @@ class EstimatorConfig:
     p0_base_orientation_rad: float = 0.05
     p0_arm_rad: float = 5.0e-3
     p0_foot_position_m: float = 2.0e-3
+    # the start configuration's foot heights: the leg kinematics of one encoder sample
+    # (1e-3 rad on hip pitch and knee: 0.17 mm) and the soft contact's sink (0.45 mm on the
+    # nominal model, the plant's load unknown), together 0.5 mm
+    p0_foot_height_m: float = 5.0e-4
     p0_base_velocity_m_s: float = 0.05
     p0_base_rate_rad_s: float = 0.1
     p0_arm_velocity_rad_s: float = 0.2
@@ -75,6 +84,14 @@ class EstimatorConfig:
     #                                    when the plant applied that command: the same numbers,
     #                                    only the updates left between a sample and its estimate
     enabled: bool = True               # False: the node passes raw measurements through
+    # --- the feet's heights (issue 28; DESIGN.md section 4: on uneven ground the feet become
+    # 3-D landmarks) -----------------------------------------------------------------------
+    foot_heights: str = "auto"         # learned (3 more states) | held at the start
+    #                                    configuration's | auto: learned when the start
+    #                                    configuration puts the feet on grounds further apart
+    #                                    than foot_height_tolerance_m, else held (flat ground:
+    #                                    the 33-state filter, bit for bit)
+    foot_height_tolerance_m: float = 1.0e-3
 
     def __post_init__(self):
         def bad(name, rule):
@@ -86,6 +103,8 @@ class EstimatorConfig:
             bad("beta", "a finite number >= 0")
         if not (np.isfinite(self.kappa) and 33 + self.kappa > 0):
             bad("kappa", "finite with n + kappa > 0 (n = 33)")
+        if self.foot_heights not in FOOT_HEIGHT_MODES:
+            bad("foot_heights", f"one of {FOOT_HEIGHT_MODES}")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.type == "bool" and not isinstance(v, bool):
@@ -114,7 +133,7 @@ class EstimatorConfig:
             bad("consistency_window", ">= 1")
 
     # --- derived matrices ----------------------------------------------------------------
-    def _diag(self, prefix: str) -> np.ndarray:
+    def _diag(self, prefix: str, foot_heights: bool) -> np.ndarray:
         g = lambda name: getattr(self, prefix + name)  # noqa: E731
         std = np.concatenate([
             np.full(3, g("base_position_m")), np.full(3, g("base_orientation_rad")),
@@ -123,16 +142,18 @@ class EstimatorConfig:
             np.full(3, g("arm_velocity_rad_s")),
             np.full(3, g("base_acceleration_m_s2")),
             np.full(3, g("base_angular_acceleration_rad_s2")),
-            np.full(3, g("arm_acceleration_rad_s2"))])
+            np.full(3, g("arm_acceleration_rad_s2")),
+            np.full(3 if foot_heights else 0, g("foot_height_m"))])
         return np.diag(std ** 2)
 
-    def Q(self) -> np.ndarray:
-        """[33x33] process noise covariance of one control period (stance state layout)."""
-        return self._diag("q_")
+    def Q(self, foot_heights: bool = False) -> np.ndarray:
+        """[33x33] process noise covariance of one control period (stance state layout);
+        [36x36] with the foot heights learned (``foot_heights``, their rows last)."""
+        return self._diag("q_", foot_heights)
 
-    def P0(self) -> np.ndarray:
-        """[33x33] initial covariance."""
-        return self._diag("p0_")
+    def P0(self, foot_heights: bool = False) -> np.ndarray:
+        """[33x33] initial covariance ([36x36] with the foot heights)."""
+        return self._diag("p0_", foot_heights)
 
     def noise(self, sensors: SensorSpec) -> "MeasurementNoise":
         """Standard deviations of every measurement: the sensor specification's, or this

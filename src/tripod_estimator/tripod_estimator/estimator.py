@@ -9,7 +9,9 @@ is not x = [q; q̇] (36) but (DESIGN.md section 4)
                                  v = [ṗ_b, d rpy/dt, arm rates],  a: unmodelled acceleration
 
 (`tripod_description.stance`): every sigma point is a configuration with its feet on the
-ground, and q, q̇ follow from it by the leg kinematics. The foot positions are slowly varying
+ground, and q, q̇ follow from it by the leg kinematics. On uneven ground the feet are 3-D
+landmarks (issue 28; DESIGN.md section 4): x = [c, v, a, h (3)] (36), h the foot centres'
+heights (`EstimatorConfig.foot_heights`, see `Estimator`). The foot positions are slowly varying
 states (a random walk of the plant's slip); the unmodelled acceleration a, a random walk on
 the nine degrees of freedom, takes the paper's disturbance (a shock, then a load, that no
 model knows; issue 4 found that without it the shock diverged the filter).
@@ -58,7 +60,7 @@ from tripod_description.stance import (
     ground_under_feet,
     standing_foot_heights,
 )
-from tripod_description.stance_dynamics import NX, StanceDynamics
+from tripod_description.stance_dynamics import NX, NX_HEIGHTS, StanceDynamics
 from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator import step_kernels as steps
 from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
@@ -78,6 +80,10 @@ class Sx(IntEnum):
     BASE_ROLL_RATE = 18
     ARM_RATE = 21
     ACCELERATION = 24
+    FOOT_HEIGHTS = 33  # when learned (36 states); the 33 states end here
+
+
+ACCELERATION = slice(Sx.ACCELERATION, Sx.FOOT_HEIGHTS)
 
 
 # Bounds of `Estimator._plausible`: a leg reaches 0.33 m from the base centre (hip circle
@@ -87,6 +93,7 @@ PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
              "speed_m_s": 5.0, "rate_rad_s": 100.0, "acceleration": 1.0e4}
 
 KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
+#                            (and the foot heights, when learned: x[Sx.FOOT_HEIGHTS:])
 BASE_POSE_IDX = np.arange(0, 6, dtype=np.int64)
 SENSORS = ("encoders", "imu", "base_pose")
 # why the filter started over: the consistency monitor, a silence too long to predict across
@@ -176,7 +183,40 @@ _PREDICTED = PredictInfo(ok=True)  # (frozen: the common result, shared)
 
 
 class Estimator:
-    """The stance UKF on the nominal robot; R from the sensor specification ``sensors``."""
+    """The stance UKF on the nominal robot; R from the sensor specification ``sensors``.
+
+    The feet's heights (issue 28). Each foot centre's height starts where the start
+    configuration ``q0``'s leg kinematics put it (`ground_under_feet`), sunk as the nominal
+    robot's soft contacts let a loaded sphere sink (`standing_foot_heights`). Then, by
+    ``config.foot_heights``:
+
+    - held: the heights stay those of the start (the 33-state filter);
+    - learned: they are three more states, x[33:36] (`Sx.FOOT_HEIGHTS`): a random walk of
+      ``q_foot_height_m`` per period, P0 ``p0_foot_height_m``. The encoders measure the feet
+      relative to the base, the IMU the base's tilt: together the heights relative to one
+      another and to the base. Their common height with the base's is unobservable without
+      motion capture (no sensor measures a height above the world), and stays where the
+      start put it, the base's larger P0 taking the difference (a foot started 2 mm too
+      high leaves all three 0.67 mm high, and the base with them; tests/test_foot_heights.py);
+    - auto (the default): learned where the start configuration's grounds are further apart
+      than ``foot_height_tolerance_m`` (1 mm: the ground of uneven terrain or a slope, never
+      rounding), held on level ground, where the 33-state filter's numbers are kept bit for
+      bit and its cost (issue 24's budget) is not raised.
+
+    Why a random walk, and how much. On ground level under a foot rolling keeps its centre
+    at its height (the models' assumption, `StanceKinematics`); what changes it is rolling on
+    a slope s, r ω tan s (r = 15 mm, the shank's ω up to ~0.3 rad/s in the scenario: 0.8 mm/s
+    on 10°, 1.6 µm a period while the base moves), and the sphere sinking deeper or less into
+    the soft contact as the load moves between the feet (the 0.45 mm sink changes by a
+    fraction of itself over seconds). The plant's foot centres change by 2-3 µm a period
+    (the standard deviation of their steps, flat, 3 cm rough or 10° slope), by ~0.1 mm over
+    the scenario's 5 s on level pads and by 0.8-2.0 mm on the 10° slope: 2 µm a period (as
+    the feet's slip) is the first, and a random walk of it reaches 0.1 mm in 5 s. A larger
+    one (1e-5) measured no better on the slope (base x-y RMSE 0.227 mm against 0.224) and
+    worse on rough ground (0.167 against 0.148). Why last in x: the 33 states' layout is
+    then a prefix of the 36 (every index and every kernel the same; the shapes tell the
+    kernels whether the heights are states).
+    """
 
     def __init__(self, robot_nominal: RobotModel, config: EstimatorConfig | None = None,
                  sensors: SensorSpec | None = None, *, control_period_s: float = 0.002,
@@ -188,20 +228,23 @@ class Estimator:
         # the feet as 3-D landmarks: where the nominal robot's soft contacts let them sink when
         # standing at its keyframe, moved by the heights at which the start configuration's
         # leg kinematics put them (issue 28: uneven ground; at the keyframe a difference of
-        # exactly 0, the numbers of flat ground). Held, not filtered: see `foot_centres`.
+        # exactly 0, the numbers of flat ground). Held or learned: see the class docstring.
         ground = ground_under_feet(robot_nominal, q_start)
+        self._standing = standing_foot_heights(robot_nominal)
         self.kinematics = StanceKinematics(
-            robot_nominal, foot_heights=standing_foot_heights(robot_nominal) + ground,
-            ground_heights=ground)
+            robot_nominal, foot_heights=self._standing + ground, ground_heights=ground)
+        self.learns_foot_heights = cfg.foot_heights == "learned" or (
+            cfg.foot_heights == "auto" and float(np.ptp(ground)) > cfg.foot_height_tolerance_m)
+        self.nx = nx = NX_HEIGHTS if self.learns_foot_heights else NX
         self.model = StanceDynamics(robot_nominal, self.kinematics, period_s=control_period_s)
-        points = RobustSigmaPoints(NX, cfg.alpha, cfg.beta, cfg.kappa,
+        points = RobustSigmaPoints(nx, cfg.alpha, cfg.beta, cfg.kappa,
                                    jitter=cfg.cholesky_jitter, min_eigenvalue=cfg.min_eigenvalue)
-        self.ukf = BatchedUKF(NX, control_period_s, points, self.model.propagate)
+        self.ukf = BatchedUKF(nx, control_period_s, points, self.model.propagate)
         self._set_noise(cfg)
-        self._P0 = cfg.P0()
+        self._P0 = cfg.P0(self.learns_foot_heights)
         # what the compiled steps take (`step_kernels`): the sigma points' scale n + λ, the
         # legs' constants, the period
-        self._scale = float(points.alpha ** 2 * (NX + points.kappa))
+        self._scale = float(points.alpha ** 2 * (nx + points.kappa))
         self._legs = self.kinematics.legs
         self._period_s = float(control_period_s)
         self._plausible_limits = tuple(float(PLAUSIBLE[k]) for k in (
@@ -224,10 +267,10 @@ class Estimator:
         self.initialize(q_start, np.zeros(NQ) if qd0 is None else qd0)
 
     def _set_noise(self, cfg: EstimatorConfig) -> None:
-        """Q [33x33] and the measurement noise (R) of ``cfg``."""
+        """Q [n x n] and the measurement noise (R) of ``cfg``."""
         self.config = cfg
         self.noise = n = cfg.noise(self.sensors)
-        self.ukf.Q = np.ascontiguousarray(cfg.Q(), dtype=np.float64)
+        self.ukf.Q = np.ascontiguousarray(cfg.Q(self.learns_foot_heights), dtype=np.float64)
         self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
                                         NU) ** 2)
 
@@ -254,13 +297,18 @@ class Estimator:
     # --- state ---------------------------------------------------------------------------
     def initialize(self, q, qd, P0=None) -> None:
         """Set the state from generalized coordinates (q, q̇) [18] each (the feet where
-        their leg kinematics put them, no unmodelled acceleration) and P = P0."""
+        their leg kinematics put them, their heights too when learned, sunk as at the start;
+        no unmodelled acceleration) and P = P0."""
         self._settle()
-        c, v = self.kinematics.stance_of(_check("q", q, NQ), _check("qd", qd, NQ))
-        self.ukf.x = np.concatenate([c[0], v[0], np.zeros(9)])
+        q, qd = _check("q", q, NQ), _check("qd", qd, NQ)
+        c, v = self.kinematics.stance_of(q, qd)
+        parts = [c[0], v[0], np.zeros(9)]
+        if self.learns_foot_heights:
+            parts.append(self._standing + ground_under_feet(self.robot, q))
+        self.ukf.x = np.concatenate(parts)
         P0 = self._P0 if P0 is None else np.asarray(P0, dtype=np.float64)
-        if P0.shape != (NX, NX):
-            raise ValueError(f"P0: expected shape ({NX}, {NX}), got {P0.shape}")
+        if P0.shape != (self.nx, self.nx):
+            raise ValueError(f"P0: expected shape ({self.nx}, {self.nx}), got {P0.shape}")
         self.ukf.P = symmetrize(P0)
         self._x_good = self.ukf.x.copy()
         q_act = np.asarray(q, dtype=np.float64)[NQ - NU:]
@@ -272,19 +320,19 @@ class Estimator:
 
     @property
     def x(self) -> np.ndarray:
-        """[33] the stance state (a copy)."""
+        """[33] the stance state (a copy); [36] with the foot heights learned."""
         return self.ukf.x.copy()
 
     @property
     def P(self) -> np.ndarray:
-        """[33x33] its covariance (a copy)."""
+        """[33x33] its covariance (a copy); [36x36] with the foot heights learned."""
         return self.ukf.P.copy()
 
     @P.setter
     def P(self, P) -> None:
         P = np.asarray(P, dtype=np.float64)
-        if P.shape != (NX, NX):
-            raise ValueError(f"P: expected shape ({NX}, {NX}), got {P.shape}")
+        if P.shape != (self.nx, self.nx):
+            raise ValueError(f"P: expected shape ({self.nx}, {self.nx}), got {P.shape}")
         self._settle()
         self.ukf.P = P.copy()
 
@@ -318,20 +366,25 @@ class Estimator:
 
     @property
     def foot_centres(self) -> np.ndarray:
-        """[3x3] estimated world foot centres: x, y filtered (the feet roll and slip), z the
-        landmarks' heights from the start configuration's kinematics, held (issue 28: a
-        foot's height changes only by its rolling on a slope, r ω tan(slope), micrometres;
-        without motion capture the common height of feet and base is unobservable)."""
-        return self.kinematics.foot_centres(self.ukf.x[:15])[0]
+        """[3x3] estimated world foot centres, the 3-D landmarks: x, y filtered (the feet
+        roll and slip), z the heights, learned or held at the start configuration's (see the
+        class docstring)."""
+        return self.kinematics.foot_centres(self._stance_position(self.ukf.x))[0]
+
+    def _stance_position(self, x: np.ndarray) -> np.ndarray:
+        """c [15] of x, or [18] with the foot heights when they are states."""
+        if self.learns_foot_heights:
+            return np.concatenate([x[:15], x[Sx.FOOT_HEIGHTS:]])
+        return x[:15]
 
     @property
     def acceleration(self) -> np.ndarray:
         """[9] the estimated unmodelled acceleration on the stance velocities."""
-        return self.ukf.x[Sx.ACCELERATION:].copy()
+        return self.ukf.x[ACCELERATION].copy()
 
     @property
     def std(self) -> np.ndarray:
-        """[33] square roots of the diagonal of P."""
+        """[33] (or [36]) square roots of the diagonal of P."""
         return np.sqrt(np.maximum(np.diag(self.ukf.P), 0.0))
 
     def close(self) -> None:
@@ -525,7 +578,7 @@ class Estimator:
         sig, plain = self._sigma_points()
         P = u.P
         if not plain:
-            U = sig[1:NX + 1] - sig[0]
+            U = sig[1:self.nx + 1] - sig[0]
             P = np.ascontiguousarray(U.T @ U / self._scale)
         return steps.predict_moments(sig, vdot, self._period_s, self._legs, u.Wm, u.Wc, P, u.Q)
 
@@ -580,7 +633,7 @@ class Estimator:
     def _reopen_disturbance(self) -> bool:
         """P of the unmodelled acceleration back to P0 (decorrelated); False if it is there
         already (nothing to gain from another try)."""
-        a = slice(Sx.ACCELERATION, NX)
+        a = ACCELERATION
         P0a = self._P0[a, a]
         if np.all(np.diag(self.ukf.P)[a] >= 0.5 * np.diag(P0a)):
             return False
@@ -666,11 +719,10 @@ class Estimator:
         started over at once)."""
         self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
-        feet = np.column_stack([x[Sx.FEET:Sx.BASE_VX].reshape(3, 2),
-                                self.kinematics.foot_heights])
+        feet = self.kinematics.foot_centres(self._stance_position(x))[0]
         x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, z_enc[:NU])
         x[Sx.ARM:Sx.FEET] = z_enc[9:12]
-        x[Sx.BASE_VX:] = 0.0
+        x[Sx.BASE_VX:Sx.FOOT_HEIGHTS] = 0.0  # (the heights, when states, stay: landmarks)
         x[Sx.ARM_RATE:Sx.ACCELERATION] = z_enc[21:24]
         if not np.isfinite(x).all():
             x = self._x_good.copy()

@@ -110,8 +110,10 @@ class EstimatorNode(Node):
             NOISE_PARAMETERS if self.ukf else (),
             live_what="live: the noise q_*, r_*" if self.ukf else
             "the UKF is disabled: nothing is live")
-        self.get_logger().info("UKF on the stance state (33 states, the feet as landmarks)"
-                               if self.ukf else "UKF disabled: passing raw measurements through")
+        self.get_logger().info(
+            f"UKF on the stance state ({self.ukf.nx} states, the feet as landmarks"
+            f"{', their heights learned' if self.ukf.learns_foot_heights else ''})"
+            if self.ukf else "UKF disabled: passing raw measurements through")
 
     def _now_s(self) -> float | None:
         """The node's sim time: the last /clock its TimeSource took (kept by the clock guard:

@@ -39,10 +39,11 @@ def finite_with_positive_variances(x, P) -> bool:  # pragma: no cover - compiled
 @njit(cache=True, nogil=True)
 def standing_state(x, base_height, tilt, foot_distance, speed, rate,
                    acceleration) -> bool:  # pragma: no cover - compiled
-    """The bounds of `Estimator._plausible` on a stance state x [33] (layout `Sx`): finite;
-    0 < base z < base_height; |roll|, |pitch| < tilt; every foot (x[9:15] as 3 x (x, y))
-    within foot_distance of the base horizontally; |base velocity| < speed; |angular and arm
-    rates| < rate; |unmodelled acceleration| < acceleration."""
+    """The bounds of `Estimator._plausible` on a stance state x [33] or [36] (layout `Sx`):
+    finite; 0 < base z < base_height; |roll|, |pitch| < tilt; every foot (x[9:15] as 3 x
+    (x, y)) within foot_distance of the base horizontally; |base velocity| < speed; |angular
+    and arm rates| < rate; |unmodelled acceleration| < acceleration; with the foot heights
+    (x[33:36]), every foot centre less than base_height from the base vertically."""
     for v in x:
         if not math.isfinite(v):
             return False
@@ -59,8 +60,11 @@ def standing_state(x, base_height, tilt, foot_distance, speed, rate,
     for k in range(18, 24):
         if not abs(x[k]) < rate:
             return False
-    for k in range(24, x.shape[0]):
+    for k in range(24, min(33, x.shape[0])):
         if not abs(x[k]) < acceleration:
+            return False
+    for k in range(33, x.shape[0]):
+        if not abs(x[2] - x[k]) < base_height:
             return False
     return True
 

@@ -15,6 +15,11 @@ stance state x [33], P [33 x 33] (layout `estimator.Sx`), between the sigma poin
   orientation at the mean; orientation and body rates of every point;
 - `base_pose_measurement`: the same conversion and R for the base pose.
 
+Every step takes the 33-state layout or the 36-state one of uneven ground (issue 28: the
+foot centres' heights learned, x[33:36], a random walk: `stance_dynamics`); the heights enter
+the kinematics (the legs' angles and rates), nothing else, and the same compiled kernel
+serves both (the shape decides; on 33 states the arithmetic is the one before issue 28).
+
 Each is a leaf called from Python (none calls another of them: numba compiles a callee
 again into every caller, and a cold cache then took a minute). Numba keys each cached kernel
 on its own file: a change of `stance.stance_kinematics_rows` (issue 28: legs [3, 10], the
@@ -66,9 +71,12 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
     the points: their mean, their covariance and their covariance with the rest,
     Σ_j W (F u_j)(g⁺_j − g⁻_j)ᵀ. The same numbers as the textbook transform to rounding (it
     differs from them by the digits it loses in χ − x̄, ~1e-12 relative for the base
-    height), for a third of the arithmetic; no joint angle is computed."""
+    height), for a third of the arithmetic; no joint angle is computed. With the foot
+    heights (n = 36, x[33:36]) those rows are linear too (h⁺ = h: rows of the identity in F),
+    and enter the feet's rolling."""
     N, n = sig.shape
     half = (N - 1) // 2
+    nh = n - 33  # 3 with the foot heights, else 0
     x = sig[0]
     # the feet after the step, for every point: rolling at the mid-period velocity
     v_mid = np.empty((N, 9))
@@ -78,10 +86,12 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
             v1 = v0 + T * (vdot[k] + sig[i, 24 + k])
             v_mid[i, k] = 0.5 * (v0 + v1)
     rates, rolling = np.empty((N, 9)), np.empty((N, 6))
-    c = np.empty((N, 15))
+    c = np.empty((N, 15 + nh))
     for i in range(N):
         for k in range(15):
             c[i, k] = sig[i, k]
+        for k in range(nh):
+            c[i, 15 + k] = sig[i, 33 + k]
     stance_kinematics_rows(c, v_mid, legs, np.empty((0, 9)), rates, rolling)
     feet = np.empty((N, 6))
     mean_feet = np.zeros(6)
@@ -102,9 +112,11 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
         x_new[k] = sig[0, k] + T * v_mid[0, k]
     for k in range(6):
         x_new[9 + k] = mean_feet[k]
+    for k in range(nh):
+        x_new[33 + k] = sig[0, 33 + k]
     # F P Fᵀ on the linear rows (P read as its symmetric part): G = F P row by row, then
     # G Fᵀ column by column; rows and columns of F: c (0-8) + T·v + (T²/2)·a, v (15-23)
-    # + T·a, a (24-32) itself
+    # + T·a, a (24-32) and the foot heights (33-35) themselves
     h = 0.5 * T * T
     Ps = np.empty((n, n))
     for r in range(n):
@@ -182,12 +194,16 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
 # --- encoders ---------------------------------------------------------------------------------
 @njit(cache=True, nogil=True, error_model="numpy")
 def encoder_h(sig, legs):  # pragma: no cover - compiled
-    """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33]."""
+    """[N, 24] = [leg angles, arm, leg rates, arm rates] of sigma points [N, 33] (or
+    [N, 36], the foot heights last)."""
     n = sig.shape[0]
-    c, v = np.empty((n, 15)), np.empty((n, 9))
+    nh = sig.shape[1] - 33
+    c, v = np.empty((n, 15 + nh)), np.empty((n, 9))
     for i in range(n):
         for k in range(15):
             c[i, k] = sig[i, k]
+        for k in range(nh):
+            c[i, 15 + k] = sig[i, 33 + k]
         for k in range(9):
             v[i, k] = sig[i, 15 + k]
     angles, rates, rolling = np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 6))

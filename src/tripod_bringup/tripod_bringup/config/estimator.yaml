@@ -2,7 +2,7 @@
 # A ROS 2 parameter file (--params-file); every key is a field of EstimatorConfig, which
 # validates it. The state is the stance state (tripod_estimator.estimator): base pose, arm,
 # the three foot centres (x, y), base and arm velocities, and an unmodelled acceleration on
-# the nine degrees of freedom. Standard deviations per group become the diagonal matrices Q
+# the nine degrees of freedom; on uneven ground the feet's heights too (foot_heights). Standard deviations per group become the diagonal matrices Q
 # (per control period) and P0. The measurement noise R comes from config/noise.yaml (the
 # same specification the simulator samples from); an r_* > 0 here overrides it on purpose.
 # Noise margin with these values (tests/test_noise_robustness.py, R following the sensors):
@@ -17,6 +17,7 @@
     q_base_orientation_rad: 2.0e-05
     q_arm_rad: 2.0e-05
     q_foot_position_m: 2.0e-06              # the feet's slip
+    q_foot_height_m: 2.0e-06                # a foot's height, when learned: rolling on a slope, sinking
     q_base_velocity_m_s: 0.001
     q_base_rate_rad_s: 0.01
     q_arm_velocity_rad_s: 0.02
@@ -35,6 +36,7 @@
     p0_base_orientation_rad: 0.05
     p0_arm_rad: 0.005
     p0_foot_position_m: 0.002
+    p0_foot_height_m: 0.0005                # the start's kinematics (0.17 mm) and the contact's sink (0.45 mm)
     p0_base_velocity_m_s: 0.05
     p0_base_rate_rad_s: 0.1
     p0_arm_velocity_rad_s: 0.2
@@ -53,3 +55,5 @@
     #                                         torque and answered); 0: not counted
     predict_ahead: true                     # predict on the command, before its measurement (exact)
     enabled: true                           # false: the node passes raw measurements through
+    foot_heights: auto                      # learned | held | auto: learned where the start puts the feet
+    foot_height_tolerance_m: 0.001          #   on grounds further apart than this (uneven ground, a slope)
