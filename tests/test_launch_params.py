@@ -104,6 +104,26 @@ def test_a_value_set_on_the_command_line_is_named_as_such(capsys):
 
 
 @pytest.mark.core
+def test_a_terrain_set_for_the_simulator_is_the_start_of_every_loop_node():
+    """Issue 28: the estimator and the controller start where the simulator puts the robot
+    (`start_configuration` of the same terrain keys): a --set of one for one node reaches
+    the three (a terrain given the plant alone started the filter on flat ground's legs);
+    two different values for two nodes are refused, naming the key."""
+    opts = launch.parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
+                              "scenario.terrain_heights_m:=[0.03, -0.03, 0.0]"])
+    for node in ("sim_node", "estimator_node", "controller_node"):
+        assert opts.set[node]["scenario.terrain_heights_m"] == [0.03, -0.03, 0.0], node
+    assert "recorder_node" not in opts.set
+    opts = launch.parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
+                              "drives.command_timeout_s:=0.02"])
+    assert set(opts.set) == {"sim_node"}  # other keys stay the node's own
+    with pytest.raises(SystemExit) as exc:
+        launch.parse_args(["--set", "sim_node", "scenario.slope_deg:=5.0",
+                           "--set", "controller_node", "scenario.slope_deg:=0.0"])
+    assert exc.value.code == 2
+
+
+@pytest.mark.core
 def test_numbers_are_read_as_rcl_reads_them(tmp_path):
     """1e-3 is a float to rcl (a node takes it) and a string to YAML 1.1: the launcher must
     not refuse a file its node accepts."""

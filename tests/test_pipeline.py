@@ -211,3 +211,69 @@ def test_switching_the_parameter_file_switches_the_law(ros_context):
             assert node.get_parameter("controller").value == name
         finally:
             node.destroy_node()
+
+
+def test_on_rough_terrain_every_node_starts_where_the_plant_stands_and_the_run_is_closed_loop(
+        ros_context, tmp_path):
+    """Issue 28: the terrain keys of scenario.yaml reach every node alike. The simulator
+    builds the plant's ground from them; the estimator and the controller only the start
+    configuration (`start_configuration` on their nominal model: the base where the world
+    frame is, the legs as the encoders read them at rest), never the plant's ground. The
+    three start configurations are one, bit for bit; the estimator learns the foot heights
+    (36 states) from that start; and the in-process run is the `ClosedLoop` run bit for bit
+    there too (0.5 s, seed 3: the same comparison as on flat ground above)."""
+    import shutil
+
+    import yaml
+
+    from tripod_bringup.closed_loop import ClosedLoop
+    from tripod_estimator.config import EstimatorConfig
+    from tripod_scenario import SensorSpec, load_scenario
+    config = tmp_path / "config"
+    shutil.copytree(CONFIG, config)
+    doc = yaml.safe_load((config / "scenario.yaml").read_text())
+    doc["/**"]["ros__parameters"]["scenario"]["terrain_heights_m"] = [0.03, -0.03, 0.0]
+    (config / "scenario.yaml").write_text(yaml.safe_dump(doc))
+    seconds = 0.5
+    args = parse_args(["--controller", "dhsmc", "--duration", str(seconds), "--config-dir",
+                       str(config), "--seed", "3"])
+    nodes = build_nodes(plan(args).args, context=ros_context)
+    probe_node = rclpy.create_node("probe", context=ros_context)
+    probe = Probe(probe_node)
+    ex = make_executor(ros_context)
+    for n in (*nodes.values(), probe_node):
+        ex.add_node(n)
+    sim = nodes["sim_node"].sim
+    starts = {"sim": sim.q_start, "estimator": nodes["estimator_node"].stream.q0,
+              "controller": nodes["controller_node"].ctrl.reference.q0}
+    learns = nodes["estimator_node"].ukf.learns_foot_heights
+    deadline = time.monotonic() + 60.0
+    try:
+        while not sim.finished and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.1)
+        for _ in range(20):  # deliver the last ground truth messages
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        for n in (*nodes.values(), probe_node):
+            ex.remove_node(n)
+            n.destroy_node()
+    assert sim.finished, f"the run stalled at t = {sim.t_s:.3f} s"
+    scenario = load_scenario(config / "scenario.yaml")
+    assert scenario.terrain_heights_m == (0.03, -0.03, 0.0)
+    from tripod_description import RobotModel
+    keyframe = RobotModel.load().stance_q()  # flat ground's start: the rough one's legs differ
+    assert np.abs(starts["sim"][6:15] - keyframe[6:15]).max() > 0.05
+    for name, q0 in starts.items():
+        assert np.array_equal(q0, starts["sim"]), f"{name} starts elsewhere"
+    assert learns
+    loop = ClosedLoop(scenario, controller="dhsmc", law_params=config / "dhsmc.yaml",
+                      estimator="ukf",
+                      estimator_config=EstimatorConfig.from_yaml(config / "estimator.yaml"),
+                      sensors=SensorSpec.from_yaml(config / "noise.yaml"), seed=3)
+    assert np.array_equal(loop.sim.q_start, starts["sim"])
+    log = loop.run(seconds)
+    assert len(log["t"]) == seconds * 500 and sorted(probe.truth)[:len(log["t"])] == \
+        list(log["t"])
+    for k, t in enumerate(log["t"]):
+        assert np.array_equal(probe.truth[t], np.concatenate([log["q"][k], log["qd"][k]])), \
+            f"the trajectories part at t = {t}"

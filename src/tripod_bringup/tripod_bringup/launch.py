@@ -102,6 +102,12 @@ RUN_INFO_SCENARIO_KEYS = ("shock_start_s", "shock_end_s", "load_start_s", "squar
 # the plant's world (issue 28), recorded off its defaults only: the pictures draw the ground
 RUN_INFO_TERRAIN_KEYS = ("terrain_heights_m", "slope_deg", "slope_axis_deg", "foot_friction",
                          "payload_mass_kg", "payload_attach_s", "payload_release_s")
+# the scenario keys every loop node's start configuration comes from (issue 28,
+# `tripod_scenario.terrain.start_configuration`): a --set of one for one node is given to all
+# three, so that the estimator and the controller start where the simulator puts the robot
+START_CONFIGURATION_KEYS = tuple(f"scenario.{k}" for k in (
+    "terrain_heights_m", "slope_deg", "slope_axis_deg"))
+LOOP_NODES = ("sim_node", "estimator_node", "controller_node")
 STOP_GRACE_S = 10.0     # after SIGTERM, wait this long before SIGKILL
 PROGRESS_PERIOD_S = 1.0
 IN_PROCESS_POLL_S = 0.01  # --in-process: the run's end and failures are checked this often
@@ -964,7 +970,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--set", nargs=2, action="append", default=[], metavar=("NODE", "NAME:=VALUE"),
                     help="set a parameter of one node, e.g. --set sim_node "
                     "lock_step_timeout_s:=2.0 "
-                    "(the value is YAML; it overrides the parameter files)")
+                    "(the value is YAML; it overrides the parameter files; a scenario key "
+                    "of the start configuration, scenario.terrain_heights_m, slope_deg or "
+                    "slope_axis_deg, goes to all three loop nodes)")
     opts = ap.parse_args(argv)
     if not opts.duration > 0:
         ap.error(f"--duration must be > 0 sim seconds, got {opts.duration}")
@@ -991,6 +999,16 @@ def parse_args(argv=None) -> argparse.Namespace:
             sets.setdefault(node, {})[name] = yaml.safe_load(value)
         except yaml.YAMLError as exc:
             ap.error(f"--set {node} {name}: the value is not YAML: {exc}")
+    for node, values in list(sets.items()):  # the start configuration is the loop's, one
+        for name in START_CONFIGURATION_KEYS:
+            if node in LOOP_NODES and name in values:
+                for other in LOOP_NODES:
+                    if other != node and sets.get(other, {}).get(name, values[name]) != \
+                            values[name]:
+                        ap.error(f"--set {name}: {node} and {other} got different values "
+                                 f"({values[name]!r}, {sets[other][name]!r}); the start "
+                                 "configuration is one for the loop's nodes")
+                    sets.setdefault(other, {})[name] = values[name]
     opts.set = sets
     if opts.respawn is not None:
         never = [n for n in opts.respawn if n not in RESPAWNABLE]
