@@ -83,8 +83,11 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
     learned = c.shape[1] > 15  # the foot heights in c (columns 15-17), else the table's
     for n in range(c.shape[0]):
         same = n > 0
-        for k in range(c.shape[1]):
+        for k in range(15):
             if same and (k < 6 or k >= 9) and c_bits[n, k] != c_bits[0, k]:
+                same = False
+        for k in range(15, c.shape[1]):  # (a loop apart: the 15 above stay unrolled)
+            if same and c_bits[n, k] != c_bits[0, k]:
                 same = False
         if with_rates:
             for k in range(6):
@@ -128,7 +131,9 @@ def stance_kinematics_rows(c, v, legs, angles, rates, rolling):  # pragma: no co
             wx, wy, wz = cp * cy * rd + sy * pd, -cp * sy * rd + cy * pd, sp * rd + yd
         for i in range(3):
             r = legs[i, _R]
-            height = c[n, 15 + i] if learned else legs[i, _H]
+            height = legs[i, _H]
+            if learned:
+                height = c[n, 15 + i]
             dx, dy, dz = c[n, 9 + 2 * i] - px, c[n, 10 + 2 * i] - py, height - pz
             # foot centre in the base frame, f = Rᵀ d
             fx = r00 * dx + r10 * dy + r20 * dz

@@ -105,12 +105,14 @@ class StanceDynamics:
     def generalized(self, x: np.ndarray):
         """(q [18], q̇ [18]) of one stance state x [24, 33 or 36 (the foot heights last)]."""
         x = np.ascontiguousarray(x, dtype=np.float64)
-        if x.ndim != 1 or x.shape[0] not in (NC + NV, NX, NX_HEIGHTS):
-            raise ValueError(f"x: expected a vector of {NC + NV}, {NX} or {NX_HEIGHTS}, got "
-                             f"{x.shape}")
-        c = x[None, C] if x.shape[0] < NX_HEIGHTS else np.concatenate([x[C], x[H]])[None]
+        if x.ndim != 1 or x.shape[0] < NC + NV:
+            raise ValueError(f"x: expected a vector of at least {NC + NV}, got {x.shape}")
         q, qd = np.empty((1, NQ)), np.empty((1, NQ))
-        generalized_kernel(c, x[None, V], self.kinematics.legs, q, qd)
+        if x.shape[0] < NX_HEIGHTS:
+            generalized_kernel(x[None, C], x[None, V], self.kinematics.legs, q, qd)
+        else:  # the foot heights after c (`stance_kinematics_rows`' c [N, 18])
+            generalized_kernel(np.concatenate([x[C], x[H]])[None], x[None, V],
+                               self.kinematics.legs, q, qd)
         return q[0], qd[0]
 
     def acceleration(self, x: np.ndarray, tau: np.ndarray, generalized=None) -> np.ndarray:

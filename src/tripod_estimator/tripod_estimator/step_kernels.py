@@ -86,13 +86,20 @@ def predict_moments(sig, vdot, T, legs, Wm, Wc, P, Q):  # pragma: no cover - com
             v1 = v0 + T * (vdot[k] + sig[i, 24 + k])
             v_mid[i, k] = 0.5 * (v0 + v1)
     rates, rolling = np.empty((N, 9)), np.empty((N, 6))
-    c = np.empty((N, 15 + nh))
-    for i in range(N):
-        for k in range(15):
-            c[i, k] = sig[i, k]
-        for k in range(nh):
-            c[i, 15 + k] = sig[i, 33 + k]
-    stance_kinematics_rows(c, v_mid, legs, np.empty((0, 9)), rates, rolling)
+    if nh == 0:  # (apart: the compiler then knows c's 15 columns, as before issue 28)
+        c = np.empty((N, 15))
+        for i in range(N):
+            for k in range(15):
+                c[i, k] = sig[i, k]
+        stance_kinematics_rows(c, v_mid, legs, np.empty((0, 9)), rates, rolling)
+    else:
+        c = np.empty((N, 15 + nh))
+        for i in range(N):
+            for k in range(15):
+                c[i, k] = sig[i, k]
+            for k in range(nh):
+                c[i, 15 + k] = sig[i, 33 + k]
+        stance_kinematics_rows(c, v_mid, legs, np.empty((0, 9)), rates, rolling)
     feet = np.empty((N, 6))
     mean_feet = np.zeros(6)
     for i in range(N):
