@@ -234,3 +234,27 @@ def test_on_rough_ground_the_36_state_filter_is_consistent():
             nees.append(e @ np.linalg.solve(est.P[np.ix_(idx, idx)], e))
     n = len(idx)
     assert n / 2 <= np.mean(nees) <= 2 * n, np.mean(nees)
+
+
+@pytest.mark.core
+def test_a_restart_from_the_sensors_keeps_the_learned_heights_and_a_retune_their_noise():
+    """Re-initialized from the encoders, the feet stay where the estimate had them, their
+    heights too (the landmarks: nothing else says where the robot stands), and the base
+    pose is the one the encoders' legs give on them: at the start configuration's encoder
+    reading, the start's base (the rigid fit, exact for consistent points: 1e-9). A live
+    retune of the noise gives the 36-state Q its new heights' entries."""
+    est = _estimator(ROUGH)
+    x0 = est.x
+    heights = x0[Sx.FOOT_HEIGHTS:] + [1e-4, -2e-4, 0.0]  # learned a little off the start
+    x = x0.copy()
+    x[Sx.FOOT_HEIGHTS:] = heights
+    est.ukf.x = x
+    q0 = est.q
+    z = np.r_[q0[6:], np.zeros(12)]
+    est.reinitialize_from(z, "test")
+    np.testing.assert_array_equal(est.x[Sx.FOOT_HEIGHTS:], heights)
+    np.testing.assert_allclose(est.x[:6], x[:6], rtol=0, atol=1e-9)
+    assert est.status.reinitializations_by_cause["requested"] == 1
+    est.retune_noise(replace(est.config, q_foot_height_m=5e-6))
+    assert est.ukf.Q.shape == (NX_HEIGHTS, NX_HEIGHTS)
+    np.testing.assert_array_equal(np.diag(est.ukf.Q)[Sx.FOOT_HEIGHTS:], np.full(3, 5e-6 ** 2))
