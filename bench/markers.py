@@ -9,10 +9,10 @@ Measured in this one run, beside a baseline of the same run: one control period 
 - per MarkerArray: ``RobotMarkers.to_msg`` (kinematics of the state, the 32 markers refilled)
   and ``publish`` on a real rclpy publisher with nobody subscribed (serialization), timed
   separately with perf_counter.
-- per period, in a real in-process sim_node (its own Context and domain): ``_advance`` (step,
-  sample, convert and publish everything due) with markers.rate_hz 0, and with 30 and a
-  subscriber (as a recorder or tripod-view would be); with 0 the node's only marker work is
-  the ``is None`` test, timed on its own.
+- per period, in a real in-process sim_node (its own Context and domain):
+  ``SimRunner.advance`` (step, sample, convert and publish everything due) with
+  markers.rate_hz 0, and with 30 and a subscriber (as a recorder or tripod-view would be);
+  with 0 the node's only marker work is the ``is None`` test, timed on its own.
 """
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def _period_costs(node, periods: int) -> list[float]:
     out = []
     for _ in range(periods):
         t0 = time.perf_counter()
-        node._advance(tau)
+        node.runner.advance(tau)
         out.append(time.perf_counter() - t0)
     return out
 
@@ -134,8 +134,8 @@ def print_marker_cost(r: dict) -> None:
     line("baseline: Simulation.step (one 2 ms control period)", r["step"])
     line("per MarkerArray: RobotMarkers.to_msg (FK + refill)", r["to_msg"])
     line("per MarkerArray: publish (serialize, no subscriber)", r["publish"])
-    line("sim_node period (_advance), markers.rate_hz 0", r["period_off"])
-    line(f"sim_node period (_advance), markers.rate_hz {RATE_HZ:g}, a subscriber",
+    line("sim_node period (advance), markers.rate_hz 0", r["period_off"])
+    line(f"sim_node period (advance), markers.rate_hz {RATE_HZ:g}, a subscriber",
          r["period_on"])
     per_array = r["to_msg"]["mean"] + r["publish"]["mean"]
     print(f"  one MarkerArray: {per_array:.3f} ms = {per_array / r['step']['mean']:.1f} plant "

@@ -204,11 +204,11 @@ def test_command_flood_into_the_sim(ros_context):
         rss1 = _rss_mb()
         sent = _stop(flooder)
         flooder = None
-        received_at_end = node._commands_received
+        received_at_end = node.runner.commands_received
         # what was in flight arrives; then nothing but the stand-in's answers (one a period)
         periods_end = c.periods
         assert spin_until(ex, lambda: c.periods >= periods_end + 50, 60.0)
-        received_after = node._commands_received - received_at_end - (c.periods - periods_end)
+        received_after = node.runner.commands_received - received_at_end - (c.periods - periods_end)
     finally:
         if flooder is not None:
             _stop(flooder)

@@ -196,8 +196,8 @@ def test_free_run_applies_zero_order_hold_and_counts_late_periods(ros_context):
         ctrl.answering = False
         # the answers in flight arrive (every command the stand-in sent has been received)
         node = pipe.nodes["sim_node"]
-        assert spin_until(ex, lambda: node._commands_received >= ctrl.answered, 60.0), \
-            (node._commands_received, ctrl.answered)
+        assert spin_until(ex, lambda: node.runner.commands_received >= ctrl.answered, 60.0), \
+            (node.runner.commands_received, ctrl.answered)
         last_stamp_s = sim.stepping.held_stamp_s  # the newest command the simulator took
         timeouts0 = sim.drives.command_timeouts  # (a loaded machine may have held before)
         before = (sim.counters.periods, sim.counters.late_commands)

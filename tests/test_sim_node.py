@@ -28,7 +28,7 @@ WAIT_S = 60.0  # only against a hang
 def _quiet(ex, node, ctrl):
     """Stop the stand-in and wait until the simulator received each answer it sent."""
     ctrl.answering = False
-    assert spin_until(ex, lambda: node._commands_received >= ctrl.answered, WAIT_S)
+    assert spin_until(ex, lambda: node.runner.commands_received >= ctrl.answered, WAIT_S)
 
 
 def _sender(pipe, ros_context):
@@ -47,11 +47,11 @@ def test_lock_step_counts_past_commands_as_late_and_ignores_them(ros_context):
         assert spin_until(ex, lambda: sim.t_s >= 0.05 and pub.get_subscription_count(), WAIT_S)
         _quiet(ex, node, ctrl)
         assert spin_until(ex, lambda: sim.stepping.waiting, WAIT_S)
-        k0, late0, received0 = sim.k, sim.counters.late_commands, node._commands_received
+        k0, late0, received0 = sim.k, sim.counters.late_commands, node.runner.commands_received
         t = sim.stepping.expected_stamp_s  # the measurement waiting for its answer
         for j in range(1, N_PAST + 1):  # answers to measurements already stepped
             pub.publish(conv.effort_command_to_msg(t - j * PERIOD_S, PAST_TAU))
-        assert spin_until(ex, lambda: node._commands_received == received0 + N_PAST, WAIT_S)
+        assert spin_until(ex, lambda: node.runner.commands_received == received0 + N_PAST, WAIT_S)
         assert sim.counters.late_commands - late0 == N_PAST  # each counted late...
         assert sim.k == k0 and sim.stepping.waiting  # ...none stepped...
         np.testing.assert_array_equal(sim.command, TAU)  # ...none held
@@ -73,10 +73,10 @@ def test_free_run_rejects_a_command_older_than_the_held_one(ros_context):
         assert spin_until(ex, lambda: sim.t_s >= 0.05 and pub.get_subscription_count(), WAIT_S)
         _quiet(ex, node, ctrl)
         held = sim.stepping.held_stamp_s
-        received0 = node._commands_received
+        received0 = node.runner.commands_received
         for j in range(1, N_PAST + 1):
             pub.publish(conv.effort_command_to_msg(held - j * PERIOD_S, PAST_TAU))
-        assert spin_until(ex, lambda: node._commands_received == received0 + N_PAST, WAIT_S)
+        assert spin_until(ex, lambda: node.runner.commands_received == received0 + N_PAST, WAIT_S)
         assert node.rejections.counts[key] == N_PAST
         assert sim.stepping.held_stamp_s == held
         np.testing.assert_array_equal(sim.command, TAU)  # the zero-order hold is the last

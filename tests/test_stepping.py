@@ -3,13 +3,13 @@ import numpy as np
 import pytest
 
 from tripod_msgs_py.errors import MessageError
+from tripod_sim.pacing import TickPacer
 from tripod_sim.simulation import (
     STARTUP_RESEND_S,
     Action,
     SimConfig,
     SimCounters,
     Stepping,
-    TickPacer,
 )
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

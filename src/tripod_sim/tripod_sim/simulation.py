@@ -213,32 +213,6 @@ class Simulation:
         return self._in_flight[0]  # start-up: the first command until the line has filled
 
 
-class TickPacer:
-    """The protocol's tick schedule (DESIGN.md section 5), pure so it is tested without a wall
-    clock: a tick every ``period_s`` of the caller's steady clock from ``start_s``.
-
-    `due(now_s)` is asked by the timer and by every command (sim_node); it says whether to
-    tick now and moves the schedule: the ticks keep their period whoever asks, one at a time
-    (a late one moves the schedule, no burst of catch-up ticks follows; a call up to a quarter
-    period early still ticks, so a timer firing slightly early loses no period). A free run
-    at real_time_factor r ticks every control period / r: it never runs ahead of r.
-    """
-
-    EARLY_SHARE = 0.25  # of a period: a call this early still ticks
-
-    def __init__(self, period_s: float, start_s: float):
-        if not (math.isfinite(period_s) and period_s >= 0):
-            raise ValueError(f"tick period must be a finite number >= 0 s, got {period_s!r}")
-        self.period_s = float(period_s)
-        self.next_s = float(start_s)
-
-    def due(self, now_s: float) -> bool:
-        if now_s < self.next_s - self.EARLY_SHARE * self.period_s:
-            return False
-        self.next_s = max(self.next_s + self.period_s, now_s)
-        return True
-
-
 class Action(Enum):
     """What the node does after a command or a timer tick (`Stepping`)."""
 

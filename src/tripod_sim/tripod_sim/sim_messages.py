@@ -1,0 +1,56 @@
+"""The simulator's outgoing messages, as CDR bytes rclpy publishes as they are (issue 24).
+
+Pure (the contract's conversions, no rclpy): sim_node only publishes what this builds. The
+order of `measurements` is the order they go out in: IMU and pose before /joint_states, which
+the estimator steps on, /clock after them (at the tick the estimator's work comes first, the
+other nodes' clock callbacks after).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from tripod_msgs_py import conversions as conv
+from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
+from tripod_scenario import SensorSpec
+from tripod_sim.sensors import Measurements
+
+
+class SimMessages:
+    """Message builders made once for the sensor specification (its covariances)."""
+
+    def __init__(self, sensors: SensorSpec):
+        i, b = sensors.imu, sensors.base_pose
+        self._joints = conv.JointStateOut(ACTUATED_JOINTS)
+        self._truth = conv.JointStateOut(COORDINATES)
+        self._dist = conv.JointStateOut(COORDINATES)
+        self._imu = conv.ImuOut(orientation_cov=np.eye(3) * i.orientation_std_rad ** 2,
+                                angular_velocity_cov=np.eye(3) * i.gyro_std_rad_s ** 2,
+                                linear_acceleration_cov=np.eye(3) * i.accel_std_m_s2 ** 2)
+        self._pose = conv.PoseOut(np.diag([b.position_std_m ** 2] * 3
+                                          + [b.orientation_std_rad ** 2] * 3))
+
+    def measurements(self, m: Measurements, applied_torque: np.ndarray):
+        """(stamp, [(key, CDR)]) of the sensors due in ``m``, then the clock; keys "imu",
+        "pose", "joints", "clock". The encoders' effort is the torque applied during the
+        period that ended at the sample, [12]."""
+        stamp = conv.s_to_stamp(m.t_s)
+        out = []
+        if m.imu is not None:
+            z = m.imu  # [10]: quaternion wxyz, gyro, accelerometer
+            out.append(("imu", self._imu.cdr(stamp, z[:4], z[4:7], z[7:10])))
+        if m.base_pose is not None:  # [7]: position, quaternion wxyz
+            out.append(("pose", self._pose.cdr(stamp, m.base_pose[:3], m.base_pose[3:])))
+        if m.encoders is not None:  # [24]: positions, velocities
+            out.append(("joints", self._joints.cdr(
+                stamp, position=m.encoders[:12], velocity=m.encoders[12:],
+                effort=applied_torque)))
+        out.append(("clock", conv.clock_to_cdr(stamp)))
+        return stamp, out
+
+    def truth(self, stamp, q: np.ndarray, qd: np.ndarray) -> bytes:
+        """/ground_truth/state: the plant's q [18] and q̇ [18]."""
+        return self._truth.cdr(stamp, position=q, velocity=qd)
+
+    def disturbance(self, stamp, d: np.ndarray) -> bytes:
+        """/disturbance: the generalized force [18] applied during the coming period."""
+        return self._dist.cdr(stamp, effort=d)
