@@ -1,0 +1,135 @@
+"""controller_node's answers without ROS: the law under its supervisor (supervised.py).
+
+The estimate stands still at the start pose and the clock moves one period of 2 ms per step;
+every expectation counts periods and answers. The law's torques are compared with those of a
+twin Controller computing the same estimates (bit for bit: the same arithmetic).
+"""
+import numpy as np
+import pytest
+
+from tripod_controller.config import node_parameters
+from tripod_controller.supervised import Notice, SupervisedControl
+
+pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
+
+T = 0.002  # control period (s)
+# the node's defaults: stale_timeout_s 0.01 s = 5 periods, resume_after_estimates 25,
+# resume_blend_periods 10, safe_mode stance_hold
+
+
+def _build(encoders=lambda: None, **given):
+    cfg, scenario, law = node_parameters("controller_node", given)
+    return SupervisedControl.build(cfg, scenario, law, encoders=encoders), cfg
+
+
+def _estimate(core, k):
+    return k * T, core._last_q.copy(), np.zeros(core.ctrl.robot.mj.nv)
+
+
+def _stall(core, k0, periods):
+    """Clocks without estimates from period k0 on; returns the answers."""
+    return [core.on_clock((k0 + j) * T) for j in range(periods)]
+
+
+def test_a_fresh_stream_gets_the_laws_torque_exactly():
+    core, _ = _build()
+    twin, _ = _build()
+    for k in range(5):
+        t, q, qd = _estimate(core, k)
+        assert core.on_clock(t) is None
+        answer = core.on_estimate(t, q, qd)
+        expected = twin.ctrl.compute(t, q, qd)
+        assert answer.out is not None
+        np.testing.assert_array_equal(answer.tau, expected.tau)
+    assert core.take_notices() == []
+
+
+def test_a_stall_holds_on_every_clock_and_says_so_once():
+    core, cfg = _build()
+    for k in range(3):
+        core.on_estimate(*_estimate(core, k))
+    answers = _stall(core, 3, 20)
+    # the last estimate at period 2; the timeout is 5 periods: the clocks of periods 3 to 6
+    # (at most 4 periods after it) are no outage, those from 8 on (6 after it) all hold
+    assert cfg.stale_timeout_s == 5 * T
+    assert all(a is None for a in answers[:4])
+    assert all(a is not None and a.out is None for a in answers[5:])
+    assert [n for n, _ in core.take_notices()] == [Notice.STALE]
+    assert core.counters()["stale"] and core.counters()["hold_entries"] == 1
+
+
+def test_the_law_resumes_after_enough_fresh_estimates_from_the_holds_torque():
+    core, cfg = _build()
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 20)
+    core.take_notices()
+    k, held = 21, []
+    q = core._last_q.copy()
+    q[8] += 0.05  # a joint 0.05 rad off the plan after the outage: the law's torque differs
+    qd = np.zeros(core.ctrl.robot.mj.nv)
+    for _ in range(cfg.resume_after_estimates - 1):  # the stream proves itself: held
+        core.on_clock(k * T)
+        held.append(core.on_estimate(k * T, q, qd))
+        k += 1
+    assert all(a.out is None for a in held)
+    core.on_clock(k * T)
+    resumed = core.on_estimate(k * T, q, qd)
+    assert resumed.out is not None
+    assert [n for n, _ in core.take_notices()] == [Notice.RESUMED]
+    # the fade starts at the hold's last torque (k = 0 of ResumeBlend), not at the law's:
+    # τ_law + (τ_hold − τ_law) equals τ_hold to the rounding of that sum (1e-12 N m)
+    np.testing.assert_allclose(resumed.tau, held[-1].tau, rtol=0, atol=1e-12)
+    assert np.abs(resumed.out.tau - held[-1].tau).max() > 1e-6
+
+
+def test_a_gain_change_waits_out_the_hold_and_is_taken_when_the_law_runs():
+    core, _ = _build()
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 20)
+    asked = []
+
+    def take():
+        asked.append(True)
+        return None
+    core.on_clock(21 * T)
+    core.on_estimate(*_estimate(core, 21), take_gains=take)  # held: the change not taken
+    assert asked == []
+    fresh, _ = _build()
+    fresh.on_estimate(*_estimate(fresh, 0), take_gains=take)  # the law runs: taken
+    assert asked == [True]
+
+
+def test_a_state_the_law_cannot_take_is_held_and_counted():
+    core, _ = _build()
+    t, q, qd = _estimate(core, 0)
+    q[3] = np.nan
+    answer = core.on_estimate(t, q, qd)
+    assert answer.out is None and np.isfinite(answer.tau).all()
+    assert core.control_failures == 1
+    assert [n for n, _ in core.take_notices()] == [Notice.CONTROL_FAILED]
+
+
+def test_the_stance_hold_reads_the_encoders_only_while_they_are_fresh():
+    reads = []
+
+    def encoders():
+        reads.append(True)
+        return None
+    core, _ = _build(encoders=encoders)
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 10)
+    assert reads  # the stance hold asked for them
+    damping, _ = _build(encoders=encoders, safe_mode="damping")
+    reads.clear()
+    damping.on_estimate(*_estimate(damping, 0))
+    _stall(damping, 1, 10)
+    assert reads == []  # no stance: never read
+    assert damping.hold_reference(0.0) is None and core.hold_reference(0.0) is not None
+
+
+def test_a_restart_forgets_the_stream():
+    core, _ = _build()
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 20)
+    core.restart()
+    assert all(a is None for a in _stall(core, 0, 20))  # no estimate yet: no outage
