@@ -45,7 +45,9 @@ def run_namespace(mode: str) -> str:
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/harness.py
 from domains import bench_domain_id  # noqa: E402
+from harness import stop_processes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -228,13 +230,8 @@ def _spin(ex, seconds: float) -> None:
 
 
 def _stop(proc: subprocess.Popen, timeout_s: float = 15.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        return proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
+    """SIGINT, then kill after ``timeout_s`` (tests/harness.py); the exit code."""
+    return stop_processes({"": proc}, timeout_s=timeout_s)[""]
 
 
 def cpu_s(pid: int) -> float:

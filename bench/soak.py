@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -38,7 +37,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/harness.py
 from domains import bench_domain_id  # noqa: E402
+from harness import stop_processes  # noqa: E402
 
 # each run in a namespace of its own (tripod-launch --namespace), where its follower looks
 _run_namespaces = (f"/soak_{os.getpid()}_{k}" for k in range(1_000_000))
@@ -145,13 +146,8 @@ def launch(rtf: float, end_s: float, record: Path | None, log: Path,
 
 
 def stop(proc: subprocess.Popen) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        return proc.wait(timeout=60)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
+    """SIGINT, then kill after 60 s (tests/harness.py); the exit code."""
+    return stop_processes({"": proc}, timeout_s=60)[""]
 
 
 CALIBRATE_LATE_SHARE = 0.02  # a rate with more late periods degrades over a long run (measured:

@@ -121,20 +121,6 @@ class Probe(Node):
         return [m.msg for m in self.logs if m.level >= WARN and m.name == node and text in m.msg]
 
 
-def spin_until(executor, predicate, timeout_s: float) -> bool:
-    """Spin until ``predicate()`` is true (True) or ``timeout_s`` wall seconds pass (False)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return bool(predicate())
-
-
-def spin_for(executor, duration_s: float) -> None:
-    spin_until(executor, lambda: False, duration_s)
-
-
 class Pipeline:
     """The nodes of ``args`` plus extra test nodes in one executor; ``close()`` destroys them."""
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import pytest
 from conftest import next_domain_id
+from harness import kill_processes, stop_processes
 
 REPO = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).parent / "colcon"
@@ -137,21 +137,9 @@ def test_installed_executables_close_the_loop_and_stop_cleanly(install, tmp_path
         # after a 1 s timeout per period; 150 periods within the deadline need the loop closed.
         reached = probe.wait_for(SIM_TIME_TARGET_S, LOOP_DEADLINE_S, procs)
         early = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        codes = {}
-        for n, p in procs.items():
-            try:
-                codes[n] = p.wait(timeout=STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                codes[n] = f"ignored SIGINT for {STOP_TIMEOUT_S} s"
+        codes = stop_processes(procs, timeout_s=STOP_TIMEOUT_S)  # -9: ignored SIGINT
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_processes(procs.values())
         for f in logs.values():
             f.close()
         probe.close()

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 import rclpy
+from harness import spin_until
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from test_node_features import call, close, pipeline, spin_until
+from test_node_features import call, close, pipeline
 
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faults_support import node_args, spin_until
+from faults_support import node_args
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from harness import spin_until
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState

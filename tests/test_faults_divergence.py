@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from faults_support import Pipeline, Probe, spin_until
+from faults_support import Pipeline, Probe
+from harness import spin_until
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from test_faults_timing import StandInController

@@ -9,7 +9,8 @@ it on /diagnostics, and never re-initialize for an outlier (issue 24).
 from __future__ import annotations
 
 import numpy as np
-from faults_support import Pipeline, Probe, spin_until
+from faults_support import Pipeline, Probe
+from harness import spin_until
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 

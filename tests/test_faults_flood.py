@@ -23,7 +23,8 @@ import sys
 import time
 
 import numpy as np
-from faults_support import Pipeline, Probe, node_args, spin_until
+from faults_support import Pipeline, Probe, node_args
+from harness import spin_until
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from sensor_msgs.msg import Imu, JointState

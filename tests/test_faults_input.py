@@ -14,8 +14,9 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from faults_support import ADVERSARY_FRAME, Pipeline, Probe, node_args, spin_until
+from faults_support import ADVERSARY_FRAME, Pipeline, Probe, node_args
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from harness import spin_until
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState

@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from harness import kill_processes
+
 from tripod_bringup.recording import open_recording
 from tripod_msgs_py import topics
 
@@ -50,10 +52,7 @@ def test_two_in_process_launches_with_one_seed_record_the_same_bytes(ros_context
         for name, p in procs.items():
             outputs[name] = p.communicate(timeout=240)[0]  # only against a hang
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_processes(procs.values())
     for name, p in procs.items():
         assert p.returncode == 0, f"{name}:\n{outputs[name][-3000:]}"
     first, again = (_by_stamp(runs[n][0]) for n in ("first", "again"))

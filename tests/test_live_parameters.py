@@ -16,7 +16,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from faults_support import Pipeline, node_args, spin_until
+from faults_support import Pipeline, node_args
+from harness import spin_until
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from test_controller_node import Feeder, _clock, _estimate, _state

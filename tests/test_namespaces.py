@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ import pytest
 import rclpy
 from conftest import next_domain_id
 from diagnostic_msgs.msg import DiagnosticArray
+from harness import spin_until
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -35,15 +35,9 @@ from tripod_sim.sim_node import SimNode
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-WALL_DEADLINE_S = 60.0  # against a hang only: discovery takes 0.1 to 3.4 s here
 LAUNCH_TIMEOUT_S = 300.0  # a lock-step run of 1 s sim, two at once on 2 loaded cores
 
 
-def spin_until(ex, done, timeout_s=WALL_DEADLINE_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not done() and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.05)
-    return bool(done())
 
 
 # --- pure: names, the namespace of a run, what a second source looks like --------------------

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import os
 import selectors
-import signal
 import subprocess
 import sys
 import time
@@ -28,6 +27,7 @@ import netns_support
 import numpy as np
 import pytest
 from conftest import next_domain_id
+from harness import stop_processes
 
 from tripod_bringup import analysis
 from tripod_bringup.closed_loop import ClosedLoop
@@ -199,18 +199,8 @@ def test_nodes_on_three_hosts_close_the_loop_with_the_single_host_metrics(hosts,
         early = {h: p.returncode for h, p in procs.items() if h != "sim" and p.poll() is not None}
         packets = hosts.port_packets()
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        codes = {}
-        for h, p in procs.items():
-            if h == "sim" and p.poll() is not None:
-                continue
-            try:
-                codes[h] = p.wait(timeout=STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                codes[h] = p.wait()
+        codes = stop_processes({h: p for h, p in procs.items()
+                                if h != "sim" or p.poll() is None}, timeout_s=STOP_TIMEOUT_S)
         for f in logs.values():
             f.close()
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from harness import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_srvs.srv import SetBool, Trigger
@@ -25,11 +26,6 @@ from tripod_msgs_py.ros_runtime import make_executor
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
-def spin_until(ex, done, timeout_s=20.0):
-    deadline = time.monotonic() + timeout_s
-    while not done() and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.02)
-    return done()
 
 
 def pipeline(ctx, *extra):

@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 import pytest
+from harness import kill_processes
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -216,9 +217,7 @@ def test_tripod_play_command_line_rate_topics_and_remap(ros_context, tmp_path):
             ex.spin_once(timeout_sec=0.01)
         out = proc.communicate(timeout=30)[0]
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_processes([proc])
         ex.remove_node(listener)
         listener.destroy_node()
     assert proc.returncode == 0, out

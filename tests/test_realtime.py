@@ -14,6 +14,7 @@ import sys
 import time
 
 import pytest
+from harness import kill_processes
 
 from tripod_bringup.launch import DEFAULT_RT_PRIORITY, LOOP_NODES, parse_args, plan
 from tripod_msgs_py.ros_runtime import RT_PRIORITY_ENV, realtime_priority_from_env
@@ -101,9 +102,7 @@ def test_a_node_process_puts_every_thread_under_sched_fifo(tmp_path):
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=WAIT_S) == 0, log.read_text()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_processes([proc])
     if _permitted():
         assert "running under SCHED_FIFO priority 5" in text
         # the executor's and every middleware thread (Fast DDS runs several per process)

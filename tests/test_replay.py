@@ -1,5 +1,4 @@
 """Replaying a recording into the estimator alone reproduces the recorded estimate (issue 6)."""
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -7,6 +6,7 @@ import numpy as np
 import rclpy
 from conftest import next_domain_id
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from harness import spin_until
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
@@ -21,11 +21,6 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 DURATION_S = 0.6  # 300 control periods, the shock-free start of the scenario
 
 
-def spin_until(ex, done, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while not done() and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.05)
-    return done()
 
 
 def record_run(path: Path) -> None:

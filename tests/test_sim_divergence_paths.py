@@ -17,7 +17,7 @@ import sys
 import mujoco
 import numpy as np
 import pytest
-from faults_support import spin_until
+from harness import kill_processes, spin_until
 from test_faults_timing import StandInController
 
 from tripod_description import NQ, NU, RobotModel
@@ -83,9 +83,7 @@ def test_a_diverged_simulator_process_exits_1(ros_context):
         assert spin_until(ex, lambda: proc.poll() is not None, 120.0), "sim_node still runs"
         out = proc.communicate(timeout=30)[0]
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        kill_processes([proc])
         ex.remove_node(ctrl)
         ctrl.destroy_node()
     assert proc.returncode == 1, out

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faults_support import spin_until
+from harness import spin_until
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from test_faults_timing import TAU, _sim_with_stand_in
