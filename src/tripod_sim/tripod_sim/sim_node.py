@@ -55,8 +55,8 @@ class SimNode(Node):
         super().__init__("sim_node", **node_options(**kwargs))
         c = declare_config(self, SECTIONS)
         refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
-        self.cfg = c[""]
-        self.sim = Simulation(self.cfg, c["sensors"], c["scenario"], c["drives"])
+        self.cfg, self.sensors = c[""], c["sensors"]
+        self.sim = Simulation(self.cfg, self.sensors, c["scenario"], c["drives"])
         self.rejections, self._mujoco = Rejections(self), MujocoReport(self)
         self._out = SimMessages(c["sensors"])
         self.runner = SimRunner(self.sim, self._out, send=self._send,
