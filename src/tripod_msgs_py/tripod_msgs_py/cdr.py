@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.stamps import ns_to_s
+from tripod_msgs_py.stamps import NS_PER_S, ns_to_s
 
 _CDR_ENCAPSULATIONS = {b"\x00\x00": ">", b"\x00\x01": "<"}  # CDR_BE, CDR_LE (XCDR1 plain)
 # Types that start with a sequence of stamped messages instead of a stamp: their stamp is the
@@ -47,7 +47,7 @@ def cdr_leading_stamp_ns(data: bytes, *, in_sequence: bool = False) -> int:
     """
     if not in_sequence and type(data) is bytes and data[0:2] == _LE and len(data) >= 12:
         sec, nanosec = _STAMP.unpack_from(data, 4)  # (the common case, in a few operations)
-        return max(0, sec * 1_000_000_000 + nanosec)
+        return max(0, sec * NS_PER_S + nanosec)
     offset = 8 if in_sequence else 4
     if len(data) < offset + 8:
         raise ValueError(f"CDR buffer of {len(data)} bytes is too short for a stamp")
@@ -57,7 +57,7 @@ def cdr_leading_stamp_ns(data: bytes, *, in_sequence: bool = False) -> int:
     if in_sequence and struct.unpack_from(order + "I", data, 4)[0] == 0:
         raise ValueError("an empty sequence has no stamp")
     sec, nanosec = struct.unpack_from(order + "iI", data, offset)
-    return max(0, sec * 1_000_000_000 + nanosec)
+    return max(0, sec * NS_PER_S + nanosec)
 
 
 def cdr_stamp_s(data: bytes) -> float:
@@ -65,7 +65,7 @@ def cdr_stamp_s(data: bytes) -> float:
     ("stamp") for bytes that hold none (a negative ``sec`` reads as 0: too old anyway)."""
     if type(data) is bytes and data[0:2] == _LE and len(data) >= 12:
         sec, nanosec = _STAMP.unpack_from(data, 4)
-        if sec >= 0 and 0 <= nanosec < 1_000_000_000:
+        if sec >= 0 and 0 <= nanosec < NS_PER_S:
             return sec + 1e-9 * nanosec  # (ns_to_s's arithmetic, as below)
     try:
         return ns_to_s(cdr_leading_stamp_ns(data))

@@ -23,6 +23,7 @@ from rclpy.qos import (
 )
 
 from tripod_msgs_py import topics
+from tripod_msgs_py.stamps import NS_PER_S
 
 SENSOR_DEPTH = 10
 STATE_DEPTH = 10
@@ -109,7 +110,7 @@ def _policy_string(policy) -> str:
 
 def _duration(d) -> dict:
     ns = int(d.nanoseconds)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return {"sec": ns // NS_PER_S, "nsec": ns % NS_PER_S}
 
 
 def qos_to_dict(profile: QoSProfile) -> dict:
