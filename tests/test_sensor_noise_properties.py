@@ -4,9 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from tripod_description.quaternions import quat_from_rotvec, quat_multiply
 from tripod_scenario.sensors import BasePoseNoise, EncoderNoise, ImuNoise, SensorSpec
 from tripod_sim.plant import Plant
-from tripod_sim.sensors import SensorSuite, quat_from_rotvec, quat_multiply
+from tripod_sim.sensors import SensorSuite
 
 pytestmark = pytest.mark.core
 

@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from tripod_description.quaternions import quat_multiply
 from tripod_scenario.sensors import BasePoseNoise, EncoderNoise, SensorSpec
 from tripod_sim.plant import Plant
-from tripod_sim.sensors import SensorSuite, quat_multiply
+from tripod_sim.sensors import SensorSuite
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 

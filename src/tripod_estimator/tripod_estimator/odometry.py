@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from tripod_description import rpy_matrix
+from tripod_description.quaternions import quat_multiply
 from tripod_estimator.rotations import body_rate_matrix
 from tripod_msgs_py import conversions as conv
 
@@ -16,14 +17,7 @@ def quat_from_rpy(rpy) -> np.ndarray:
     qx = np.array([np.cos(r), np.sin(r), 0.0, 0.0])
     qy = np.array([np.cos(p), 0.0, np.sin(p), 0.0])
     qz = np.array([np.cos(y), 0.0, 0.0, np.sin(y)])
-    return _mul(_mul(qx, qy), qz)
-
-
-def _mul(a, b) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    return quat_multiply(quat_multiply(qx, qy), qz)
 
 
 def base_odometry(t_s: float, q, qd, pose_cov=None, twist_cov=None):
