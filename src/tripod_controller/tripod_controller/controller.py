@@ -24,6 +24,7 @@ from tripod_controller.laws import DISTURBANCE_BOUND, make_law
 from tripod_controller.reference import Reference, ReferenceTrajectory
 from tripod_controller.supervisor import PlanClock
 from tripod_description import ACTUATED, NQ, NU, RobotModel
+from tripod_description.arrays import as_shape
 from tripod_description.stance import NV, StanceKinematics
 from tripod_description.stance_dynamics import A, StanceDynamics, V
 from tripod_scenario import ScenarioConfig
@@ -56,9 +57,7 @@ class ControlOutput:
 
 
 def _state(name, a) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    if a.shape != (NQ,):
-        raise ValueError(f"{name}: expected shape ({NQ},), got {a.shape}")
+    a = as_shape(name, a, (NQ,))
     if not _all_finite(a):
         raise ValueError(f"{name}: contains NaN or Inf")
     return a

@@ -40,6 +40,7 @@ from scipy.linalg.lapack import dgeqrf, dorgqr, dposv, dtrtri
 
 from tripod_controller import id_kernel
 from tripod_description import N_CONTACT, NQ, NU, RigidBodyTerms, RobotModel
+from tripod_description.arrays import as_shape
 
 RCOND = 1e-8  # singular values of P Sᵀ are about 1 or about 1e-15 (issue 3); 1e-15 kept one
 TANGENTIAL_ROWS = np.array([0, 1, 3, 4, 6, 7])  # x, y of each foot in λ [9]
@@ -127,9 +128,7 @@ class ConstrainedInverseDynamics:
     def compute(self, terms: RigidBodyTerms, qdd_star, qd=None) -> IdResult:
         """terms at the current (q, q̇) of the nominal model; qdd_star [18] (``qd`` is
         unused: J̇_c q̇ comes with ``terms``)."""
-        qdd_star = np.ascontiguousarray(qdd_star, dtype=np.float64)
-        if qdd_star.shape != (NQ,):
-            raise ValueError(f"qdd_star: expected shape ({NQ},), got {qdd_star.shape}")
+        qdd_star = as_shape("qdd_star", qdd_star, (NQ,))
         tau, qdd_c, lam, tau_sat = np.empty(NU), np.empty(NQ), np.empty(N_CONTACT), np.empty(NU)
         ok, ratio_max, in_cone, saturated = id_kernel.inverse_dynamics_step(
             _f64(terms.M), _f64(terms.h), _f64(terms.J_c), _f64(terms.Jdot_qdot), qdd_star,

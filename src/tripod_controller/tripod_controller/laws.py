@@ -25,6 +25,7 @@ from numba import njit
 
 from tripod_controller.reference import Reference
 from tripod_description import NQ
+from tripod_description.arrays import as_shape
 from tripod_msgs_py.params import read_params
 
 CONTROLLERS = ("dhsmc", "ismc", "id")
@@ -138,10 +139,7 @@ class LawOutput:
 # libm's, so a compiled one would differ in the last bit; arcsinh and pow are libm's in both.
 
 def _vector(name: str, a) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    if a.shape != (NQ,):
-        raise ValueError(f"{name}: expected shape ({NQ},), got {a.shape}")
-    return a
+    return as_shape(name, a, (NQ,))
 
 
 def _outputs(q, qd):

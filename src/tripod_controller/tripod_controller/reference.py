@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from tripod_description import ACTUATED, ARM, NQ, RobotModel
+from tripod_description.arrays import as_shape
 from tripod_description.stance import FEET, StanceKinematics, ground_under_feet
 from tripod_scenario import ScenarioConfig
 
@@ -63,9 +64,7 @@ class ReferenceTrajectory:
                  grid_step_s: float = 0.002):
         self.robot = robot
         self.scenario = scenario
-        self.q0 = robot.stance_q() if q0 is None else np.asarray(q0, dtype=np.float64).copy()
-        if self.q0.shape != (NQ,):
-            raise ValueError(f"q0: expected shape ({NQ},), got {self.q0.shape}")
+        self.q0 = robot.stance_q() if q0 is None else as_shape("q0", q0, (NQ,)).copy()
         # the feet stand where q0 has them (on the plant's soft contacts: a little sunk)
         self.kinematics = StanceKinematics(robot, foot_heights=robot.feet_fk(self.q0)[:, 2],
                                            ground_heights=ground_under_feet(robot, self.q0))

@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from tripod_description import LEGS, NQ, NU, RobotModel
+from tripod_description.arrays import as_shape
 from tripod_sim.kernels import set_inputs, state_ok
 
 # MuJoCo's warnings of a state it found non-finite or huge, and reset (mj_checkPos, mj_checkVel,
@@ -114,9 +115,7 @@ class Plant:
         Returns "" while the state stays finite, else the name of the quantity that diverged
         (the caller stops stepping: a diverged MuJoCo state does not recover).
         """
-        tau = np.ascontiguousarray(tau, dtype=np.float64)  # (the compiled kernel's layout)
-        if tau.shape != (NU,):
-            raise ValueError(f"tau: expected shape ({NU},), got {tau.shape}")
+        tau = as_shape("tau", tau, (NU,))  # (the compiled kernel's layout)
         m, ctrl, qfrc_applied = self._views[:3]
         set_inputs(ctrl, tau, qfrc_applied, _NO_DISTURBANCE if disturbance is None else
                    np.ascontiguousarray(disturbance, dtype=np.float64).reshape(NQ))
