@@ -291,7 +291,7 @@ def test_imu_flood_into_the_estimator(ros_context):
             """n samples, each after the last one's estimate: (answered, IMU updates, IMU
             copies refused)."""
             a0, imu0, dup0 = probe.counts[topics.ESTIMATOR_STATE], imu_count(), \
-                est._duplicates
+                est.stream.duplicate_samples
             for _ in range(n):
                 k[0] += 1
                 t = k[0] * PERIOD_S
@@ -303,7 +303,7 @@ def test_imu_flood_into_the_estimator(ros_context):
                 assert spin_until(ex, lambda: probe.counts[topics.ESTIMATOR_STATE] >= want,
                                   30.0), k[0]
             return (probe.counts[topics.ESTIMATOR_STATE] - a0, imu_count() - imu0,
-                    est._duplicates - dup0)
+                    est.stream.duplicate_samples - dup0)
         flooder = _start(FLOODER, "imu", FLOOD_HZ)
         assert spin_until(ex, lambda: "ready" in _read(flooder), 30.0), "flooder did not start"
         # start-up first (the filter's first steps compile its kinematics, tens of MB that
@@ -314,8 +314,8 @@ def test_imu_flood_into_the_estimator(ros_context):
         for _ in range(PAIRS):
             phases["quiet"] += phase(BLOCK_PERIODS)
             flooder.send_signal(signal.SIGUSR1)  # on
-            d0 = est._duplicates
-            assert spin_until(ex, lambda: est._duplicates > d0 + 20, 30.0)
+            d0 = est.stream.duplicate_samples
+            assert spin_until(ex, lambda: est.stream.duplicate_samples > d0 + 20, 30.0)
             phases["flood"] += phase(BLOCK_PERIODS)
             flooder.send_signal(signal.SIGUSR1)  # off
         second = [str(f) for f in est.sources.check()]  # the flooder: a second /imu source

@@ -134,3 +134,20 @@ def test_where_the_filter_starts_does_not_depend_on_which_subscription_matched_f
     np.testing.assert_array_equal(late.q, in_order.q)
     np.testing.assert_array_equal(nxt_late.q, nxt_in_order.q)
     np.testing.assert_array_equal(nxt_late.qd, nxt_in_order.qd)
+
+
+def test_copies_of_a_waiting_or_used_sample_are_counted_apart_from_late_ones():
+    # (estimator_node's duplicate_samples on /diagnostics: a re-sent measurement, issue 11)
+    s, q = stream(), ROBOT.stance_q()
+    assert s.take("imu", PERIOD, imu([0.01, 0.0, 0.0]))
+    assert not s.take("imu", PERIOD, imu([0.01, 0.0, 0.0]))  # a copy of one waiting
+    assert s.duplicate_samples == 1
+    s.joints(PERIOD, enc(q), np.zeros(12))
+    assert not s.admits("imu", PERIOD)  # a copy of one used (a re-send)
+    s.joints(2 * PERIOD, enc(q), np.zeros(12))
+    assert not s.admits("imu", PERIOD)  # used and now behind the step: still a copy
+    assert s.duplicate_samples == 3 and s.late_samples["imu"] == 0
+    assert not s.admits("imu", 1.5 * PERIOD)  # never seen, behind the step: late, no copy
+    assert s.duplicate_samples == 3 and s.late_samples["imu"] == 1
+    s.restart()
+    assert s.duplicate_samples == 3  # counted over the node's life, as late_samples

@@ -1,25 +1,20 @@
 """estimator_node: the UKF on ROS 2 (DESIGN.md sections 4-6, issue 5).
 
-A thin shell around tripod_estimator.stream.SensorStream, which orders the samples for the
-filter: /joint_states drives it, and /estimator/state (and /estimator/odom, while somebody
-subscribes) go out with its stamp. The controller's command answering an estimate is followed
-too: the coming period is predicted with it before its /joint_states arrives (``predict_ahead``,
-issue 10), and, while periods come late, with the torque the plant holds when the command misses
-its period (`SensorStream.predict_held`). The IMU and base pose subscriptions are created first,
-so in one process their samples (published before /joint_states) are taken at the same step: a
-lock-step run is reproducible. A repeated /joint_states stamp re-publishes the last estimate.
-Every input arrives as CDR bytes and is judged by its stamp before it is decoded, so a flood of
-stale or repeated messages costs a stamp read each, and the rest is read from the bytes without
-rclpy's deserialization (issue 11). R comes from the sensor specification (``sensors.*`` of
-config/noise.yaml, issue 19). A second publisher of the clock or of a measurement (a second run
-in the namespace) is counted and reported on /diagnostics (issue 18). A late loop (issue 24)
-costs answers time, never the filter its consistency: every /joint_states is filtered and
-answered, however far behind the clock (`SensorStream`); late IMU and pose samples are dropped
-and counted, not rejected; re-initializations are counted by cause
-(``reinitializations_inconsistent``, ``_gap``, ``_implausible``, ``_requested``), apart from
-gating (``gated_*``, ``gate_recoveries``).
+A thin shell around tripod_estimator.stream.SensorStream, which orders and screens the samples
+for the filter (its module docstring: /joint_states drives it, copies and late samples are
+dropped and counted, a late loop costs answers time, never the filter its consistency, and
+the controller's command predicts the coming period ahead, ``predict_ahead``, issue 10).
+/estimator/state (and /estimator/odom, while somebody subscribes) go out with the stamp of
+the /joint_states they answer; a repeated stamp re-publishes the last estimate. The IMU and
+base pose subscriptions are created first, so in one process their samples (published before
+/joint_states) are taken at the same step: a lock-step run is reproducible. Every input
+arrives as CDR bytes and is judged by its stamp before it is decoded (issue 11). R comes from
+the sensor specification (issue 19); a second publisher of the clock or of a measurement is
+reported on /diagnostics (issue 18), with the stream's and the filter's counters (status.py).
 """
 from __future__ import annotations
+
+from functools import partial
 
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
@@ -29,6 +24,7 @@ from tripod_description import RobotModel
 from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.odometry import base_odometry
+from tripod_estimator.status import EventCounts, estimator_status
 from tripod_estimator.stream import STAMP_MAX_FUTURE_S, SensorStream
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
@@ -79,15 +75,17 @@ class EstimatorNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters)
         self._state_out = conv.JointStateOut(COORDINATES)
         self._last = None  # (t_s, stamp, estimate) of the last published estimate
-        self._said = {"covariance_resets": 0, "reinitializations": 0}
-        self._duplicates = 0  # IMU / pose samples dropped as copies of a waiting one
+        self._events = EventCounts()  # the filter's recoveries, said when they grow
 
         # IMU and base pose first: see the module docstring.
         node_topic = topics.node_topic  # relative names: under the node's namespace
-        self.create_subscription(Imu, node_topic(topics.IMU), self._on_imu, qos.SENSOR_QOS,
-                                 raw=True)
+        self.create_subscription(Imu, node_topic(topics.IMU), partial(
+            self._on_sample, topics.IMU, "imu", conv.imu_measurement_from_cdr),
+            qos.SENSOR_QOS, raw=True)
         self.create_subscription(PoseWithCovarianceStamped, node_topic(topics.BASE_POSE),
-                                 self._on_pose, qos.SENSOR_QOS, raw=True)
+                                 partial(self._on_sample, topics.BASE_POSE, "base_pose",
+                                         conv.pose_measurement_from_cdr),
+                                 qos.SENSOR_QOS, raw=True)
         self.create_subscription(JointState, node_topic(topics.JOINT_STATES), self._on_joints,
                                  qos.SENSOR_QOS, raw=True)
         if self.ukf is not None and self.cfg.predict_ahead:  # the command: predict ahead
@@ -113,11 +111,6 @@ class EstimatorNode(Node):
         self.get_logger().info("UKF on the stance state (33 states, the feet as landmarks)"
                                if self.ukf else "UKF disabled: passing raw measurements through")
 
-    def _now_s(self) -> float | None:
-        """The node's sim time: the last /clock its TimeSource took (kept by the clock guard:
-        reading rclpy's clock cost 6 µs a message), None without sim time."""
-        return self._clock_s
-
     def _on_clock(self, t_s: float) -> None:
         self._clock_s = t_s
 
@@ -139,37 +132,23 @@ class EstimatorNode(Node):
         """The sample's stamp if it is worth decoding; None (counted) otherwise."""
         try:
             t_s = cdr_stamp_s(data)
-            late = self.stream.late_samples.get(sensor)
-            if self.stream.admits(sensor, t_s, now_s=now_s):
-                return t_s
-            if late == self.stream.late_samples.get(sensor):  # (not late: a copy)
-                self._duplicates += 1
+            return t_s if self.stream.admits(sensor, t_s, now_s=now_s) else None
         except MessageError as exc:
-            self.rejections.reject(topic, exc)
-        return None
+            return self.rejections.reject(topic, exc)
 
-    def _on_imu(self, data: bytes) -> None:
-        now_s = self._now_s()  # one clock reading per message
-        if self._screen(topics.IMU, "imu", data, now_s) is None:
+    def _on_sample(self, topic: str, sensor: str, decode, data: bytes) -> None:
+        """An IMU or base pose sample: kept for the step of its stamp."""
+        now_s = self._clock_s  # the sim clock, kept by the guard (rclpy's: 6 µs a read)
+        if self._screen(topic, sensor, data, now_s) is None:
             return
         try:
-            t_s, z = conv.imu_measurement_from_cdr(data)
-            self.stream.take("imu", t_s, z, now_s=now_s)
+            t_s, z = decode(data)
+            self.stream.take(sensor, t_s, z, now_s=now_s)
         except MessageError as exc:
-            return self.rejections.reject(topics.IMU, exc)
-
-    def _on_pose(self, data: bytes) -> None:
-        now_s = self._now_s()
-        if self._screen(topics.BASE_POSE, "base_pose", data, now_s) is None:
-            return
-        try:
-            t_s, z = conv.pose_measurement_from_cdr(data)
-            self.stream.take("base_pose", t_s, z, now_s=now_s)
-        except MessageError as exc:
-            return self.rejections.reject(topics.BASE_POSE, exc)
+            return self.rejections.reject(topic, exc)
 
     def _on_joints(self, data: bytes) -> None:
-        now_s = self._now_s()
+        now_s = self._clock_s
         if self._screen(topics.JOINT_STATES, "joints", data, now_s) is None:
             return
         self._take_changes()
@@ -225,45 +204,15 @@ class EstimatorNode(Node):
     def _say_events(self) -> None:
         """Warn (throttled) when the filter recovered or re-initialized since last said (the
         last event names the cause)."""
-        s = self.ukf.status
-        for key, what in (("covariance_resets", "reset its covariance"),
-                          ("reinitializations", "re-initialized from the sensors")):
-            n = getattr(s, key)
-            if n > self._said[key]:
-                self._said[key] = n
-                self.get_logger().warning(f"UKF {what} ({n} so far): {s.last_event}",
-                                          throttle_duration_sec=2.0)
+        for what, n, event in self._events.news(self.ukf):
+            self.get_logger().warning(f"UKF {what} ({n} so far): {event}",
+                                      throttle_duration_sec=2.0)
 
     def _publish_diagnostics(self) -> None:
-        st = self.stream
-        values = {"enabled": self.ukf is not None, **self.rejections.as_counters(),
-                  "rejected_messages": self.rejections.total,
-                  "duplicate_samples": self._duplicates, "gap_restarts": st.gap_restarts,
-                  "lagging_samples": st.lagging_samples, "missing_periods": st.missing_periods,
-                  **{f"late_{k}": v for k, v in st.late_samples.items()},
-                  **self.live.as_counters(), **self._mujoco.counters(),
-                  **self.published.as_counters()}
-        level, message = conv.DIAG_OK, ""
-        if self.ukf is not None:
-            s = self.ukf.status
-            values.update(predictions=s.predictions, covariance_resets=s.covariance_resets,
-                          gate_recoveries=s.gate_recoveries, process_failures=s.process_failures,
-                          reinitializations=s.reinitializations, started_mid_run=s.started_mid_run,
-                          inconsistent=s.inconsistent,
-                          **{f"reinitializations_{k}": v
-                             for k, v in s.reinitializations_by_cause.items()},
-                          implausible_states=s.implausible_states,
-                          nis_mean=s.nis_mean if s.nis_mean == s.nis_mean else -1.0,
-                          non_finite_measurements=s.non_finite_measurements,
-                          cholesky_jitter=s.cholesky_jitter, cholesky_clipped=s.cholesky_clipped,
-                          predictions_ahead=s.predictions_ahead,
-                          predictions_ahead_missed=s.predictions_ahead_missed,
-                          predictions_ahead_unused=s.predictions_ahead_unused,
-                          late_periods=self.stream.late_periods,
-                          **{f"gated_{k}": v for k, v in s.gated.items()},
-                          **{f"updates_{k}": v for k, v in s.updates.items()})
-            if s.inconsistent:
-                level, message = conv.DIAG_WARN, f"estimate inconsistent: {s.last_event}"
+        values, level, message = estimator_status(self.stream, self.ukf)
+        values.update(**self.rejections.as_counters(), rejected_messages=self.rejections.total,
+                      **self.live.as_counters(), **self._mujoco.counters(),
+                      **self.published.as_counters())
         if self.sources.check():
             level, message = conv.DIAG_ERROR, self.sources.last
         values.update(self.sources.as_counters())

@@ -86,6 +86,7 @@ class SensorStream:
         self.lagging_samples = 0  # /joint_states samples further than max_lag_s behind now_s
         #                           (filtered and answered all the same)
         self.late_samples = {"imu": 0, "base_pose": 0}  # older than the last step: dropped
+        self.duplicate_samples = 0  # IMU / pose samples dropped as copies (`admits`)
         self.missing_periods = 0  # periods predicted over without their sample
         self.gap_restarts = 0  # silences longer than MAX_GAP_PERIODS (started over)
         self.late_periods = 0  # steps whose applied torque was not the command answering the
@@ -131,8 +132,9 @@ class SensorStream:
         used, judged from its stamp alone (before it is decoded: issue 11). Raises
         MessageError ("stamp") as `take`; False for an IMU or pose sample whose stamp one
         already waiting or already used has (a sensor gives one sample per instant: a copy,
-        a re-sent one included, is dropped), and for one older than the last step (late:
-        counted in ``late_samples``; the filter is past its time). An encoder sample, however
+        a re-sent one included, is dropped and counted in ``duplicate_samples``), and for one
+        older than the last step (late: counted in ``late_samples``; the filter is past its
+        time). An encoder sample, however
         far behind the clock, is always used (see the module docstring)."""
         if sensor == "joints":
             self._admit(t_s, now_s)
@@ -143,11 +145,15 @@ class SensorStream:
             self._admit(t_s, now_s, last_s=self.t_s - LATE_MAX_S)
             if t_s >= self._used[sensor] + STAMP_EPS_S:
                 self.late_samples[sensor] += 1
+            else:  # a copy of one used already
+                self.duplicate_samples += 1
             return False
         self._admit(t_s, now_s)
-        if t_s < self._used[sensor] + STAMP_EPS_S:  # used already (a re-sent sample)
+        if t_s < self._used[sensor] + STAMP_EPS_S or \
+                any(abs(ts - t_s) < STAMP_EPS_S for ts, _ in self.pending[sensor]):
+            self.duplicate_samples += 1  # used already (a re-sent sample) or waiting
             return False
-        return all(abs(ts - t_s) >= STAMP_EPS_S for ts, _ in self.pending[sensor])
+        return True
 
     def take(self, sensor: str, t_s: float, z, *, now_s: float | None = None) -> bool:
         """Keep an IMU [10] or base pose [7] sample for the step of its stamp; False (and
