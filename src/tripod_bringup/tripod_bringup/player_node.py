@@ -85,31 +85,10 @@ def main(args=None):
 
 
 def cli_main(argv=None):
-    """``tripod-play FILE.mcap [--rate R] [--topics T ...] [--remap /a:=/b ...] [--no-clock]
-    [--ros-args ...]``."""
-    import argparse
-
-    from tripod_bringup.version import add_version_argument
-    argv = sys.argv[1:] if argv is None else list(argv)
-    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
-    own = argv[:len(argv) - len(ros_args)]
-    p = argparse.ArgumentParser(prog="tripod-play", description=__doc__.split("\n")[0])
-    add_version_argument(p)
-    p.add_argument("file", help="MCAP recording")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor, 0: as fast as possible")
-    p.add_argument("--topics", nargs="+", default=[], help="recorded topics to replay")
-    p.add_argument("--remap", nargs="+", default=[], metavar="/FROM:=/TO")
-    p.add_argument("--no-clock", action="store_true", help="do not replay /clock")
-    p.add_argument("--start-delay", type=float, default=0.5, metavar="S")
-    a = p.parse_args(own)
-    params = [f"file:={a.file}", f"rate:={a.rate!r}", f"clock:={str(not a.no_clock).lower()}",
-              f"start_delay_s:={a.start_delay!r}"]
-    if a.topics:
-        params.append(f"topics:=[{','.join(a.topics)}]")
-    if a.remap:
-        params.append("remap:=[" + ",".join(f"'{x}'" for x in a.remap) + "]")
-    args = ["tripod-play", "--ros-args"] + [x for q in params for x in ("-p", q)]
-    raise SystemExit(run(partial(PlayerNode), args + ros_args[1:]))
+    """``tripod-play FILE.mcap [options] [--ros-args ...]`` (node_cli.play_argv)."""
+    from tripod_bringup.node_cli import play_argv
+    args = play_argv(sys.argv[1:] if argv is None else argv, description=__doc__.split("\n")[0])
+    raise SystemExit(run(partial(PlayerNode), args))
 
 
 if __name__ == "__main__":

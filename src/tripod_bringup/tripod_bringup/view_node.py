@@ -181,22 +181,10 @@ def main(args=None):
 
 def cli_main(argv=None):
     """``tripod-view [--host H] [--port P] [--topics T ...] [--ros-args ...]``."""
-    import argparse
-    argv = sys.argv[1:] if argv is None else list(argv)
-    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
-    own = argv[:len(argv) - len(ros_args)]
-    p = argparse.ArgumentParser(prog="tripod-view", description=__doc__.split("\n")[0])
-    p.add_argument("--host", default=ViewConfig.host,
-                   help="address to listen on (default 127.0.0.1; 0.0.0.0 for other machines)")
-    p.add_argument("--port", type=int, default=ViewConfig.port,
-                   help="WebSocket port (default 8765, Foxglove's; 0: any free port)")
-    p.add_argument("--topics", nargs="+", help="topics to serve (default: all of the contract)")
-    a = p.parse_args(own)
-    params = [f"host:={a.host}", f"port:={a.port}"]
-    if a.topics:
-        params.append(f"topics:=[{','.join(a.topics)}]")
-    args = ["tripod-view", "--ros-args"] + [x for q in params for x in ("-p", q)]
-    raise SystemExit(run(ViewNode, args + ros_args[1:]))
+    from tripod_bringup.node_cli import view_argv
+    args = view_argv(sys.argv[1:] if argv is None else argv, host=ViewConfig.host,
+                     port=ViewConfig.port, description=__doc__.split("\n")[0])
+    raise SystemExit(run(ViewNode, args))
 
 
 if __name__ == "__main__":
