@@ -489,3 +489,36 @@ def test_a_recorder_that_could_not_run_until_its_publishers_were_gone_says_so(
     account = open_recording(out).recorder_account
     assert not account.lost and not account.whole
     assert "could not run" in account.error and topics.JOINT_STATES in account.error
+
+
+# --- the receive thread's policies (ReceiveStalls, DrainWait), on an injected clock -------
+def test_a_stall_names_the_topics_that_were_coming_and_took_nothing_since():
+    from tripod_bringup.recorder import ReceiveStalls
+    stalls = ReceiveStalls(0.5, now_s=0.0)
+    stalls.turn(0.0)
+    stalls.fed("/old", 0.0)  # /old stops at 0 s; /imu and /clock keep coming
+    t = 0.0
+    while t < 5.0:  # turns 0.4 s apart: no stall (limit 0.5 s)
+        t += 0.4
+        stalls.turn(t)
+        stalls.fed("/imu", t)
+        stalls.fed("/clock", t)
+    assert stalls.summary() == ""
+    stalls.turn(t + 2.0)  # 2 s without a turn: a stall
+    assert set(stalls.stalled) == {"/imu", "/clock"}  # not /old: it had stopped long before
+    stalls.fed("/clock", t + 2.0)  # the clock came again: not missing
+    assert "2.0 s" in stalls.summary() and "of /imu:" in stalls.summary()
+
+
+def test_the_drain_ends_when_quiet_or_on_a_message_received_after_the_stop():
+    from tripod_bringup.recorder import DrainWait
+    drain = DrainWait(0.3, now_s=10.0)
+    drain.received(10.0, received_ns=1_000)
+    assert not drain.drained(10.1, now_ns=2_000)  # the stop, at 2000 ns: still receiving
+    drain.received(10.2, received_ns=1_500)  # queued before the stop: taken, go on
+    assert not drain.drained(10.3, now_ns=3_000)
+    assert drain.drained(10.5, now_ns=4_000)  # 0.3 s quiet
+    busy = DrainWait(0.3, now_s=0.0)
+    assert not busy.drained(0.1, now_ns=5_000)
+    busy.received(0.2, received_ns=6_000)  # received after the stop: the queue is taken
+    assert busy.drained(0.2, now_ns=7_000)

@@ -666,3 +666,64 @@ def recover(src: str | Path, dst: str | Path, *, compression: str = "zstd") -> R
             w.write(m.topic, m.data, log_time_ns=m.log_time_ns,
                     publish_time_ns=m.publish_time_ns, sequence=m.sequence)
     return w.close()
+
+
+class ReceiveStalls:
+    """The receive thread's stalls (recorder_node, ``stall_s``), pure: a turn of its loop
+    more than ``stall_s`` after the one before is a stall, and the topics that were coming
+    then (fed within max(stall_s, 1 s) before it) and took nothing more since are what the
+    ``tripod_recorder`` record says may be missing, uncounted: a recorder starved until its
+    publishers stopped cannot count what it never saw."""
+
+    def __init__(self, stall_s: float, *, now_s: float):
+        self.stall_s = stall_s
+        self._last_turn_s = now_s
+        self._fed: dict[str, float] = {}    # topic -> the turn it last took a message of it
+        self.stalled: dict[str, float] = {}  # topic -> the stall after which nothing came
+
+    def turn(self, now_s: float) -> None:
+        """A turn of the receive loop at ``now_s`` (the caller's steady clock)."""
+        last = self._last_turn_s
+        if now_s - last > self.stall_s:
+            recent = last - max(self.stall_s, 1.0)
+            self.stalled.update({t: now_s - last for t, at in self._fed.items() if at >= recent})
+        self._last_turn_s = now_s
+
+    def fed(self, topic: str, turn_s: float) -> None:
+        """Messages of ``topic`` were taken in the turn at ``turn_s``."""
+        self._fed[topic] = turn_s
+        if self.stalled:
+            self.stalled.pop(topic, None)
+
+    def summary(self) -> str:
+        """The record's sentence, "" when no topic stayed stalled."""
+        if not self.stalled:
+            return ""
+        return (f"the recorder could not run for {max(self.stalled.values()):.1f} s and "
+                f"received nothing more of {' '.join(sorted(self.stalled))}: what was "
+                "published meanwhile may be missing, uncounted")
+
+
+class DrainWait:
+    """When a stopped recorder has taken what was queued for it: nothing received for
+    ``quiet_s``, or a message the middleware received after the stop was taken (a run that
+    goes on does not hold the recorder). Pure: the times come from the caller."""
+
+    def __init__(self, quiet_s: float, *, now_s: float):
+        self.quiet_s = quiet_s
+        self.last_received_s = now_s  # steady clock
+        self.stop_ns: int | None = None  # system time of the stop (the middleware's clock)
+        self.after_stop = False
+
+    def received(self, now_s: float, received_ns: int) -> None:
+        """A batch was taken at ``now_s``; ``received_ns`` the middleware's receive time of
+        its last message."""
+        self.last_received_s = now_s
+        if self.stop_ns is not None and received_ns > self.stop_ns:
+            self.after_stop = True
+
+    def drained(self, now_s: float, now_ns: int) -> bool:
+        """Asked after a stop (the first call marks it at ``now_ns``)."""
+        if self.stop_ns is None:
+            self.stop_ns = now_ns
+        return self.after_stop or now_s - self.last_received_s >= self.quiet_s

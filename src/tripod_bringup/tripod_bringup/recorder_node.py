@@ -42,7 +42,9 @@ from rclpy.qos import QoSProfile
 
 from tripod_bringup.recorder import (
     ChannelSpec,
+    DrainWait,
     McapRecordingWriter,
+    ReceiveStalls,
     RecorderConfig,
     RecordingSink,
     name_os_thread,
@@ -113,9 +115,7 @@ class RecorderNode(Node):
         super().__init__("recorder_node", **node_options(**kwargs))
         self.cfg: RecorderConfig = declare_config(self, {"": RecorderConfig})[""]
         self.rejections = Rejections(self)
-        self._last_received = time.monotonic()
-        self._stop_ns: int | None = None  # system time of the stop (`drained`)
-        self._after_stop = False
+        self.drain = DrainWait(DRAIN_QUIET_S, now_s=time.monotonic())  # (`drained`)
         self._taken_group = _TakenByTheNode()
         self._taken: list[tuple[str, object]] = []  # (topic, rclpy Subscription)
         self._publishers_of = {}  # topic -> its subscription (matched publishers)
@@ -150,7 +150,7 @@ class RecorderNode(Node):
         self._receive_held = threading.Event()
         self._stop_taking = threading.Event()
         self._take_error: Exception | None = None
-        self._stalled: dict[str, float] = {}  # `_starved`
+        self.stalls = ReceiveStalls(self.cfg.stall_s, now_s=time.monotonic())
         self._receiver = threading.Thread(target=self._take_loop, name="recorder-receive",
                                           daemon=True)
         self._receiver.start()
@@ -186,18 +186,12 @@ class RecorderNode(Node):
         """The receive path: wait on every subscription, take all that is there, hand it to
         the sink; per message one take and one append."""
         name_os_thread("rec.receive")
-        put = self.sink.put
+        put, stalls = self.sink.put, self.stalls
         taken, wait_set = None, None
-        last_turn = time.monotonic()
-        fed: dict[str, float] = {}  # topic -> when the thread last took a message of it
-        stalled = self._stalled  # topic -> the stall after which nothing of it came yet
         try:
             while not self._stop_taking.is_set():
                 now = time.monotonic()
-                if now - last_turn > self.cfg.stall_s:  # (the topics that were coming then)
-                    stalled.update({t: now - last_turn for t, at in fed.items()
-                                    if at >= last_turn - max(self.cfg.stall_s, 1.0)})
-                last_turn = now
+                stalls.turn(now)
                 if not self._taking.is_set():
                     self._receive_held.set()
                     self._taking.wait()
@@ -220,30 +214,15 @@ class RecorderNode(Node):
                         put(topic, got[0], got[1])
                         msg = got
                     if msg is not first:
-                        fed[topic] = now
-                        if stalled:
-                            stalled.pop(topic, None)
+                        stalls.fed(topic, now)
                 if msg is not None:
-                    self._last_received = time.monotonic()
-                    if self._stop_ns is not None and \
-                            int(msg[1].get("received_timestamp") or 0) > self._stop_ns:
-                        self._after_stop = True
+                    self.drain.received(time.monotonic(),
+                                        int(msg[1].get("received_timestamp") or 0))
         except Exception as exc:  # noqa: BLE001 (a shut-down context: said at the end)
             if not self._stop_taking.is_set() and self.context.ok():
                 self._take_error = exc
                 self.get_logger().error(f"the recorder stopped receiving: "
                                         f"{type(exc).__name__}: {exc}")
-
-    def _starved(self) -> str:
-        """What the tripod_recorder record says of a receive thread that did not run for
-        more than ``stall_s`` and took nothing more of some topics afterwards: a recorder
-        starved until its publishers stopped (their last messages, in the transport or
-        waiting for a repeat, die with them) cannot count what it never saw; "" if none."""
-        if not self._stalled:
-            return ""
-        return (f"the recorder could not run for {max(self._stalled.values()):.1f} s and "
-                f"received nothing more of {' '.join(sorted(self._stalled))}: what was "
-                "published meanwhile may be missing, uncounted")
 
     def _take_rest(self) -> None:
         """What the reader queues still hold when the node is destroyed (in-process: nobody
@@ -281,14 +260,11 @@ class RecorderNode(Node):
         self._subscribe(topics.GROUND_TRUTH_STATE)
 
     def drained(self) -> bool:
-        """What was queued when the stop came is taken: nothing received for DRAIN_QUIET_S,
-        or a message the middleware received after the stop was taken (a run that goes on
-        does not hold the recorder). ros_runtime.run asks after a stop; tripod-launch stops
-        the recorder after the nodes it records, and a recorder that fell behind under load
-        would otherwise lose the end of the run. (The sink writes what it holds at close.)"""
-        if self._stop_ns is None:
-            self._stop_ns = time.time_ns()
-        return self._after_stop or time.monotonic() - self._last_received >= DRAIN_QUIET_S
+        """What was queued when the stop came is taken (`DrainWait`). ros_runtime.run asks
+        after a stop; tripod-launch stops the recorder after the nodes it records, and a
+        recorder that fell behind under load would otherwise lose the end of the run. (The
+        sink writes what it holds at close.)"""
+        return self.drain.drained(time.monotonic(), time.time_ns())
 
     def _warn_lost(self, topic: str, lost: int) -> None:
         self.get_logger().warning(
@@ -320,7 +296,7 @@ class RecorderNode(Node):
             self._take_rest()
             error = self._take_error and (f"receiving stopped: {type(self._take_error).__name__}:"
                                           f" {self._take_error}")
-            starved = self._starved()
+            starved = self.stalls.summary()
             if starved:
                 self.get_logger().error(starved)
             summary = self.sink.close(RECORDER_METADATA, "; ".join(
@@ -343,41 +319,21 @@ def main(args=None):
 
 def cli_main(argv=None):
     """``tripod-record OUT.mcap [--topics T ...] [--run-info k=v ...] [--ros-args ...]`` or
-    ``tripod-record --recover CUT.mcap FIXED.mcap``."""
-    import argparse
-    import sys
-
+    ``tripod-record --recover CUT.mcap FIXED.mcap`` (node_cli.record_argv)."""
+    from tripod_bringup.node_cli import record_argv
     from tripod_bringup.recorder import recover
     from tripod_bringup.recording import RecordingError
-    from tripod_bringup.version import add_version_argument
-    argv = sys.argv[1:] if argv is None else list(argv)
-    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
-    own = argv[:len(argv) - len(ros_args)]
-    p = argparse.ArgumentParser(prog="tripod-record", description=__doc__.split("\n")[0])
-    add_version_argument(p)
-    p.add_argument("output", nargs="?", help="MCAP file to write")
-    p.add_argument("--topics", nargs="+", help="topics to record (default: all of the contract)")
-    p.add_argument("--run-info", nargs="+", default=[], metavar="KEY=VALUE")
-    p.add_argument("--recover", nargs=2, metavar=("CUT", "FIXED"),
-                   help="rewrite the readable part of a cut-off recording as a complete file")
-    a = p.parse_args(own)
-    if a.recover:
+    args = record_argv(sys.argv[1:] if argv is None else argv,
+                       description=__doc__.split("\n")[0])
+    if isinstance(args, tuple):  # --recover CUT FIXED
         try:
-            s = recover(*a.recover)
+            s = recover(*args)
         except RecordingError as exc:
             print(f"tripod-record: {exc}", file=sys.stderr)
             raise SystemExit(1)
         print(f"recovered {s.message_count} messages into {s.path}")
         raise SystemExit(0)
-    if not a.output:
-        p.error("give the output file (or --recover CUT FIXED)")
-    params = [f"output:={a.output}"]
-    if a.topics:
-        params.append(f"topics:=[{','.join(a.topics)}]")
-    if a.run_info:
-        params.append("run_info:=[" + ",".join(f"'{x}'" for x in a.run_info) + "]")
-    args = ["tripod-record", "--ros-args"] + [x for q in params for x in ("-p", q)]
-    raise SystemExit(run(RecorderNode, args + ros_args[1:]))
+    raise SystemExit(run(RecorderNode, args))
 
 
 if __name__ == "__main__":
