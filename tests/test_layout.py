@@ -67,3 +67,35 @@ def test_dependencies_point_down_only(pkg):
     for f in (ROOT / "src" / pkg / pkg).rglob("*.py"):
         for used in re.findall(r"^\s*(?:from|import) (tripod_[a-z_]+)", f.read_text(), re.M):
             assert used not in LAYER_FORBIDDEN[pkg], f"{f.relative_to(ROOT)} imports {used}"
+
+
+# STYLE.md convention 6 (issue 30): a node shell holds parameters, publishers, subscriptions,
+# conversions and one core call, about SHELL_LINES lines; its policy lives in pure modules
+# with their own tests (sim: runner.py, pacing.py; controller: supervised.py; estimator:
+# stream.py, status.py; recorder: recorder.py's ReceiveStalls, DrainWait; the tools' command
+# lines: node_cli.py). The shells still above it may not grow: the ratchet below only falls.
+SHELL_LINES = 150
+SHELL_LINES_NOW = {"sim_node.py": 194, "controller_node.py": 195, "estimator_node.py": 229,
+                   "view_node.py": 191, "recorder_node.py": 340}
+
+
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_node_shells_stay_within_their_line_budget(pkg):
+    for f in (ROOT / "src" / pkg / pkg).glob("*_node.py"):
+        lines = len(f.read_text().splitlines())
+        budget = SHELL_LINES_NOW.get(f.name, SHELL_LINES)
+        assert lines <= budget, (f"{f.relative_to(ROOT)}: {lines} lines, budget {budget}: "
+                                 "move its policy into a pure module of its package")
+
+
+def test_the_policy_modules_of_the_shells_are_ros_free():
+    """What left the shells must not take rclpy with it (test_core_is_ros_free covers every
+    core module; these are named so that a rename cannot slip one into ROS_SHELLS)."""
+    for rel in ("tripod_sim/tripod_sim/runner.py", "tripod_sim/tripod_sim/pacing.py",
+                "tripod_sim/tripod_sim/sim_messages.py",
+                "tripod_controller/tripod_controller/supervised.py",
+                "tripod_estimator/tripod_estimator/status.py",
+                "tripod_bringup/tripod_bringup/node_cli.py"):
+        f = ROOT / "src" / rel
+        assert not ROS_SHELLS.search(f.name)
+        assert re.search(r"^\s*(import|from) rclpy", f.read_text(), re.M) is None, rel
