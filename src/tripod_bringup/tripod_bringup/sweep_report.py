@@ -413,7 +413,9 @@ def compare_words(ratios: dict, other: str, dhsmc_pts, other_pts) -> list[str]:
 
 def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None) -> dict:
     """sweep.csv, the figures and report.md from the finished cells; returns the findings
-    (a dict of the numbers the report states, for tests)."""
+    (a dict of the numbers the report states, for tests). The report's sections, each from
+    its slice of the grid: the timing, disturbance x model mismatch, the UKF over the noise,
+    the command delay, the terrain axes; each adds its figures and its numbers."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = rows_of(results)
@@ -431,6 +433,18 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
     if not rows:
         (out / "report.md").write_text("\n".join(md) + "\n")
         return findings
+    md += _timing_section(rows, timing, findings)
+    figures_md: list[str] = []
+    for section in (_mismatch_section, _noise_section, _delay_section, _terrain_sections):
+        md += section(rows, out, findings, figures_md)
+    md += ["## Figures", ""] + figures_md + [""]
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    return findings
+
+
+def _timing_section(rows, timing: dict | None, findings: dict) -> list[str]:
+    """## Timing: the cells' wall and CPU time, and this call's."""
+    md: list[str] = []
     walls = [r["wall_s"] for r in rows]
     md += ["## Timing", "",
            f"Cell wall time (one worker process each): median {statistics.median(walls):.1f} s, "
@@ -449,8 +463,13 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
         md.append(f"This call: {timing['cells_run']} cells in {timing['sweep_wall_s']:.0f} s of "
                   f"wall time on {timing['workers']} workers (cluster start included).")
     md.append("")
+    return md
 
-    figures_md = []
+
+def _mismatch_section(rows, out, findings: dict, figures_md: list) -> list[str]:
+    """(1) The map over disturbance x mass: the RMSE, where DHSMC
+    wins and loses, the footing boundary."""
+    md: list[str] = []
     # (1) the map: disturbance x mass
     fixed, sl = best_slice(rows, ("disturbance_scale", "mass_scale"), need_laws=1)
     dists = sorted({r["disturbance_scale"] for r in sl})
@@ -508,6 +527,13 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
         if lost:
             md += ["Why the lost cells were lost:", ""] + [
                 f"- {r['key']}: {r['lost']}" for r in lost[:30]] + [""]
+    return md
+
+
+def _noise_section(rows, out, findings: dict, figures_md: list) -> list[str]:
+    """(2) The UKF against the raw sensors over the encoder noise,
+    and each law's noise margin."""
+    md: list[str] = []
     # (2) the UKF over the noise scale
     fixed_n, sn = best_slice(rows, ("noise_scale", "estimator"), need_laws=1)
     if len({r["noise_scale"] for r in sn}) > 1 or len({r["estimator"] for r in sn}) > 1:
@@ -540,6 +566,12 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
         findings["noise_margin"] = margins
         md += _margin_words(margins)
         md.append("")
+    return md
+
+
+def _delay_section(rows, out, findings: dict, figures_md: list) -> list[str]:
+    """(3) The base RMSE over the command delay."""
+    md: list[str] = []
     # (3) the command delay
     fixed_c, sc = best_slice(rows, ("delay_periods",), need_laws=1)
     if len({r["delay_periods"] for r in sc}) > 1:
@@ -561,6 +593,13 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
         findings["delay"] = {law: {d: p["value"] for d, p in pts.items()}
                              for law, pts in delay_pts.items()}
         md.append("")
+    return md
+
+
+def _terrain_sections(rows, out, findings: dict, figures_md: list) -> list[str]:
+    """(4) Issue 28: terrain roughness, slope, payload, a section
+    each."""
+    md: list[str] = []
     # (4) issue 28: terrain roughness, slope, payload
     for axis in TERRAIN_AXES:
         fixed_t, pts = terrain_axis_points(rows, axis)
@@ -570,9 +609,7 @@ def write_all(grid, base, results: dict[str, dict], out, *, timing: dict | None)
         figures_md.append(f"![{TERRAIN_AXES[axis][0].lower()}]({TERRAIN_FIGURES[axis]})")
         md += terrain_axis_section(axis, fixed_t, pts)
         findings[axis] = {law: {v: dict(q) for v, q in p.items()} for law, p in pts.items()}
-    md += ["## Figures", ""] + figures_md + [""]
-    (out / "report.md").write_text("\n".join(md) + "\n")
-    return findings
+    return md
 
 
 def _by(rows, axis, metric):
