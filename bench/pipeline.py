@@ -73,7 +73,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/harness.py
 from domains import bench_domain_id  # noqa: E402
+from harness import stop_processes  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/estimator.py
 from estimator import estimator_row, measure_estimator, record  # noqa: E402
@@ -338,7 +340,7 @@ def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
         if cpu0 is not None:
             dt = time.monotonic() - cpu0[0]
             cpu = {n: 100.0 * (cpu_s(p.pid) - cpu0[1][n]) / dt for n, p in procs.items()}
-        codes = stop_all(procs)
+        codes = stop_processes(procs, timeout_s=STOP_TIMEOUT_S)
         ex.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -377,20 +379,6 @@ def scheduling(pid: int) -> str:
     except OSError:
         return "?"
     return "+".join(sorted(seen))
-
-
-def stop_all(procs: dict) -> dict[str, int]:
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    codes = {}
-    for name, p in procs.items():
-        try:
-            codes[name] = p.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = p.wait()
-    return codes
 
 
 def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: Path) -> dict:
