@@ -41,7 +41,7 @@ def test_a_fresh_stream_gets_the_laws_torque_exactly():
         expected = twin.ctrl.compute(t, q, qd)
         assert answer.out is not None
         np.testing.assert_array_equal(answer.tau, expected.tau)
-    assert core.take_notices() == []
+    assert not core.take_notices()
 
 
 def test_a_stall_holds_on_every_clock_and_says_so_once():

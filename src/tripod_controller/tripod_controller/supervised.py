@@ -10,7 +10,7 @@ to where the robot stands (`PlanClock`).
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +77,9 @@ class SupervisedControl:
         return cls(ctrl, safe, supervisor, ResumeBlend(cfg.resume_blend_periods), q0=q0,
                    safe_mode=cfg.safe_mode, encoders=encoders)
 
-    def take_notices(self) -> list[tuple[Notice, str]]:
+    def take_notices(self) -> Sequence[tuple[Notice, str]]:
+        if not self.notices:  # (asked every tick: no allocation when there is nothing)
+            return ()  # (a constant)
         out, self.notices = self.notices, []
         return out
 

@@ -22,7 +22,7 @@ steps until it subscribes.
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
@@ -71,7 +71,9 @@ class SimRunner:
                              real_time_factor=cfg.real_time_factor,
                              control_period_s=self.sim.scenario.control_period_s)
 
-    def take_notices(self) -> list[tuple[Notice, str]]:
+    def take_notices(self) -> Sequence[tuple[Notice, str]]:
+        if not self.notices:  # (asked every tick: no allocation when there is nothing)
+            return ()  # (a constant)
         out, self.notices = self.notices, []
         return out
 
