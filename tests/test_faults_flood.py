@@ -23,7 +23,8 @@ import sys
 import time
 
 import numpy as np
-from faults_support import Pipeline, Probe, node_args, spin_until
+from faults_support import Pipeline, Probe, node_args
+from harness import spin_until
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from sensor_msgs.msg import Imu, JointState
@@ -204,11 +205,11 @@ def test_command_flood_into_the_sim(ros_context):
         rss1 = _rss_mb()
         sent = _stop(flooder)
         flooder = None
-        received_at_end = node._commands_received
+        received_at_end = node.runner.commands_received
         # what was in flight arrives; then nothing but the stand-in's answers (one a period)
         periods_end = c.periods
         assert spin_until(ex, lambda: c.periods >= periods_end + 50, 60.0)
-        received_after = node._commands_received - received_at_end - (c.periods - periods_end)
+        received_after = node.runner.commands_received - received_at_end - (c.periods - periods_end)
     finally:
         if flooder is not None:
             _stop(flooder)
@@ -290,7 +291,7 @@ def test_imu_flood_into_the_estimator(ros_context):
             """n samples, each after the last one's estimate: (answered, IMU updates, IMU
             copies refused)."""
             a0, imu0, dup0 = probe.counts[topics.ESTIMATOR_STATE], imu_count(), \
-                est._duplicates
+                est.stream.duplicate_samples
             for _ in range(n):
                 k[0] += 1
                 t = k[0] * PERIOD_S
@@ -302,7 +303,7 @@ def test_imu_flood_into_the_estimator(ros_context):
                 assert spin_until(ex, lambda: probe.counts[topics.ESTIMATOR_STATE] >= want,
                                   30.0), k[0]
             return (probe.counts[topics.ESTIMATOR_STATE] - a0, imu_count() - imu0,
-                    est._duplicates - dup0)
+                    est.stream.duplicate_samples - dup0)
         flooder = _start(FLOODER, "imu", FLOOD_HZ)
         assert spin_until(ex, lambda: "ready" in _read(flooder), 30.0), "flooder did not start"
         # start-up first (the filter's first steps compile its kinematics, tens of MB that
@@ -313,8 +314,8 @@ def test_imu_flood_into_the_estimator(ros_context):
         for _ in range(PAIRS):
             phases["quiet"] += phase(BLOCK_PERIODS)
             flooder.send_signal(signal.SIGUSR1)  # on
-            d0 = est._duplicates
-            assert spin_until(ex, lambda: est._duplicates > d0 + 20, 30.0)
+            d0 = est.stream.duplicate_samples
+            assert spin_until(ex, lambda: est.stream.duplicate_samples > d0 + 20, 30.0)
             phases["flood"] += phase(BLOCK_PERIODS)
             flooder.send_signal(signal.SIGUSR1)  # off
         second = [str(f) for f in est.sources.check()]  # the flooder: a second /imu source
