@@ -319,6 +319,12 @@ class Estimator:
         self._generalized = None
 
     @property
+    def summary(self) -> str:
+        """What this filter estimates, in a line (the node says it at start)."""
+        heights = ", their heights learned" if self.learns_foot_heights else ""
+        return f"UKF on the stance state ({self.nx} states, the feet as landmarks{heights})"
+
+    @property
     def x(self) -> np.ndarray:
         """[33] the stance state (a copy); [36] with the foot heights learned."""
         return self.ukf.x.copy()

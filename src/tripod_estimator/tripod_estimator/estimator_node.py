@@ -108,10 +108,8 @@ class EstimatorNode(Node):
             NOISE_PARAMETERS if self.ukf else (),
             live_what="live: the noise q_*, r_*" if self.ukf else
             "the UKF is disabled: nothing is live")
-        self.get_logger().info(
-            f"UKF on the stance state ({self.ukf.nx} states, the feet as landmarks"
-            f"{', their heights learned' if self.ukf.learns_foot_heights else ''})"
-            if self.ukf else "UKF disabled: passing raw measurements through")
+        self.get_logger().info(self.ukf.summary if self.ukf else
+                               "UKF disabled: passing raw measurements through")
 
     def _on_clock(self, t_s: float) -> None:
         self._clock_s = t_s
