@@ -64,25 +64,34 @@ def launch_args(controller="dhsmc", *extra):
                        "--config-dir", str(CONFIG), *extra])
 
 
-def run_in_process(ctx, controller="dhsmc", seed=0):
-    nodes = build_nodes(plan(launch_args(controller, "--seed", str(seed))).args, context=ctx)
+def run_nodes(ctx, args, inspect):
+    """The nodes of launch ``args`` in one process with a `Probe`, spun to the run's end;
+    (probe, ``inspect(nodes)`` taken before they are destroyed, the Simulation)."""
+    nodes = build_nodes(plan(args).args, context=ctx)
     probe_node = rclpy.create_node("probe", context=ctx)
     probe = Probe(probe_node)
     ex = make_executor(ctx)
     for n in (*nodes.values(), probe_node):
         ex.add_node(n)
     sim = nodes["sim_node"].sim
-    deadline = time.monotonic() + 60.0
-    while not sim.finished and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.1)
-    for _ in range(20):  # deliver the last ground truth and reference messages
-        ex.spin_once(timeout_sec=0.01)
-    law = type(nodes["controller_node"].ctrl.law)
-    for n in (*nodes.values(), probe_node):
-        ex.remove_node(n)
-        n.destroy_node()
+    try:
+        deadline = time.monotonic() + 60.0
+        while not sim.finished and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.1)
+        for _ in range(20):  # deliver the last ground truth and reference messages
+            ex.spin_once(timeout_sec=0.01)
+        seen = inspect(nodes)
+    finally:
+        for n in (*nodes.values(), probe_node):
+            ex.remove_node(n)
+            n.destroy_node()
     assert sim.finished, f"the run stalled at t = {sim.t_s:.3f} s"
-    return probe, law, sim
+    return probe, seen, sim
+
+
+def run_in_process(ctx, controller="dhsmc", seed=0):
+    return run_nodes(ctx, launch_args(controller, "--seed", str(seed)),
+                     lambda nodes: type(nodes["controller_node"].ctrl.law))
 
 
 @pytest.mark.parametrize("controller, law", [("dhsmc", DhsmcLaw), ("ismc", IsmcLaw),
@@ -237,27 +246,10 @@ def test_on_rough_terrain_every_node_starts_where_the_plant_stands_and_the_run_i
     seconds = 0.5
     args = parse_args(["--controller", "dhsmc", "--duration", str(seconds), "--config-dir",
                        str(config), "--seed", "3"])
-    nodes = build_nodes(plan(args).args, context=ros_context)
-    probe_node = rclpy.create_node("probe", context=ros_context)
-    probe = Probe(probe_node)
-    ex = make_executor(ros_context)
-    for n in (*nodes.values(), probe_node):
-        ex.add_node(n)
-    sim = nodes["sim_node"].sim
-    starts = {"sim": sim.q_start, "estimator": nodes["estimator_node"].stream.q0,
-              "controller": nodes["controller_node"].ctrl.reference.q0}
-    learns = nodes["estimator_node"].ukf.learns_foot_heights
-    deadline = time.monotonic() + 60.0
-    try:
-        while not sim.finished and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.1)
-        for _ in range(20):  # deliver the last ground truth messages
-            ex.spin_once(timeout_sec=0.01)
-    finally:
-        for n in (*nodes.values(), probe_node):
-            ex.remove_node(n)
-            n.destroy_node()
-    assert sim.finished, f"the run stalled at t = {sim.t_s:.3f} s"
+    probe, (starts, learns), _ = run_nodes(ros_context, args, lambda nodes: (
+        {"sim": nodes["sim_node"].sim.q_start, "estimator": nodes["estimator_node"].stream.q0,
+         "controller": nodes["controller_node"].ctrl.reference.q0},
+        nodes["estimator_node"].ukf.learns_foot_heights))
     scenario = load_scenario(config / "scenario.yaml")
     assert scenario.terrain_heights_m == (0.03, -0.03, 0.0)
     from tripod_description import RobotModel

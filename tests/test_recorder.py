@@ -497,12 +497,13 @@ def test_at_1x_chunks_close_by_the_flush_period_not_by_size(tmp_path):
     traffic at 1x (about 3 MB/s uncompressed: 24 joint values and stamps on eleven topics at
     500 Hz) must make a chunk per flush period (0.5 s), not one per 256 kB (twelve a second:
     8 MB over 10 minutes, bench/recording_memory.py)."""
-    from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter, RecorderConfig
+    from test_analysis import _specs as channel_specs
+
+    from tripod_bringup.recorder import McapRecordingWriter, RecorderConfig
     q18 = np.linspace(-1.0, 1.0, 18)
     one = serialize_message(conv.coordinates_to_msg(1.0, q18, q18))
     names = ("/ground_truth/state", "/estimator/state", "/controller/reference")
-    specs = [ChannelSpec(t, s.name, s.data, qos.topic_offered_qos_yaml(t))
-             for t in names for s in [ros2msg_schema(topics.topic_type(t))]]
+    specs = channel_specs(names)
     cfg = RecorderConfig()
     wall = [0.0]
     w = McapRecordingWriter(tmp_path / "chunks.mcap", specs, clock=lambda: wall[0],
