@@ -115,9 +115,14 @@ def test_the_detector_finds_typed_in_figures(tmp_path, monkeypatch):
 def test_report_figures_read_the_tune_report_by_row_and_column():
     rep = df.report_figures(df.REPORTS["tune_report"])
     scores = "scores_hand_tuned_against_tuned"
-    assert rep[f"{scores}.dhsmc.hand_tuned.R"] == "0.57"  # R and r are two columns
-    assert rep[f"{scores}.dhsmc.hand_tuned.r"] == "3.46"
-    assert rep[f"{scores}.dhsmc.hand_tuned.R_2"] == "0.47"  # the held-out half's R
+    # the row as the report writes it: | DHSMC | hand-tuned | J | R | r | lost | J | R | r | lost |
+    row = next(line for line in df.REPORTS["tune_report"].read_text().splitlines()
+               if line.startswith("| DHSMC | hand-tuned |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert rep[f"{scores}.dhsmc.hand_tuned.R"] == cells[3]  # R and r are two columns
+    assert rep[f"{scores}.dhsmc.hand_tuned.r"] == cells[4]
+    assert rep[f"{scores}.dhsmc.hand_tuned.R_2"] == cells[7]  # the held-out half's R
+    assert cells[3] != cells[4] or cells[3] != cells[7]  # (a row that could tell them apart)
 
 
 def test_a_bench_writes_a_results_file_the_pages_can_quote(tmp_path):

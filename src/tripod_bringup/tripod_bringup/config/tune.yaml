@@ -15,11 +15,13 @@ startup_trials: 8     # TPE's random start-up trials (trial 0 is each law's hand
 scenario: {}          # overrides of config/scenario.yaml for every cell (the paper's: none)
 
 # What the studies see: the disturbance on three joints (the paper's leg 1 hip yaw, leg 2's
-# weight-bearing hip pitch, leg 3's knee), scales 1 to 2, plant mass 0.9 to 1.2, encoder
+# weight-bearing hip pitch, leg 3's knee), scales 0.5 (the knee) to 2, plant mass 0.9 to 1.2, encoder
 # noise 1x to 3x, command delay 0 to 3 periods; UKF; a seed of its own per cell (1000 on,
-# none of them held-out's). A knee's disturbance stays at 1x: at 1.5x and 2x every trial of
-# every law lost its footing in a first run (3 N m on a knee alone pushes its foot to the
-# friction cone, tripod_controller.gain_condition), so no trial could have been feasible.
+# none of them held-out's). A knee's disturbance is 0.5x (1.5 N m): 3 N m on a knee alone
+# pushes its foot to the friction cone (tripod_controller.gain_condition), and in the 30-trial
+# run with the knee at 1x every trial of every law lost both knee cells, so no trial could be
+# feasible; at 0.5x every hand-tuned law keeps them (foot slip 1.3-1.7 mm), at 0.75x only
+# DHSMC keeps one of the two (measured 2026-12-18).
 training:
   - {name: paper, seed: 1000}
   - {name: paper 2x heavier, disturbance_scale: 2.0, mass_scale: 1.2, seed: 1001}
@@ -27,8 +29,8 @@ training:
   - {name: hip pitch, disturbance_joint: leg2_hip_pitch, seed: 1003}
   - {name: hip pitch 2x lighter, disturbance_joint: leg2_hip_pitch, disturbance_scale: 2.0, mass_scale: 0.9, noise_scale: 2.0, seed: 1004}
   - {name: hip pitch heavier and noisy, disturbance_joint: leg2_hip_pitch, disturbance_scale: 1.5, mass_scale: 1.2, noise_scale: 2.0, seed: 1005}
-  - {name: knee late, disturbance_joint: leg3_knee, delay_periods: 2, seed: 1006}
-  - {name: knee heavier and noisy, disturbance_joint: leg3_knee, mass_scale: 1.1, noise_scale: 3.0, seed: 1007}
+  - {name: knee late, disturbance_joint: leg3_knee, disturbance_scale: 0.5, delay_periods: 2, seed: 1006}
+  - {name: knee heavier and noisy, disturbance_joint: leg3_knee, disturbance_scale: 0.5, mass_scale: 1.1, noise_scale: 3.0, seed: 1007}
 
 # What the tuned gains are judged on, never seen by a study: other seeds, a joint (leg 2's
 # knee) and disturbance scales (1.25x, 2.5x) not in training, the square driven 1.5x faster.
