@@ -22,6 +22,7 @@ Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import signal
@@ -40,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 AFTER_S = 1.5  # sim seconds the run goes on after the controller is back (or restarted)
 STARTUP_DEADLINE_S = 120.0
+ACT_PRIORITY = 20  # SCHED_FIFO of the bench's stop and continue: above the loop's 10
 _namespaces = (f"/stall_{os.getpid()}_{k}" for k in range(1_000_000))
 
 
@@ -111,29 +113,54 @@ def one_run(domain_id: int, out: Path, name: str, args: list[str], at_s: float, 
             **judge(record, t_back)}
 
 
+@contextlib.contextmanager
+def above_the_loop(priority: int = ACT_PRIORITY):
+    """This thread under SCHED_FIFO ``priority``, above the loop's (10), while in the block:
+    at normal priority on a loaded machine a 0.5 s stop once lasted 5.4 s of wall time, the
+    bench itself waiting for a CPU. Where that is not permitted, as it is (said once)."""
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        print(f"bench/stall.py: the act runs at normal priority ({exc})", flush=True)
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, old[0], old[1])
+
+
 def pause(opts, domain_id: int, out: Path) -> dict:
-    """{(law, factor, pause s): one_run's result}, printed as they finish."""
+    """{(law, factor, pause s): one_run's result}, printed as they finish; ``stopped_s``
+    the wall time the controller was stopped, measured."""
     results = {}
     print(f"{'law':<6} {'factor':>6} {'pause s':>7} {'exit':>4} {'footing':>7} "
           f"{'margin mm':>9} {'slip mm':>7} {'timeouts':>8} {'hold s':>7} {'late':>6}  "
-          "through the hold: margin mm, slip mm (to t s)")
+          "stopped s  through the hold: margin mm, slip mm (to t s)")
     for law in opts.laws:
         for rtf in opts.factors:
             for p in opts.pauses:
-                def act(pids, p=p):
+                stopped: list[float] = []
+
+                def act(pids, p=p, stopped=stopped):
                     pid = pids["controller_node"]
-                    os.kill(pid, signal.SIGSTOP)
-                    time.sleep(p)
-                    os.kill(pid, signal.SIGCONT)
+                    with above_the_loop():  # the pause lasts p, whatever else runs
+                        t0 = time.monotonic()
+                        os.kill(pid, signal.SIGSTOP)
+                        time.sleep(p)
+                        os.kill(pid, signal.SIGCONT)
+                        stopped.append(time.monotonic() - t0)
                 duration = opts.at + p * rtf + AFTER_S
                 r = one_run(domain_id, out, f"pause_{law}_{rtf:g}_{p:g}",
                             ["--controller", law, "--free-run", "--real-time-factor", f"{rtf:g}",
                              "--duration", f"{duration:.3f}", *opts.extra], opts.at, act)
                 print(f"{law:<6} {rtf:>6g} {p:>7g} {r['exit']:>4} {str(r['kept_footing']):>7} "
                       f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
-                      f"{r['drive_hold_s']:>7} {r['late_commands']:>6}  {r['held_margin_mm']:.1f}, "
+                      f"{r['drive_hold_s']:>7} {r['late_commands']:>6} {stopped[0]:>9.3f}  "
+                      f"{r['held_margin_mm']:.1f}, "
                       f"{r['held_slip_mm']:.2f} (to {r['t_back']:.3f})", flush=True)
-                results[law, rtf, p] = r
+                results[law, rtf, p] = {**r, "stopped_s": stopped[0]}
     return results
 
 

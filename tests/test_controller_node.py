@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from tripod_controller.controller_node import STAMP_MAX_FUTURE_S
-from tripod_description import RobotModel
+from tripod_description import ACTUATED, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.names import COORDINATES
@@ -44,6 +44,9 @@ class Feeder(Node):
         self.clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS)
         self.estimate = self.create_publisher(JointState, topics.ESTIMATOR_STATE,
                                               qos.STATE_QOS)
+        # the raw encoders the stance hold servoes on (without fresh ones it commands
+        # nothing: the drives hold)
+        self.encoders = self.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
         self.commands: list[tuple[float, np.ndarray]] = []
         self.sub = self.create_subscription(
             JointState, topics.CONTROLLER_EFFORT_COMMANDS,
@@ -52,6 +55,7 @@ class Feeder(Node):
     def matched(self) -> bool:
         return (self.clock.get_subscription_count() >= 1
                 and self.estimate.get_subscription_count() >= 1
+                and self.encoders.get_subscription_count() >= 1
                 and self.sub.get_publisher_count() >= 1)
 
     def stamps(self) -> list[float]:
@@ -82,7 +86,13 @@ def controller(ros_context):
 
 
 def _clock(ex, ctrl, feeder, t_s):
-    """Publish /clock t_s and wait until the controller has taken it."""
+    """Publish the encoders and /clock of t_s (the robot at its stance) and wait until the
+    controller has taken the clock."""
+    theta = RobotModel.load().stance_q()[ACTUATED]
+    feeder.encoders.publish(conv.encoders_to_msg(conv.s_to_stamp(t_s), theta, 0 * theta,
+                                                 0 * theta))
+    # taken before the clock (another topic: no order between them on the wire)
+    assert spin_until(ex, lambda: (ctrl._read_encoders() or (None,))[0] == t_s, WAIT_S)
     feeder.clock.publish(conv.clock_to_msg(t_s))
     assert spin_until(ex, lambda: ctrl.supervisor.clock_s == t_s, WAIT_S), \
         (t_s, ctrl.supervisor.clock_s)

@@ -9,6 +9,7 @@ import pytest
 
 from tripod_controller.config import node_parameters
 from tripod_controller.supervised import Notice, SupervisedControl
+from tripod_description import ACTUATED, NU
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
@@ -17,9 +18,17 @@ T = 0.002  # control period (s)
 # resume_blend_periods 10, safe_mode stance_hold
 
 
-def _build(encoders=lambda: None, **given):
+def _build(encoders=None, **given):
+    """The node's core; ``encoders`` None: a fresh raw encoder sample at every clock, the
+    robot standing at its start stance (what a stalled estimator leaves the node)."""
     cfg, scenario, law = node_parameters("controller_node", given)
-    return SupervisedControl.build(cfg, scenario, law, encoders=encoders), cfg
+    core = SupervisedControl.build(cfg, scenario, law, encoders=encoders or (lambda: fresh()))
+    theta0 = np.concatenate([core._last_q[ACTUATED], np.zeros(NU)])
+
+    def fresh():
+        t = core.supervisor.clock_s
+        return (0.0 if t is None else t), theta0
+    return core, cfg
 
 
 def _estimate(core, k):
@@ -125,6 +134,59 @@ def test_the_stance_hold_reads_the_encoders_only_while_they_are_fresh():
     _stall(damping, 1, 10)
     assert reads == []  # no stance: never read
     assert damping.hold_reference(0.0) is None and core.hold_reference(0.0) is not None
+
+
+@pytest.mark.parametrize("sample_age_periods", [None, 6, 50])
+def test_without_fresh_encoders_the_stance_hold_leaves_the_robot_to_the_drives(
+        sample_age_periods):
+    """No encoder sample, or one older than the 5-period timeout when the hold needs it: the
+    hold commands nothing (the simulated drives hold on the plant's encoders after their own
+    timeout) and counts it; never a blind feedforward-only torque."""
+    holder = {}
+
+    def encoders():
+        core = holder["core"]
+        if sample_age_periods is None:
+            return None
+        t = core.supervisor.clock_s - sample_age_periods * T
+        return t, np.concatenate([core._last_q[ACTUATED], np.zeros(NU)])
+    core, _ = _build(encoders=encoders)
+    holder["core"] = core
+    core.on_estimate(*_estimate(core, 0))
+    answers = _stall(core, 1, 20)
+    held = answers[5:]  # the clocks from 6 periods after the estimate on: the outage
+    assert all(a is None for a in answers) and len(held) == 15
+    assert core.counters()["hold_left_to_drives"] == len(held)
+    assert core.counters()["stale_periods"] == len(held)  # still the supervisor's hold
+
+
+def test_the_stance_hold_servoes_the_plan_on_fresh_encoders():
+    """τ = τ_ID(plan) + K_p (θ_d − θ_enc) + K_d (θ̇_d − θ̇_enc) (safe_hold.py): a joint 0.05 rad
+    off its plan angle gets K_p × 0.05 N m more than the one on it (the feedforward is the
+    same: the plan and the time are)."""
+    offset = np.zeros(2 * NU)
+    holder = {}
+
+    def encoders():
+        core = holder["core"]
+        theta = np.concatenate([core._last_q[ACTUATED], np.zeros(NU)]) + offset
+        return core.supervisor.clock_s, theta
+    core, cfg = _build(encoders=encoders)
+    twin, _ = _build(encoders=encoders)
+    for c in (core, twin):
+        holder["core"] = c
+        c.on_estimate(*_estimate(c, 0))
+    holder["core"] = core
+    on_plan = _stall(core, 1, 8)[-1]
+    offset[4] = 0.05
+    holder["core"] = twin
+    off_plan = _stall(twin, 1, 8)[-1]
+    assert on_plan is not None and off_plan is not None
+    diff = on_plan.tau - off_plan.tau
+    # the plan's joint angle minus the encoder's: -0.05 rad on joint 4 only (1e-9: rounding)
+    np.testing.assert_allclose(diff[4], cfg.safe_kp_nm_rad * 0.05, rtol=1e-9)
+    np.testing.assert_allclose(np.delete(diff, 4), 0.0, atol=1e-9)
+    assert core.counters()["hold_left_to_drives"] == 0
 
 
 def test_a_restart_forgets_the_stream():

@@ -107,7 +107,8 @@ class ControllerNode(Node):
         stamp = conv.ns_to_stamp(cdr_leading_stamp_ns(data))  # echoed exactly
         answer = self.core.on_estimate(est.t_s, est.position, est.velocity,
                                        take_gains=self.live.take)
-        self._publish(stamp, est.t_s, answer)
+        if answer is not None:  # None: the hold has no fresh encoders, the drives hold
+            self._publish(stamp, est.t_s, answer)
         self._say()
 
     def _publish(self, stamp, t_s: float, answer) -> None:
@@ -122,6 +123,8 @@ class ControllerNode(Node):
                                         throttle_duration_sec=2.0)
                 out = None
                 answer = self.core.hold(t_s)
+                if answer is None:  # no fresh encoders: the drives hold
+                    return
         if out is None:
             cmd = self._cmd_out.cdr(stamp, effort=answer.tau)
         self._effort_pub.publish(cmd)

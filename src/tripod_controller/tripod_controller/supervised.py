@@ -56,6 +56,7 @@ class SupervisedControl:
         self._last_q = q0  # q of the last estimate: the plan's re-sync
         self._last_qd = np.zeros(ctrl.robot.mj.nv)  # q̇ of the last estimate: the damping hold
         self.infeasible = self.control_failures = 0
+        self.left_to_drives = 0  # hold periods without fresh encoders: nothing commanded
         self.notices: list[tuple[Notice, str]] = []
 
     @classmethod
@@ -84,9 +85,10 @@ class SupervisedControl:
         return out
 
     def on_estimate(self, t_s: float, q: np.ndarray, qd: np.ndarray, *,
-                    take_gains: Callable[[], object | None] = lambda: None) -> Answer:
+                    take_gains: Callable[[], object | None] = lambda: None) -> Answer | None:
         """An estimate (its stamp checked, not stale on arrival: `Supervisor`): the law's
-        torque, or the hold's while the stream proves itself or the law fails.
+        torque, or the hold's while the stream proves itself or the law fails (None: nothing
+        to command, `hold`).
         ``take_gains()``: a live change of the law's gains since the last period the law
         ran, or None (asked only when the law runs: a change waits out a hold)."""
         command = self.supervisor.on_estimate(t_s)
@@ -118,7 +120,7 @@ class SupervisedControl:
         return Answer(self.blend.apply(out.tau, self.safe.limits), out)
 
     def on_clock(self, now_s: float) -> Answer | None:
-        """A /clock: the hold's torque while the estimate is stale, else None."""
+        """A /clock: the hold's torque while the estimate is stale (`hold`), else None."""
         command = self.supervisor.on_clock(now_s)
         if command is Command.START_HOLD:
             self.blend.stop()
@@ -130,14 +132,22 @@ class SupervisedControl:
             return self.hold(now_s)
         return None
 
-    def hold(self, t_s: float) -> Answer:
-        """The safe action at t_s (stance_hold: on the newest raw encoders if they are fresh);
-        a lapsed plan first waits where the robot stands."""
+    def hold(self, t_s: float) -> Answer | None:
+        """The safe action at t_s, or None: nothing to command. stance_hold servoes on the
+        newest raw encoders, and without a fresh sample it leaves the robot to the drives: the
+        simulated drives hold the stance on the plant's own encoders once no command has come
+        for their command_timeout_s (tripod_sim.drives), where a hold on the plan's
+        feedforward alone let the robot slide (bench/stall.py pause at 1x: a controller
+        behind its encoder queue held blind for 0.4 s, the base 80 mm off and a foot 38 mm
+        slipped before the law took over). A lapsed plan first waits where the robot stands."""
         enc = None
         if self.safe.stance is not None:
             sample = self._encoders()
             if sample is not None and not self.supervisor.is_stale(sample[0]):
                 enc = sample[1]
+            else:
+                self.left_to_drives += 1
+                return None
         plan = self.ctrl.plan
         if plan.lapsed(t_s):  # back from a pause: the plan waits where the robot stands
             resyncs = plan.resyncs
@@ -171,6 +181,7 @@ class SupervisedControl:
         return {"stale": sup.holding, "safe_mode": self.safe_mode, **sup.counters.as_counters(),
                 "outside_friction_cone": self.infeasible,
                 "control_failures": self.control_failures,
+                "hold_left_to_drives": self.left_to_drives,
                 "compensated_delay_periods": self.ctrl.delay_periods,
                 "plan_resyncs": plan.resyncs,
                 "plan_offset_s": round(plan.offset_periods * self.ctrl.period_s, 6)}
