@@ -15,7 +15,8 @@ kept_footing (CoM inside the support triangle, no foot slipping 3 mm), the CoM m
 (target > 50 mm) and the largest slip (target < 3 mm), and the simulator's last
 /diagnostics in the recording (``command_timeouts``, ``drive_hold_s``); with the launcher's
 exit code and its restart line. ``pause --write-results`` writes the 0.25x runs' figures, the
-ones docs/contract_and_failures.md's pause table quotes, to docs/results/bench/stall_pause.json.
+ones docs/contract_and_failures.md's pause table quotes, to docs/results/bench/stall_pause.json;
+``kill --write-results`` the respawn table's to docs/results/bench/stall_kill.json.
 
 Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own.
 """
@@ -193,7 +194,9 @@ def pause_figures(results: dict) -> dict:
     return out
 
 
-def kill(opts, domain_id: int, out: Path) -> None:
+def kill(opts, domain_id: int, out: Path) -> dict:
+    """{(law, mode, node): one_run's result}, printed as they finish."""
+    results = {}
     print(f"{'law':<6} {'mode':<5} {'killed':<16} {'exit':>4} {'footing':>7} {'margin mm':>9} "
           f"{'slip mm':>7} {'timeouts':>8} {'hold s':>7}  restarts")
     for law in opts.laws:
@@ -209,6 +212,31 @@ def kill(opts, domain_id: int, out: Path) -> None:
                 print(f"{law:<6} {mode:<5} {node:<16} {r['exit']:>4} {str(r['kept_footing']):>7} "
                       f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
                       f"{r['drive_hold_s']:>7}  {r['restarts']}", flush=True)
+                results[law, mode, node] = r
+    return results
+
+
+def kill_figures(results: dict) -> dict:
+    """docs/contract_and_failures.md's respawn table: per killed node and mode the runs kept
+    of those run, the smallest CoM margin, the largest slip, the longest drives' hold, and
+    whether every run completed (exit 0) with its restart counted."""
+    out: dict = {}
+    for node in sorted({n for (_, _, n) in results}):
+        for mode in sorted({m for (_, m, _) in results}):
+            rs = [r for (_, m, n), r in results.items() if (n, m) == (node, mode)]
+            if not rs:
+                continue
+            k = f"{node.removesuffix('_node')}.{mode}"
+            out[f"{k}.runs"] = len(rs)
+            out[f"{k}.runs_kept"] = sum(bool(r["kept_footing"]) for r in rs)
+            out[f"{k}.com_margin_min_mm"] = round(min(r["margin_mm"] for r in rs), 1)
+            out[f"{k}.slip_max_mm"] = round(max(r["slip_mm"] for r in rs), 2)
+            held = [r["drive_hold_s"] for r in rs if isinstance(r["drive_hold_s"], (int, float))]
+            out[f"{k}.drives_held_max_s"] = round(max(held), 2) if held else 0.0
+            out[f"{k}.completed"] = sum(r["exit"] == 0 and f"{node} 1" in r["restarts"]
+                                        for r in rs)
+    out["laws"] = sorted({law for (law, _, _) in results})
+    return out
 
 
 def main(argv=None) -> int:
@@ -228,6 +256,7 @@ def main(argv=None) -> int:
     k.add_argument("--at", type=float, default=1.0, help="sim time of the kill")
     k.add_argument("--after", type=float, default=2.0, help="sim seconds after the kill")
     k.add_argument("--no-respawn", action="store_true")
+    bench_results.add_flag(k)
     for a in (p, k):
         a.add_argument("--domain-id", type=int, default=bench_domain_id())
         a.add_argument("--out", default=None, help="directory of the recordings and logs")
@@ -243,7 +272,16 @@ def main(argv=None) -> int:
     print(f"tripod stall ({opts.what}): load average {os.getloadavg()[0]:.2f}, "
           f"ROS_DOMAIN_ID={opts.domain_id}, recordings in {out}", flush=True)
     if opts.what == "kill":
-        kill(opts, domain_id=opts.domain_id, out=out)
+        results = kill(opts, domain_id=opts.domain_id, out=out)
+        if opts.write_results:
+            bench_results.write_results(
+                "stall_kill", kill_figures(results),
+                command=".venv/bin/python bench/stall.py kill --write-results --laws "
+                f"{' '.join(opts.laws)}" + (" --no-respawn" if opts.no_respawn else ""),
+                provenance=f"bench/stall.py kill: each run once, recorded, judged from the "
+                f"recording alone; {'' if opts.no_respawn else 'with --respawn, '}the node "
+                f"killed (SIGKILL) at t = {opts.at:g} s, {opts.after:g} s after it; free run "
+                "at 0.25x and lock-step")
         return 0
     if opts.write_results and DOC_FACTOR not in opts.factors:
         ap.error(f"--write-results: the docs quote the {DOC_FACTOR:g}x runs (--factors)")

@@ -525,6 +525,37 @@ def test_at_1x_chunks_close_by_the_flush_period_not_by_size(tmp_path):
     assert len(chunks) <= 3.0 / cfg.flush_period_s + 1, (len(chunks), size)
 
 
+def _rss_bytes() -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError("no VmRSS in /proc/self/status")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc_trim, /proc")
+def test_the_writer_thread_gives_the_freed_heap_back(tmp_path):
+    """Issue 25, memory flat: a backlog the writer worked off leaves its memory in glibc's
+    heap (the holes between what stays allocated are never trimmed on their own), and the
+    resident memory keeps that high-water mark. ``release_free_heap`` (called by the writer
+    thread after a flush with nothing queued) returns the free pages: 40 MB freed in 4 kB
+    messages between survivors, every 16th kept, must leave less than half resident."""
+    from tripod_bringup import recorder
+    if recorder.MALLOC_TRIM is None:
+        pytest.skip("no malloc_trim in this C library")
+    n, size = 10_000, 4096
+    backlog = [bytes(size) for _ in range(n)]  # (above pymalloc's 512 B: glibc's heap)
+    kept = backlog[::16]  # noqa: F841 (the survivors that keep the heap from shrinking)
+    before = _rss_bytes()
+    del backlog
+    freed_resident = before - _rss_bytes()
+    recorder.release_free_heap()
+    released = before - _rss_bytes()
+    # 15/16 of 40 MB is 38 MB free; the kernel counts resident pages (4 kB): what glibc has
+    # not returned on its own is what the call must return, at least half of the freed
+    assert released - freed_resident > 0.5 * (n * size * 15 / 16 - freed_resident), (
+        freed_resident, released)
+
+
 # --- the receive thread's policies (ReceiveStalls, DrainWait), on an injected clock -------
 def test_a_stall_names_the_topics_that_were_coming_and_took_nothing_since():
     from tripod_bringup.recorder import ReceiveStalls

@@ -23,6 +23,8 @@ received and what was lost.
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 import os
 import struct
@@ -469,6 +471,28 @@ class McapRecordingWriter:
         self.close()
 
 
+def _malloc_trim() -> Callable[[int], int] | None:
+    """glibc's malloc_trim, None where the C library has none (musl, macOS)."""
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError, TypeError):
+        return None
+
+
+MALLOC_TRIM = _malloc_trim()
+
+
+def release_free_heap() -> None:
+    """Give the heap's free pages back to the system (glibc ``malloc_trim(0)``; nothing where
+    the C library has no such call). Why: a backlog of the writer on a loaded machine (a
+    second of messages queued) grows the heap, and glibc keeps what it freed; called after a
+    flush with nothing queued, it keeps the recorder's resident memory at what it holds
+    (issue 25: memory flat in a 10-minute soak). A few hundred microseconds, twice a second
+    at most."""
+    if MALLOC_TRIM is not None:
+        MALLOC_TRIM(0)
+
+
 def name_os_thread(name: str) -> None:
     """Give the calling thread ``name`` (at most 15 bytes) where the kernel shows it (top -H,
     /proc/PID/task/TID/comm); nothing where that is not Linux."""
@@ -576,7 +600,8 @@ class RecordingSink:
                     self.gaps.lost(item[0], 0, lambda: 0)
             if self.error is None:
                 try:
-                    self.writer.flush_if_due()
+                    if self.writer.flush_if_due() and not queue:
+                        release_free_heap()
                 except Exception as exc:  # noqa: BLE001 (a full disk: said, counted)
                     self._failed(exc)
             if self._closing and not queue:
