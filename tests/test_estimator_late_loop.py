@@ -281,3 +281,32 @@ def test_a_filter_started_mid_run_starts_from_the_sensors_not_the_keyframe(run):
     t, z_enc, _, _, effort, _ = run[0]
     fresh.joints(t, z_enc, effort)
     assert fresh.ukf.status.started_mid_run == 0 == fresh.ukf.status.reinitializations
+
+
+@pytest.mark.parametrize("motion_capture", [True, False])
+def test_a_filter_lost_with_its_feet_re_anchors_on_motion_capture(run, motion_capture):
+    """A filter whose base and feet drifted together (the feet are landmarks: a loop far too
+    late for real time carried both 5 cm off, and each of its 1164 re-initializations kept
+    the feet and so the error) starts over on the newest motion-capture pose: the base where
+    it says, the feet where the leg angles put them from there. Without motion capture the
+    feet are all there is and the error stays (nothing observes it)."""
+    feed = Feed(run)
+    k = next(k for k in range(200, 220) if run[k][3] is not None)  # a period with a pose
+    feed.on_time(range(0, k + 1))
+    est = feed.stream.ukf
+    if not motion_capture:
+        est._last_pose = None  # as if the simulator had no motion capture
+    x = est.ukf.x.copy()
+    x[[0, 1]] += 0.05  # the base and every foot 5 cm off in x and y: still a standing robot
+    x[9:15] += 0.05
+    est.ukf.x = x
+    est.reinitialize_from(run[k][1], "test")
+    err_mm = 1e3 * np.abs(est.ukf.x[0:2] - run[k][5][0:2]).max()
+    if motion_capture:
+        # the pose sample's noise (config/noise.yaml: 1 mm) and one period's motion
+        assert err_mm < 3.0, err_mm
+        q = np.concatenate([est.ukf.x[0:6], run[k][1][:12]])
+        np.testing.assert_allclose(est.ukf.x[9:15], RobotModel.load().feet_fk(q)[:, :2].ravel(),
+                                   atol=1e-12)  # the feet where the legs put them
+    else:
+        assert 45.0 < err_mm < 55.0, err_mm  # the 5 cm kept

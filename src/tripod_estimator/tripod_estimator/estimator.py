@@ -99,6 +99,10 @@ SENSORS = ("encoders", "imu", "base_pose")
 # why the filter started over: the consistency monitor, a silence too long to predict across
 # (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
 REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested")
+# a re-initialization takes the base from motion capture when its newest sample is at most
+# this many periods old (50 ms: the robot moves centimetres per second, so well under a
+# millimetre since; the shipped rate is 100 Hz, a sample every 5 periods)
+REANCHOR_MAX_AGE_PERIODS = 25
 
 
 @dataclass(frozen=True)
@@ -313,6 +317,7 @@ class Estimator:
         self._x_good = self.ukf.x.copy()
         q_act = np.asarray(q, dtype=np.float64)[NQ - NU:]
         self._last_encoders = np.concatenate([q_act, np.zeros(NU)])  # until the first sample
+        self._last_pose, self._pose_age = None, 0  # the newest base pose sample, periods old
         self._consecutive = dict.fromkeys(SENSORS, 0)
         self._assumed_torque = False  # a prediction since the last encoder update assumed τ
         self._nis.clear()
@@ -458,6 +463,7 @@ class Estimator:
         next encoder sample the gate rejects is taken as that error, not as an outlier: at
         once with the covariance inflated (the gate recovery), never as an inconsistency."""
         tau = _check("tau", tau, NU)
+        self._pose_age += 1
         if assumed:
             self._assumed_torque = True
         if self._ahead:
@@ -729,17 +735,28 @@ class Estimator:
         self.status.last_event = "started mid-run: initialized from the sensors"
 
     def _from_sensors(self, z_enc) -> None:
-        """The state from the sensors: the feet stay where the estimate had them (the
-        landmarks: nothing else says where the robot stands), the base pose is the one the
-        encoders' leg angles give on those feet (`base_pose_from_feet`), the arm from the
-        encoders; velocities and acceleration zero, P = P0. A fresh start: the gate's count
+        """The state from the sensors: with a recent motion-capture sample (`_pose_is_recent`)
+        the base pose is its pose and the feet are where the encoders' leg angles put them
+        from there; without one the feet stay where the estimate had them (the landmarks:
+        nothing else says where the robot stands) and the base pose is the one the leg angles
+        give on those feet (`base_pose_from_feet`); the arm from the encoders; velocities and acceleration zero, P = P0. A fresh start: the gate's count
         of rejections in a row starts again too (the first rejection of the new filter is an
         outlier, not "again": a re-initialized filter inflated P0 at its second sample and
         started over at once)."""
         self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
-        feet = self.kinematics.foot_centres(self._stance_position(x))[0]
-        x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, z_enc[:NU])
+        if self._pose_is_recent():
+            # motion capture says where the base is: the feet go where the legs put them
+            # from there (the landmarks re-anchored; a filter whose feet drifted with its
+            # base would otherwise start over as lost as it was, sample after sample)
+            x[Sx.BASE_X:Sx.ARM], _ = steps.base_pose_measurement(
+                x, self._last_pose, self.noise.base_position_m, self.noise.base_orientation_rad)
+            q = np.zeros(NQ)
+            q[:6], q[6:] = x[Sx.BASE_X:Sx.ARM], z_enc[:NU]
+            x[Sx.FEET:Sx.BASE_VX] = self.robot.feet_fk(q)[:, :2].reshape(6)
+        else:
+            feet = self.kinematics.foot_centres(self._stance_position(x))[0]
+            x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, z_enc[:NU])
         x[Sx.ARM:Sx.FEET] = z_enc[9:12]
         x[Sx.BASE_VX:Sx.FOOT_HEIGHTS] = 0.0  # (the heights, when states, stay: landmarks)
         x[Sx.ARM_RATE:Sx.ACCELERATION] = z_enc[21:24]
@@ -750,6 +767,12 @@ class Estimator:
         self._nis.clear()
         self._consecutive = dict.fromkeys(SENSORS, 0)
         self._assumed_torque = False
+
+    def _pose_is_recent(self) -> bool:
+        """Whether a base pose sample (motion capture) came within `REANCHOR_MAX_AGE_PERIODS`
+        and the filter takes the sensor."""
+        return (self.config.use_base_pose and self._last_pose is not None
+                and self._pose_age <= REANCHOR_MAX_AGE_PERIODS)
 
     def update_imu(self, z) -> UpdateInfo:
         """z [10] = [quaternion w,x,y,z, gyro (3, base frame), accelerometer (3)].
@@ -773,6 +796,8 @@ class Estimator:
         """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
         z = _check("base_pose z", z, 7)
         n = self.noise
+        if all_finite(z):
+            self._last_pose, self._pose_age = z.copy(), 0
         if not self.config.use_base_pose:
             return UpdateInfo("base_pose", False, False, float("nan"),
                               float(self._gate["base_pose"]), "disabled")
