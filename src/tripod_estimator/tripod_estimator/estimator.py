@@ -739,10 +739,10 @@ class Estimator:
         the base pose is its pose and the feet are where the encoders' leg angles put them
         from there; without one the feet stay where the estimate had them (the landmarks:
         nothing else says where the robot stands) and the base pose is the one the leg angles
-        give on those feet (`base_pose_from_feet`); the arm from the encoders; velocities and acceleration zero, P = P0. A fresh start: the gate's count
-        of rejections in a row starts again too (the first rejection of the new filter is an
-        outlier, not "again": a re-initialized filter inflated P0 at its second sample and
-        started over at once)."""
+        give on those feet (`base_pose_from_feet`); the arm from the encoders; velocities and
+        acceleration zero, P = P0. A fresh start: the gate's count of rejections in a row
+        starts again too (the first rejection of the new filter is an outlier, not "again": a
+        re-initialized filter inflated P0 at its second sample and started over at once)."""
         self._settle()
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         if self._pose_is_recent():
