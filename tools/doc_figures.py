@@ -238,7 +238,7 @@ CONSTANTS = [
     (r"every 2 s|0\.5 s (?:ahead|plus)|100× the wall|50 ms older|\(25, 50 ms\)|= 10 ms|"
      r"after 0\.1 s|"
      r"0\.01 s sim, 5 periods|\(10 %\)|lease \(20 s\)|\(512 MB\)|30, 0\.5\)|every 10 ms|"
-     r"\b25 periods on|within 1 mm of the truth|the 0\.5 s\b",
+     r"\b25 periods on|within 1 mm of the truth|the 0\.5 s\b|at most 25 periods\s+old",
      "node parameter defaults and the middleware's lease, as config/*.yaml and the nodes set "
      "them (the test states each file's value)"),
     (r"500 Hz|50 Hz|1 mrad, 0\.1 rad/s|Λ = 25 rad/s|Kp 2500, Kd 125|0\.8 σ²|nominal 0\.11 m|"
