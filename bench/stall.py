@@ -15,13 +15,15 @@ kept_footing (CoM inside the support triangle, no foot slipping 3 mm), the CoM m
 (target > 50 mm) and the largest slip (target < 3 mm), and the simulator's last
 /diagnostics in the recording (``command_timeouts``, ``drive_hold_s``); with the launcher's
 exit code and its restart line. ``pause --write-results`` writes the 0.25x runs' figures, the
-ones docs/contract_and_failures.md's pause table quotes, to docs/results/bench/stall_pause.json.
+ones docs/contract_and_failures.md's pause table quotes, to docs/results/bench/stall_pause.json;
+``kill --write-results`` the respawn table's to docs/results/bench/stall_kill.json.
 
 Sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import signal
@@ -40,6 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 AFTER_S = 1.5  # sim seconds the run goes on after the controller is back (or restarted)
 STARTUP_DEADLINE_S = 120.0
+ACT_PRIORITY = 20  # SCHED_FIFO of the bench's stop and continue: above the loop's 10
 _namespaces = (f"/stall_{os.getpid()}_{k}" for k in range(1_000_000))
 
 
@@ -111,29 +114,54 @@ def one_run(domain_id: int, out: Path, name: str, args: list[str], at_s: float, 
             **judge(record, t_back)}
 
 
+@contextlib.contextmanager
+def above_the_loop(priority: int = ACT_PRIORITY):
+    """This thread under SCHED_FIFO ``priority``, above the loop's (10), while in the block:
+    at normal priority on a loaded machine a 0.5 s stop once lasted 5.4 s of wall time, the
+    bench itself waiting for a CPU. Where that is not permitted, as it is (said once)."""
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        print(f"bench/stall.py: the act runs at normal priority ({exc})", flush=True)
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, old[0], old[1])
+
+
 def pause(opts, domain_id: int, out: Path) -> dict:
-    """{(law, factor, pause s): one_run's result}, printed as they finish."""
+    """{(law, factor, pause s): one_run's result}, printed as they finish; ``stopped_s``
+    the wall time the controller was stopped, measured."""
     results = {}
     print(f"{'law':<6} {'factor':>6} {'pause s':>7} {'exit':>4} {'footing':>7} "
           f"{'margin mm':>9} {'slip mm':>7} {'timeouts':>8} {'hold s':>7} {'late':>6}  "
-          "through the hold: margin mm, slip mm (to t s)")
+          "stopped s  through the hold: margin mm, slip mm (to t s)")
     for law in opts.laws:
         for rtf in opts.factors:
             for p in opts.pauses:
-                def act(pids, p=p):
+                stopped: list[float] = []
+
+                def act(pids, p=p, stopped=stopped):
                     pid = pids["controller_node"]
-                    os.kill(pid, signal.SIGSTOP)
-                    time.sleep(p)
-                    os.kill(pid, signal.SIGCONT)
+                    with above_the_loop():  # the pause lasts p, whatever else runs
+                        t0 = time.monotonic()
+                        os.kill(pid, signal.SIGSTOP)
+                        time.sleep(p)
+                        os.kill(pid, signal.SIGCONT)
+                        stopped.append(time.monotonic() - t0)
                 duration = opts.at + p * rtf + AFTER_S
                 r = one_run(domain_id, out, f"pause_{law}_{rtf:g}_{p:g}",
                             ["--controller", law, "--free-run", "--real-time-factor", f"{rtf:g}",
                              "--duration", f"{duration:.3f}", *opts.extra], opts.at, act)
                 print(f"{law:<6} {rtf:>6g} {p:>7g} {r['exit']:>4} {str(r['kept_footing']):>7} "
                       f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
-                      f"{r['drive_hold_s']:>7} {r['late_commands']:>6}  {r['held_margin_mm']:.1f}, "
+                      f"{r['drive_hold_s']:>7} {r['late_commands']:>6} {stopped[0]:>9.3f}  "
+                      f"{r['held_margin_mm']:.1f}, "
                       f"{r['held_slip_mm']:.2f} (to {r['t_back']:.3f})", flush=True)
-                results[law, rtf, p] = r
+                results[law, rtf, p] = {**r, "stopped_s": stopped[0]}
     return results
 
 
@@ -166,7 +194,9 @@ def pause_figures(results: dict) -> dict:
     return out
 
 
-def kill(opts, domain_id: int, out: Path) -> None:
+def kill(opts, domain_id: int, out: Path) -> dict:
+    """{(law, mode, node): one_run's result}, printed as they finish."""
+    results = {}
     print(f"{'law':<6} {'mode':<5} {'killed':<16} {'exit':>4} {'footing':>7} {'margin mm':>9} "
           f"{'slip mm':>7} {'timeouts':>8} {'hold s':>7}  restarts")
     for law in opts.laws:
@@ -182,6 +212,31 @@ def kill(opts, domain_id: int, out: Path) -> None:
                 print(f"{law:<6} {mode:<5} {node:<16} {r['exit']:>4} {str(r['kept_footing']):>7} "
                       f"{r['margin_mm']:>9.1f} {r['slip_mm']:>7.2f} {r['command_timeouts']:>8} "
                       f"{r['drive_hold_s']:>7}  {r['restarts']}", flush=True)
+                results[law, mode, node] = r
+    return results
+
+
+def kill_figures(results: dict) -> dict:
+    """docs/contract_and_failures.md's respawn table: per killed node and mode the runs kept
+    of those run, the smallest CoM margin, the largest slip, the longest drives' hold, and
+    whether every run completed (exit 0) with its restart counted."""
+    out: dict = {}
+    for node in sorted({n for (_, _, n) in results}):
+        for mode in sorted({m for (_, m, _) in results}):
+            rs = [r for (_, m, n), r in results.items() if (n, m) == (node, mode)]
+            if not rs:
+                continue
+            k = f"{node.removesuffix('_node')}.{mode}"
+            out[f"{k}.runs"] = len(rs)
+            out[f"{k}.runs_kept"] = sum(bool(r["kept_footing"]) for r in rs)
+            out[f"{k}.com_margin_min_mm"] = round(min(r["margin_mm"] for r in rs), 1)
+            out[f"{k}.slip_max_mm"] = round(max(r["slip_mm"] for r in rs), 2)
+            held = [r["drive_hold_s"] for r in rs if isinstance(r["drive_hold_s"], (int, float))]
+            out[f"{k}.drives_held_max_s"] = round(max(held), 2) if held else 0.0
+            out[f"{k}.completed"] = sum(r["exit"] == 0 and f"{node} 1" in r["restarts"]
+                                        for r in rs)
+    out["laws"] = sorted({law for (law, _, _) in results})
+    return out
 
 
 def main(argv=None) -> int:
@@ -201,6 +256,7 @@ def main(argv=None) -> int:
     k.add_argument("--at", type=float, default=1.0, help="sim time of the kill")
     k.add_argument("--after", type=float, default=2.0, help="sim seconds after the kill")
     k.add_argument("--no-respawn", action="store_true")
+    bench_results.add_flag(k)
     for a in (p, k):
         a.add_argument("--domain-id", type=int, default=bench_domain_id())
         a.add_argument("--out", default=None, help="directory of the recordings and logs")
@@ -216,7 +272,16 @@ def main(argv=None) -> int:
     print(f"tripod stall ({opts.what}): load average {os.getloadavg()[0]:.2f}, "
           f"ROS_DOMAIN_ID={opts.domain_id}, recordings in {out}", flush=True)
     if opts.what == "kill":
-        kill(opts, domain_id=opts.domain_id, out=out)
+        results = kill(opts, domain_id=opts.domain_id, out=out)
+        if opts.write_results:
+            bench_results.write_results(
+                "stall_kill", kill_figures(results),
+                command=".venv/bin/python bench/stall.py kill --write-results --laws "
+                f"{' '.join(opts.laws)}" + (" --no-respawn" if opts.no_respawn else ""),
+                provenance=f"bench/stall.py kill: each run once, recorded, judged from the "
+                f"recording alone; {'' if opts.no_respawn else 'with --respawn, '}the node "
+                f"killed (SIGKILL) at t = {opts.at:g} s, {opts.after:g} s after it; free run "
+                "at 0.25x and lock-step")
         return 0
     if opts.write_results and DOC_FACTOR not in opts.factors:
         ap.error(f"--write-results: the docs quote the {DOC_FACTOR:g}x runs (--factors)")
