@@ -140,3 +140,34 @@ def test_the_controller_tracks_the_resynchronized_plan(robot, reference):
     assert ctrl.plan.resyncs == 1
     far = reference.at(_t(2305)).q
     assert np.abs(far[:2] - held.q[:2]).max() > 0.01  # the clock's plan point was cm away
+
+
+def test_a_join_starts_at_the_measured_state_and_ends_on_the_plan(reference):
+    """Bumpless transfer (`PlanClock.join`): at the join the reference is the robot's state
+    (position and rate), over ramp_s it blends into the plan (continuous rates: the blend's
+    q̇ is the derivative of its q), and from ramp_s on it is the plan's own, bit for bit."""
+    clock = PlanClock(reference, gap_s=LAPSE, ramp_s=0.5)
+    k0 = 1300  # on the square: the plan moves
+    plan0 = reference.at(_t(k0))
+    q = plan0.q.copy()
+    q[0] += 0.004  # the base 4 mm off and at rest, as the drives left it
+    qd = np.zeros(18)
+    clock.join(_t(k0), q, qd)
+    start = clock.at(_t(k0))
+    np.testing.assert_allclose(start.q, q, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(start.qd, qd, rtol=0, atol=1e-15)
+    # q̇ of the blend against a central difference of its q (1e-7: the difference's O(dt²)
+    # error on millimetre offsets over a 0.5 s blend)
+    dt = 1e-5
+    for u in (0.1, 0.5, 0.9):
+        t = _t(k0) + u * 0.5
+        fd = (clock.at(t + dt).q - clock.at(t - dt).q) / (2 * dt)
+        np.testing.assert_allclose(clock.at(t).qd, fd, rtol=0, atol=1e-7)
+    # the offset only shrinks: the base's distance to the plan never grows along the blend
+    gaps = [abs(clock.at(_t(k)).q[0] - reference.at(_t(k)).q[0]) for k in range(k0, k0 + 251)]
+    assert gaps[0] == pytest.approx(0.004, abs=1e-12) and gaps[-1] < 1e-15
+    assert all(b <= a + 1e-15 for a, b in zip(gaps, gaps[1:]))
+    for k in (k0 + 250, k0 + 300):
+        got, expected = clock.at(_t(k)), reference.at(_t(k))
+        for a, b in ((got.q, expected.q), (got.qd, expected.qd), (got.qdd, expected.qdd)):
+            np.testing.assert_array_equal(a, b)

@@ -195,3 +195,34 @@ def test_a_restart_forgets_the_stream():
     _stall(core, 1, 20)
     core.restart()
     assert all(a is None for a in _stall(core, 0, 20))  # no estimate yet: no outage
+
+
+def test_the_law_resumes_on_the_robots_state_not_on_a_plan_that_ran_on():
+    """After a hold the drives held (no command reached them), the law takes over where the
+    robot stands: the plan re-synchronized to it (it ran on while the robot stood) and joined
+    from the measured state (`PlanClock.join`), so its first reference is the estimate and
+    its error zero, instead of a reference that ran 0.3 s ahead of a robot at rest."""
+    core, cfg = _build(encoders=lambda: None)  # no fresh encoders: the hold leaves it to
+    k0 = 600  # 1.2 s: the base on the square     # the drives, the robot stands
+    plan = core.ctrl.plan.reference
+    for k in range(k0 - 5, k0 + 1):  # the law runs, the robot on its plan
+        ref = plan.at(k * T)
+        core.on_clock(k * T)
+        assert core.on_estimate(k * T, ref.q, ref.qd).out is not None
+    stood = plan.at(k0 * T)
+    q_stood = stood.q.copy()
+    q_stood[0] += 0.003  # the base sagged 3 mm under the drives' hold: off any plan point
+    answers = _stall(core, k0 + 1, 150)  # 0.3 s: the drives hold the robot where it stood
+    assert all(a is None for a in answers)
+    k = k0 + 151
+    for _ in range(cfg.resume_after_estimates):
+        core.on_clock(k * T)
+        answer = core.on_estimate(k * T, q_stood, np.zeros(18))
+        k += 1
+    assert answer.out is not None  # resumed
+    ref_now = answer.out.ref_now
+    np.testing.assert_allclose(ref_now.q, q_stood, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ref_now.qd, 0.0, rtol=0, atol=1e-12)
+    # the plan the clock would have given is centimetres on (m: the base's x-y)
+    assert np.abs(plan.at((k - 1) * T).q[:2] - stood.q[:2]).max() > 0.005
+    assert core.counters()["plan_resyncs"] == 1

@@ -57,6 +57,7 @@ class SupervisedControl:
         self._last_qd = np.zeros(ctrl.robot.mj.nv)  # q̇ of the last estimate: the damping hold
         self.infeasible = self.control_failures = 0
         self.left_to_drives = 0  # hold periods without fresh encoders: nothing commanded
+        self._law_last_s: float | None = None  # sim time of the law's last command
         self.notices: list[tuple[Notice, str]] = []
 
     @classmethod
@@ -95,15 +96,17 @@ class SupervisedControl:
         if command is Command.HOLD:  # the stream has not proved itself yet
             self._last_q, self._last_qd = q, qd
             return self.hold(t_s)
+        resyncs = self.ctrl.plan.resyncs
         if command is Command.RESUME:
             self.ctrl.law.resume()
             self.notices.append((Notice.RESUMED, (
                 f"{self.supervisor.resume_after_estimates} fresh estimates in a row at "
                 f"t = {t_s:.3f} s: control resumed")))
+            self._resync_on_resume(t_s, q)
+            self.ctrl.plan.join(t_s, q, qd)  # bumpless: the law's error starts at zero
         gains = take_gains()
         if gains is not None:
             self.ctrl.law.retune(gains)
-        resyncs = self.ctrl.plan.resyncs
         try:
             out = self.ctrl.compute(t_s, q, qd)
         except (ValueError, np.linalg.LinAlgError) as exc:  # a state the model cannot take
@@ -114,6 +117,7 @@ class SupervisedControl:
             return self.hold(t_s)
         self._say_resync(resyncs, t_s)
         self._last_q, self._last_qd = q, qd
+        self._law_last_s = t_s
         self.infeasible += not out.in_friction_cone
         if command is Command.RESUME:
             self.blend.start(out.tau)
@@ -157,12 +161,31 @@ class SupervisedControl:
         plan.commanded(t_s)
         return Answer(tau)
 
+    def _resync_on_resume(self, t_s: float, q: np.ndarray) -> None:
+        """The law takes over after a hold: the plan waits where the robot stands if the robot
+        fell behind it since the law last commanded (`PlanClock.resync`, searched from
+        then). Whether the hold's commands moved the robot along the plan the controller
+        cannot see: the drives may have held the stance instead (no fresh encoders here, or
+        commands the drives took for stale). After a 0.5 s pause at 1x the plan had run 0.2 s
+        ahead of a robot at rest, and DHSMC answered with saturated torques and fell; where
+        the hold did carry the robot along, the nearest period is now and nothing changes.
+        A lapsed command stream is dealt with here too (searched from the law's last command,
+        not the hold's), so that the join that follows is made on the plan the law will use."""
+        plan = self.ctrl.plan
+        if self._law_last_s is None:  # never in control: `Controller.compute` starts the plan
+            return
+        lapsed = plan.lapsed(t_s)
+        if plan.resync(t_s, q[ACTUATED], since_s=self._law_last_s) or lapsed:
+            self.ctrl.predictor.reset()  # what was in flight is long applied
+        plan.commanded(t_s)  # (this period's command goes out: compute finds no lapse)
+
     def hold_reference(self, t_s: float):
         """The plan the stance hold servoes at t_s (None for the other safe modes)."""
         return self.ctrl.plan.at(t_s) if self.safe.stance is not None else None
 
     def restart(self) -> None:
         """The simulation went back to t = 0 (sim_node ~/reset): the law starts over."""
+        self._law_last_s = None
         self.ctrl.reset()
         self.supervisor.reset()
         self.blend.stop()

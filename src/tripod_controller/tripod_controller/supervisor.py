@@ -251,6 +251,7 @@ class PlanClock:
         self.offset_periods = 0       # outside a ramp: τ = t − offset periods
         self._ramp: tuple[float, float] | None = None  # (t₀, τ₀) of the ramp under way
         self.last_command_s: float | None = None  # sim time of the last command sent
+        self._join: tuple | None = None  # (t₀, Δq, Δq̇) of a bumpless transfer (`join`)
 
     def _timing(self, t_s: float) -> tuple[float, float, float]:
         """(τ, r, ṙ) at sim time t_s."""
@@ -276,9 +277,45 @@ class PlanClock:
         time-scaled while a ramp is under way (the class docstring, step 2)."""
         tau, r, r_dot = self._timing(t_s)
         ref = self.reference.at(tau)
-        if r == 1.0 and r_dot == 0.0:
+        if not (r == 1.0 and r_dot == 0.0):
+            ref = type(ref)(q=ref.q, qd=r * ref.qd, qdd=r * r * ref.qdd + r_dot * ref.qd)
+        if self._join is not None:
+            ref = self._joined(t_s, ref)
+        return ref
+
+    def join(self, t_s: float, q, qd) -> None:
+        """Bumpless transfer (issue 25): from t_s the reference starts at the measured state
+        (q, q̇) [18] and joins the plan over ``ramp_s``,
+
+            q_ref = q_p + s(u) Δq + T h(u) Δq̇,   u = (t − t_s)/T, T = ramp_s,
+
+        Δq, Δq̇ the state's offsets from the plan at t_s, s = 1 − σ (σ the minimum-jerk blend)
+        and h(u) = u (1 − u)³: at u = 0 the reference is the state (position and rate), at
+        u = 1 the plan (h, h', s, s' and s'' vanish there). Why: a law taking over after a
+        hold found the robot millimetres off its plan and at rest (the drives had held it),
+        and its switching gains answered with saturated torques within a period; joined, its
+        error starts at zero. Where the hold kept the robot on the plan, Δ is small and so is
+        the change."""
+        ref = self.at(t_s)
+        self._join = (t_s, np.asarray(q, dtype=np.float64) - ref.q,
+                      np.asarray(qd, dtype=np.float64) - ref.qd)
+
+    def _joined(self, t_s: float, ref):
+        t0, dq, dqd = self._join
+        T = self.ramp_s
+        u = (t_s - t0) / T
+        if u >= 1.0:
+            self._join = None  # joined: the plan's own from now on
             return ref
-        return type(ref)(q=ref.q, qd=r * ref.qd, qdd=r * r * ref.qdd + r_dot * ref.qd)
+        u = max(u, 0.0)
+        w = 1.0 - u
+        s = 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
+        s1 = -30.0 * u ** 2 * w ** 2                     # ds/du
+        s2 = -60.0 * u * w * (1.0 - 2.0 * u)             # d²s/du²
+        h, h1, h2 = u * w ** 3, w ** 2 * (1.0 - 4.0 * u), -6.0 * w * (1.0 - 2.0 * u)
+        return type(ref)(q=ref.q + s * dq + T * h * dqd,
+                         qd=ref.qd + (s1 / T) * dq + h1 * dqd,
+                         qdd=ref.qdd + (s2 / T ** 2) * dq + (h2 / T) * dqd)
 
     def lapsed(self, t_s: float) -> bool:
         """Whether a command at t_s follows a lapse of the command stream (or is the first
@@ -287,14 +324,15 @@ class PlanClock:
             return t_s > 0.5 * self.period_s
         return t_s - self.last_command_s > self.gap_s
 
-    def resync(self, t_s: float, joints) -> int:
+    def resync(self, t_s: float, joints, *, since_s: float | None = None) -> int:
         """Steps (1) and (2) at sim time t_s (a control period's stamp) on the measured
-        actuated joint angles ``joints`` [12]; returns the periods the plan was set back (0
-        when the robot is at most ``keep_periods`` behind it: nothing changes)."""
+        actuated joint angles ``joints`` [12], searching the plan from its time at
+        ``since_s`` (default: the last command); returns the periods the plan was set back
+        (0 when the robot is at most ``keep_periods`` behind it: nothing changes)."""
         ref = self.reference
         now = ref.period_of(self.plan_time(t_s))
-        first = 0 if self.last_command_s is None else ref.period_of(
-            self.plan_time(self.last_command_s))
+        since_s = self.last_command_s if since_s is None else since_s
+        first = 0 if since_s is None else ref.period_of(self.plan_time(since_s))
         k = ref.nearest_period(joints, first, now)
         if now - k <= self.keep_periods:
             return 0
