@@ -194,6 +194,22 @@ def pause_figures(results: dict) -> dict:
     return out
 
 
+def pause_1x_figures(results: dict) -> dict:
+    """The 1x runs' summary: runs kept of those run, per law and pause P the footing and the
+    largest slip, the range of late periods and of the drives' hold (sim s)."""
+    runs = {k: r for k, r in results.items() if k[1] == 1.0}
+    out: dict = {"runs": len(runs), "kept": sum(bool(r["kept_footing"]) for r in runs.values())}
+    late = [r["late_commands"] for r in runs.values() if isinstance(r["late_commands"], int)]
+    if late:
+        out["late_periods"] = [min(late), max(late)]
+    for (law, _, p), r in runs.items():
+        k = f"{law}." + f"p{p:g}".replace(".", "_")
+        out[f"{k}.footing"] = "kept" if r["kept_footing"] else "lost"
+        out[f"{k}.slip_mm"] = round(r["slip_mm"], 2)
+        out[f"{k}.hold_slip_mm"] = round(r["held_slip_mm"], 2)
+    return out
+
+
 def kill(opts, domain_id: int, out: Path) -> dict:
     """{(law, mode, node): one_run's result}, printed as they finish."""
     results = {}
@@ -286,6 +302,15 @@ def main(argv=None) -> int:
     if opts.write_results and DOC_FACTOR not in opts.factors:
         ap.error(f"--write-results: the docs quote the {DOC_FACTOR:g}x runs (--factors)")
     results = pause(opts, domain_id=opts.domain_id, out=out)
+    if opts.write_results and any(f == 1.0 for (_, f, _) in results):
+        bench_results.write_results(
+            "stall_pause_1x", pause_1x_figures(results),
+            command=".venv/bin/python bench/stall.py pause --write-results --laws "
+            f"{' '.join(opts.laws)} --factors {' '.join(f'{f:g}' for f in opts.factors)} "
+            f"--pauses {' '.join(f'{p:g}' for p in opts.pauses)} --at {opts.at:g}",
+            provenance="bench/stall.py pause: each run once, recorded, judged from the "
+            "recording alone; the 1x runs; the controller stopped (SIGSTOP) at "
+            f"t = {opts.at:g} s for P s of wall time", fill_docs=False)
     if opts.write_results:
         bench_results.write_results(
             "stall_pause", pause_figures(results),
