@@ -55,7 +55,8 @@ TARGET_MS = 0.6           # issue 10: median of one predict + encoder update
 MOONSHOT_MS = 0.3
 CORE_TARGET_MS = 0.25     # issue 24: the core's CPU per period on this machine
 CORE_MOONSHOT_MS = 0.15
-NO_WORSE = 1.10           # ours/plain RMSE bound (tests/test_ukf.py allows 10 % for the seed)
+# ours/plain RMSE bound (tests/tripod_estimator/test_ukf.py allows 10 % for the seed)
+NO_WORSE = 1.10
 STEPS = ("predict_ahead", "predict", "update_encoders", "update_imu", "update_base_pose",
          "estimate out")
 PER_PERIOD = {"predict_ahead": 1.0, "predict": 1.0, "update_encoders": 1.0,
@@ -417,7 +418,8 @@ def print_report(r: dict) -> None:
                   f"{x[f'qd_rmse_{w}']:8.4f} {x[f'qd_raw_ratio_{w}']:6.3f}")
     rq, rqd = o["q_rmse_pre"] / p["q_rmse_pre"], o["qd_rmse_pre"] / p["qd_rmse_pre"]
     print(f"ours / plain before the shock: q {rq:.3f}, q̇ {rqd:.3f}; no worse (≤ {NO_WORSE:.2f}, "
-          f"the bound of tests/test_ukf.py): {verdict(rq <= NO_WORSE and rqd <= NO_WORSE)}")
+          f"the bound of tests/tripod_estimator/test_ukf.py): "
+          f"{verdict(rq <= NO_WORSE and rqd <= NO_WORSE)}")
     st = r["ours_status"]
     print(f"ours: {st.updates['encoders']} encoder updates, {st.gated['encoders']} gated, "
           f"{st.covariance_resets} covariance resets, {st.reinitializations} re-initializations")

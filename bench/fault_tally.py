@@ -28,8 +28,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--no-busy", action="store_true", help="no helper keeping a core busy")
-    ap.add_argument("--tests", nargs="+", default=sorted(glob.glob(str(ROOT / "tests" /
-                                                                     "test_faults_*.py"))))
+    ap.add_argument("--tests", nargs="+", default=sorted(glob.glob(str(ROOT / "tests" / "faults" /
+                                                                     "test_*.py"))))
     opts = ap.parse_args(argv)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     busy = None if opts.no_busy else subprocess.Popen([sys.executable, "-c", BUSY])

@@ -45,9 +45,10 @@ def run_namespace(mode: str) -> str:
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/harness.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/harness.py
 from domains import bench_domain_id  # noqa: E402
-from harness import stop_processes  # noqa: E402
+
+from tests.harness import stop_processes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"

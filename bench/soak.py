@@ -37,9 +37,10 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/domains.py
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # tests/harness.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/harness.py
 from domains import bench_domain_id  # noqa: E402
-from harness import stop_processes  # noqa: E402
+
+from tests.harness import stop_processes  # noqa: E402
 
 # each run in a namespace of its own (tripod-launch --namespace), where its follower looks
 _run_namespaces = (f"/soak_{os.getpid()}_{k}" for k in range(1_000_000))

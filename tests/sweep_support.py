@@ -1,5 +1,5 @@
-"""Cell functions for the sweep tests (tests/test_sweep.py): `run_cell` wrapped so that a
-test can count where and how often a cell ran, or kill its worker. Shipped to the Dask
+"""Cell functions for the sweep tests (tests/tripod_bringup/test_sweep.py): `run_cell` wrapped
+so that a test can count where and how often a cell ran, or kill its worker. Shipped to the Dask
 workers by value (cloudpickle), as the workers cannot import the tests."""
 from __future__ import annotations
 

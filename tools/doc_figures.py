@@ -15,10 +15,11 @@ bench run with ``--write-results`` (`bench/bench_results.py`) or by hand from a 
 output, with its provenance: the command, when, the machine (CPUs, load average) and how the
 figures were obtained. A figure whose source is a test's measured value lives in
 ``docs/results/tests/``; where the test reproduces it, the test checks its measurement against
-the file (tests/test_scenario_regression.py, test_noise_robustness.py,
-test_terrain_closed_loop.py). ``tune_report``
-names the committed `make tune` report, docs/results/tune_report.md, read as it is (see
-`report_figures`); ``metrics`` the committed `make demo` metrics, docs/results/metrics.json
+the file (tests/tripod_bringup/test_scenario_regression.py,
+tests/tripod_bringup/test_noise_robustness.py,
+tests/tripod_estimator/test_estimator_on_terrain.py). ``tune_report`` names the committed
+`make tune` report, docs/results/tune_report.md, read as it is (see `report_figures`);
+``metrics`` the committed `make demo` metrics, docs/results/metrics.json
 (``metrics.dhsmc_ukf.base_xy_rmse_mm``), ``demo_timing`` its docs/results/demo_timing.json
 (`demo_timing`). The text between the markers is the value formatted
 by the marker's format (a Python format spec; a list is a range, its ends joined by "–"),
@@ -259,7 +260,8 @@ CONSTANTS = [
     (r"(?s)\| base \(cylinder r 0\.12.*?\*\*8\.05\*\*|base 0\.11 m high.*?0\.02 N m s damping|"
      r"10, a 4 ms\s+and two|1 kHz",
      "the MJCF's own definition: masses, lengths, limits, the stance keyframe, the contact "
-     "parameters (tests/test_description.py pins the total mass and the stance's reach)"),
+     "parameters (tests/tripod_description/test_robot_model.py pins the total mass and the "
+     "stance's reach)"),
     (r"= 1\.5 × the disturbanc|= 1\.5 ε|ds/dt = −100 s|a 2 ms grid|arm joints 1 and 3 to 90°|"
      r"the next 500 periods|"
      r"encoders 500 Hz, 1 mrad, 0\.1 rad/s; IMU 250 Hz; base pose 100 Hz, 1 mm|"

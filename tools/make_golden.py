@@ -8,12 +8,12 @@ Usage: .venv/bin/python tools/make_golden.py [--out tests/data] [--only NAME ...
   1.0 s gates the encoder updates, reopens the unmodelled acceleration and inflates the
   covariance). Kept: every call's input in order, the old filter's counters after every
   period, and its x, diag P, q, q̇ every STATE_EVERY periods and its whole P at FULL_P_AT.
-  tests/test_estimator_exactness.py replays the calls into today's filter.
+  tests/tripod_estimator/test_estimator_exactness.py replays the calls into today's filter.
 - ``stance_kinematics_v0.npz``: the stance kinematics kernel before issue 24 (the same
-  revision) on the seeded states of tests/test_step_kernels.py: inputs and outputs.
+  revision) on the seeded states of tests/tripod_estimator/test_step_kernels.py: inputs and outputs.
 - ``sensor_samples.npz``: the first samples of the seeded sensors (config/noise.yaml, seed
   SENSOR_SEED) at the keyframe: noise = measurement − truth (the orientations as measured),
-  so a flipped or rescaled noise fails tests/test_pinned_constants.py.
+  so a flipped or rescaled noise fails tests/tripod_scenario/test_pinned_constants.py.
 
 The data are the old code's: regenerate only to add a case (a run of today's code would
 make the tests test it against itself).
@@ -117,8 +117,8 @@ def stance_ukf() -> dict:
 
 
 def stance_kinematics() -> dict:
-    sys.path.insert(0, str(ROOT / "tests"))
-    from test_step_kernels import _pitch_states, _states  # the tests' own states
+    sys.path.insert(0, str(ROOT))
+    from tests.tripod_estimator.test_step_kernels import _pitch_states, _states  # the tests' own
     old_stance = _old().stance
     out = {}
     for spread, seed in KIN_SEED.items():

@@ -65,11 +65,11 @@ MODULES = {
 # gait, a filter comparison) and would run again for every mutant of the many functions it
 # calls that survives the fast tests. The fast core tests of the same files stay in.
 DESELECT = (
-    "tests/test_control_closed_loop.py::test_whole_scenario_under_both_disturbances",
-    "tests/test_control_closed_loop.py::test_dhsmc_is_more_accurate_than_id_under_the_disturbance",
-    "tests/test_control_closed_loop.py::test_disturbance_visibly_raises_the_id_error",
-    "tests/test_reference.py::test_planned_contact_points_stay_on_the_ground_and_move_only_by_rolling",
-    "tests/test_ukf.py::test_the_stance_filter_is_at_least_as_good_as_a_plain_ukf_on_the_same_data",
+    "tests/tripod_controller/test_controller_closed_loop.py::test_whole_scenario_under_both_disturbances",
+    "tests/tripod_controller/test_controller_closed_loop.py::test_dhsmc_is_more_accurate_than_id_under_the_disturbance",
+    "tests/tripod_controller/test_controller_closed_loop.py::test_disturbance_visibly_raises_the_id_error",
+    "tests/tripod_controller/test_reference.py::test_planned_contact_points_stay_on_the_ground_and_move_only_by_rolling",
+    "tests/tripod_estimator/test_ukf.py::test_the_stance_filter_is_at_least_as_good_as_a_plain_ukf_on_the_same_data",
 )
 # A mutant whose tests use more than 2 x TIMEOUT_MULTIPLIER x (their clean time +
 # TIMEOUT_CONSTANT_S) of CPU is a timeout, which mutmut counts as caught. The clean time counts
@@ -98,10 +98,10 @@ def core_test_files(packages: set[str]) -> list[str]:
     """The test files that carry the core marker and import one of the packages."""
     files = []
     imports = re.compile(r"^\s*(from|import)\s+(" + "|".join(sorted(packages)) + r")\b", re.M)
-    for f in sorted((ROOT / "tests").glob("test_*.py")):
+    for f in sorted((ROOT / "tests").rglob("test_*.py")):
         text = f.read_text()
         if "mark.core" in text and imports.search(text):
-            files.append(f"tests/{f.name}")
+            files.append(f.relative_to(ROOT).as_posix())
     return files
 
 
@@ -112,15 +112,15 @@ def stage(modules: dict[str, str], tests: list[str]) -> None:
     for pkg_dir in sorted((ROOT / "src").glob("tripod_*")):
         shutil.copytree(pkg_dir / pkg_dir.name, STAGE / "src" / pkg_dir.name,
                         ignore=shutil.ignore_patterns("__pycache__"))
-    (STAGE / "tests").mkdir()
-    for f in (ROOT / "tests").iterdir():
-        if f.suffix == ".py":
-            # every file (a selected test may import another's helpers: test_faults_timing's
-            # stand-in); only the selection runs; each fixture built anew for every test
-            (STAGE / "tests" / f.name).write_text(WIDE_SCOPE.sub("@pytest.fixture",
-                                                                 f.read_text()))
+    for f in (ROOT / "tests").rglob("*.py"):
+        # every file, in its package (a selected test may import another's helpers:
+        # test_stopped_publisher's stand-in); only the selection runs; each fixture built anew
+        # for every test
+        staged = STAGE / f.relative_to(ROOT)
+        staged.parent.mkdir(parents=True, exist_ok=True)
+        staged.write_text(WIDE_SCOPE.sub("@pytest.fixture", f.read_text()))
     for d in DATA_DIRS:
-        shutil.copytree(ROOT / d, STAGE / d)
+        shutil.copytree(ROOT / d, STAGE / d, dirs_exist_ok=True)
     only = ", ".join(f'"src/{p}"' for p in modules.values())
     selection = ", ".join(f'"{t}"' for t in tests)
     (STAGE / "pyproject.toml").write_text(

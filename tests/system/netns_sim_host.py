@@ -1,0 +1,20 @@
+"""The simulator's host of tests/system/test_netns.py: run inside its network namespace, it starts
+sim_node and recorder_node exactly as tripod-launch does (the recorder first, progress on
+/clock, SIGINT at the end), but not the estimator and the controller: those run on the other
+hosts. Arguments: tripod-launch's."""
+import sys
+
+from tripod_bringup import launch
+
+
+def main(argv=None) -> int:
+    opts = launch.parse_args(argv)
+    opts.namespace_chosen = False  # the root namespace of a host of its own: no other run
+    p = launch.plan(opts)
+    for name in ("estimator_node", "controller_node"):
+        del p.args[name]
+    return launch.run_processes(p, opts)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

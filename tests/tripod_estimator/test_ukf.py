@@ -1,0 +1,424 @@
+"""The stance UKF of tripod_estimator (issues 4, 10, 14): the generic UKF pieces against
+filterpy and the textbook, the stance kinematics and dynamics against MuJoCo, the filter's
+numerics on a standing robot, and the filter against a plain UKF on the same data."""
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+import tripod_estimator
+from tripod_description import NQ
+from tripod_description.robot_model import constrained_acceleration
+from tripod_description.stance import StanceKinematics
+from tripod_description.stance_dynamics import NX, StanceDynamics
+from tripod_estimator.config import EstimatorConfig
+from tripod_estimator.estimator import Estimator
+from tripod_estimator.reference_filter import ENCODER_IDX, plain_covariances, plain_ukf
+from tripod_estimator.robust import CholeskyPath, robust_cholesky
+from tripod_estimator.rotations import body_rates, rpy_from_quat
+from tripod_estimator.ukf import BatchedUKF, RobustSigmaPoints
+from tripod_scenario import DisturbanceSchedule, SensorSpec, load_scenario
+from tripod_sim.plant import Plant
+from tripod_sim.sensors import SensorSuite
+
+pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "estimator.yaml"
+
+
+def _random_spd(n, rng):
+    A = rng.standard_normal((n, n))
+    return A @ A.T / n + 0.1 * np.eye(n)
+
+
+@pytest.fixture(scope="module")
+def standing(robot):
+    """A settled standing state (q, q̇ [18] each) and the torque [12] that holds it."""
+    p = Plant(robot)
+    qs = robot.stance_q()
+    for _ in range(400):
+        tau = 80.0 * (qs[6:] - p.q[6:]) - 2.0 * p.qd[6:]
+        p.step(tau)
+    return p.q, p.qd, p.applied_torque()
+
+
+def test_core_is_ros_free():
+    for f in Path(tripod_estimator.__file__).parent.rglob("*.py"):
+        if f.name.endswith("_node.py"):
+            continue
+        bad = re.search(r"^\s*(import|from) rclpy", f.read_text(), re.M)
+        assert bad is None, f"{f} imports rclpy"
+
+
+def test_estimator_yaml_holds_the_defaults_and_bad_values_name_themselves():
+    assert EstimatorConfig.from_yaml(CONFIG) == EstimatorConfig()
+    with pytest.raises(ValueError, match="alpha"):
+        EstimatorConfig(alpha=0.0)
+    with pytest.raises(ValueError, match="q_arm_rad"):
+        EstimatorConfig(q_arm_rad=-1.0)
+    with pytest.raises(ValueError, match="r_encoder_position_rad"):
+        EstimatorConfig(r_encoder_position_rad=-1.0)
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) alhpa"):
+        EstimatorConfig.from_dict({"alhpa": 0.1})
+
+
+def test_measurement_noise_is_the_sensor_specifications_unless_overridden():
+    # issue 19: one sensor model; R follows the specification the simulator samples from
+    spec = SensorSpec().with_encoder_noise_scale(3.0)
+    n = EstimatorConfig().noise(spec)
+    assert n.encoder_position_rad == 3 * SensorSpec().encoders.position_std_rad
+    assert n.encoder_velocity_rad_s == 3 * SensorSpec().encoders.velocity_std_rad_s
+    assert n.imu_gyro_rad_s == spec.imu.gyro_std_rad_s
+    mismatched = EstimatorConfig(r_encoder_position_rad=1e-2).noise(spec)  # on purpose
+    assert mismatched.encoder_position_rad == 1e-2
+    assert mismatched.encoder_velocity_rad_s == n.encoder_velocity_rad_s
+
+
+@pytest.mark.parametrize("alpha", [1e-2, 0.5, 1.0])
+def test_sigma_points_equal_filterpys(alpha):
+    rng = np.random.default_rng(0)
+    n = 8
+    x, P = rng.standard_normal(n), _random_spd(n, rng)
+    ours = RobustSigmaPoints(n, alpha, 2.0, 0.0)
+    ref = MerweScaledSigmaPoints(n, alpha, 2.0, 0.0)
+    np.testing.assert_allclose(ours.sigma_points(x, P), ref.sigma_points(x, P), atol=1e-12)
+    np.testing.assert_allclose(ours.Wm, ref.Wm)
+
+
+def test_linear_update_is_the_kalman_update_and_matches_filterpys_ukf():
+    rng = np.random.default_rng(1)
+    n, idx = 6, np.array([1, 4])
+    x, P, R = rng.standard_normal(n), _random_spd(n, rng), np.diag([0.3, 0.2])
+    z = rng.standard_normal(2)
+    H = np.zeros((2, n))
+    H[[0, 1], idx] = 1.0
+    # textbook: K = P Hᵀ (H P Hᵀ + R)⁻¹, x⁺ = x + K (z − H x), P⁺ = (I − K H) P
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    x_kf, P_kf = x + K @ (z - H @ x), (np.eye(n) - K @ H) @ P
+    ours = BatchedUKF(n, 0.01, RobustSigmaPoints(n, 0.5, 2.0, 0.0), fx_batch=None)
+    ours.x, ours.P = x.copy(), P.copy()
+    applied, d2 = ours.update_linear(z, idx, R)
+    assert applied
+    np.testing.assert_allclose(ours.x, x_kf, atol=1e-12)
+    np.testing.assert_allclose(ours.P, P_kf, atol=1e-12)
+    y = z - H @ x
+    np.testing.assert_allclose(d2, y @ np.linalg.solve(H @ P @ H.T + R, y), rtol=1e-12)
+    # filterpy's UKF with a linear h is exact too: the same numbers
+    ref = UnscentedKalmanFilter(n, 2, 0.01, hx=lambda s: s[idx], fx=lambda s, dt: s,
+                                points=MerweScaledSigmaPoints(n, 0.5, 2.0, 0.0))
+    ref.x, ref.P, ref.R = x.copy(), P.copy(), R
+    ref.sigmas_f = ref.points_fn.sigma_points(x, P)
+    ref.update(z)
+    np.testing.assert_allclose(ours.x, ref.x, atol=1e-10)
+    np.testing.assert_allclose(ours.P, ref.P, atol=1e-10)
+    # and our unscented update with the same linear h agrees
+    sig = BatchedUKF(n, 0.01, RobustSigmaPoints(n, 0.5, 2.0, 0.0), fx_batch=None)
+    sig.x, sig.P = x.copy(), P.copy()
+    sig.update_sigma(z, lambda s: s[:, idx], R)
+    np.testing.assert_allclose(sig.x, x_kf, atol=1e-10)
+    np.testing.assert_allclose(sig.P, P_kf, atol=1e-10)
+
+
+def test_gate_rejects_without_touching_the_state():
+    rng = np.random.default_rng(2)
+    ukf = BatchedUKF(4, 0.01, RobustSigmaPoints(4, 0.5, 2.0, 0.0), fx_batch=None)
+    ukf.x, ukf.P = np.zeros(4), np.eye(4)
+    applied, d2 = ukf.update_linear(np.array([50.0, 0.0]), np.array([0, 1]), np.eye(2) * 1e-6,
+                                    gate_d2=20.0)
+    assert not applied and d2 > 2000  # (50)² / (1 + 1e-6)
+    np.testing.assert_array_equal(ukf.x, 0.0)
+    np.testing.assert_array_equal(ukf.P, np.eye(4))
+    del rng
+
+
+@pytest.mark.parametrize("case", ["spd", "singular", "indefinite", "nan"])
+def test_robust_cholesky_never_raises_and_changes_only_what_it_must(case):
+    rng = np.random.default_rng(3)
+    n = 12
+    P = _random_spd(n, rng)
+    if case == "singular":
+        v = rng.standard_normal((n, 3))
+        P = v @ v.T  # rank 3
+    elif case == "indefinite":
+        P = P - 3.0 * np.outer(P[0], P[0]) / P[0, 0]
+    elif case == "nan":
+        P[2, 3] = np.nan
+    L, path = robust_cholesky(P)
+    expected = {"spd": CholeskyPath.PLAIN, "singular": CholeskyPath.JITTER,
+                "indefinite": CholeskyPath.CLIPPED, "nan": CholeskyPath.FAILED}[case]
+    assert path == expected
+    if case == "nan":
+        assert L is None
+        return
+    assert np.isfinite(L).all()
+    np.testing.assert_array_equal(L, np.tril(L))  # a Cholesky factor: lower triangular
+    LLt = L @ L.T
+    scale = np.mean(np.abs(np.diag(P)))  # robust.py's jitter and clipping scale
+    # Round-off of a factorization and of an eigendecomposition of an n = 12 matrix, measured
+    # (seed 3) at most 7e-17·‖P‖ in each case here; 1e-14·‖P‖ is 100x that and still below
+    # the smallest change a fallback makes: the singular case's jitter ε = 2.5e-12 (the first
+    # try, 1e-12·scale) against a tolerance of 1.5e-13 there; the clipped eigenvalue, −6.5.
+    tol = 1e-14 * np.linalg.norm(P, 2)
+    if case == "spd":
+        np.testing.assert_allclose(LLt, P, rtol=0, atol=tol)  # untouched
+    elif case == "singular":
+        # P + εI exactly, ε = 1e-12·scale·100^k for the k-th of the six tries (robust.py):
+        # the jitter adds a multiple of the identity and nothing else
+        D = LLt - P
+        eps = np.mean(np.diag(D))
+        np.testing.assert_allclose(D, eps * np.eye(n), rtol=0, atol=tol)
+        k = np.log(eps / (1e-12 * scale)) / np.log(100.0)
+        assert abs(k - round(k)) < 1e-3 and 0 <= round(k) < 6, k
+    else:
+        # eigenvalue clipping, written out: V diag(max(w, floor)) Vᵀ with floor =
+        # 1e-14·scale (robust.py's min_eigenvalue relative to the diagonal); the factor
+        # reproduces P on the eigenvectors it keeps and raises only the negative ones
+        w, V = np.linalg.eigh(P)
+        floor = 1e-14 * max(scale, 1.0)
+        neg = w < floor
+        assert neg.sum() == 1  # the one direction removed by the rank-one subtraction
+        np.testing.assert_allclose(LLt, (V * np.maximum(w, floor)) @ V.T, rtol=0, atol=tol)
+        keep = V[:, ~neg]
+        np.testing.assert_allclose(keep.T @ LLt @ keep, np.diag(w[~neg]), rtol=0, atol=tol)
+        np.testing.assert_allclose(keep.T @ (LLt - P), 0.0, rtol=0, atol=tol)
+        v = V[:, neg][:, 0]
+        assert abs(v @ LLt @ v - floor) < tol  # raised to the floor, not beyond
+        # the nearest positive semi-definite matrix (Frobenius): the change is |w_neg|
+        np.testing.assert_allclose(np.linalg.norm(LLt - P), floor - w[neg][0], rtol=1e-9)
+
+
+def test_rotations_match_mujoco(robot):
+    d = robot.make_data()
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = robot.stance_q()
+        q[3:6] = rng.uniform(-0.6, 0.6, 3)
+        qd = np.zeros(18)
+        qd[3:6] = rng.standard_normal(3)
+        robot.set_state(d, q, qd)
+        mujoco.mj_forward(robot.mj, d)
+        quat = d.xquat[robot.mj.body("base").id]
+        np.testing.assert_allclose(rpy_from_quat(quat), q[3:6], atol=1e-12)
+        gyro = d.sensordata[robot.mj.sensor("imu_gyro").adr[0]:][:3]
+        np.testing.assert_allclose(body_rates(q[3:6], qd[3:6]), gyro, atol=1e-12)
+
+
+def _random_stance(robot, rng, n):
+    kin = StanceKinematics(robot)
+    c0, _ = kin.stance_of(robot.stance_q(), np.zeros(NQ))
+    c = c0 + rng.normal(0, 1, (n, 15)) * np.r_[[0.01] * 3, [0.05] * 3, [0.3] * 3, [0.005] * 6]
+    v = rng.normal(0, 1, (n, 9)) * np.r_[[0.1] * 3, [0.5] * 3, [1.0] * 3]
+    return kin, c, v
+
+
+def test_stance_states_satisfy_the_contacts_of_robot_model(robot):
+    # every generalized state made from stance coordinates keeps the contact points still
+    # (J_c q̇ = 0 with MuJoCo's Jacobian) and puts the foot centres where the state says
+    kin, c, v = _random_stance(robot, np.random.default_rng(10), 40)
+    q, qd = kin.generalized(c, v)
+    d = robot.make_data()
+    for i in range(len(c)):
+        robot.set_state(d, q[i], qd[i])
+        np.testing.assert_allclose(robot.contact_jacobian(d) @ qd[i], 0.0, atol=1e-12)
+        np.testing.assert_allclose(robot.feet_fk(q[i]), kin.foot_centres(c[i])[0], atol=1e-12)
+    c2, v2 = kin.stance_of(q, qd)  # and back
+    np.testing.assert_allclose(c2, c, atol=1e-12)
+    np.testing.assert_allclose(v2, v, atol=1e-15)
+
+
+def test_foot_rolling_is_the_motion_of_the_foot_centres(robot):
+    # ċ = r ω_shank × ẑ against a finite difference of the foot centres along the motion:
+    # central difference over ±h, truncation ~h² x 1e2 (a few 1e-10 m/s at h = 1e-6)
+    kin, c, v = _random_stance(robot, np.random.default_rng(11), 20)
+    q, qd = kin.generalized(c, v)
+    _, rolling = kin.leg_rates(c, v)
+    h = 1e-6
+    up, _ = kin.stance_of(q + h * qd, qd)
+    down, _ = kin.stance_of(q - h * qd, qd)
+    np.testing.assert_allclose((up[:, 9:] - down[:, 9:]) / (2 * h), rolling, atol=1e-8)
+    assert np.abs(rolling).max() > 1e-3  # the test moves the feet measurably
+
+
+def test_stance_dynamics_obey_the_constrained_equations_of_motion(robot, standing):
+    # (1) of StanceDynamics: q̈ with M q̈ + h = Sᵀτ + J_cᵀλ and J_c q̈ + J̇_c q̇ = 0
+    q, qd, tau = standing
+    dyn = StanceDynamics(robot, period_s=0.002)
+    d = robot.make_data()
+    t = robot.terms(d, q, qd)
+    f = np.zeros(NQ)
+    f[6:] = tau
+    qdd, lam = constrained_acceleration(t, f)
+    np.testing.assert_allclose(t.M @ qdd + t.h - f - t.J_c.T @ lam, 0.0, atol=1e-9)
+    np.testing.assert_allclose(t.J_c @ qdd + t.Jdot_qdot, 0.0, atol=1e-9)
+    c, v = dyn.kinematics.stance_of(q, qd)
+    x = np.concatenate([c[0], v[0], np.zeros(9)])
+    # the standing robot under its holding torque stays put: a few 1e-2 of gravity at most
+    assert np.abs(dyn.acceleration(x, tau)).max() < 0.5
+    x1 = dyn.step(x, tau)
+    assert np.abs(x1[9:15] - x[9:15]).max() < 1e-6  # the feet stay (they only roll)
+
+
+def test_stance_dynamics_predict_the_plant_over_a_period(robot, standing):
+    # the rigid-contact model against the plant's soft contacts and two 1 ms steps, from a
+    # moving state: the velocity after one period agrees to a fraction of the process noise
+    # (q_*_velocity 1e-3 m/s, 1e-2 rad/s per period)
+    q, qd, tau = standing
+    rng = np.random.default_rng(12)
+    tau = tau + rng.normal(0, 0.5, 12)
+    p = Plant(robot)
+    p.reset(q, qd)
+    dyn = StanceDynamics(robot, period_s=0.002)
+    c, v = dyn.kinematics.stance_of(p.q, p.qd)
+    x1 = dyn.step(np.concatenate([c[0], v[0], np.zeros(9)]), tau)
+    p.step(tau)
+    c1, v1 = dyn.kinematics.stance_of(p.q, p.qd)
+    assert np.abs(x1[15:18] - v1[0, 0:3]).max() < 1e-3
+    assert np.abs(x1[18:24] - v1[0, 3:9]).max() < 1e-2
+
+
+@pytest.fixture
+def estimator(robot, standing):
+    q, qd, _ = standing
+    return Estimator(robot, EstimatorConfig(), SensorSpec(), q0=q, qd0=qd)
+
+
+def _run_standing(est, standing, n, rng, z_hook=None):
+    q, qd, tau = standing
+    z_true = np.concatenate([q[6:], qd[6:]])
+    std = np.repeat([1e-3, 0.1], 12)
+    infos = []
+    for k in range(n):
+        est.predict(tau)
+        z = z_true + std * rng.standard_normal(24)
+        if z_hook is not None:
+            z = z_hook(k, z)
+        infos.append(est.update_encoders(z))
+    return infos
+
+
+def test_outlier_of_50_sigma_is_rejected_counted_and_does_not_move_the_estimate(
+        estimator, standing):
+    rng = np.random.default_rng(7)
+    _run_standing(estimator, standing, 100, rng)
+    gated0 = estimator.status.gated["encoders"]
+    q_before = estimator.q
+    estimator.predict(standing[2])
+    x_pred = estimator.x
+    z = np.concatenate([standing[0][6:], standing[1][6:]]) + np.repeat([1e-3, 0.1], 12) * \
+        rng.standard_normal(24)
+    z[1] += 50 * 1e-3  # leg1 hip pitch position, 50 σ
+    info = estimator.update_encoders(z)
+    assert info.gated and not info.accepted and info.d2 > info.gate_d2
+    assert estimator.status.gated["encoders"] == gated0 + 1
+    np.testing.assert_array_equal(estimator.x, x_pred)  # no correction: the prediction
+    # (an accepted outlier would move hip pitch by a good part of 0.05 rad; half an encoder
+    # σ bounds the one-period motion of the prediction)
+    assert np.abs(estimator.q[6:18] - q_before[6:18]).max() < 5e-4
+    assert _run_standing(estimator, standing, 1, rng)[0].accepted  # not locked out
+
+
+def test_non_finite_measurement_is_counted_not_used(estimator, standing):
+    x = estimator.x
+    z = np.concatenate([standing[0][6:], standing[1][6:]])
+    z[3] = np.nan
+    info = estimator.update_encoders(z)
+    assert not info.accepted and info.reason == "non-finite measurement"
+    assert estimator.status.non_finite_measurements == 1
+    np.testing.assert_array_equal(estimator.x, x)
+    with pytest.raises(ValueError, match="encoders z"):
+        estimator.update_encoders(np.zeros(23))
+
+
+@pytest.mark.parametrize("damage", ["indefinite", "nan"])
+def test_broken_covariance_never_raises_or_returns_nan(estimator, standing, damage):
+    rng = np.random.default_rng(8)
+    _run_standing(estimator, standing, 20, rng)
+    P = estimator.P
+    if damage == "indefinite":
+        # drive P towards indefiniteness: subtract more than it holds along one direction
+        v = rng.standard_normal(NX)
+        estimator.P = P - 5.0 * (v @ P @ v) / (v @ v) ** 2 * np.outer(v, v)
+    else:
+        P[5, 7] = np.nan
+        estimator.P = P
+    _run_standing(estimator, standing, 20, rng)
+    s = estimator.status
+    assert np.isfinite(estimator.x).all() and np.isfinite(estimator.P).all()
+    assert np.all(np.linalg.eigvalsh(estimator.P) > 0)
+    if damage == "indefinite":
+        assert s.cholesky_jitter + s.cholesky_clipped >= 1  # the fallback ran and was counted
+    else:
+        assert s.covariance_resets >= 1
+    # and the estimate is still good: joints within 5 mrad of the truth
+    assert np.abs(estimator.q[6:18] - standing[0][6:18]).max() < 5e-3
+
+
+def test_a_filter_that_lost_track_says_so_and_starts_over(estimator, standing):
+    # issue 19: encoders far from the state for a whole window (here: the state pushed
+    # 0.2 rad off on the arm, with P too confident to correct it) -> the NIS average leaves
+    # its bound, the filter reports it and re-initializes from the sensors
+    rng = np.random.default_rng(9)
+    _run_standing(estimator, standing, 60, rng)
+    assert not estimator.status.inconsistent and estimator.status.reinitializations == 0
+    x = estimator.x
+    x[6:9] += 0.2
+    estimator.ukf.x = x
+    estimator.P = estimator.P * 1e-6
+    _run_standing(estimator, standing, 60, rng)
+    s = estimator.status
+    assert s.reinitializations >= 1
+    assert "inconsistent" in s.last_event or s.inconsistent
+    assert np.abs(estimator.q[15:18] - standing[0][15:18]).max() < 5e-3  # back on the arm
+
+
+def test_the_stance_filter_is_at_least_as_good_as_a_plain_ukf_on_the_same_data(robot):
+    """Issue 10: validated against the plain filter (filterpy, 36 states, one MuJoCo step of
+    the plant's physics per sigma point) on the same recorded data: the paper's scenario
+    under DHSMC on the true state, the applied torques and the seeded encoder noise. Before
+    the shock (0.2 to 1.0 s: the plain filter has no disturbance model) the stance filter's
+    joint errors are no larger (measured: q 3.3e-4 vs 3.4e-4 rad, q̇ 0.023 vs 0.023 rad/s;
+    the bound allows 10 % for the seed)."""
+    from tripod_controller.controller import make_controller
+    sc = load_scenario(ROOT / "config" / "scenario.yaml")
+    spec = SensorSpec.from_yaml(ROOT / "config" / "noise.yaml")
+    plant = Plant(robot)
+    ctrl = make_controller("dhsmc", robot, sc)
+    dist = DisturbanceSchedule(sc)
+    sensors = SensorSuite(robot, spec, np.random.default_rng(1))
+    taus, zs, truth = [], [], []
+    for _ in range(500):  # 1.0 s
+        t = plant.t_s
+        plant.step(ctrl.compute(t, plant.q, plant.qd).tau, dist.at(t))
+        taus.append(plant.applied_torque())
+        zs.append(sensors.encoders(plant))
+        truth.append(np.concatenate([plant.q, plant.qd]))
+    truth = np.array(truth)
+    ours = Estimator(robot, replace(EstimatorConfig(), use_imu=False, use_base_pose=False), spec)
+    Q, P0, R = plain_covariances(encoder_position_rad=spec.encoders.position_std_rad,
+                                 encoder_velocity_rad_s=spec.encoders.velocity_std_rad_s)
+    plain = plain_ukf(robot, np.concatenate([robot.stance_q(), np.zeros(NQ)]),
+                      period_s=sc.control_period_s, Q=Q, P0=P0, R=R)
+    ours_x, plain_x = [], []
+    for tau, z in zip(taus, zs):
+        ours.predict(tau)
+        ours.update_encoders(z)
+        ours_x.append(np.concatenate([ours.q, ours.qd]))
+        plain.predict(tau=tau)
+        plain.update(z)
+        plain_x.append(plain.x.copy())
+    pre = slice(100, 500)
+
+    def err(xs, idx):
+        return np.sqrt(np.mean((np.array(xs)[pre][:, idx] - truth[pre][:, idx]) ** 2))
+    q_idx, qd_idx = ENCODER_IDX[:12], ENCODER_IDX[12:]
+    print(f"q RMSE ours {err(ours_x, q_idx):.2e}, plain {err(plain_x, q_idx):.2e}; "
+          f"q̇ ours {err(ours_x, qd_idx):.4f}, plain {err(plain_x, qd_idx):.4f}")
+    assert err(ours_x, q_idx) <= 1.1 * err(plain_x, q_idx)
+    assert err(ours_x, qd_idx) <= 1.1 * err(plain_x, qd_idx)
+
+
