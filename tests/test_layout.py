@@ -15,7 +15,12 @@ PACKAGES = tuple(sorted(p.name for p in
 # (profiles) and rclpy.serialization the C (de)serializer of the messages (no node, no init),
 # so the contract may use them; nothing else in a core may touch rclpy.
 ROS_SHELLS = re.compile(r"(_node|launch|ros_runtime)\.py$")
-ALLOWED_CORE_RCLPY = {("tripod_msgs_py", "qos.py"), ("tripod_msgs_py", "cdr.py")}
+# The rclpy side of a shell too long for one file, named here (no policy: what it feeds is
+# pure and tested apart): the recorder's receive thread (a wait set) and the viewer's clients
+# of the nodes' parameter services.
+ALLOWED_CORE_RCLPY = {("tripod_msgs_py", "qos.py"), ("tripod_msgs_py", "cdr.py"),
+                      ("tripod_bringup", "recorder_receive.py"),
+                      ("tripod_bringup", "run_parameters.py")}
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)
@@ -71,12 +76,13 @@ def test_dependencies_point_down_only(pkg):
 
 # STYLE.md convention 6 (issue 30): a node shell holds parameters, publishers, subscriptions,
 # conversions and one core call, about SHELL_LINES lines; its policy lives in pure modules
-# with their own tests (sim: runner.py, pacing.py; controller: supervised.py; estimator:
-# stream.py, status.py; recorder: recorder.py's ReceiveStalls, DrainWait; the tools' command
-# lines: node_cli.py). The shells still above it may not grow: the ratchet below only falls.
+# with their own tests (sim: runner.py, pacing.py, sim_messages.py; controller: supervised.py;
+# estimator: stream.py, status.py, estimate_messages.py; recorder: recorder.py's
+# ReceiveStalls, DrainWait; the tools' command lines: node_cli.py). The shells still above it
+# may not grow: the ratchet below only falls.
 SHELL_LINES = 150
-SHELL_LINES_NOW = {"sim_node.py": 194, "controller_node.py": 195, "estimator_node.py": 229,
-                   "view_node.py": 191, "recorder_node.py": 340}
+SHELL_LINES_NOW = {"sim_node.py": 167, "controller_node.py": 153, "estimator_node.py": 181,
+                   "recorder_node.py": 212}
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)
@@ -93,6 +99,7 @@ def test_the_policy_modules_of_the_shells_are_ros_free():
     core module; these are named so that a rename cannot slip one into ROS_SHELLS)."""
     for rel in ("tripod_sim/tripod_sim/runner.py", "tripod_sim/tripod_sim/pacing.py",
                 "tripod_sim/tripod_sim/sim_messages.py",
+                "tripod_estimator/tripod_estimator/estimate_messages.py",
                 "tripod_controller/tripod_controller/supervised.py",
                 "tripod_estimator/tripod_estimator/status.py",
                 "tripod_bringup/tripod_bringup/node_cli.py"):

@@ -256,3 +256,40 @@ def test_a_divergence_is_said_with_exit_code_one_and_nothing_more_is_sent():
     s.tick(10.0)
     s.runner.command(command(s.sim.t_s))
     assert len(s.sent) == n
+
+
+def test_the_analysis_topics_go_to_whoever_subscribes_and_markers_once_per_due_time():
+    """`SimMessages.analysis`: truth and disturbance only when wanted; the markers when due on
+    the sim time, and the same message again on a re-send of that time (a viewer that
+    joined since gets it), never a new one between due times."""
+    from tripod_msgs_py.markers import MarkersConfig, truth_markers
+    sim = Simulation(SimConfig(), SensorSpec(), ScenarioConfig())
+    markers = truth_markers(sim.robot, MarkersConfig(rate_hz=100.0), square_xy=np.zeros((4, 2)))
+    out = SimMessages(SensorSpec(), markers)
+    stamp = conv.s_to_stamp(0.0)
+    wanted = {"truth"}
+    sent = out.analysis(0.0, stamp, sim.plant, sim.disturbance_now, wanted=wanted.__contains__)
+    assert [k for k, _ in sent] == ["truth"]
+    np.testing.assert_array_equal(conv.coordinates_from_cdr(sent[0][1]).position, sim.plant.q)
+    wanted = {"dist", "markers"}
+    first = out.analysis(0.0, stamp, sim.plant, sim.disturbance_now, wanted=wanted.__contains__)
+    assert [k for k, _ in first] == ["dist", "markers"]
+    again = out.analysis(0.0, stamp, sim.plant, sim.disturbance_now, wanted=wanted.__contains__)
+    assert again[1][1] is first[1][1]  # a re-send of t = 0: the same markers
+    # 100 Hz markers at 500 Hz samples: the next at 0.01 s, none at 0.002 s
+    assert [k for k, _ in out.analysis(0.002, stamp, sim.plant, sim.disturbance_now,
+                                       wanted=wanted.__contains__)] == ["dist"]
+    assert SimMessages(SensorSpec()).analysis(
+        0.0, stamp, sim.plant, sim.disturbance_now, wanted=lambda k: True)[-1][0] == "dist"
+
+
+def test_the_runner_says_what_is_live_its_start_line_and_its_status():
+    free = Shell(lock_step=False, real_time_factor=2.0).runner
+    assert free.live_parameters[0] == ("real_time_factor",)
+    assert "free run at 2x real time" in free.summary and "500 Hz" in free.summary
+    lock = Shell().runner
+    assert lock.live_parameters[0] == () and "nothing is live" in lock.live_parameters[1]
+    values, level, message = lock.status({"published_imu": 3}, rejected=2,
+                                         second_source="/clock: 2 publishers")
+    assert values["rejected_commands"] == 2 and values["published_imu"] == 3
+    assert (level, message) == (conv.DIAG_ERROR, "/clock: 2 publishers")

@@ -133,3 +133,61 @@ def test_a_restart_forgets_the_stream():
     _stall(core, 1, 20)
     core.restart()
     assert all(a is None for a in _stall(core, 0, 20))  # no estimate yet: no outage
+
+
+def test_after_a_restart_only_an_estimate_of_the_new_run_is_admitted():
+    """The stamp screen of controller_node (`admits`): after the sim clock went back, an
+    estimate may lead the clock by RESET_MAX_LEAD_S only (a straggler of the old run, 0.1 s
+    ahead, is refused); once one is taken, STAMP_MAX_FUTURE_S again. A stale one on arrival
+    is counted and not read."""
+    from tripod_controller.supervised import STAMP_MAX_FUTURE_S
+    from tripod_msgs_py.errors import MessageError
+    from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
+    assert RESET_MAX_LEAD_S < 0.1 < STAMP_MAX_FUTURE_S  # (what the stamps below probe)
+    core, _ = _build()
+    core.on_clock(0.0)
+    assert core.admits(0.1)  # a running stream: 0.1 s ahead of the clock is within the limit
+    core.restart()
+    core.on_clock(0.0)
+    with pytest.raises(MessageError, match="ahead"):
+        core.admits(0.1)
+    assert core.admits(0.0)
+    core.on_estimate(*_estimate(core, 0))
+    assert core.admits(0.1)  # the new run's first estimate taken: the usual lead
+    ignored = core.supervisor.counters.as_counters()
+    core.on_clock(1.0)
+    assert not core.admits(0.5)  # stale on arrival (0.5 s > the 0.01 s timeout): not read
+    assert core.supervisor.counters.as_counters() != ignored
+
+
+def test_a_torque_the_contract_refuses_is_replaced_by_the_hold_and_said():
+    """`command`: nothing NaN is published (DESIGN.md section 8): a law's answer whose
+    encoding the contract refuses becomes the hold's, once, with its notice."""
+    from tripod_msgs_py import conversions as conv
+    from tripod_msgs_py.names import ACTUATED_JOINTS
+    core, _ = _build()
+    out = conv.JointStateOut(ACTUATED_JOINTS)
+    answer = core.on_estimate(*_estimate(core, 0))
+    good, same = core.command(0.0, answer, lambda tau: out.cdr(conv.s_to_stamp(0.0), effort=tau))
+    assert same is answer
+    np.testing.assert_array_equal(conv.effort_command_from_cdr(good)[1], answer.tau)
+    answer.tau = answer.tau.copy()
+    answer.tau[4] = np.nan
+    cmd, held = core.command(0.0, answer, lambda tau: out.cdr(conv.s_to_stamp(0.0), effort=tau))
+    assert held.out is None and np.isfinite(held.tau).all()
+    assert [n for n, _ in core.take_notices()] == [Notice.OUTPUT_REJECTED]
+    assert core.reference(0.0, held) is not None  # the stance hold's plan is said instead
+
+
+def test_the_diagnostics_level_follows_the_hold_and_a_second_source():
+    from tripod_msgs_py.conversions import DIAG_ERROR, DIAG_OK, DIAG_WARN
+    core, _ = _build()
+    values, level, message, stamp = core.status("dhsmc", {"rejected_messages": 3})
+    assert (level, message, stamp) == (DIAG_OK, "", 0.0)  # no estimate yet: stamp 0
+    assert values["controller"] == "dhsmc" and values["rejected_messages"] == 3
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 20)
+    _, level, message, stamp = core.status("dhsmc", {})
+    assert level == DIAG_WARN and "stance_hold" in message and stamp == 0.0
+    _, level, message, _ = core.status("dhsmc", {}, second_source="/clock: 2 publishers")
+    assert (level, message) == (DIAG_ERROR, "/clock: 2 publishers")

@@ -323,6 +323,29 @@ class ChannelSpec:
     type_hash: str = ""
 
 
+def channel_specs(recorded: Sequence[str], type_hash: Callable[[str], str]) -> list[ChannelSpec]:
+    """The MCAP channels of the topics ``recorded``, in that order: each one's ros2msg
+    schema, the QoS the contract offers (rosbag2's ``offered_qos_profiles``) and its type
+    hash ``type_hash(topic)`` (RIHS01_<sha256>, "" unknown)."""
+    from tripod_msgs_py.mcap_schema import ros2msg_schema
+    from tripod_msgs_py.qos import topic_offered_qos_yaml
+    from tripod_msgs_py.topics import topic_type
+    specs = []
+    for topic in recorded:
+        schema = ros2msg_schema(topic_type(topic))
+        specs.append(ChannelSpec(topic=topic, schema_name=schema.name, schema_data=schema.data,
+                                 offered_qos_yaml=topic_offered_qos_yaml(topic),
+                                 type_hash=type_hash(topic)))
+    return specs
+
+
+def run_record(cfg: RecorderConfig, namespace: str, *, started_wall_ns: int) -> dict[str, str]:
+    """The ``tripod_run`` record: the run's inputs (``run_info``), when and what the
+    recorder recorded, and the namespace it recorded from (issue 18)."""
+    return {**parse_run_info(cfg.run_info), "started_wall_ns": str(started_wall_ns),
+            "recorder_topics": " ".join(cfg.topics), "namespace": namespace}
+
+
 @dataclass(frozen=True)
 class RecordingSummary:
     """What `McapRecordingWriter.close` wrote: path, messages per topic, log-time range (ns)."""
@@ -652,6 +675,16 @@ class RecordingSink:
             self.writer.add_metadata(metadata_name, {
                 **self.gaps.as_metadata(), **({"error": "; ".join(errors)} if errors else {})})
         return self.writer.close()
+
+
+def stop_summary(summary: RecordingSummary, gaps: SequenceGaps) -> str:
+    """What the recorder says when it stops: how many messages it wrote where, what it lost
+    per topic, what its publishers counted that never came."""
+    lost = {t: n for t, n in gaps.dropped.items() if n}
+    return f"wrote {summary.message_count} messages to {summary.path}" + (
+        f"; lost {sum(lost.values())} ({lost})" if lost else "; lost none") + (
+        f"; never received {gaps.silent} (published after the match, by their "
+        "publishers' counts)" if gaps.silent else "")
 
 
 def recover(src: str | Path, dst: str | Path, *, compression: str = "zstd") -> RecordingSummary:

@@ -76,6 +76,13 @@ def law_gain_names(controller: str) -> frozenset[str]:
     return frozenset(f.name for f in fields(CONFIGS[controller]))
 
 
+def live_gains(controller: str) -> tuple[frozenset[str], str]:
+    """(the parameters live in controller_node, what its refusals say is live): the gains
+    of law ``controller``, taken at the next estimate."""
+    gains = law_gain_names(controller)
+    return gains, f"live: the {controller} gains {', '.join(sorted(gains))}"
+
+
 def parameter_defaults(law) -> dict:
     """Every parameter of controller_node with its value as a ROS parameter: the defaults
     of its sections and the gains of ``law`` (18 floats each, ``q`` an integer), so that

@@ -11,60 +11,43 @@ counted and reported on /diagnostics (issue 18).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from tripod_controller.config import law_gain_names, node_parameters, parameter_defaults
-from tripod_controller.supervised import Notice, SupervisedControl
+from tripod_controller.config import live_gains, node_parameters, parameter_defaults
+from tripod_controller.supervised import STAMP_MAX_FUTURE_S, Notice, SupervisedControl
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py import ros_runtime as rt
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport,
-    PublishCounts,
-    Rejections,
-    SourceCheck,
-    accept_live_changes,
-    contract_publisher,
-    declare_defaults,
-    guard_sim_clock,
-    node_options,
-    run,
-    steady_timer,
-)
-from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
 
-STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
 
 
 class ControllerNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("controller_node", **node_options(**kwargs))
+        super().__init__("controller_node", **rt.node_options(**kwargs))
         self.cfg, scenario, law = node_parameters(self.get_name(), {
             n: p.value for n, p in self.get_parameters_by_prefix("").items()})
         cfg = self.cfg
-        declare_defaults(self, parameter_defaults(law))
+        rt.declare_defaults(self, parameter_defaults(law))
         self.core = SupervisedControl.build(cfg, scenario, law, encoders=self._read_encoders)
         self.ctrl, self.supervisor = self.core.ctrl, self.core.supervisor
-        self.rejections, self._mujoco = Rejections(self), MujocoReport(self)
-        self._after_reset = False  # no estimate taken since the sim clock jumped back
+        self.rejections, self._mujoco = rt.Rejections(self), rt.MujocoReport(self)
         self._encoders = None  # CDR bytes of the newest /joint_states, for stance_hold
-        self._cmd_out, self._ref_out, self._s_out = (conv.JointStateOut(ACTUATED_JOINTS),
-                                                     conv.JointStateOut(COORDINATES),
-                                                     conv.JointStateOut(COORDINATES))
+        self._cmd_out, self._ref_out, self._s_out = (
+            conv.JointStateOut(names) for names in (ACTUATED_JOINTS, COORDINATES, COORDINATES))
         node_topic = topics.node_topic  # relative names: under the node's namespace
         if not self.get_clock().ros_time_is_active:  # no TimeSource /clock: one of our own,
             self.create_subscription(Clock, node_topic(topics.CLOCK), lambda msg: None,
                                      qos.CLOCK_QOS)  # for the guard
-        self.clock_guard = guard_sim_clock(self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S,
-                                           on_clock=self._on_clock, on_reset=self._restart)
+        self.clock_guard = rt.guard_sim_clock(
+            self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S, on_clock=self._on_clock,
+            on_reset=self._restart)
         self.create_subscription(JointState, node_topic(topics.ESTIMATOR_STATE),
                                  self._on_estimate, qos.STATE_QOS, raw=True)
         inputs = [topics.CLOCK, topics.ESTIMATOR_STATE]
@@ -72,38 +55,28 @@ class ControllerNode(Node):
             self.create_subscription(JointState, node_topic(topics.JOINT_STATES),
                                      self._on_encoders, qos.SENSOR_QOS, raw=True)
             inputs.append(topics.JOINT_STATES)
-        self.sources = SourceCheck(self, inputs)
-        self._effort_pub = contract_publisher(self, topics.CONTROLLER_EFFORT_COMMANDS)
-        self._ref_pub = contract_publisher(self, topics.CONTROLLER_REFERENCE)
-        self._s_pub = contract_publisher(self, topics.CONTROLLER_SLIDING_SURFACE)
-        self._diag_pub = contract_publisher(self, topics.DIAGNOSTICS)
-        self.published = PublishCounts(self)  # every publisher is made by now
-        steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        gains = law_gain_names(cfg.controller)  # live: taken at the next estimate
-        self.live = accept_live_changes(
+        self.sources = rt.SourceCheck(self, inputs)
+        self._effort_pub = rt.contract_publisher(self, topics.CONTROLLER_EFFORT_COMMANDS)
+        self._ref_pub = rt.contract_publisher(self, topics.CONTROLLER_REFERENCE)
+        self._s_pub = rt.contract_publisher(self, topics.CONTROLLER_SLIDING_SURFACE)
+        self._diag_pub = rt.contract_publisher(self, topics.DIAGNOSTICS)
+        self.published = rt.PublishCounts(self)  # every publisher is made by now
+        rt.steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        gains, live_what = live_gains(cfg.controller)  # live: taken at the next estimate
+        self.live = rt.accept_live_changes(
             self, lambda values: node_parameters(self.get_name(), values)[2].cfg, gains,
-            live_what=f"live: the {cfg.controller} gains {', '.join(sorted(gains))}")
-        delay = self.ctrl.delay_periods
-        self.get_logger().info(f"{cfg.controller} on {topics.ESTIMATOR_STATE}, scenario of "
-                               f"{scenario.duration_s:g} s" + (
-                                   f", compensating {delay} periods of command delay"
-                                   if delay else ""))
+            live_what=live_what)
+        self.get_logger().info(self.core.summary(cfg.controller, scenario.duration_s))
 
     def _on_estimate(self, data: bytes) -> None:
         """An estimate's CDR bytes: its stamp is judged first (a stale or early one costs that
         read, issue 11), then the message read and answered."""
-        sup = self.supervisor
         try:
-            t_s = cdr_stamp_s(data)
-            sup.check_stamp(t_s, max_future_s=RESET_MAX_LEAD_S if self._after_reset
-                            else STAMP_MAX_FUTURE_S)
-            if sup.is_stale(t_s):  # a late (catching-up) estimate: counted (IGNORE), not read
-                sup.on_estimate(t_s)
+            if not self.core.admits(cdr_stamp_s(data)):  # a late one: counted, not read
                 return
             est = conv.coordinates_from_cdr(data)
         except MessageError as exc:
             return self.rejections.reject(topics.ESTIMATOR_STATE, exc)
-        self._after_reset = False
         stamp = conv.ns_to_stamp(cdr_leading_stamp_ns(data))  # echoed exactly
         answer = self.core.on_estimate(est.t_s, est.position, est.velocity,
                                        take_gains=self.live.take)
@@ -112,25 +85,15 @@ class ControllerNode(Node):
 
     def _publish(self, stamp, t_s: float, answer) -> None:
         """The command first, then the analysis topics, as CDR bytes (cheaper than rclpy's
-        serializing); nothing NaN goes out: a law's output the contract refuses is held."""
-        out = answer.out
-        if out is not None:
-            try:
-                cmd = self._cmd_out.cdr(stamp, effort=answer.tau)
-            except MessageError as exc:
-                self.get_logger().error(f"control output rejected ({exc}); safe hold",
-                                        throttle_duration_sec=2.0)
-                out = None
-                answer = self.core.hold(t_s)
-        if out is None:
-            cmd = self._cmd_out.cdr(stamp, effort=answer.tau)
+        serializing); nothing NaN goes out (`SupervisedControl.command`)."""
+        cmd, answer = self.core.command(t_s, answer,
+                                        lambda tau: self._cmd_out.cdr(stamp, effort=tau))
         self._effort_pub.publish(cmd)
-        ref = (out.ref_now if out is not None else self.core.hold_reference(t_s)) \
-            if self._ref_pub.get_subscription_count() else None
-        if ref is not None:
+        if self._ref_pub.get_subscription_count() and \
+                (ref := self.core.reference(t_s, answer)) is not None:
             self._ref_pub.publish(self._ref_out.cdr(stamp, position=ref.q, velocity=ref.qd))
-        if out is not None and self._s_pub.get_subscription_count():
-            self._s_pub.publish(self._s_out.cdr(stamp, position=out.s))
+        if answer.out is not None and self._s_pub.get_subscription_count():
+            self._s_pub.publish(self._s_out.cdr(stamp, position=answer.out.s))
 
     def _say(self) -> None:
         log = self.get_logger()
@@ -140,6 +103,8 @@ class ControllerNode(Node):
             elif notice is Notice.STALE:
                 log.warning(text)
             elif notice is Notice.CONTROL_FAILED:
+                log.error(text, throttle_duration_sec=2.0)
+            elif notice is Notice.OUTPUT_REJECTED:
                 log.error(text, throttle_duration_sec=2.0)
             else:  # RESYNC
                 log.warning(text, throttle_duration_sec=2.0)
@@ -169,26 +134,19 @@ class ControllerNode(Node):
         """The simulation went back to t = 0 (sim_node ~/reset): the law starts over."""
         self.get_logger().info("sim time went back (simulation reset): controller reset")
         self.core.restart()
-        self._after_reset = True
 
     def _publish_diagnostics(self) -> None:
-        sup = self.supervisor
-        values = {"controller": self.cfg.controller, **self.core.counters(),
-                  "rejected_messages": self.rejections.total, **self.rejections.as_counters(),
-                  **self.live.as_counters(), **self._mujoco.counters(),
-                  **self.published.as_counters()}
-        level = conv.DIAG_WARN if sup.holding else conv.DIAG_OK
-        message = f"estimate stale: {self.cfg.safe_mode}" if sup.holding else ""
-        if self.sources.check():
-            level, message = conv.DIAG_ERROR, self.sources.last
-        values.update(self.sources.as_counters())
-        stamp = sup.last_estimate_s if math.isfinite(sup.last_estimate_s) else 0.0
+        second = self.sources.last if self.sources.check() else ""
+        values, level, message, stamp = self.core.status(self.cfg.controller, {
+            "rejected_messages": self.rejections.total, **self.rejections.as_counters(),
+            **self.live.as_counters(), **self._mujoco.counters(),
+            **self.published.as_counters(), **self.sources.as_counters()}, second_source=second)
         self._diag_pub.publish(conv.counters_to_msg(stamp, "tripod_controller", values,
                                                     level=level, message=message))
 
 
 def main(args=None):
-    raise SystemExit(run(ControllerNode, args))
+    raise SystemExit(rt.run(ControllerNode, args))
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ to where the robot stands (`PlanClock`).
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -21,8 +22,14 @@ from tripod_controller.reference import ReferenceTrajectory
 from tripod_controller.safe_hold import SafeAction
 from tripod_controller.supervisor import Command, ResumeBlend, Supervisor
 from tripod_description import ACTUATED, NU, RobotModel
+from tripod_msgs_py.conversions import DIAG_ERROR, DIAG_OK, DIAG_WARN
+from tripod_msgs_py.errors import MessageError
+from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
+from tripod_msgs_py.topics import ESTIMATOR_STATE
 from tripod_scenario import ScenarioConfig
 from tripod_scenario.terrain import start_configuration
+
+STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 
 
 class Notice(enum.Enum):
@@ -32,6 +39,7 @@ class Notice(enum.Enum):
     STALE = "stale"                    # warning: the hold starts
     CONTROL_FAILED = "control_failed"  # error, throttled: a state the model cannot take
     RESYNC = "resync"                  # warning, throttled: the plan re-synchronized
+    OUTPUT_REJECTED = "output_rejected"  # error, throttled: the law's torque not publishable
 
 
 @dataclass
@@ -57,6 +65,7 @@ class SupervisedControl:
         self._last_qd = np.zeros(ctrl.robot.mj.nv)  # q̇ of the last estimate: the damping hold
         self.infeasible = self.control_failures = 0
         self.notices: list[tuple[Notice, str]] = []
+        self._after_reset = False  # no estimate taken since the sim clock jumped back
 
     @classmethod
     def build(cls, cfg: ControllerNodeConfig, scenario: ScenarioConfig, law, *,
@@ -83,12 +92,27 @@ class SupervisedControl:
         out, self.notices = self.notices, []
         return out
 
+    def admits(self, t_s: float) -> bool:
+        """Whether an estimate stamped t_s is worth decoding (judged on its stamp alone: a
+        stale or early one costs only that read, issue 11). Raises MessageError ("stamp") for
+        one out of order or too far ahead (after a reset, up to RESET_MAX_LEAD_S ahead: the
+        clock may come after the first estimate of the new run); a late, catching-up one is
+        counted (the supervisor's IGNORE) and not read: False."""
+        sup = self.supervisor
+        sup.check_stamp(t_s, max_future_s=RESET_MAX_LEAD_S if self._after_reset
+                        else STAMP_MAX_FUTURE_S)
+        if sup.is_stale(t_s):
+            sup.on_estimate(t_s)
+            return False
+        return True
+
     def on_estimate(self, t_s: float, q: np.ndarray, qd: np.ndarray, *,
                     take_gains: Callable[[], object | None] = lambda: None) -> Answer:
-        """An estimate (its stamp checked, not stale on arrival: `Supervisor`): the law's
+        """An estimate (its stamp checked, not stale on arrival: `admits`): the law's
         torque, or the hold's while the stream proves itself or the law fails.
         ``take_gains()``: a live change of the law's gains since the last period the law
         ran, or None (asked only when the law runs: a change waits out a hold)."""
+        self._after_reset = False
         command = self.supervisor.on_estimate(t_s)
         if command is Command.HOLD:  # the stream has not proved itself yet
             self._last_q, self._last_qd = q, qd
@@ -130,6 +154,20 @@ class SupervisedControl:
             return self.hold(now_s)
         return None
 
+    def command(self, t_s: float, answer: Answer, encode: Callable[[np.ndarray], bytes]
+                ) -> tuple[bytes, Answer]:
+        """(``encode(tau)``, the answer it encodes): a law's torque the contract refuses (not
+        finite: nothing NaN is published, DESIGN.md section 8) is replaced by the hold's at
+        t_s, said (OUTPUT_REJECTED)."""
+        if answer.out is not None:
+            try:
+                return encode(answer.tau), answer
+            except MessageError as exc:
+                self.notices.append((Notice.OUTPUT_REJECTED,
+                                     f"control output rejected ({exc}); safe hold"))
+                answer = self.hold(t_s)
+        return encode(answer.tau), answer
+
     def hold(self, t_s: float) -> Answer:
         """The safe action at t_s (stance_hold: on the newest raw encoders if they are fresh);
         a lapsed plan first waits where the robot stands."""
@@ -151,11 +189,17 @@ class SupervisedControl:
         """The plan the stance hold servoes at t_s (None for the other safe modes)."""
         return self.ctrl.plan.at(t_s) if self.safe.stance is not None else None
 
+    def reference(self, t_s: float, answer: Answer):
+        """What /controller/reference says with ``answer`` at t_s: the law's reference, or
+        the plan the hold servoes (None: nothing to say)."""
+        return answer.out.ref_now if answer.out is not None else self.hold_reference(t_s)
+
     def restart(self) -> None:
         """The simulation went back to t = 0 (sim_node ~/reset): the law starts over."""
         self.ctrl.reset()
         self.supervisor.reset()
         self.blend.stop()
+        self._after_reset = True
 
     def _say_resync(self, resyncs: int, t_s: float) -> None:
         plan = self.ctrl.plan
@@ -164,6 +208,12 @@ class SupervisedControl:
                 f"commands lapsed before t = {t_s:.3f} s (paused or restarted): the plan "
                 f"re-synchronized to where the robot stands, "
                 f"{plan.offset_periods * self.ctrl.period_s:.3f} s behind the clock")))
+
+    def summary(self, controller: str, duration_s: float) -> str:
+        """The start-up line: the law, its input, the scenario, the delay compensated."""
+        delay = self.ctrl.delay_periods
+        return (f"{controller} on {ESTIMATOR_STATE}, scenario of {duration_s:g} s"
+                + (f", compensating {delay} periods of command delay" if delay else ""))
 
     def counters(self) -> dict:
         """The /diagnostics values of the law and its supervisor."""
@@ -174,3 +224,18 @@ class SupervisedControl:
                 "compensated_delay_periods": self.ctrl.delay_periods,
                 "plan_resyncs": plan.resyncs,
                 "plan_offset_s": round(plan.offset_periods * self.ctrl.period_s, 6)}
+
+    def status(self, controller: str, shell_counters: dict, *, second_source: str = ""
+               ) -> tuple[dict, int, str, float]:
+        """(values, level, message, stamp_s) of the controller's /diagnostics: the law's and
+        the supervisor's counters after the shell's ``shell_counters``; WARN while holding,
+        ERROR when ``second_source`` names a second publisher of an input (issue 18); the
+        stamp is the last estimate's (0 before any)."""
+        sup = self.supervisor
+        values = {"controller": controller, **self.counters(), **shell_counters}
+        level = DIAG_WARN if sup.holding else DIAG_OK
+        message = f"estimate stale: {self.safe_mode}" if sup.holding else ""
+        if second_source:
+            level, message = DIAG_ERROR, second_source
+        stamp = sup.last_estimate_s if math.isfinite(sup.last_estimate_s) else 0.0
+        return values, level, message, stamp

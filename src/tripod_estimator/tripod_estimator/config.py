@@ -189,6 +189,14 @@ NOISE_PARAMETERS = frozenset(f.name for f in fields(EstimatorConfig)
                              if f.name.startswith(("q_", "r_")))
 
 
+def live_noise(enabled: bool) -> tuple[frozenset[str], str]:
+    """(the parameters live in estimator_node, what its refusals say is live): Q and R,
+    taken at the next sample; none with the filter disabled."""
+    if not enabled:
+        return frozenset(), "the UKF is disabled: nothing is live"
+    return NOISE_PARAMETERS, "live: the noise q_*, r_*"
+
+
 @dataclass(frozen=True)
 class MeasurementNoise:
     """Standard deviations R is built from (one sample of each sensor)."""

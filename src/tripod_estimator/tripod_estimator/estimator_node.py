@@ -2,14 +2,12 @@
 
 A thin shell around tripod_estimator.stream.SensorStream, which orders and screens the samples
 for the filter (its module docstring: /joint_states drives it, copies and late samples are
-dropped and counted, a late loop costs answers time, never the filter its consistency, and
-the controller's command predicts the coming period ahead, ``predict_ahead``, issue 10).
-/estimator/state (and /estimator/odom, while somebody subscribes) go out with the stamp of
-the /joint_states they answer; a repeated stamp re-publishes the last estimate. The IMU and
-base pose subscriptions are created first, so in one process their samples (published before
-/joint_states) are taken at the same step: a lock-step run is reproducible. Every input
-arrives as CDR bytes and is judged by its stamp before it is decoded (issue 11). R comes from
-the sensor specification (issue 19); a second publisher of the clock or of a measurement is
+dropped and counted, the controller's command predicts the coming period ahead,
+``predict_ahead``, issue 10); what goes out, and the answer to a re-sent sample, is
+`EstimateMessages`' (estimate_messages.py). The IMU and base pose subscriptions are created
+first, so in one process their samples (published before /joint_states) are taken at the same
+step: a lock-step run is reproducible. Every input arrives as CDR bytes and is judged by its
+stamp before it is decoded (issue 11). A second publisher of the clock or of a measurement is
 reported on /diagnostics (issue 18), with the stream's and the filter's counters (status.py).
 """
 from __future__ import annotations
@@ -20,34 +18,18 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
-from tripod_description import RobotModel
-from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
-from tripod_estimator.estimator import Estimator
-from tripod_estimator.odometry import base_odometry
-from tripod_estimator.status import EventCounts, estimator_status
+from tripod_estimator.config import EstimatorConfig, live_noise
+from tripod_estimator.estimate_messages import EstimateMessages
+from tripod_estimator.status import EventCounts, node_status
 from tripod_estimator.stream import STAMP_MAX_FUTURE_S, SensorStream
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py import ros_runtime as rt
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.markers import MarkersConfig, estimate_markers
-from tripod_msgs_py.names import COORDINATES
+from tripod_msgs_py.markers import MarkersConfig
 from tripod_msgs_py.params import build_sections
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport,
-    PublishCounts,
-    Rejections,
-    SourceCheck,
-    accept_live_changes,
-    contract_publisher,
-    declare_config,
-    guard_sim_clock,
-    node_options,
-    run,
-    steady_timer,
-)
 from tripod_scenario import ScenarioConfig, SensorSpec
-from tripod_scenario.terrain import start_configuration
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig, "sensors": SensorSpec,
             "markers": MarkersConfig}
@@ -56,27 +38,20 @@ DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
 
 class EstimatorNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("estimator_node", **node_options(**kwargs))
-        c = declare_config(self, SECTIONS)
-        self.cfg, scenario = c[""], c["scenario"]
-        robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
-        q0 = start_configuration(robot, scenario)  # where it stands at start (issue 28)
-        self.ukf = Estimator(robot, self.cfg, c["sensors"],
-                             control_period_s=scenario.control_period_s, q0=q0) \
-            if self.cfg.enabled else None
-        self.stream = SensorStream(self.ukf, q0,
-                                   control_period_s=scenario.control_period_s,
-                                   max_lag_s=self.cfg.max_lag_s)
-        self.rejections = Rejections(self)
-        self._mujoco = MujocoReport(self)  # MuJoCo's warnings: counted, not printed
+        super().__init__("estimator_node", **rt.node_options(**kwargs))
+        c = rt.declare_config(self, SECTIONS)
+        self.cfg = c[""]
+        self.stream, robot = SensorStream.for_node(self.cfg, c["scenario"], c["sensors"])
+        self.ukf = self.stream.ukf
+        self.rejections = rt.Rejections(self)
+        self._mujoco = rt.MujocoReport(self)  # MuJoCo's warnings: counted, not printed
         self._clock_s: float | None = None  # the sim clock the guard last took (None: none)
-        self.clock_guard = guard_sim_clock(self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S,
-                                           on_clock=self._on_clock, on_reset=self._on_time_reset)
+        self.clock_guard = rt.guard_sim_clock(
+            self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S, on_clock=self._on_clock,
+            on_reset=self._on_time_reset)
         self.add_post_set_parameters_callback(self._on_parameters)
-        self._state_out = conv.JointStateOut(COORDINATES)
-        self._last = None  # (t_s, stamp, estimate) of the last published estimate
+        self._out = EstimateMessages(robot, c["markers"])
         self._events = EventCounts()  # the filter's recoveries, said when they grow
-
         # IMU and base pose first: see the module docstring.
         node_topic = topics.node_topic  # relative names: under the node's namespace
         self.create_subscription(Imu, node_topic(topics.IMU), partial(
@@ -91,23 +66,20 @@ class EstimatorNode(Node):
         if self.ukf is not None and self.cfg.predict_ahead:  # the command: predict ahead
             self.create_subscription(JointState, node_topic(topics.CONTROLLER_EFFORT_COMMANDS),
                                      self._on_command, qos.COMMAND_QOS, raw=True)
-        self.sources = SourceCheck(self, (topics.CLOCK, topics.IMU, topics.BASE_POSE,
-                                          topics.JOINT_STATES))
-        self._state_pub = contract_publisher(self, topics.ESTIMATOR_STATE)
-        self._odom_pub = contract_publisher(self, topics.ESTIMATOR_ODOM)
-        self._diag_pub = contract_publisher(self, topics.DIAGNOSTICS)
-        steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        # a translucent robot at the estimate on /robot/markers (issue 13); rate 0: none
-        self._markers = estimate_markers(robot, c["markers"])
+        self.sources = rt.SourceCheck(self, (topics.CLOCK, topics.IMU, topics.BASE_POSE,
+                                             topics.JOINT_STATES))
+        self._pub = {k: rt.contract_publisher(self, t) for k, t in (
+            ("state", topics.ESTIMATOR_STATE), ("odom", topics.ESTIMATOR_ODOM),
+            ("diag", topics.DIAGNOSTICS))}
+        rt.steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self._markers = self._out.markers  # a translucent robot at the estimate (issue 13)
         if self._markers is not None:
-            self._markers_pub = contract_publisher(self, topics.ROBOT_MARKERS)
-        self.published = PublishCounts(self)  # every publisher is made by now
-        # live: Q and R, taken at the next sample (none with the filter disabled)
-        self.live = accept_live_changes(
-            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""],
-            NOISE_PARAMETERS if self.ukf else (),
-            live_what="live: the noise q_*, r_*" if self.ukf else
-            "the UKF is disabled: nothing is live")
+            self._pub["markers"] = rt.contract_publisher(self, topics.ROBOT_MARKERS)
+        self.published = rt.PublishCounts(self)  # every publisher is made by now
+        live, live_what = live_noise(self.ukf is not None)  # taken at the next sample
+        self.live = rt.accept_live_changes(
+            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""], live,
+            live_what=live_what)
         self.get_logger().info(self.ukf.summary if self.ukf else
                                "UKF disabled: passing raw measurements through")
 
@@ -126,48 +98,38 @@ class EstimatorNode(Node):
             self.cfg = cfg
             self.ukf.retune_noise(cfg)
 
-    # --- inputs: CDR bytes, judged by their stamp before they are decoded (issue 11) ----
-    def _screen(self, topic: str, sensor: str, data: bytes, now_s: float | None
-                ) -> float | None:
-        """The sample's stamp if it is worth decoding; None (counted) otherwise."""
-        try:
-            t_s = cdr_stamp_s(data)
-            return t_s if self.stream.admits(sensor, t_s, now_s=now_s) else None
-        except MessageError as exc:
-            return self.rejections.reject(topic, exc)
-
     def _on_sample(self, topic: str, sensor: str, decode, data: bytes) -> None:
         """An IMU or base pose sample: kept for the step of its stamp."""
         now_s = self._clock_s  # the sim clock, kept by the guard (rclpy's: 6 µs a read)
-        if self._screen(topic, sensor, data, now_s) is None:
-            return
         try:
-            t_s, z = decode(data)
-            self.stream.take(sensor, t_s, z, now_s=now_s)
+            if self.stream.admits(sensor, cdr_stamp_s(data), now_s=now_s):
+                t_s, z = decode(data)
+                self.stream.take(sensor, t_s, z, now_s=now_s)
         except MessageError as exc:
-            return self.rejections.reject(topic, exc)
+            self.rejections.reject(topic, exc)
 
     def _on_joints(self, data: bytes) -> None:
         now_s = self._clock_s
-        if self._screen(topics.JOINT_STATES, "joints", data, now_s) is None:
-            return
-        self._take_changes()
         try:
+            if not self.stream.admits("joints", cdr_stamp_s(data), now_s=now_s):
+                return
+            self._take_changes()
             t_s, z, effort = conv.encoder_measurement_from_cdr(data)
             est = self.stream.joints(t_s, z, effort, now_s=now_s)
         except MessageError as exc:
             return self.rejections.reject(topics.JOINT_STATES, exc)
         if est is None:  # re-sent: answer again, filter once
-            if self._last is not None:
-                self._publish(*self._last)
-            return
+            return self._publish()
         if self.ukf is not None:
-            self._say_events()
-        self._last = (conv.ns_to_stamp(cdr_leading_stamp_ns(data)), est)  # echoed exactly
-        self._publish(*self._last)
-        if self._markers is not None and self._markers.due(est.t_s) and \
-                self._markers_pub.get_subscription_count():
-            self._markers_pub.publish(self._markers.to_msg(est.t_s, est.q))
+            for what, n, event in self._events.news(self.ukf):  # recoveries, said throttled
+                self.get_logger().warning(f"UKF {what} ({n} so far): {event}",
+                                          throttle_duration_sec=2.0)
+        self._out.answer(cdr_leading_stamp_ns(data), est)  # the stamp echoed exactly
+        self._publish()
+        markers = self._out.markers_due(
+            est, wanted=lambda: self._pub["markers"].get_subscription_count())
+        if markers is not None:
+            self._pub["markers"].publish(markers)
         if self.cfg.predict_ahead:  # while periods come late: the held torque's prediction
             self.stream.predict_held()
 
@@ -184,45 +146,35 @@ class EstimatorNode(Node):
         except MessageError as exc:
             self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
 
-    def _publish(self, stamp, est) -> None:
-        try:
-            state = self._state_out.cdr(stamp, position=est.q, velocity=est.qd)
-            odom = base_odometry(est.t_s, est.q, est.qd, est.pose_cov, est.twist_cov) \
-                if self._odom_pub.get_subscription_count() else None
-        except MessageError as exc:  # never publish NaN: keep the last good estimate
-            self.get_logger().error(f"estimate not published: {exc}", throttle_duration_sec=2.0)
-            return
-        self._state_pub.publish(state)
-        if odom is not None:
-            self._odom_pub.publish(odom)
+    def _publish(self) -> None:
+        try:  # never publish NaN: keep the last good estimate
+            out = self._out.messages(odom=self._pub["odom"].get_subscription_count() > 0)
+        except MessageError as exc:
+            return self.get_logger().error(f"estimate not published: {exc}",
+                                           throttle_duration_sec=2.0)
+        if out is not None:
+            self._pub["state"].publish(out[0])
+            if out[1] is not None:
+                self._pub["odom"].publish(out[1])
 
     def _on_time_reset(self) -> None:
         self.stream.restart()
-        self._last = None
+        self._out.forget()
         self.get_logger().info("sim time went back (simulation reset): estimator re-initialized")
 
-    def _say_events(self) -> None:
-        """Warn (throttled) when the filter recovered or re-initialized since last said (the
-        last event names the cause)."""
-        for what, n, event in self._events.news(self.ukf):
-            self.get_logger().warning(f"UKF {what} ({n} so far): {event}",
-                                      throttle_duration_sec=2.0)
-
     def _publish_diagnostics(self) -> None:
-        values, level, message = estimator_status(self.stream, self.ukf)
-        values.update(**self.rejections.as_counters(), rejected_messages=self.rejections.total,
-                      **self.live.as_counters(), **self._mujoco.counters(),
-                      **self.published.as_counters())
-        if self.sources.check():
-            level, message = conv.DIAG_ERROR, self.sources.last
-        values.update(self.sources.as_counters())
-        stamp = self.stream.t_s if self.stream.t_s is not None else 0.0
-        self._diag_pub.publish(conv.counters_to_msg(stamp, "tripod_estimator", values,
-                                                    level=level, message=message))
+        second = self.sources.last if self.sources.check() else ""
+        values, level, message, stamp = node_status(self.stream, self.ukf, {
+            **self.rejections.as_counters(), "rejected_messages": self.rejections.total,
+            **self.live.as_counters(), **self._mujoco.counters(),
+            **self.published.as_counters(), **self.sources.as_counters()},
+            second_source=second)
+        self._pub["diag"].publish(conv.counters_to_msg(stamp, "tripod_estimator", values,
+                                                       level=level, message=message))
 
 
 def main(args=None):
-    raise SystemExit(run(EstimatorNode, args))
+    raise SystemExit(rt.run(EstimatorNode, args))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.stream import SensorStream
-from tripod_msgs_py.conversions import DIAG_OK, DIAG_WARN
+from tripod_msgs_py.conversions import DIAG_ERROR, DIAG_OK, DIAG_WARN
 
 EVENTS = (("covariance_resets", "reset its covariance"),
           ("reinitializations", "re-initialized from the sensors"))
@@ -37,6 +37,18 @@ def estimator_status(stream: SensorStream, ukf: Estimator | None) -> tuple[dict,
     if s.inconsistent:
         return values, DIAG_WARN, f"estimate inconsistent: {s.last_event}"
     return values, DIAG_OK, ""
+
+
+def node_status(stream: SensorStream, ukf: Estimator | None, shell_counters: dict, *,
+                second_source: str = "") -> tuple[dict, int, str, float]:
+    """(values, level, message, stamp_s) of estimator_node's /diagnostics: `estimator_status`
+    with the shell's ``shell_counters`` after it; ERROR when ``second_source`` names a second
+    publisher of an input (issue 18); stamped at the last step (0 before any)."""
+    values, level, message = estimator_status(stream, ukf)
+    values.update(shell_counters)
+    if second_source:
+        level, message = DIAG_ERROR, second_source
+    return values, level, message, stream.t_s if stream.t_s is not None else 0.0
 
 
 class EventCounts:

@@ -37,9 +37,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripod_description import RobotModel
+from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.passthrough import RawStateAssembler
 from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
+from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_scenario.terrain import start_configuration
 
 STAMP_EPS_S = 1e-7         # stamps closer than this are the same sample
 STAMP_MAX_FUTURE_S = 0.5   # sim s a stamp may lead the clock or the last step (250 periods)
@@ -92,6 +96,19 @@ class SensorStream:
         self.late_periods = 0  # steps whose applied torque was not the command answering the
         #                        step before (free run: its command came after the tick)
         self._start()
+
+    @classmethod
+    def for_node(cls, cfg: EstimatorConfig, scenario: ScenarioConfig, sensors: SensorSpec
+                 ) -> tuple[SensorStream, RobotModel]:
+        """estimator_node's stream and its nominal robot: the UKF (None when ``cfg.enabled``
+        is false: the raw pass-through) on the scenario's nominal model, from where the robot
+        stands at start (issue 28), its R from ``sensors`` (issue 19)."""
+        robot = RobotModel.load(mass_scale=scenario.nominal_mass_scale)
+        q0 = start_configuration(robot, scenario)
+        ukf = Estimator(robot, cfg, sensors, control_period_s=scenario.control_period_s,
+                        q0=q0) if cfg.enabled else None
+        return cls(ukf, q0, control_period_s=scenario.control_period_s,
+                   max_lag_s=cfg.max_lag_s), robot
 
     def restart(self) -> None:
         """The simulation went back to t = 0: forget everything, start from the stance."""

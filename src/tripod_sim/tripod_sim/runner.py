@@ -27,7 +27,14 @@ from collections.abc import Callable, Iterable, Sequence
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_msgs_py.cdr import cdr_stamp_s
-from tripod_sim.pacing import Hold, RealTimeFactorMeter, StartHold, TickPacer, tick_period_s
+from tripod_sim.pacing import (
+    Hold,
+    RealTimeFactorMeter,
+    StartHold,
+    TickPacer,
+    sim_status,
+    tick_period_s,
+)
 from tripod_sim.sim_messages import SimMessages
 from tripod_sim.simulation import Action, SimConfig, Simulation
 
@@ -208,3 +215,31 @@ class SimRunner:
 
     def measured_real_time_factor(self) -> float:
         return self.rtf.measure(self._clock(), self.sim.t_s)
+
+    def status(self, shell_counters: dict, *, rejected: int, second_source: str = ""
+               ) -> tuple[dict, int, str]:
+        """(values, level, message) of sim_node's /diagnostics: `sim_status` of the run (its
+        pause, measured real-time factor, commands) with the shell's ``shell_counters``
+        after it; ``rejected`` the commands the shell rejected."""
+        values, level, message = sim_status(
+            self.sim, paused=self.paused, real_time_factor=self.measured_real_time_factor(),
+            commands_received=self.commands_received, rejected=rejected,
+            second_source=second_source)
+        values.update(shell_counters)
+        return values, level, message
+
+    @property
+    def live_parameters(self) -> tuple[tuple[str, ...], str]:
+        """(the parameters live in sim_node, what its refusals say is live): a free run's
+        real_time_factor, taken at the next tick; nothing in lock-step."""
+        if self.cfg.lock_step:
+            return (), "a lock-step run is paced by its commands: nothing is live"
+        return ("real_time_factor",), "live: real_time_factor of a free run"
+
+    @property
+    def summary(self) -> str:
+        """The start-up line: the control rate, the protocol, the seed."""
+        cfg = self.cfg
+        mode = "lock-step" if cfg.lock_step else f"free run at {cfg.real_time_factor:g}x real time"
+        return (f"simulating at {1.0 / self.sim.scenario.control_period_s:g} Hz, {mode}, "
+                f"seed {cfg.seed}")

@@ -7,9 +7,12 @@ other nodes' clock callbacks after).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from tripod_msgs_py import conversions as conv
+from tripod_msgs_py.markers import RobotMarkers
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_scenario import SensorSpec
 from tripod_sim.sensors import Measurements
@@ -18,8 +21,10 @@ from tripod_sim.sensors import Measurements
 class SimMessages:
     """Message builders made once for the sensor specification (its covariances)."""
 
-    def __init__(self, sensors: SensorSpec):
+    def __init__(self, sensors: SensorSpec, markers: RobotMarkers | None = None):
+        """``markers``: the robot's markers (`truth_markers`; None: none published)."""
         i, b = sensors.imu, sensors.base_pose
+        self.markers, self._last_markers = markers, None  # (t, MarkerArray) last sent
         self._joints = conv.JointStateOut(ACTUATED_JOINTS)
         self._truth = conv.JointStateOut(COORDINATES)
         self._dist = conv.JointStateOut(COORDINATES)
@@ -46,6 +51,25 @@ class SimMessages:
                 effort=applied_torque)))
         out.append(("clock", conv.clock_to_cdr(stamp)))
         return stamp, out
+
+    def analysis(self, t_s: float, stamp, plant, disturbance: Callable[[], np.ndarray], *,
+                 wanted: Callable[[str], bool]) -> list[tuple[str, object]]:
+        """[(key, message)] of the analysis topics at t_s for whoever subscribes now
+        (``wanted(key)``, asked per key: "truth", "dist", "markers"; a re-send serves one that
+        joined since): the plant's truth, the disturbance ``disturbance()`` of the coming
+        period, the robot's markers when due on the sim time (counted only when sent; the
+        same message again on a re-send of t_s)."""
+        out = []
+        if wanted("truth"):
+            out.append(("truth", self.truth(stamp, plant.q, plant.qd)))
+        if wanted("dist"):
+            out.append(("dist", self.disturbance(stamp, disturbance())))
+        if self.markers is not None and wanted("markers"):
+            if self.markers.due(t_s):
+                self._last_markers = (t_s, self.markers.to_msg(t_s, plant.q))
+            if self._last_markers is not None and self._last_markers[0] == t_s:
+                out.append(("markers", self._last_markers[1]))
+        return out
 
     def truth(self, stamp, q: np.ndarray, qd: np.ndarray) -> bytes:
         """/ground_truth/state: the plant's q [18] and q̇ [18]."""

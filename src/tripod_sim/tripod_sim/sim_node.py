@@ -18,26 +18,13 @@ from std_srvs.srv import SetBool, Trigger
 
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
+from tripod_msgs_py import ros_runtime as rt
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
 from tripod_msgs_py.params import build_sections
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport,
-    PublishCounts,
-    Rejections,
-    SourceCheck,
-    accept_live_changes,
-    contract_publisher,
-    declare_config,
-    node_options,
-    refuse_second_simulator,
-    run,
-    steady_timer,
-)
 from tripod_msgs_py.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
-from tripod_sim.pacing import sim_status
 from tripod_sim.runner import Notice, SimRunner
 from tripod_sim.sim_messages import SimMessages
 from tripod_sim.simulation import SimConfig, Simulation
@@ -52,40 +39,36 @@ PUBLISHED = {"clock": topics.CLOCK, "run": topics.SIM_RUN, "imu": topics.IMU,
 
 class SimNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("sim_node", **node_options(**kwargs))
-        c = declare_config(self, SECTIONS)
-        refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
+        super().__init__("sim_node", **rt.node_options(**kwargs))
+        c = rt.declare_config(self, SECTIONS)
+        rt.refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
         self.cfg, self.sensors = c[""], c["sensors"]
         self.sim = Simulation(self.cfg, self.sensors, c["scenario"], c["drives"])
-        self.rejections, self._mujoco = Rejections(self), MujocoReport(self)
-        self._out = SimMessages(c["sensors"])
-        self.runner = SimRunner(self.sim, self._out, send=self._send,
-                                subscribers=self._truth_subscribers, clock=time.monotonic)
-        self._pub = {k: contract_publisher(self, t) for k, t in PUBLISHED.items()}
+        self.rejections, self._mujoco = rt.Rejections(self), rt.MujocoReport(self)
         sq = c["scenario"].square_corners_xy(self.sim.robot.stance_q()[:2])
         self._markers = truth_markers(self.sim.robot, c["markers"], square_xy=sq)  # rate 0: None
-        self._last_markers = None  # (t, MarkerArray) last published
+        self._out = SimMessages(c["sensors"], self._markers)
+        self.runner = SimRunner(self.sim, self._out, send=self._send,
+                                subscribers=self._truth_subscribers, clock=time.monotonic)
+        self._pub = {k: rt.contract_publisher(self, t) for k, t in PUBLISHED.items()}
         if self._markers is not None:
-            self._pub["markers"] = contract_publisher(self, topics.ROBOT_MARKERS)
+            self._pub["markers"] = rt.contract_publisher(self, topics.ROBOT_MARKERS)
         # raw: a command is judged by its stamp before it is decoded (SimRunner.command)
         self.create_subscription(JointState, topics.node_topic(topics.CONTROLLER_EFFORT_COMMANDS),
                                  self._on_command, qos.COMMAND_QOS, raw=True)
-        self.sources = SourceCheck(self, (topics.CLOCK, topics.CONTROLLER_EFFORT_COMMANDS))
+        self.sources = rt.SourceCheck(self, (topics.CLOCK, topics.CONTROLLER_EFFORT_COMMANDS))
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
-        self.published = PublishCounts(self)  # every publisher is made by now
+        self.published = rt.PublishCounts(self)  # every publisher is made by now
         # Ticks come from the timer and from every command: the EventsExecutor runs a timer
         # only after the messages queued before it (issue 11: a flood must not stop the run).
-        self._tick_timer = steady_timer(self, self.runner.pacer.period_s, self._pace)
-        lock = self.cfg.lock_step  # live: a free run's pace, taken at the next tick
-        self.live = accept_live_changes(
-            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""],
-            () if lock else ("real_time_factor",), live_what="a lock-step run is paced by its "
-            "commands: nothing is live" if lock else "live: real_time_factor of a free run")
-        steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
-        mode = "lock-step" if lock else f"free run at {self.cfg.real_time_factor:g}x real time"
-        self.get_logger().info(f"simulating at {1.0 / self.sim.scenario.control_period_s:g} Hz,"
-                               f" {mode}, seed {self.cfg.seed}")
+        self._tick_timer = rt.steady_timer(self, self.runner.pacer.period_s, self._pace)
+        live, live_what = self.runner.live_parameters  # taken at the next tick
+        self.live = rt.accept_live_changes(
+            self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""], live,
+            live_what=live_what)
+        rt.steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
+        self.get_logger().info(self.runner.summary)
         self._announce_run()
         self.runner.start()
 
@@ -108,18 +91,12 @@ class SimNode(Node):
     def _send(self, t: float, stamp, out) -> None:
         """The samples, and the analysis topics for whoever subscribes now (a re-send serves
         one that joined since)."""
-        pub, p = self._pub, self.sim.plant
+        pub = self._pub
         for key, msg in out:
             pub[key].publish(msg)
-        if pub["truth"].get_subscription_count():
-            pub["truth"].publish(self._out.truth(stamp, p.q, p.qd))
-        if pub["dist"].get_subscription_count():
-            pub["dist"].publish(self._out.disturbance(stamp, self.sim.disturbance_now()))
-        if self._markers is not None and pub["markers"].get_subscription_count():
-            if self._markers.due(t):  # due on the sim time, counted only when sent
-                self._last_markers = (t, self._markers.to_msg(t, p.q))
-            if self._last_markers is not None and self._last_markers[0] == t:
-                pub["markers"].publish(self._last_markers[1])  # (again, on a re-send)
+        for key, msg in self._out.analysis(t, stamp, self.sim.plant, self.sim.disturbance_now,
+                                           wanted=lambda k: pub[k].get_subscription_count()):
+            pub[key].publish(msg)
 
     def _on_command(self, data: bytes) -> None:
         try:
@@ -173,21 +150,17 @@ class SimNode(Node):
         return response
 
     def _publish_diagnostics(self) -> None:
-        rtf = self.runner.measured_real_time_factor()
-        second = self.sources.check()
-        values, level, message = sim_status(
-            self.sim, paused=self.runner.paused, real_time_factor=rtf,
-            commands_received=self.runner.commands_received, rejected=self.rejections.total,
-            second_source=self.sources.last if second else "")
-        values.update(**self.rejections.as_counters(), **self.live.as_counters(),
-                      **self._mujoco.counters(), **self.published.as_counters(),
-                      **self.sources.as_counters())
+        second = self.sources.last if self.sources.check() else ""
+        values, level, message = self.runner.status({
+            **self.rejections.as_counters(), **self.live.as_counters(), **self._mujoco.counters(),
+            **self.published.as_counters(), **self.sources.as_counters()},
+            rejected=self.rejections.total, second_source=second)
         self._pub["diag"].publish(conv.counters_to_msg(self.sim.t_s, "tripod_sim", values,
                                                        level=level, message=message))
 
 
 def main(args=None):
-    raise SystemExit(run(SimNode, args))
+    raise SystemExit(rt.run(SimNode, args))
 
 
 if __name__ == "__main__":
