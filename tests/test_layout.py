@@ -81,7 +81,7 @@ def test_dependencies_point_down_only(pkg):
 # ReceiveStalls, DrainWait; the tools' command lines: node_cli.py). The shells still above it
 # may not grow: the ratchet below only falls.
 SHELL_LINES = 150
-SHELL_LINES_NOW = {"sim_node.py": 167, "controller_node.py": 153, "estimator_node.py": 181,
+SHELL_LINES_NOW = {"sim_node.py": 167, "controller_node.py": 153, "estimator_node.py": 177,
                    "recorder_node.py": 212}
 
 

@@ -27,7 +27,8 @@ from tripod_description import ACTUATED, RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.stream import SensorStream
-from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_scenario import SENSORS, ScenarioConfig, SensorSpec
+from tripod_scenario.sensors import ENCODERS
 from tripod_scenario.terrain import start_configuration
 from tripod_sim.simulation import SimConfig, Simulation
 
@@ -117,15 +118,17 @@ class ClosedLoop:
         sim = self.sim
         m = sim.sample()
         t = m.t_s
-        # (2) the estimator's order: IMU and base pose wait for the encoders of their period
-        if m.imu is not None:
-            self.stream.take("imu", t, m.imu, now_s=t)
-        if m.base_pose is not None:
-            self.stream.take("base_pose", t, m.base_pose, now_s=t)
-        if m.encoders is not None:
-            est = self.stream.joints(t, m.encoders, sim.plant.applied_torque(), now_s=t)
-        else:
-            est = None
+        # (2) the registry's order (SENSORS): IMU and base pose wait for the encoders of
+        # their period, whose sample steps the filter
+        est = None
+        for sensor in SENSORS:
+            z = getattr(m, sensor.name)
+            if z is None:
+                continue
+            if sensor.steps:
+                est = self.stream.joints(t, z, sim.plant.applied_torque(), now_s=t)
+            else:
+                self.stream.take(sensor.name, t, z, now_s=t)
         if self.mode == "truth" or est is None:
             q_est, qd_est = sim.plant.q, sim.plant.qd
         else:
@@ -158,7 +161,8 @@ class ClosedLoop:
         lg.q_ref.append(out.ref_now.q)
         lg.qd_ref.append(out.ref_now.qd)
         lg.tau.append(out.tau)
-        lg.z_enc.append(m.encoders if m.encoders is not None else np.full(24, np.nan))
+        lg.z_enc.append(m.encoders if m.encoders is not None else
+                        np.full(ENCODERS.size, np.nan))
         lg.feet_est.append(self.estimator.foot_centres if self.estimator is not None
                            else np.full((3, 3), np.nan))
         lg.d.append(self.sim.disturbance_now())
@@ -193,5 +197,6 @@ def true_state_errors(log: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Estimate − truth of the actuated joints and raw encoder − truth, per period."""
     q, qd = log["q"][:, ACTUATED], log["qd"][:, ACTUATED]
     return {"q_est": log["q_est"][:, ACTUATED] - q, "qd_est": log["qd_est"][:, ACTUATED] - qd,
-            "q_raw": log["z_enc"][:, :12] - q, "qd_raw": log["z_enc"][:, 12:] - qd}
+            "q_raw": log["z_enc"][:, ENCODERS.slice("position")] - q,
+            "qd_raw": log["z_enc"][:, ENCODERS.slice("velocity")] - qd}
 

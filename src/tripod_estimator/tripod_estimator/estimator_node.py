@@ -5,18 +5,18 @@ for the filter (its module docstring: /joint_states drives it, copies and late s
 dropped and counted, the controller's command predicts the coming period ahead,
 ``predict_ahead``, issue 10); what goes out, and the answer to a re-sent sample, is
 `EstimateMessages`' (estimate_messages.py). The IMU and base pose subscriptions are created
-first, so in one process their samples (published before /joint_states) are taken at the same
-step: a lock-step run is reproducible. Every input arrives as CDR bytes and is judged by its
-stamp before it is decoded (issue 11). A second publisher of the clock or of a measurement is
-reported on /diagnostics (issue 18), with the stream's and the filter's counters (status.py).
+first (the sensor registry's order, SENSORS), so in one process their samples (published
+before /joint_states) are taken at the same step: a lock-step run is reproducible. Every
+input arrives as CDR bytes and is judged by its stamp before it is decoded (issue 11). A
+second publisher of the clock or of a measurement is reported on /diagnostics (issue 18),
+with the stream's and the filter's counters (status.py).
 """
 from __future__ import annotations
 
 from functools import partial
 
-from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import JointState
 
 from tripod_estimator.config import EstimatorConfig, live_noise
 from tripod_estimator.estimate_messages import EstimateMessages
@@ -29,7 +29,7 @@ from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig
 from tripod_msgs_py.params import build_sections
-from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_scenario import SENSORS, ScenarioConfig, SensorSpec
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig, "sensors": SensorSpec,
             "markers": MarkersConfig}
@@ -52,22 +52,18 @@ class EstimatorNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters)
         self._out = EstimateMessages(robot, c["markers"])
         self._events = EventCounts()  # the filter's recoveries, said when they grow
-        # IMU and base pose first: see the module docstring.
         node_topic = topics.node_topic  # relative names: under the node's namespace
-        self.create_subscription(Imu, node_topic(topics.IMU), partial(
-            self._on_sample, topics.IMU, "imu", conv.imu_measurement_from_cdr),
-            qos.SENSOR_QOS, raw=True)
-        self.create_subscription(PoseWithCovarianceStamped, node_topic(topics.BASE_POSE),
-                                 partial(self._on_sample, topics.BASE_POSE, "base_pose",
-                                         conv.pose_measurement_from_cdr),
-                                 qos.SENSOR_QOS, raw=True)
-        self.create_subscription(JointState, node_topic(topics.JOINT_STATES), self._on_joints,
-                                 qos.SENSOR_QOS, raw=True)
+        for sensor in SENSORS:  # the registry's order: see the module docstring
+            topic = topics.SENSOR_TOPICS[sensor.name]
+            take = self._on_joints if sensor.steps else partial(
+                self._on_sample, topic, sensor.name, conv.SAMPLE_FROM_CDR[sensor.name])
+            self.create_subscription(topics.topic_type(topic), node_topic(topic), take,
+                                     qos.TOPIC_QOS[topic], raw=True)
         if self.ukf is not None and self.cfg.predict_ahead:  # the command: predict ahead
             self.create_subscription(JointState, node_topic(topics.CONTROLLER_EFFORT_COMMANDS),
                                      self._on_command, qos.COMMAND_QOS, raw=True)
-        self.sources = rt.SourceCheck(self, (topics.CLOCK, topics.IMU, topics.BASE_POSE,
-                                             topics.JOINT_STATES))
+        self.sources = rt.SourceCheck(self, (topics.CLOCK, *(
+            topics.SENSOR_TOPICS[s.name] for s in SENSORS)))
         self._pub = {k: rt.contract_publisher(self, t) for k, t in (
             ("state", topics.ESTIMATOR_STATE), ("odom", topics.ESTIMATOR_ODOM),
             ("diag", topics.DIAGNOSTICS))}

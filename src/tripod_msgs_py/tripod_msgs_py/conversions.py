@@ -903,3 +903,8 @@ def _parse_diag_value(text: str) -> int | float | str:
     except ValueError:
         return text
     return value if math.isfinite(value) else text
+
+
+# (t_s, z) of a sample's CDR bytes, by the sensor's name in the registry
+# (tripod_scenario.sensors.SENSORS) for the sensors whose samples wait for the encoders'
+SAMPLE_FROM_CDR = {"imu": imu_measurement_from_cdr, "base_pose": pose_measurement_from_cdr}

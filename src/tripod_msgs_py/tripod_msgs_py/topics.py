@@ -27,6 +27,8 @@ SIM_RUN = "/sim/run"  # sim: when the current run started (latched); a reset ann
 JOINT_STATES = "/joint_states"  # sim: 12 actuated joints, noisy q, q̇; applied τ
 IMU = "/imu"  # sim: noisy base IMU, covariances filled
 BASE_POSE = "/base_pose"  # sim: optional base position sensor
+# the topic of each sensor of the registry (tripod_scenario.sensors.SENSORS), by its name
+SENSOR_TOPICS = {"encoders": JOINT_STATES, "imu": IMU, "base_pose": BASE_POSE}
 GROUND_TRUTH_STATE = "/ground_truth/state"  # sim: 18 coordinates, exact (analysis only)
 DISTURBANCE = "/disturbance"  # sim: applied disturbance per coordinate (effort)
 ESTIMATOR_STATE = "/estimator/state"  # estimator: 18 coordinates, q and q̇

@@ -5,7 +5,14 @@ one owner for each value of a run.
 """
 from tripod_scenario.disturbance import DisturbanceSchedule
 from tripod_scenario.scenario import PROFILES, ScenarioConfig, load_scenario
-from tripod_scenario.sensors import BasePoseNoise, EncoderNoise, ImuNoise, SensorSpec
+from tripod_scenario.sensors import (
+    SENSORS,
+    BasePoseNoise,
+    EncoderNoise,
+    ImuNoise,
+    SensorDef,
+    SensorSpec,
+)
 
 __all__ = ["BasePoseNoise", "DisturbanceSchedule", "EncoderNoise", "ImuNoise", "PROFILES",
-           "ScenarioConfig", "SensorSpec", "load_scenario"]
+           "SENSORS", "ScenarioConfig", "SensorDef", "SensorSpec", "load_scenario"]

@@ -11,10 +11,76 @@ plus a constant bias drawn once per axis from N(0, bias_std²) with the run's se
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 from tripod_msgs_py.params import finite_nonnegative, finite_positive, load_config
 
 SECTION = "sensors"  # /**: ros__parameters: sensors: {...}
+
+
+# --- the sensor registry (issue 30, STYLE.md 16): each sensor's sample layout, defined once ---
+@dataclass(frozen=True)
+class Field:
+    """One field of a sample: ``size`` float64 entries in ``unit``."""
+
+    name: str
+    size: int
+    unit: str
+
+
+@dataclass(frozen=True)
+class SensorDef:
+    """A sensor: its name (the key of its noise in `SensorSpec`, of its sample in the
+    simulator's `Measurements` and in the estimator's stream) and the layout of its sample
+    vector, its fields in order. ``steps``: its sample steps the estimator (the last one a
+    period takes); the others wait in the stream for it."""
+
+    name: str
+    fields: tuple[Field, ...]
+    steps: bool = False
+
+    @property
+    def size(self) -> int:
+        """Entries of the sample vector: the fields' sizes summed."""
+        return sum(f.size for f in self.fields)
+
+    @cached_property
+    def slices(self) -> tuple[slice, ...]:
+        """Where each field lies in the sample vector, in order."""
+        out, start = [], 0
+        for f in self.fields:
+            out.append(slice(start, start + f.size))
+            start += f.size
+        return tuple(out)
+
+    def slice(self, field_name: str) -> slice:
+        """Where field ``field_name`` lies in the sample vector."""
+        for f, s in zip(self.fields, self.slices):
+            if f.name == field_name:
+                return s
+        raise ValueError(f"{self.name}: no field {field_name!r}, "
+                         f"expected one of {[f.name for f in self.fields]}")
+
+    def split(self, z) -> tuple:
+        """The fields of sample ``z`` [size], in order (views of it)."""
+        if len(z) != self.size:
+            raise ValueError(f"{self.name}: expected a sample of {self.size}, got {len(z)}")
+        return tuple(z[s] for s in self.slices)
+
+
+ENCODERS = SensorDef("encoders", (Field("position", 12, "rad"),        # ACTUATED_JOINTS
+                                  Field("velocity", 12, "rad/s")), steps=True)
+IMU = SensorDef("imu", (Field("orientation", 4, "quaternion w x y z, base in world"),
+                        Field("angular_velocity", 3, "rad/s, base frame"),
+                        Field("linear_acceleration", 3, "m/s², base frame")))
+BASE_POSE = SensorDef("base_pose", (Field("position", 3, "m, world"),
+                                    Field("orientation", 4, "quaternion w x y z")))
+# The order of a period's samples, coded once: the simulator publishes them in it, the
+# estimator subscribes in it and ClosedLoop hands them over in it; the IMU and the base pose
+# before the encoders, whose sample steps the filter (so in one process the IMU and pose
+# samples of a period are taken at its step: a lock-step run is reproducible).
+SENSORS: tuple[SensorDef, ...] = (IMU, BASE_POSE, ENCODERS)
+SENSOR_NAMES = tuple(s.name for s in SENSORS)
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,9 @@
 """The simulator's outgoing messages, as CDR bytes rclpy publishes as they are (issue 24).
 
 Pure (the contract's conversions, no rclpy): sim_node only publishes what this builds. The
-order of `measurements` is the order they go out in: IMU and pose before /joint_states, which
-the estimator steps on, /clock after them (at the tick the estimator's work comes first, the
-other nodes' clock callbacks after).
+order of `measurements` is the order they go out in: the sensor registry's (SENSORS: IMU and
+pose before /joint_states, which the estimator steps on), /clock after them (at the tick the
+estimator's work comes first, the other nodes' clock callbacks after).
 """
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import numpy as np
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py.markers import RobotMarkers
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
-from tripod_scenario import SensorSpec
+from tripod_scenario import SENSORS, SensorSpec
+from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU
 from tripod_sim.sensors import Measurements
 
 
@@ -33,6 +34,20 @@ class SimMessages:
                                 linear_acceleration_cov=np.eye(3) * i.accel_std_m_s2 ** 2)
         self._pose = conv.PoseOut(np.diag([b.position_std_m ** 2] * 3
                                           + [b.orientation_std_rad ** 2] * 3))
+        # (key, CDR) of each sensor's sample, by its name in the registry
+        self._encode = {IMU.name: self._imu_cdr, BASE_POSE.name: self._pose_cdr,
+                        ENCODERS.name: self._encoders_cdr}
+
+    def _imu_cdr(self, stamp, z, tau):
+        return "imu", self._imu.cdr(stamp, *IMU.split(z))
+
+    def _pose_cdr(self, stamp, z, tau):
+        return "pose", self._pose.cdr(stamp, *BASE_POSE.split(z))
+
+    def _encoders_cdr(self, stamp, z, tau):
+        position, velocity = ENCODERS.split(z)
+        return "joints", self._joints.cdr(stamp, position=position, velocity=velocity,
+                                          effort=tau)
 
     def measurements(self, m: Measurements, applied_torque: np.ndarray):
         """(stamp, [(key, CDR)]) of the sensors due in ``m``, then the clock; keys "imu",
@@ -40,15 +55,10 @@ class SimMessages:
         period that ended at the sample, [12]."""
         stamp = conv.s_to_stamp(m.t_s)
         out = []
-        if m.imu is not None:
-            z = m.imu  # [10]: quaternion wxyz, gyro, accelerometer
-            out.append(("imu", self._imu.cdr(stamp, z[:4], z[4:7], z[7:10])))
-        if m.base_pose is not None:  # [7]: position, quaternion wxyz
-            out.append(("pose", self._pose.cdr(stamp, m.base_pose[:3], m.base_pose[3:])))
-        if m.encoders is not None:  # [24]: positions, velocities
-            out.append(("joints", self._joints.cdr(
-                stamp, position=m.encoders[:12], velocity=m.encoders[12:],
-                effort=applied_torque)))
+        for sensor in SENSORS:  # (the registry's order; layouts: its fields)
+            z = getattr(m, sensor.name)
+            if z is not None:
+                out.append(self._encode[sensor.name](stamp, z, applied_torque))
         out.append(("clock", conv.clock_to_cdr(stamp)))
         return stamp, out
 
