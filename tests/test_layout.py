@@ -82,7 +82,7 @@ def test_dependencies_point_down_only(pkg):
 # may not grow: the ratchet below only falls.
 SHELL_LINES = 150
 SHELL_LINES_NOW = {"sim_node.py": 167, "controller_node.py": 153, "estimator_node.py": 177,
-                   "recorder_node.py": 212}
+                   "recorder_node.py": 206}
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)

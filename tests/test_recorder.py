@@ -556,3 +556,38 @@ def test_the_drain_ends_when_quiet_or_on_a_message_received_after_the_stop():
     assert not busy.drained(0.1, now_ns=5_000)
     busy.received(0.2, received_ns=6_000)  # received after the stop: the queue is taken
     assert busy.drained(0.2, now_ns=7_000)
+
+
+def test_the_truth_gate_opens_when_every_publisher_matched_or_the_wait_is_over():
+    from tripod_bringup.recorder import TruthGate
+    gate = TruthGate(("/joint_states", "/imu"), 2.0, now_s=10.0)
+    counts = {"/joint_states": 1, "/imu": 0}
+    assert gate.check(10.5, counts.get) is None  # /imu not matched yet: wait on
+    assert gate.check(12.0, counts.get) == ["/imu"]  # the wait is over: open, said
+    counts["/imu"] = 1
+    assert TruthGate(("/joint_states", "/imu"), 2.0, now_s=10.0).check(10.1, counts.get) == []
+
+
+def test_the_stop_line_says_what_was_written_lost_and_never_received():
+    from pathlib import Path
+
+    from tripod_bringup.recorder import RecordingSummary, SequenceGaps, stop_summary
+    gaps = SequenceGaps()
+    summary = RecordingSummary(Path("/tmp/x.mcap"), {"/imu": 3, "/joint_states": 4}, 0, 1)
+    assert stop_summary(summary, gaps) == "wrote 7 messages to /tmp/x.mcap; lost none"
+    gaps.dropped.update({"/imu": 2, "/clock": 0})
+    gaps.silent["/joint_states"] = 5
+    text = stop_summary(summary, gaps)
+    assert "; lost 2 ({'/imu': 2})" in text and "never received {'/joint_states': 5}" in text
+
+
+def test_the_channels_and_the_run_record_follow_the_configuration():
+    from tripod_bringup.recorder import RecorderConfig, channel_specs, run_record
+    from tripod_msgs_py import topics
+    specs = channel_specs((topics.IMU, topics.JOINT_STATES), lambda t: f"hash{t}")
+    assert [(c.topic, c.schema_name, c.type_hash) for c in specs] == [
+        (topics.IMU, "sensor_msgs/msg/Imu", "hash/imu"),
+        (topics.JOINT_STATES, "sensor_msgs/msg/JointState", "hash/joint_states")]
+    cfg = RecorderConfig(output="x.mcap", topics=(topics.IMU,), run_info=("seed=3",))
+    assert run_record(cfg, "/run1", started_wall_ns=5) == {
+        "seed": "3", "started_wall_ns": "5", "recorder_topics": "/imu", "namespace": "/run1"}

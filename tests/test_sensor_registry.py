@@ -64,3 +64,19 @@ def test_the_simulator_publishes_in_the_registrys_order_what_the_layout_says():
     t_s, z, _ = conv.encoder_measurement_from_cdr(sent[2][1])
     np.testing.assert_array_equal(z, enc)
     np.testing.assert_array_equal(conv.SAMPLE_FROM_CDR["base_pose"](sent[1][1])[1], pose)
+
+
+def test_the_filter_updates_in_the_registrys_order_with_a_model_per_sensor():
+    """The estimator steps on the encoders and then updates on the samples that waited, in
+    SENSORS' order; each sensor's measurement model is update_<name> (the UKF's and the raw
+    pass-through's), and the stream keeps a queue per waiting sensor."""
+    from tripod_estimator.estimator import Estimator
+    from tripod_estimator.passthrough import RawStateAssembler
+    from tripod_estimator.stream import SensorStream
+    from tripod_scenario.sensors import UPDATE_ORDER, WAITING
+    assert UPDATE_ORDER == ("encoders", "imu", "base_pose") and WAITING == ("imu", "base_pose")
+    for name in UPDATE_ORDER:
+        assert callable(getattr(Estimator, f"update_{name}"))
+        assert callable(getattr(RawStateAssembler, f"update_{name}"))
+    stream = SensorStream(None, np.zeros(18), control_period_s=0.002)
+    assert tuple(stream.pending) == WAITING == tuple(stream.late_samples)

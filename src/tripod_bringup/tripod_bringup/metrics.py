@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from tripod_description import ACTUATED, ARM, RobotModel, support_margin
+from tripod_scenario.sensors import ENCODERS
 
 SLIP_FOOTING_M = 3e-3  # kept its footing: CoM inside the triangle and no foot slipped 3 mm
 
@@ -127,7 +128,7 @@ def from_loop(log: Mapping[str, np.ndarray], scenario, *, controller: str, estim
                   ("shock_start_s", "shock_end_s", "load_start_s")},
         controller=controller, estimator=estimator,
         q_est=log["q_est"] if has_est else None, qd_est=log["qd_est"] if has_est else None,
-        enc_q=z[:, :12], enc_qd=z[:, 12:],
+        enc_q=z[:, ENCODERS.slice("position")], enc_qd=z[:, ENCODERS.slice("velocity")],
         real_time_factor=(t[-1] - t[0]) / wall_s if len(t) > 1 and wall_s > 0 else math.nan,
         diverged=diverged)
 

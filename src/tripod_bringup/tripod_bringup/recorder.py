@@ -687,6 +687,36 @@ def stop_summary(summary: RecordingSummary, gaps: SequenceGaps) -> str:
         "publishers' counts)" if gaps.silent else "")
 
 
+class TruthGate:
+    """The recorder's start gate (issue 24): the truth, on whose subscription the simulator
+    starts its run (its start hold), is subscribed once every ``matched_first`` topic has a
+    publisher, or once ``wait_s`` passed since ``now_s`` (recording without the rest)."""
+
+    def __init__(self, matched_first: Sequence[str], wait_s: float, *, now_s: float):
+        self.matched_first, self.deadline_s = tuple(matched_first), now_s + wait_s
+
+    def check(self, now_s: float, publishers: Callable[[str], int]) -> list[str] | None:
+        """None: wait on; else open now, with the topics still without a publisher (``[]``:
+        every one matched; otherwise the wait is over, to be said)."""
+        waiting = [t for t in self.matched_first if publishers(t) < 1]
+        if waiting and now_s < self.deadline_s:
+            return None
+        return waiting
+
+
+def recover_command(cut: str, fixed: str) -> int:
+    """``tripod-record --recover CUT FIXED``: the exit code; what it recovered on stdout, or
+    why not on stderr."""
+    from tripod_bringup.recording import RecordingError
+    try:
+        s = recover(cut, fixed)
+    except RecordingError as exc:
+        print(f"tripod-record: {exc}", file=sys.stderr)
+        return 1
+    print(f"recovered {s.message_count} messages into {s.path}")
+    return 0
+
+
 def recover(src: str | Path, dst: str | Path, *, compression: str = "zstd") -> RecordingSummary:
     """Rewrite the readable messages of a (possibly cut-off) recording ``src`` as a complete
     file ``dst`` with the same schemas, channel metadata and run information."""

@@ -37,7 +37,9 @@ from tripod_bringup.recorder import (
     ReceiveStalls,
     RecorderConfig,
     RecordingSink,
+    TruthGate,
     channel_specs,
+    recover_command,
     run_record,
     stop_summary,
 )
@@ -86,7 +88,8 @@ class RecorderNode(Node):
         self.stalls = ReceiveStalls(self.cfg.stall_s, now_s=time.monotonic())
         self.receiver.start(self.sink.put, self.stalls)
         if self._gated:
-            self._gate_deadline = time.monotonic() + self.cfg.matched_first_s
+            self.gate = TruthGate(self.cfg.matched_first, self.cfg.matched_first_s,
+                                  now_s=time.monotonic())
             self._gate = self.create_timer(0.02, self._open_gate)
         self.get_logger().info(f"recording {len(self.cfg.topics)} topics to {self.cfg.output}")
 
@@ -125,12 +128,12 @@ class RecorderNode(Node):
     def _open_gate(self) -> None:
         """Subscribe to the truth once every ``matched_first`` topic's publisher has matched
         (or the wait is over, said): the simulator starts its run on that subscription."""
-        waiting = [topics.node_topic(t) for t in self.cfg.matched_first
-                   if self._publisher_count(t) < 1]
-        if waiting and time.monotonic() < self._gate_deadline:
+        waiting = self.gate.check(time.monotonic(), self._publisher_count)
+        if waiting is None:
             return
         if waiting:
-            self.get_logger().warning(f"no publisher matched on {waiting} within "
+            names = [topics.node_topic(t) for t in waiting]
+            self.get_logger().warning(f"no publisher matched on {names} within "
                                       f"{self.cfg.matched_first_s:g} s: recording without it")
         self._gate.cancel()
         self._subscribe(topics.GROUND_TRUTH_STATE)
@@ -193,19 +196,10 @@ def cli_main(argv=None):
     """``tripod-record OUT.mcap [--topics T ...] [--run-info k=v ...] [--ros-args ...]`` or
     ``tripod-record --recover CUT.mcap FIXED.mcap`` (node_cli.record_argv)."""
     from tripod_bringup.node_cli import record_argv
-    from tripod_bringup.recorder import recover
-    from tripod_bringup.recording import RecordingError
     args = record_argv(sys.argv[1:] if argv is None else argv,
                        description=__doc__.split("\n")[0])
-    if isinstance(args, tuple):  # --recover CUT FIXED
-        try:
-            s = recover(*args)
-        except RecordingError as exc:
-            print(f"tripod-record: {exc}", file=sys.stderr)
-            raise SystemExit(1)
-        print(f"recovered {s.message_count} messages into {s.path}")
-        raise SystemExit(0)
-    raise SystemExit(rt.run(RecorderNode, args))
+    raise SystemExit(recover_command(*args) if isinstance(args, tuple)  # --recover CUT FIXED
+                     else rt.run(RecorderNode, args))
 
 
 if __name__ == "__main__":

@@ -68,6 +68,7 @@ from tripod_estimator.robust import CholeskyPath, symmetrize
 from tripod_estimator.state_checks import all_finite, finite_with_positive_variances, standing_state
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
+from tripod_scenario.sensors import UPDATE_ORDER
 
 
 class Sx(IntEnum):
@@ -95,7 +96,7 @@ PLAUSIBLE = {"base_height_m": 0.4, "tilt_rad": 1.0, "foot_distance_m": 0.45,
 KINEMATIC = slice(0, 24)   # the states with a true value (c, v): NEES is taken over them
 #                            (and the foot heights, when learned: x[Sx.FOOT_HEIGHTS:])
 BASE_POSE_IDX = np.arange(0, 6, dtype=np.int64)
-SENSORS = ("encoders", "imu", "base_pose")
+SENSORS = UPDATE_ORDER  # (the registry's: encoders, imu, base_pose)
 # why the filter started over: the consistency monitor, a silence too long to predict across
 # (`stream.MAX_GAP_PERIODS`), a state no standing robot can be in, or a caller's request
 REINIT_CAUSES = ("inconsistent", "gap", "implausible", "requested")
@@ -789,9 +790,8 @@ class Estimator:
         """predict(tau), then every sensor present in ``measurements`` (fields may be None)."""
         self.predict(tau)
         infos = []
-        for name, fn in (("encoders", self.update_encoders), ("imu", self.update_imu),
-                         ("base_pose", self.update_base_pose)):
+        for name in UPDATE_ORDER:  # the measurement model of each: update_<name>
             z = getattr(measurements, name, None)
             if z is not None:
-                infos.append(fn(z))
+                infos.append(getattr(self, f"update_{name}")(z))
         return infos

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tripod_description import ACTUATED, NQ, NU
+from tripod_description import ACTUATED, NQ
 from tripod_estimator.rotations import body_rate_matrix_inverse, rpy_from_quat
+from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU
 
 
 class RawStateAssembler:
@@ -24,13 +25,13 @@ class RawStateAssembler:
 
     def update_encoders(self, z) -> None:
         z = np.asarray(z, dtype=np.float64)
-        self.q[ACTUATED], self.qd[ACTUATED] = z[:NU], z[NU:]
+        self.q[ACTUATED], self.qd[ACTUATED] = ENCODERS.split(z)
 
     def update_imu(self, z) -> None:
         z = np.asarray(z, dtype=np.float64)
-        rpy = rpy_from_quat(z[:4])
+        rpy = rpy_from_quat(z[IMU.slice("orientation")])
         self.q[3:6] = rpy
-        self.qd[3:6] = body_rate_matrix_inverse(rpy) @ z[4:7]
+        self.qd[3:6] = body_rate_matrix_inverse(rpy) @ z[IMU.slice("angular_velocity")]
 
     def update_base_pose(self, z) -> None:
-        self.q[0:3] = np.asarray(z, dtype=np.float64)[:3]
+        self.q[0:3] = np.asarray(z, dtype=np.float64)[BASE_POSE.slice("position")]

@@ -43,6 +43,7 @@ from tripod_estimator.estimator import Estimator
 from tripod_estimator.passthrough import RawStateAssembler
 from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
 from tripod_scenario import ScenarioConfig, SensorSpec
+from tripod_scenario.sensors import WAITING
 from tripod_scenario.terrain import start_configuration
 
 STAMP_EPS_S = 1e-7         # stamps closer than this are the same sample
@@ -89,7 +90,7 @@ class SensorStream:
         self.restarts = 0
         self.lagging_samples = 0  # /joint_states samples further than max_lag_s behind now_s
         #                           (filtered and answered all the same)
-        self.late_samples = {"imu": 0, "base_pose": 0}  # older than the last step: dropped
+        self.late_samples = dict.fromkeys(WAITING, 0)  # older than the last step: dropped
         self.duplicate_samples = 0  # IMU / pose samples dropped as copies (`admits`)
         self.missing_periods = 0  # periods predicted over without their sample
         self.gap_restarts = 0  # silences longer than MAX_GAP_PERIODS (started over)
@@ -124,8 +125,8 @@ class SensorStream:
     def _start(self) -> None:
         self._reinitialize()
         self._first = None  # {sensor: [z]} used by the first step, while it is the last
-        self.pending = {"imu": [], "base_pose": []}
-        self._used = {"imu": -1.0, "base_pose": -1.0}  # stamp of the newest sample used
+        self.pending = {name: [] for name in WAITING}  # (the registry's waiting sensors)
+        self._used = dict.fromkeys(WAITING, -1.0)  # stamp of the newest sample used
         self.t_s: float | None = None  # stamp of the last step
         self._forget_commands()
         self._after_reset = False
@@ -279,10 +280,9 @@ class SensorStream:
             self.lagging_samples += 1  # (filtered and answered all the same)
         if self.ukf is None:
             self.raw.update_encoders(z_enc)
-            for z in due["imu"][-1:]:
-                self.raw.update_imu(z)
-            for z in due["base_pose"][-1:]:
-                self.raw.update_base_pose(z)
+            for name in WAITING:  # (each sensor's newest: update_<name>)
+                for z in due[name][-1:]:
+                    getattr(self.raw, f"update_{name}")(z)
             estimate = Estimate(t_s, self.raw.q.copy(), self.raw.qd.copy())
         else:
             periods = 1 if self.t_s is None else \
@@ -306,10 +306,9 @@ class SensorStream:
                     self.ukf.predict(effort, assumed=True)
                 self.ukf.predict(effort)
             self.ukf.update_encoders(z_enc)
-            for z in due["imu"]:
-                self.ukf.update_imu(z)
-            for z in due["base_pose"]:
-                self.ukf.update_base_pose(z)
+            for name in WAITING:  # the registry's order (UPDATE_ORDER): update_<name>
+                for z in due[name]:
+                    getattr(self.ukf, f"update_{name}")(z)
             estimate = Estimate(t_s, self.ukf.q, self.ukf.qd, self.ukf.pose_covariance,
                                 self.ukf.twist_covariance)
         self._first = due if self.t_s is None else None  # the samples of the first step

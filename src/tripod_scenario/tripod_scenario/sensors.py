@@ -10,6 +10,7 @@ plus a constant bias drawn once per axis from N(0, bias_std²) with the run's se
 """
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
@@ -39,7 +40,7 @@ class SensorDef:
     fields: tuple[Field, ...]
     steps: bool = False
 
-    @property
+    @cached_property
     def size(self) -> int:
         """Entries of the sample vector: the fields' sizes summed."""
         return sum(f.size for f in self.fields)
@@ -61,11 +62,16 @@ class SensorDef:
         raise ValueError(f"{self.name}: no field {field_name!r}, "
                          f"expected one of {[f.name for f in self.fields]}")
 
+    @cached_property
+    def _fields_of(self):
+        return operator.itemgetter(*self.slices)  # (one C call on the hot path)
+
     def split(self, z) -> tuple:
         """The fields of sample ``z`` [size], in order (views of it)."""
         if len(z) != self.size:
             raise ValueError(f"{self.name}: expected a sample of {self.size}, got {len(z)}")
-        return tuple(z[s] for s in self.slices)
+        fields_of = self._fields_of(z)
+        return fields_of if len(self.slices) > 1 else (fields_of,)
 
 
 ENCODERS = SensorDef("encoders", (Field("position", 12, "rad"),        # ACTUATED_JOINTS
@@ -81,6 +87,10 @@ BASE_POSE = SensorDef("base_pose", (Field("position", 3, "m, world"),
 # samples of a period are taken at its step: a lock-step run is reproducible).
 SENSORS: tuple[SensorDef, ...] = (IMU, BASE_POSE, ENCODERS)
 SENSOR_NAMES = tuple(s.name for s in SENSORS)
+WAITING = tuple(s.name for s in SENSORS if not s.steps)  # kept for the step of their stamp
+# the order the filter updates on at a step: the stepping sensor's sample, then those that
+# waited for it, in SENSORS' order (encoders, IMU, base pose)
+UPDATE_ORDER = tuple(s.name for s in SENSORS if s.steps) + WAITING
 
 
 @dataclass(frozen=True)

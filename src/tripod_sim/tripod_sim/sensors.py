@@ -4,15 +4,11 @@ Each sensor samples the plant's true state (`tripod_sim.plant.Plant`) at its own
 Gaussian white noise plus an optional constant bias (drawn once, from the same seeded
 ``np.random.Generator``, at construction). DESIGN.md sections 4 and 6; issue 4.
 
-Measurement layouts (float64 vectors):
-
-- encoders ``z[24]`` = [positions (12, rad), velocities (12, rad/s)] of ACTUATED_JOINTS.
-- imu ``z[10]`` = [orientation quaternion w, x, y, z (4) of the base in the world,
-  angular velocity (3, rad/s, base frame), specific force (3, m/s², base frame; reads
-  +9.81 along the base z axis at rest)]. Orientation noise is a small rotation
-  δθ ~ N(0, σ² I) applied in the base frame: q_meas = q_true ⊗ exp(δθ / 2).
-- base_pose ``z[7]`` = [position (3, m, world), orientation quaternion w, x, y, z (4)], like a
-  motion-capture system; orientation noise as for the IMU.
+Measurement layouts (float64 vectors): the sensor registry's (tripod_scenario.sensors:
+ENCODERS [24], IMU [10], BASE_POSE [7], their fields in order). The accelerometer reads the
+specific force (+9.81 along the base z axis at rest). Orientation noise, of the IMU and of
+the base pose, is a small rotation δθ ~ N(0, σ² I) applied in the base frame:
+q_meas = q_true ⊗ exp(δθ / 2).
 
 The specification (rates, noise, biases) is `tripod_scenario.sensors.SensorSpec`, read from
 ``config/noise.yaml``; the estimator takes its R from the same object.
@@ -28,7 +24,7 @@ import numpy as np
 
 from tripod_description import NU, RobotModel
 from tripod_msgs_py.schedule import RateSchedule
-from tripod_scenario.sensors import SensorSpec
+from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU, SensorSpec
 from tripod_sim.kernels import SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp
 
 
@@ -162,9 +158,9 @@ class SensorSuite:
         std = self._noise_std[due]
         z = self._rng.standard_normal(std.size)
         qpos = plant.data.qpos
-        z_enc = np.empty(24) if enc else _NOTHING
-        z_imu = np.empty(10) if imu else _NOTHING
-        z_pose = np.empty(7) if pose else _NOTHING
+        z_enc = np.empty(ENCODERS.size) if enc else _NOTHING
+        z_imu = np.empty(IMU.size) if imu else _NOTHING
+        z_pose = np.empty(BASE_POSE.size) if pose else _NOTHING
         imu_truth = self._imu_truth(plant) if imu else _NOTHING
         base_quat = _NOTHING
         if pose:
@@ -175,9 +171,9 @@ class SensorSuite:
                       imu, pose, z_enc, z_imu, z_pose, SEQUENTIAL_DOT)
         if not SEQUENTIAL_DOT:
             if imu:
-                _normalize_hemisphere(z_imu[:4])
+                _normalize_hemisphere(z_imu[IMU.slice("orientation")])
             if pose:
-                _normalize_hemisphere(z_pose[3:])
+                _normalize_hemisphere(z_pose[BASE_POSE.slice("orientation")])
         return Measurements(t_s=t_s, encoders=z_enc if enc else None,
                             imu=z_imu if imu else None, base_pose=z_pose if pose else None)
 

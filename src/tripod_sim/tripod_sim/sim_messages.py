@@ -35,8 +35,9 @@ class SimMessages:
         self._pose = conv.PoseOut(np.diag([b.position_std_m ** 2] * 3
                                           + [b.orientation_std_rad ** 2] * 3))
         # (key, CDR) of each sensor's sample, by its name in the registry
-        self._encode = {IMU.name: self._imu_cdr, BASE_POSE.name: self._pose_cdr,
-                        ENCODERS.name: self._encoders_cdr}
+        encode = {IMU.name: self._imu_cdr, BASE_POSE.name: self._pose_cdr,
+                  ENCODERS.name: self._encoders_cdr}
+        self._encode = [(sensor.name, encode[sensor.name]) for sensor in SENSORS]
 
     def _imu_cdr(self, stamp, z, tau):
         return "imu", self._imu.cdr(stamp, *IMU.split(z))
@@ -55,10 +56,10 @@ class SimMessages:
         period that ended at the sample, [12]."""
         stamp = conv.s_to_stamp(m.t_s)
         out = []
-        for sensor in SENSORS:  # (the registry's order; layouts: its fields)
-            z = getattr(m, sensor.name)
+        for name, encode in self._encode:  # (the registry's order; layouts: its fields)
+            z = getattr(m, name)
             if z is not None:
-                out.append(self._encode[sensor.name](stamp, z, applied_torque))
+                out.append(encode(stamp, z, applied_torque))
         out.append(("clock", conv.clock_to_cdr(stamp)))
         return stamp, out
 
