@@ -325,6 +325,29 @@ class ChannelSpec:
     type_hash: str = ""
 
 
+def channel_specs(recorded: Sequence[str], type_hash: Callable[[str], str]) -> list[ChannelSpec]:
+    """The MCAP channels of the topics ``recorded``, in that order: each one's ros2msg
+    schema, the QoS the contract offers (rosbag2's ``offered_qos_profiles``) and its type
+    hash ``type_hash(topic)`` (RIHS01_<sha256>, "" unknown)."""
+    from tripod_msgs_py.mcap_schema import ros2msg_schema
+    from tripod_msgs_py.qos import topic_offered_qos_yaml
+    from tripod_msgs_py.topics import topic_type
+    specs = []
+    for topic in recorded:
+        schema = ros2msg_schema(topic_type(topic))
+        specs.append(ChannelSpec(topic=topic, schema_name=schema.name, schema_data=schema.data,
+                                 offered_qos_yaml=topic_offered_qos_yaml(topic),
+                                 type_hash=type_hash(topic)))
+    return specs
+
+
+def run_record(cfg: RecorderConfig, namespace: str, *, started_wall_ns: int) -> dict[str, str]:
+    """The ``tripod_run`` record: the run's inputs (``run_info``), when and what the
+    recorder recorded, and the namespace it recorded from (issue 18)."""
+    return {**parse_run_info(cfg.run_info), "started_wall_ns": str(started_wall_ns),
+            "recorder_topics": " ".join(cfg.topics), "namespace": namespace}
+
+
 @dataclass(frozen=True)
 class RecordingSummary:
     """What `McapRecordingWriter.close` wrote: path, messages per topic, log-time range (ns)."""
@@ -677,6 +700,46 @@ class RecordingSink:
             self.writer.add_metadata(metadata_name, {
                 **self.gaps.as_metadata(), **({"error": "; ".join(errors)} if errors else {})})
         return self.writer.close()
+
+
+def stop_summary(summary: RecordingSummary, gaps: SequenceGaps) -> str:
+    """What the recorder says when it stops: how many messages it wrote where, what it lost
+    per topic, what its publishers counted that never came."""
+    lost = {t: n for t, n in gaps.dropped.items() if n}
+    return f"wrote {summary.message_count} messages to {summary.path}" + (
+        f"; lost {sum(lost.values())} ({lost})" if lost else "; lost none") + (
+        f"; never received {gaps.silent} (published after the match, by their "
+        "publishers' counts)" if gaps.silent else "")
+
+
+class TruthGate:
+    """The recorder's start gate (issue 24): the truth, on whose subscription the simulator
+    starts its run (its start hold), is subscribed once every ``matched_first`` topic has a
+    publisher, or once ``wait_s`` passed since ``now_s`` (recording without the rest)."""
+
+    def __init__(self, matched_first: Sequence[str], wait_s: float, *, now_s: float):
+        self.matched_first, self.deadline_s = tuple(matched_first), now_s + wait_s
+
+    def check(self, now_s: float, publishers: Callable[[str], int]) -> list[str] | None:
+        """None: wait on; else open now, with the topics still without a publisher (``[]``:
+        every one matched; otherwise the wait is over, to be said)."""
+        waiting = [t for t in self.matched_first if publishers(t) < 1]
+        if waiting and now_s < self.deadline_s:
+            return None
+        return waiting
+
+
+def recover_command(cut: str, fixed: str) -> int:
+    """``tripod-record --recover CUT FIXED``: the exit code; what it recovered on stdout, or
+    why not on stderr."""
+    from tripod_bringup.recording import RecordingError
+    try:
+        s = recover(cut, fixed)
+    except RecordingError as exc:
+        print(f"tripod-record: {exc}", file=sys.stderr)
+        return 1
+    print(f"recovered {s.message_count} messages into {s.path}")
+    return 0
 
 
 def recover(src: str | Path, dst: str | Path, *, compression: str = "zstd") -> RecordingSummary:

@@ -304,7 +304,7 @@ class PlanClock:
         t0, dq, dqd = self._join
         T = self.ramp_s
         u = (t_s - t0) / T
-        if u >= 1.0:
+        if u >= 1.0 - 1e-9:  # (whole periods: a stamp's rounding is no time left)
             self._join = None  # joined: the plan's own from now on
             return ref
         u = max(u, 0.0)

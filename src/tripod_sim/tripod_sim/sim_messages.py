@@ -1,25 +1,31 @@
 """The simulator's outgoing messages, as CDR bytes rclpy publishes as they are (issue 24).
 
 Pure (the contract's conversions, no rclpy): sim_node only publishes what this builds. The
-order of `measurements` is the order they go out in: IMU and pose before /joint_states, which
-the estimator steps on, /clock after them (at the tick the estimator's work comes first, the
-other nodes' clock callbacks after).
+order of `measurements` is the order they go out in: the sensor registry's (SENSORS: IMU and
+pose before /joint_states, which the estimator steps on), /clock after them (at the tick the
+estimator's work comes first, the other nodes' clock callbacks after).
 """
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
 from tripod_msgs_py import conversions as conv
+from tripod_msgs_py.markers import RobotMarkers
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
-from tripod_scenario import SensorSpec
+from tripod_scenario import SENSORS, SensorSpec
+from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU
 from tripod_sim.sensors import Measurements
 
 
 class SimMessages:
     """Message builders made once for the sensor specification (its covariances)."""
 
-    def __init__(self, sensors: SensorSpec):
+    def __init__(self, sensors: SensorSpec, markers: RobotMarkers | None = None):
+        """``markers``: the robot's markers (`truth_markers`; None: none published)."""
         i, b = sensors.imu, sensors.base_pose
+        self.markers, self._last_markers = markers, None  # (t, MarkerArray) last sent
         self._joints = conv.JointStateOut(ACTUATED_JOINTS)
         self._truth = conv.JointStateOut(COORDINATES)
         self._dist = conv.JointStateOut(COORDINATES)
@@ -28,6 +34,21 @@ class SimMessages:
                                 linear_acceleration_cov=np.eye(3) * i.accel_std_m_s2 ** 2)
         self._pose = conv.PoseOut(np.diag([b.position_std_m ** 2] * 3
                                           + [b.orientation_std_rad ** 2] * 3))
+        # (key, CDR) of each sensor's sample, by its name in the registry
+        encode = {IMU.name: self._imu_cdr, BASE_POSE.name: self._pose_cdr,
+                  ENCODERS.name: self._encoders_cdr}
+        self._encode = [(sensor.name, encode[sensor.name]) for sensor in SENSORS]
+
+    def _imu_cdr(self, stamp, z, tau):
+        return "imu", self._imu.cdr(stamp, *IMU.split(z))
+
+    def _pose_cdr(self, stamp, z, tau):
+        return "pose", self._pose.cdr(stamp, *BASE_POSE.split(z))
+
+    def _encoders_cdr(self, stamp, z, tau):
+        position, velocity = ENCODERS.split(z)
+        return "joints", self._joints.cdr(stamp, position=position, velocity=velocity,
+                                          effort=tau)
 
     def measurements(self, m: Measurements, applied_torque: np.ndarray):
         """(stamp, [(key, CDR)]) of the sensors due in ``m``, then the clock; keys "imu",
@@ -35,17 +56,31 @@ class SimMessages:
         period that ended at the sample, [12]."""
         stamp = conv.s_to_stamp(m.t_s)
         out = []
-        if m.imu is not None:
-            z = m.imu  # [10]: quaternion wxyz, gyro, accelerometer
-            out.append(("imu", self._imu.cdr(stamp, z[:4], z[4:7], z[7:10])))
-        if m.base_pose is not None:  # [7]: position, quaternion wxyz
-            out.append(("pose", self._pose.cdr(stamp, m.base_pose[:3], m.base_pose[3:])))
-        if m.encoders is not None:  # [24]: positions, velocities
-            out.append(("joints", self._joints.cdr(
-                stamp, position=m.encoders[:12], velocity=m.encoders[12:],
-                effort=applied_torque)))
+        for name, encode in self._encode:  # (the registry's order; layouts: its fields)
+            z = getattr(m, name)
+            if z is not None:
+                out.append(encode(stamp, z, applied_torque))
         out.append(("clock", conv.clock_to_cdr(stamp)))
         return stamp, out
+
+    def analysis(self, t_s: float, stamp, plant, disturbance: Callable[[], np.ndarray], *,
+                 wanted: Callable[[str], bool]) -> list[tuple[str, object]]:
+        """[(key, message)] of the analysis topics at t_s for whoever subscribes now
+        (``wanted(key)``, asked per key: "truth", "dist", "markers"; a re-send serves one that
+        joined since): the plant's truth, the disturbance ``disturbance()`` of the coming
+        period, the robot's markers when due on the sim time (counted only when sent; the
+        same message again on a re-send of t_s)."""
+        out = []
+        if wanted("truth"):
+            out.append(("truth", self.truth(stamp, plant.q, plant.qd)))
+        if wanted("dist"):
+            out.append(("dist", self.disturbance(stamp, disturbance())))
+        if self.markers is not None and wanted("markers"):
+            if self.markers.due(t_s):
+                self._last_markers = (t_s, self.markers.to_msg(t_s, plant.q))
+            if self._last_markers is not None and self._last_markers[0] == t_s:
+                out.append(("markers", self._last_markers[1]))
+        return out
 
     def truth(self, stamp, q: np.ndarray, qd: np.ndarray) -> bytes:
         """/ground_truth/state: the plant's q [18] and q̇ [18]."""
