@@ -21,10 +21,18 @@ score (killed + timeout) / mutants, the score (killed + timeout) / (mutants − 
 and pass/fail of the score against TARGET; then the survivors that are not listed as
 equivalent. Their diffs, and the equivalent ones' with the reason, go to
 build/mutation/survivors.txt. Exit code 1 if a module is under TARGET.
+
+``--write-results`` (``make mutation`` passes it) records the run: each module's row, the
+commit it ran on (and whether src/, tests/, tools/ or config/ differed from it), the
+command, the date, the machine and the diffs of its open survivors go into
+docs/results/bench/mutation.json, replacing that module's entry and keeping the others (a
+subset run updates its own modules only), and docs/results/mutation_report.md is written anew
+from that file: every module of MODULES, with the ones never run said so.
 """
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import re
@@ -37,7 +45,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 STAGE = ROOT / "build" / "mutation"  # --stage changes it
 EQUIVALENT_FILE = ROOT / "tools" / "mutation_equivalent.txt"
-TARGET = 0.80  # issue 17: at least 80 % of the mutants killed in each module
+RESULTS_FILE = ROOT / "docs" / "results" / "bench" / "mutation.json"
+REPORT_FILE = ROOT / "docs" / "results" / "mutation_report.md"
+TARGET = 0.85  # issue 26: at least 85 % of the non-equivalent mutants killed in each module
 
 # module label -> file, relative to src/<package>/<package>
 MODULES = {
@@ -84,8 +94,8 @@ TIMEOUT_CONSTANT_S = 10.0
 # built it. In the staging copy every fixture is function-scoped: built for each test.
 WIDE_SCOPE = re.compile(r"@pytest\.fixture\(scope=\"(session|module)\"\)")
 # Data the selected tests read through paths relative to the repository (tests/data: the
-# golden files of tools/make_golden.py).
-DATA_DIRS = ("config", "tests/data")
+# golden files of tools/make_golden.py; tools: test_estimator_exactness imports make_golden).
+DATA_DIRS = ("config", "tests/data", "tools")
 
 # mutmut's exit-code classes (mutmut.stats.status_by_exit_code, mutmut 3.8)
 KILLED = {1, 3}
@@ -177,6 +187,9 @@ def main(argv=None) -> int:
                     help=f"the staging directory, made anew (default {STAGE.relative_to(ROOT)})")
     ap.add_argument("--report-only", action="store_true",
                     help="print the table of the last run in build/mutation without running")
+    ap.add_argument("--write-results", action="store_true",
+                    help=f"record the run in {RESULTS_FILE.relative_to(ROOT)} and write "
+                    f"{REPORT_FILE.relative_to(ROOT)} from it")
     args = ap.parse_args(argv)
     unknown = set(args.modules) - set(MODULES)
     if unknown:
@@ -187,6 +200,15 @@ def main(argv=None) -> int:
     if not args.report_only:
         tests = core_test_files({m.split(".")[0] for m in modules})
         stage(modules, tests)
+        # what the staging copy was made from, for the record (--write-results)
+        (STAGE / "source.json").write_text(json.dumps(
+            {"commit": git("rev-parse", "HEAD"),
+             "modified": git("status", "--porcelain", "--", "src", "tests", "tools",
+                             "config").splitlines(),
+             "command": " ".join(["tools/mutation.py", *(argv if argv is not None
+                                                         else sys.argv[1:])]),
+             "workers": args.workers, "test_files": tests,
+             "started": utc_now()}, indent=1))
         print(f"mutation: {len(modules)} modules against {len(tests)} core test files "
               f"({' '.join(t.removeprefix('tests/') for t in tests)}) in {STAGE}", flush=True)
         env = dict(os.environ)
@@ -197,12 +219,24 @@ def main(argv=None) -> int:
         if rc != 0:
             print(f"mutation: mutmut exited with {rc}", file=sys.stderr)
             return 2
-    return report(modules, time.monotonic() - t0, ran=not args.report_only)
+    return report(modules, time.monotonic() - t0, ran=not args.report_only,
+                  write_results=args.write_results)
 
 
-def report(modules: dict[str, str], elapsed_s: float, *, ran: bool) -> int:
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def utc_now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def report(modules: dict[str, str], elapsed_s: float, *, ran: bool,
+           write_results: bool = False) -> int:
     equivalent = load_equivalent()
     rows, failed, survivors_out, open_survivors, listed_alive = [], False, [], [], set()
+    open_diffs: dict[str, dict[str, str]] = {}
     for label, rel in modules.items():
         codes = results(label, rel)
         killed = sum(c in KILLED for c in codes.values())
@@ -227,7 +261,10 @@ def report(modules: dict[str, str], elapsed_s: float, *, ran: bool) -> int:
             else:
                 tag = "no tests" if codes[n] in NO_TESTS else "survived"
                 open_survivors.append(n)
-            survivors_out.append(f"### {n} ({tag})\n{show(n)}")
+            diff = show(n)
+            if n not in equivalent:
+                open_diffs.setdefault(label, {})[n] = f"({tag})\n{diff}"
+            survivors_out.append(f"### {n} ({tag})\n{diff}")
     (STAGE / "survivors.txt").write_text("\n".join(survivors_out))
     head = ("module", "mutants", "killed", "survived", "timeout", "no tests", "other",
             "equivalent", "raw %", "score %", f">= {100 * TARGET:.0f} %")
@@ -253,7 +290,93 @@ def report(modules: dict[str, str], elapsed_s: float, *, ran: bool) -> int:
           f"timeout, {total[4]} without a core test; {total[6]} of the survivors equivalent "
           f"({EQUIVALENT_FILE.relative_to(ROOT)})" + (f"; {elapsed_s / 60:.1f} min" if ran else ""))
     print(f"diffs of the survivors: {STAGE / 'survivors.txt'}")
+    if write_results:
+        record(rows, open_diffs, elapsed_s if ran else None)
     return 1 if failed else 0
+
+
+ROW_KEYS = ("mutants", "killed", "survived", "timeout", "no_tests", "other", "equivalent",
+            "raw_pct", "score_pct")
+
+
+def record(rows: list[tuple], open_diffs: dict[str, dict[str, str]],
+           elapsed_s: float | None) -> None:
+    """This run's modules into RESULTS_FILE (the others kept), then REPORT_FILE from it."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from bench_results import machine
+    source = json.loads((STAGE / "source.json").read_text())
+    data = json.loads(RESULTS_FILE.read_text()) if RESULTS_FILE.exists() else {}
+    entries = data.get("modules", {})
+    figures = {k: v for k, v in data.get("figures", {}).items()
+               if not any(k.startswith(r[0] + ".") for r in rows)}
+    for r in rows:
+        label, values = r[0], dict(zip(ROW_KEYS, r[1:10]))
+        values["raw_pct"], values["score_pct"] = float(values["raw_pct"]), float(
+            values["score_pct"])
+        entries[label] = {**values, "pass": values["score_pct"] >= 100 * TARGET,
+                          "commit": source["commit"], "modified": source["modified"],
+                          "command": f"nice -n 19 .venv/bin/python {source['command']}",
+                          "workers": source["workers"], "started": source["started"],
+                          "finished": utc_now(),
+                          "minutes": None if elapsed_s is None else round(elapsed_s / 60, 1),
+                          "test_files": len(source["test_files"]),
+                          "open_survivors": open_diffs.get(label, {})}
+        for k in ("mutants", "raw_pct", "score_pct"):
+            figures[f"{label}.{k}"] = values[k]
+    data = {"command": "make mutation (tools/mutation.py --write-results [MODULE ...])",
+            "measured": max(e["finished"] for e in entries.values()),
+            "machine": machine(),
+            "provenance": "each module's row from its own run of tools/mutation.py "
+                          "--write-results: the commit, command, date and open survivors "
+                          "under modules; figures '<module>.<column>' are those rows. The "
+                          "figures without a module name are the older run's, before issue "
+                          "24's compiled kernels, typed in by hand from the docs at ba9152e "
+                          "(date not recorded)",
+            "baseline": None, "target_pct": 100 * TARGET, "figures": figures,
+            "modules": {k: entries[k] for k in sorted(entries)}}
+    RESULTS_FILE.write_text(json.dumps(data, indent=1, ensure_ascii=False) + "\n")
+    REPORT_FILE.write_text(report_markdown(data))
+    print(f"wrote {RESULTS_FILE.relative_to(ROOT)} and {REPORT_FILE.relative_to(ROOT)}")
+
+
+def report_markdown(data: dict) -> str:
+    """The committed report: one row per module of MODULES, the open survivors' diffs."""
+    entries = data["modules"]
+    out = ["# Mutation scores of the loop's modules (`make mutation`)", "",
+           f"Written by `tools/mutation.py --write-results` from "
+           f"`{RESULTS_FILE.relative_to(ROOT)}`; do not edit. Each module's row is from its "
+           "own run (commit, date and command below); `make mutation` runs them all, "
+           "`make mutation MODULES=...` some. Mutants of `pytest -m core` (without the "
+           "tests DESELECT in tools/mutation.py lists); the score leaves out the survivors "
+           "argued equivalent in `tools/mutation_equivalent.txt`; a timeout counts as "
+           f"caught (mutmut's rule). Target: {data['target_pct']:.0f} % per module.", "",
+           "| module | mutants | killed | survived | timeout | no tests | equivalent | "
+           "raw % | score % | target | commit | run |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label in MODULES:
+        e = entries.get(label)
+        if e is None:
+            out.append(f"| {label} | not run | | | | | | | | | | |")
+            continue
+        commit = e["commit"][:7] + (" (modified)" if e["modified"] else "")
+        out.append(f"| {label} | {e['mutants']} | {e['killed']} | {e['survived']} | "
+                   f"{e['timeout']} | {e['no_tests']} | {e['equivalent']} | "
+                   f"{e['raw_pct']:.1f} | {e['score_pct']:.1f} | "
+                   f"{'pass' if e['pass'] else 'FAIL'} | {commit} | {e['started']}, "
+                   f"{e['minutes']} min, {e['workers']} worker(s) |")
+    out += ["", "Commands:", ""]
+    for cmd in sorted({e["command"] for e in entries.values()}):
+        mods = [k for k in MODULES if k in entries and entries[k]["command"] == cmd]
+        out.append(f"- `{cmd}`: {', '.join(mods)}")
+    out += ["", "## Survivors not argued equivalent", ""]
+    any_open = False
+    for label in MODULES:
+        for name, diff in entries.get(label, {}).get("open_survivors", {}).items():
+            any_open = True
+            out += [f"### {name}", "", "```diff", diff.rstrip(), "```", ""]
+    if not any_open:
+        out.append("None.")
+    return "\n".join(out).rstrip() + "\n"
 
 
 if __name__ == "__main__":
