@@ -100,6 +100,20 @@ def test_planned_contact_points_stay_on_the_ground_and_move_only_by_rolling(robo
     assert np.linalg.norm(rolled, axis=1).max() > 1e-3
 
 
+def test_planned_contact_points_are_the_feet_one_radius_down_on_the_ground(robot, ref):
+    """The fast part of the test above (deselected from `make mutation` for its length): the
+    planned contact point is the foot centre of the plan's q moved down by the foot radius,
+    on the flat ground (z = 0 to the IK's rounding, 1e-9 m as above)."""
+    for t in (0.0, SC.arm_start_s + 0.5 * SC.arm_duration_s, SC.duration_s):
+        p = ref.planned_contact_points(t)
+        centres = robot.feet_fk(ref.at(t).q)
+        assert p.shape == (3, 3)
+        np.testing.assert_array_equal(p[:, 0:2], centres[:, 0:2])
+        np.testing.assert_allclose(p[:, 2], centres[:, 2] - robot.foot_radius, rtol=0,
+                                   atol=1e-15)
+        np.testing.assert_allclose(p[:, 2], 0.0, atol=1e-9)
+
+
 def _omega(robot, data, body, jacr, qd):
     mujoco.mj_jacBody(robot.mj, data, None, jacr, body)
     return jacr @ qd
