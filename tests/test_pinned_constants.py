@@ -7,6 +7,7 @@ tools/make_golden.py), so that a changed constant, a stretched window or a flipp
 fails here by name, whatever the closed-loop tests tolerate. A deliberate change of one of
 them changes this file with it, in the same commit.
 """
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,30 @@ def test_the_disturbance_at_the_edges_of_its_windows(scenario, t_s, torque_nm):
     assert d[HIP_YAW_1] == torque_nm
     others = np.delete(d, HIP_YAW_1)
     np.testing.assert_array_equal(others, 0.0)  # leg 1's hip yaw only
+
+
+def test_the_windows_add_where_they_overlap_on_the_configured_joint(scenario):
+    """A load starting inside the shock adds to it (3 + 1.5 N m), on whichever joint the
+    scenario names; the sums of binary fractions here are exact."""
+    knee = dataclasses.replace(scenario, load_start_s=1.125, disturbance_joint="leg2_knee")
+    schedule = DisturbanceSchedule(knee)
+    index = COORDINATES.index("leg2_knee")
+    assert schedule.index == index
+    for t_s, torque_nm in ((1.0, 3.0), (1.125, 4.5), (1.25 - EPS_S, 4.5), (1.25, 1.5)):
+        d = schedule.at(t_s)
+        assert schedule.torque(t_s) == torque_nm and d[index] == torque_nm
+        np.testing.assert_array_equal(np.delete(d, index), 0.0)
+
+
+def test_a_disabled_schedule_is_zero_and_a_bad_joint_is_named(scenario):
+    off = DisturbanceSchedule(scenario, enabled=False)
+    assert off.enabled is False
+    for t_s in (0.0, 1.0, 1.5, 7.3):
+        assert off.torque(t_s) == 0.0
+        np.testing.assert_array_equal(off.at(t_s), np.zeros(len(COORDINATES)))
+    with pytest.raises(ValueError) as e:
+        DisturbanceSchedule(dataclasses.replace(scenario, disturbance_joint="leg4_knee"))
+    assert str(e.value) == f"disturbance_joint must be one of {COORDINATES}, got 'leg4_knee'"
 
 
 def test_the_plant_gets_the_shock_for_125_periods_and_the_load_from_period_750(scenario):
