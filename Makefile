@@ -7,7 +7,7 @@
 # make tune: every law tuned with the same budget (config/tune.yaml, Optuna on a LocalCluster),
 #   judged on held-out cells: tune/ (study.db, report.md) and the gains in config/tuned/
 # make mutation: the mutation score of the mathematical cores against `pytest -m core`
-#   (tools/mutation.py, mutmut; slow, not part of CI)
+#   (tools/mutation.py, mutmut; slow, not part of CI), recorded in docs/results/mutation_report.md
 # Each creates .venv from the pinned requirements.txt on first use.
 
 PYTHON ?= python3
@@ -53,8 +53,9 @@ test: $(STAMP)
 	$(PY) -m pytest tests
 
 # MUTATION_WORKERS: mutants tested at once (default 2); MODULES: a subset, e.g. tripod_estimator.ukf
+# (their rows of docs/results/mutation_report.md are replaced, the others kept)
 mutation: $(STAMP)
-	$(PY) tools/mutation.py $(if $(MUTATION_WORKERS),--workers $(MUTATION_WORKERS)) $(MODULES)
+	$(PY) tools/mutation.py --write-results $(if $(MUTATION_WORKERS),--workers $(MUTATION_WORKERS)) $(MODULES)
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done

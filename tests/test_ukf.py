@@ -263,6 +263,50 @@ def test_stance_dynamics_obey_the_constrained_equations_of_motion(robot, standin
     assert np.abs(x1[9:15] - x[9:15]).max() < 1e-6  # the feet stay (they only roll)
 
 
+def test_stance_dynamics_step_is_its_equations_term_by_term(robot, standing):
+    """(1): v̇ is the constrained q̈'s base and arm rows at x's (q, q̇) under Sᵀτ, bit for bit
+    (the same solve), also for a second torque at the same state (the kept terms); (2): v⁺ =
+    v + T (v̇ + a), a⁺ = a, c⁺ = c + T (v + v⁺)/2 on the base and the arm, h⁺ = h. The sums
+    are the kernel's in another order: 1e-15 of values of order 1."""
+    q, qd, tau = standing
+    T = 0.002
+    dyn = StanceDynamics(robot, period_s=T)
+    c, v = dyn.kinematics.stance_of(q, qd)
+    x = np.concatenate([c[0], v[0] + 0.01, np.linspace(-1.0, 1.0, 9)])  # moving, a ≠ 0
+    qx, qdx = dyn.generalized(x)
+    for torque in (tau, tau + 0.5):
+        f = np.zeros(NQ)
+        f[6:] = torque
+        qdd, _ = constrained_acceleration(robot.terms(robot.make_data(), qx, qdx), f)
+        np.testing.assert_array_equal(dyn.acceleration(x, torque),
+                                      np.concatenate([qdd[0:6], qdd[15:18]]))
+    vdot = dyn.acceleration(x, tau)
+    heights = np.array([0.01, -0.02, 0.03])
+    X = np.stack([x, x + 1e-4])
+    for layout in (X, np.concatenate([X, np.tile(heights, (2, 1))], axis=1)):
+        out = dyn.propagate(layout, vdot)
+        v0, a = layout[:, 15:24], layout[:, 24:33]
+        v1 = v0 + T * (vdot + a)
+        np.testing.assert_allclose(out[:, 15:24], v1, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(out[:, 24:33], a)
+        np.testing.assert_allclose(out[:, 0:9], layout[:, 0:9] + T * 0.5 * (v0 + v1),
+                                   rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(out[:, 33:], layout[:, 33:])
+    np.testing.assert_array_equal(dyn.step(x, tau), dyn.propagate(x[None], vdot)[0])
+
+
+def test_stance_dynamics_name_bad_shapes(robot):
+    dyn = StanceDynamics(robot, period_s=0.002)
+    with pytest.raises(ValueError) as e:
+        dyn.generalized(np.zeros(23))
+    assert str(e.value) == "x: expected a vector of at least 24, got (23,)"
+    with pytest.raises(ValueError) as e:
+        dyn.propagate(np.zeros((2, 34)), np.zeros(9))
+    assert str(e.value) == "X [N, 33 or 36] and vdot [9] expected, got (2, 34), (9,)"
+    with pytest.raises(ValueError, match=r"got \(2, 33\), \(8,\)"):
+        dyn.propagate(np.zeros((2, 33)), np.zeros(8))
+
+
 def test_stance_dynamics_predict_the_plant_over_a_period(robot, standing):
     # the rigid-contact model against the plant's soft contacts and two 1 ms steps, from a
     # moving state: the velocity after one period agrees to a fraction of the process noise

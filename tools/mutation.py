@@ -364,6 +364,10 @@ def report_markdown(data: dict) -> str:
                    f"{e['raw_pct']:.1f} | {e['score_pct']:.1f} | "
                    f"{'pass' if e['pass'] else 'FAIL'} | {commit} | {e['started']}, "
                    f"{e['minutes']} min, {e['workers']} worker(s) |")
+    if any(label not in entries for label in MODULES):
+        out += ["", "A module *not run* has no row of this record yet (the modules before "
+                "issue 26 were last scored before issue 24's compiled kernels, by a run not "
+                "committed: docs/mathematics.md quotes its figures)."]
     out += ["", "Commands:", ""]
     for cmd in sorted({e["command"] for e in entries.values()}):
         mods = [k for k in MODULES if k in entries and entries[k]["command"] == cmd]
@@ -373,7 +377,8 @@ def report_markdown(data: dict) -> str:
     for label in MODULES:
         for name, diff in entries.get(label, {}).get("open_survivors", {}).items():
             any_open = True
-            out += [f"### {name}", "", "```diff", diff.rstrip(), "```", ""]
+            tag, _, body = diff.partition("\n")
+            out += [f"### {name} {tag}", "", "```diff", body.rstrip(), "```", ""]
     if not any_open:
         out.append("None.")
     return "\n".join(out).rstrip() + "\n"
