@@ -139,7 +139,9 @@ def stage(modules: dict[str, str], tests: list[str]) -> None:
         + 'source_paths = ["src"]\n'
         + f"only_mutate = [{only}]\n"
         + f"also_copy = [{', '.join(repr(d).replace(chr(39), chr(34)) for d in DATA_DIRS)}]\n"
-        + 'pytest_add_cli_args = ["-m", "core", "-p", "no:cacheprovider"'
+        # no pytest-timeout: its 300 s of wall time is a limit a traced test can pass on a
+        # loaded machine (failing the stats run); mutmut's own CPU-time limit catches a hang
+        + 'pytest_add_cli_args = ["-m", "core", "-p", "no:cacheprovider", "--timeout", "0"'
         + "".join(f', "--deselect", "{t}"' for t in DESELECT) + "]\n"
         + f"timeout_multiplier = {TIMEOUT_MULTIPLIER}\n"
         + f"timeout_constant = {TIMEOUT_CONSTANT_S}\n"
