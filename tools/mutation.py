@@ -189,6 +189,11 @@ def main(argv=None) -> int:
                     help=f"the staging directory, made anew (default {STAGE.relative_to(ROOT)})")
     ap.add_argument("--report-only", action="store_true",
                     help="print the table of the last run in build/mutation without running")
+    ap.add_argument("--tests", nargs="+", metavar="FILE",
+                    help="only these core test files (default: every core test file that "
+                    "imports a mutated package). Fewer tests can only kill fewer mutants, so "
+                    "the score is a lower bound of the default run's; the stats run (every "
+                    "selected test traced once) is that much shorter")
     ap.add_argument("--write-results", action="store_true",
                     help=f"record the run in {RESULTS_FILE.relative_to(ROOT)} and write "
                     f"{REPORT_FILE.relative_to(ROOT)} from it")
@@ -200,7 +205,10 @@ def main(argv=None) -> int:
     STAGE = args.stage.resolve()
     t0 = time.monotonic()
     if not args.report_only:
-        tests = core_test_files({m.split(".")[0] for m in modules})
+        tests = args.tests or core_test_files({m.split(".")[0] for m in modules})
+        missing = [t for t in tests if not (ROOT / t).is_file()]
+        if missing:
+            ap.error(f"--tests: no file {missing} (paths relative to the repository)")
         stage(modules, tests)
         # what the staging copy was made from, for the record (--write-results)
         (STAGE / "source.json").write_text(json.dumps(
@@ -321,7 +329,7 @@ def record(rows: list[tuple], open_diffs: dict[str, dict[str, str]],
                           "workers": source["workers"], "started": source["started"],
                           "finished": utc_now(),
                           "minutes": None if elapsed_s is None else round(elapsed_s / 60, 1),
-                          "test_files": len(source["test_files"]),
+                          "test_files": source["test_files"],
                           "open_survivors": open_diffs.get(label, {})}
         for k in ("mutants", "raw_pct", "score_pct"):
             figures[f"{label}.{k}"] = values[k]
@@ -339,6 +347,15 @@ def record(rows: list[tuple], open_diffs: dict[str, dict[str, str]],
     RESULTS_FILE.write_text(json.dumps(data, indent=1, ensure_ascii=False) + "\n")
     REPORT_FILE.write_text(report_markdown(data))
     print(f"wrote {RESULTS_FILE.relative_to(ROOT)} and {REPORT_FILE.relative_to(ROOT)}")
+
+
+def tests_of(entry: dict) -> str:
+    """The test selection of a row: the default one, or the --tests files named."""
+    files = entry["test_files"]
+    if "--tests" not in entry["command"]:
+        return f"{len(files)} core test files"
+    return "only " + " ".join(f"`{f.removeprefix('tests/')}`" for f in files) + \
+        " (a lower bound)"
 
 
 def report_markdown(data: dict) -> str:
@@ -365,7 +382,7 @@ def report_markdown(data: dict) -> str:
                    f"{e['timeout']} | {e['no_tests']} | {e['equivalent']} | "
                    f"{e['raw_pct']:.1f} | {e['score_pct']:.1f} | "
                    f"{'pass' if e['pass'] else 'FAIL'} | {commit} | {e['started']}, "
-                   f"{e['minutes']} min, {e['workers']} worker(s) |")
+                   f"{e['minutes']} min, {e['workers']} worker(s), {tests_of(e)} |")
     if any(label not in entries for label in MODULES):
         out += ["", "A module *not run* has no row of this record yet (the modules before "
                 "issue 26 were last scored before issue 24's compiled kernels, by a run not "
