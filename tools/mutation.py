@@ -360,7 +360,7 @@ def tests_of(entry: dict) -> str:
 
 def report_markdown(data: dict) -> str:
     """The committed report: one row per module of MODULES, the open survivors' diffs."""
-    entries = data["modules"]
+    entries = data.get("modules", {})
     out = ["# Mutation scores of the loop's modules (`make mutation`)", "",
            f"Written by `tools/mutation.py --write-results` from "
            f"`{RESULTS_FILE.relative_to(ROOT)}`; do not edit. Each module's row is from its "
@@ -368,7 +368,7 @@ def report_markdown(data: dict) -> str:
            "`make mutation MODULES=...` some. Mutants of `pytest -m core` (without the "
            "tests DESELECT in tools/mutation.py lists); the score leaves out the survivors "
            "argued equivalent in `tools/mutation_equivalent.txt`; a timeout counts as "
-           f"caught (mutmut's rule). Target: {data['target_pct']:.0f} % per module.", "",
+           f"caught (mutmut's rule). Target: {100 * TARGET:.0f} % per module.", "",
            "| module | mutants | killed | survived | timeout | no tests | equivalent | "
            "raw % | score % | target | commit | run |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
