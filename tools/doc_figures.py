@@ -263,7 +263,7 @@ CONSTANTS = [
     (r"= 1\.5 × the disturbanc|= 1\.5 ε|ds/dt = −100 s|a 2 ms grid|arm joints 1 and 3 to 90°|"
      r"the next 500 periods|"
      r"encoders 500 Hz, 1 mrad, 0\.1 rad/s; IMU 250 Hz; base pose 100 Hz, 1 mm|"
-     r"target 80 %|targets are below 0\.5 and 0\.3|bounds it at 0\.7 mm|"
+     r"target 85 %|targets are below 0\.5 and 0\.3|bounds it at 0\.7 mm|"
      r"queues of 1000 per topic, 2 s at 500 Hz|in 2 ms batches|every 0\.1 s|\(default 4 s\)|"
      r"\(2 s\)|stretched 0\.25 s|beyond 0\.1 s",
      "the shipped gains' rule, the sensor defaults, node and recorder parameters, the tests' "
