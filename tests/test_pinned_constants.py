@@ -77,6 +77,11 @@ def test_the_windows_add_where_they_overlap_on_the_configured_joint(scenario):
         d = schedule.at(t_s)
         assert schedule.torque(t_s) == torque_nm and d[index] == torque_nm
         np.testing.assert_array_equal(np.delete(d, index), 0.0)
+    # torques given as integers (the scenario accepts them) still sum to a float: the shock
+    # adds to the 0.0 it starts from, not replaces it
+    whole = DisturbanceSchedule(dataclasses.replace(knee, shock_torque_nm=3, load_torque_nm=1))
+    assert type(whole.torque(1.0)) is float and whole.torque(1.0) == 3.0
+    assert type(whole.torque(1.125)) is float and whole.torque(1.125) == 4.0
 
 
 def test_a_disabled_schedule_is_zero_and_a_bad_joint_is_named(scenario):

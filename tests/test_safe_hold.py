@@ -80,6 +80,9 @@ def test_the_model_free_modes():
     assert np.abs(safe_torque("damping", qd, 1.5, limits)).max() == 2.0  # saturated ends
     zero = safe_torque("zero_torque", qd, 1.5, limits)
     assert zero.shape == (NU,) and not zero.any()
+    # integer rates (a list of ints) still give a float64 command, as the message needs
+    ints = safe_torque("zero_torque", [0] * NU, 1.5, limits)
+    assert ints.dtype == np.float64 and ints.shape == (NU,)
 
 
 def test_the_safe_action_takes_the_joint_rates_of_the_last_estimate(parts):
