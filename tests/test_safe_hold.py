@@ -68,6 +68,8 @@ def test_the_stance_hold_saturates_at_the_motor_limits(parts):
     r = ref.at(0.0)
     far = np.concatenate([r.q[ACTUATED] + 10.0, r.qd[ACTUATED] - 10.0])  # 400 N m asked
     np.testing.assert_array_equal(hold.torque(0.0, far), -robot.torque_limits)
+    other_way = np.concatenate([r.q[ACTUATED] - 10.0, r.qd[ACTUATED] + 10.0])
+    np.testing.assert_array_equal(hold.torque(0.0, other_way), robot.torque_limits)
 
 
 def test_the_model_free_modes():
