@@ -1,8 +1,8 @@
-"""tripod_description.arrays: the one shape check of the array inputs."""
+"""tripod_common.shapes: the one shape check of the array inputs."""
 import numpy as np
 import pytest
 
-from tripod_description.arrays import as_shape
+from tripod_common.shapes import as_shape
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 

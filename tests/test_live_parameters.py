@@ -22,10 +22,10 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from test_controller_node import Feeder, _clock, _estimate, _state
 
+from tripod_common.params import LiveParameters, build_sections
 from tripod_controller.config import node_parameters
 from tripod_controller.laws import DhsmcConfig, DhsmcLaw, IdConfig, IsmcConfig, IsmcLaw
 from tripod_controller.reference import Reference
-from tripod_msgs_py.params import LiveParameters, build_sections
 from tripod_sim.simulation import SimConfig
 
 T0_S = 1.0

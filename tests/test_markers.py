@@ -7,8 +7,9 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
+from tripod_common.errors import MessageError
+from tripod_common.schedule import RateSchedule
 from tripod_description import GEOM_KINDS, rpy_matrix
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import (
     ESTIMATE_ALPHA,
     MarkersConfig,
@@ -16,7 +17,6 @@ from tripod_msgs_py.markers import (
     robot_markers_to_msg,
     truth_markers,
 )
-from tripod_msgs_py.schedule import RateSchedule
 from tripod_scenario.scenario import ScenarioConfig
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

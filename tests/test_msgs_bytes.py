@@ -28,9 +28,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from test_mcap_schema import fields_equal
 
+from tripod_common.errors import MessageError
 from tripod_msgs_py import cdr, mcap_schema
 from tripod_msgs_py import conversions as conv
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

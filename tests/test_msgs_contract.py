@@ -18,9 +18,9 @@ from sensor_msgs.msg import Imu, JointState, TimeReference
 from visualization_msgs.msg import MarkerArray
 
 import tripod_description
+from tripod_common.errors import REASONS, MessageError
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import names, topics
-from tripod_msgs_py.errors import REASONS, MessageError
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
@@ -189,7 +189,7 @@ def test_check_stamp():
 
 
 def test_clock_guard_takes_the_simulators_clock_and_refuses_far_jumps():
-    from tripod_msgs_py.stamps import MAX_SIM_SPEED, ClockGuard
+    from tripod_common.stamps import MAX_SIM_SPEED, ClockGuard
     g = ClockGuard(0.5)
     assert g.take(7.0, wall_s=100.0) is False  # the first clock: joined a running simulation
     assert g.take(7.002, wall_s=100.001) is False
@@ -206,7 +206,7 @@ def test_clock_guard_takes_the_simulators_clock_and_refuses_far_jumps():
 def test_clock_guard_takes_a_clock_going_back_only_after_a_new_run_is_announced():
     """Only the simulator resets a run (DESIGN.md section 8, issue 11): a valid past /clock
     from anyone else changes nothing."""
-    from tripod_msgs_py.stamps import ClockGuard
+    from tripod_common.stamps import ClockGuard
     g = ClockGuard(0.5)
     g.take(3.0, wall_s=0.0)
     with pytest.raises(MessageError, match="announced no new run") as err:

@@ -218,8 +218,8 @@ def test_the_clock_guard_takes_what_the_simulator_could_have_run_and_resets_once
     simulator announced a newer run, and then taken as a reset exactly once."""
     import pytest
 
-    from tripod_msgs_py.errors import MessageError
-    from tripod_msgs_py.stamps import ClockGuard
+    from tripod_common.errors import MessageError
+    from tripod_common.stamps import ClockGuard
     guard = ClockGuard(0.5, max_speed=100.0)
     guard.announce(1000)                         # the run the node joins
     assert guard.take(1.0, wall_s=0.0) is False  # the first clock is taken as it comes

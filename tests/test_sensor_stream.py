@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
+from tripod_common.errors import MessageError
 from tripod_description import ACTUATED, RobotModel
 from tripod_estimator.odometry import quat_from_rpy
 from tripod_estimator.stream import SensorStream
-from tripod_msgs_py.errors import MessageError
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 

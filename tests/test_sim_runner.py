@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
+from tripod_common.errors import MessageError
 from tripod_msgs_py import conversions as conv
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.pacing import (

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from tripod_msgs_py.errors import MessageError
+from tripod_common.errors import MessageError
 from tripod_sim.pacing import TickPacer
 from tripod_sim.simulation import (
     STARTUP_RESEND_S,

@@ -21,9 +21,9 @@ import pytest
 
 from tripod_bringup import launch
 from tripod_bringup.sweep_grid import SweepBase
+from tripod_common.params import ROS_BUILTIN_PARAMETERS, build_sections, read_params
 from tripod_controller.gain_condition import LEG_JOINTS, epsilon, switching_gain, violations
 from tripod_controller.laws import CONTROLLERS, load_law_params
-from tripod_msgs_py.params import ROS_BUILTIN_PARAMETERS, build_sections, read_params
 from tripod_scenario import ScenarioConfig, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]

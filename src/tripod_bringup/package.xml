@@ -10,12 +10,13 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>tripod_common</exec_depend>
+  <exec_depend>tripod_controller</exec_depend>
   <exec_depend>tripod_description</exec_depend>
+  <exec_depend>tripod_estimator</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>
   <exec_depend>tripod_sim</exec_depend>
-  <exec_depend>tripod_estimator</exec_depend>
-  <exec_depend>tripod_controller</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

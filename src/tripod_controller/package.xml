@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>

@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>

@@ -18,6 +18,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

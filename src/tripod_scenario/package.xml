@@ -7,8 +7,8 @@
   <maintainer email="maintainers@tripod-stack.invalid">tripod stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
-  <exec_depend>tripod_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

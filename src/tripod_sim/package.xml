@@ -9,9 +9,10 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
-  <exec_depend>tripod_scenario</exec_depend>  <!-- the shared scenario and sensors -->
+  <exec_depend>tripod_scenario</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -34,11 +34,11 @@ from tripod_bringup.metrics import (  # noqa: F401 (the analysis API re-exports 
     settling_time,
 )
 from tripod_bringup.recording import RecorderAccount, Recording, RecordingError, open_recording
+from tripod_common.errors import MessageError
+from tripod_common.stamps import NS_PER_S
 from tripod_description import RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
-from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.stamps import NS_PER_S
 from tripod_scenario.scenario import ScenarioConfig
 
 STAMP_KEY_US = 1e6  # stamps are matched at 1 us resolution (sim stamps are ms multiples)

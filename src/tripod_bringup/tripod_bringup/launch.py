@@ -57,10 +57,10 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from tripod_bringup.version import add_version_argument
+from tripod_common.params import ParameterError, build_sections, read_params
 from tripod_controller.laws import CONTROLLERS
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.params import ParameterError, build_sections, read_params
 from tripod_msgs_py.ros_runtime import (
     EXIT_SECOND_RUN,
     PARENT_ENV,

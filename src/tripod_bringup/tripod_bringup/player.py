@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 from tripod_bringup.recording import RecordedMessage, Recording
-from tripod_msgs_py.stamps import NS_PER_S
+from tripod_common.stamps import NS_PER_S
 from tripod_msgs_py.topics import CLOCK
 
 

@@ -17,8 +17,8 @@ from rclpy.node import Node
 
 from tripod_bringup.player import PlayerConfig, due, parse_remaps, playback
 from tripod_bringup.recording import RecordingError, open_recording
+from tripod_common.params import ParameterError
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.params import ParameterError
 from tripod_msgs_py.ros_runtime import declare_config, node_options, run
 
 TICK_S = 0.001  # timer period of the pacing loop

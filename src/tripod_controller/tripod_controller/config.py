@@ -5,15 +5,15 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from tripod_controller.laws import CONFIGS, CONTROLLERS, make_law
-from tripod_controller.safe_hold import SAFE_MODES
-from tripod_msgs_py.params import (
+from tripod_common.params import (
     ROS_BUILTIN_PARAMETERS,
     ParameterError,
     build_sections,
     defaults_as_parameters,
     finite_positive,
 )
+from tripod_controller.laws import CONFIGS, CONTROLLERS, make_law
+from tripod_controller.safe_hold import SAFE_MODES
 from tripod_scenario import ScenarioConfig
 
 

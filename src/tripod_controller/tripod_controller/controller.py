@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from tripod_common.shapes import as_shape
 from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics
 from tripod_controller.laws import DISTURBANCE_BOUND, make_law
 from tripod_controller.reference import Reference, ReferenceTrajectory
 from tripod_controller.supervisor import PlanClock
 from tripod_description import ACTUATED, NQ, NU, RobotModel
-from tripod_description.arrays import as_shape
 from tripod_description.stance import NV, StanceKinematics
 from tripod_description.stance_dynamics import A, StanceDynamics, V
 from tripod_scenario import ScenarioConfig

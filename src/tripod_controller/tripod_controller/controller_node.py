@@ -18,12 +18,13 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from tripod_common.errors import MessageError
+from tripod_common.stamps import RESET_MAX_LEAD_S
 from tripod_controller.config import law_gain_names, node_parameters, parameter_defaults
 from tripod_controller.supervised import Notice, SupervisedControl
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_msgs_py.ros_runtime import (
     MujocoReport,
@@ -38,7 +39,6 @@ from tripod_msgs_py.ros_runtime import (
     run,
     steady_timer,
 )
-from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds

@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgeqrf, dorgqr, dposv, dtrtri
 
+from tripod_common.shapes import as_shape
 from tripod_controller import id_kernel
 from tripod_description import N_CONTACT, NQ, NU, RigidBodyTerms, RobotModel
-from tripod_description.arrays import as_shape
 
 RCOND = 1e-8  # singular values of P Sᵀ are about 1 or about 1e-15 (issue 3); 1e-15 kept one
 TANGENTIAL_ROWS = np.array([0, 1, 3, 4, 6, 7])  # x, y of each foot in λ [9]

@@ -23,10 +23,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
+from tripod_common.params import read_params
+from tripod_common.shapes import as_shape
 from tripod_controller.reference import Reference
 from tripod_description import NQ
-from tripod_description.arrays import as_shape
-from tripod_msgs_py.params import read_params
 
 CONTROLLERS = ("dhsmc", "ismc", "id")
 NODE_NAME = "controller_node"

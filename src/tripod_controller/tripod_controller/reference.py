@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from tripod_common.shapes import as_shape
 from tripod_description import ACTUATED, ARM, NQ, RobotModel
-from tripod_description.arrays import as_shape
 from tripod_description.stance import FEET, StanceKinematics, ground_under_feet
 from tripod_scenario import ScenarioConfig
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tripod_msgs_py.stamps import check_stamp_order
+from tripod_common.stamps import check_stamp_order
 
 
 class Command(enum.Enum):
@@ -105,7 +105,7 @@ class Supervisor:
 
     def check_stamp(self, t_s: float, *, max_future_s: float) -> None:
         """Raise MessageError ("stamp") for an estimate older than the newest taken or more
-        than max_future_s ahead of it and of the clock (`tripod_msgs_py.stamps`)."""
+        than max_future_s ahead of it and of the clock (`tripod_common.stamps`)."""
         last = self.last_estimate_s
         check_stamp_order(t_s, last_s=last - 1e-9 if math.isfinite(last) else None,
                           now_s=self.clock_s, max_future_s=max_future_s)

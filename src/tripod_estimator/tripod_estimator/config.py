@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from tripod_msgs_py.params import load_config
+from tripod_common.params import load_config
 from tripod_scenario import SensorSpec
 
 NODE_KEY = "estimator_node"

@@ -20,6 +20,8 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
+from tripod_common.errors import MessageError
+from tripod_common.params import build_sections
 from tripod_description import RobotModel
 from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
 from tripod_estimator.estimator import Estimator
@@ -29,10 +31,8 @@ from tripod_estimator.stream import STAMP_MAX_FUTURE_S, SensorStream
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, estimate_markers
 from tripod_msgs_py.names import COORDINATES
-from tripod_msgs_py.params import build_sections
 from tripod_msgs_py.ros_runtime import (
     MujocoReport,
     PublishCounts,

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tripod_common.quaternions import quat_multiply
 from tripod_description import rpy_matrix
-from tripod_description.quaternions import quat_multiply
 from tripod_estimator.rotations import body_rate_matrix
 from tripod_msgs_py import conversions as conv
 

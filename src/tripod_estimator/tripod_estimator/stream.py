@@ -37,9 +37,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripod_common.stamps import RESET_MAX_LEAD_S, check_stamp_order
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.passthrough import RawStateAssembler
-from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
 
 STAMP_EPS_S = 1e-7         # stamps closer than this are the same sample
 STAMP_MAX_FUTURE_S = 0.5   # sim s a stamp may lead the clock or the last step (250 periods)
@@ -70,7 +70,7 @@ class Estimate:
 class SensorStream:
     """Feeds ``ukf`` (or, when None, the raw pass-through ``raw``) from arriving samples.
 
-    Every method raises tripod_msgs_py.errors.MessageError ("stamp") for a sample more than
+    Every method raises tripod_common.errors.MessageError ("stamp") for a sample more than
     STAMP_MAX_FUTURE_S ahead of the last step or of ``now_s`` (the node's sim clock, None
     without one), and for an encoder sample older than the last step; an IMU or pose sample
     older than the last step is late (dropped and counted) up to LATE_MAX_S behind it.

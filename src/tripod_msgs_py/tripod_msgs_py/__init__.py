@@ -10,6 +10,3 @@ Modules (import them directly; none needs ``rclpy.init``):
   ``rclpy.qos``; no node code).
 - `mcap_schema`: ``ros2msg`` schema names and complete definitions for MCAP.
 """
-from tripod_msgs_py.errors import REASONS, MessageError
-
-__all__ = ["MessageError", "REASONS"]

@@ -27,8 +27,8 @@ import struct
 from dataclasses import dataclass
 from typing import Sequence
 
-from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.stamps import NS_PER_S, ns_to_s
+from tripod_common.errors import MessageError
+from tripod_common.stamps import NS_PER_S, ns_to_s
 
 _CDR_ENCAPSULATIONS = {b"\x00\x00": ">", b"\x00\x01": "<"}  # CDR_BE, CDR_LE (XCDR1 plain)
 # Types that start with a sequence of stamped messages instead of a stamp: their stamp is the

@@ -34,10 +34,10 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, TimeReference
 
+from tripod_common.errors import MessageError
+from tripod_common.stamps import NS_PER_S, ns_to_s
 from tripod_msgs_py import cdr
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES, canonical_permutation
-from tripod_msgs_py.stamps import NS_PER_S, ns_to_s
 
 QUAT_NORM_TOL = 1e-3  # |‖q‖ − 1| accepted on input; float32 IMUs round to ~1e-7, so ample
 # |value| accepted in an incoming state, command or sensor field: nothing of this robot comes

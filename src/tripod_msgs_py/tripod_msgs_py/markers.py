@@ -26,11 +26,11 @@ import numpy as np
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
+from tripod_common.errors import MessageError
+from tripod_common.params import finite_nonnegative
+from tripod_common.schedule import RateSchedule
 from tripod_description import GeomShapes, RobotModel
 from tripod_msgs_py.conversions import WORLD_FRAME, StampLike, _out_array, _stamp
-from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.params import finite_nonnegative
-from tripod_msgs_py.schedule import RateSchedule
 
 TRUTH_NS = "truth"
 ESTIMATE_NS = "estimate"

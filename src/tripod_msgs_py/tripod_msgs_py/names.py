@@ -13,6 +13,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from tripod_common.errors import MessageError
 from tripod_description.robot_model import (
     ACTUATED,
     ACTUATED_JOINTS,
@@ -22,7 +23,6 @@ from tripod_description.robot_model import (
     NQ,
     NU,
 )
-from tripod_msgs_py.errors import MessageError
 
 __all__ = [
     "ACTUATED", "ACTUATED_JOINTS", "BASE", "BASE_COORDINATES", "COORDINATES", "NQ", "NU",

@@ -22,8 +22,8 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
+from tripod_common.stamps import NS_PER_S
 from tripod_msgs_py import topics
-from tripod_msgs_py.stamps import NS_PER_S
 
 SENSOR_DEPTH = 10
 STATE_DEPTH = 10

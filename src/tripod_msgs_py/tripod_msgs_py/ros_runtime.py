@@ -31,14 +31,15 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from tripod_msgs_py import topics
-from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.params import (
+from tripod_common.errors import MessageError
+from tripod_common.params import (
     LiveParameters,
     ParameterError,
     build_sections,
     defaults_as_parameters,
 )
+from tripod_common.stamps import ClockGuard
+from tripod_msgs_py import topics
 from tripod_msgs_py.sources import (
     UNKNOWN_NODE,
     SecondSimulator,
@@ -46,7 +47,6 @@ from tripod_msgs_py.sources import (
     node_fqn,
     second_sources,
 )
-from tripod_msgs_py.stamps import ClockGuard
 
 WARN_THROTTLE_S = 2.0  # at most one warning per kind and node every 2 s
 EXIT_SECOND_RUN = 3  # exit code of a simulator (and tripod-launch) meeting another run

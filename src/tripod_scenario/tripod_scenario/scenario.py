@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from tripod_msgs_py.params import finite_nonnegative, finite_positive, read_params
+from tripod_common.params import finite_nonnegative, finite_positive, read_params
 
 PROFILES = ("min_jerk", "step")
 # Terrain and payload bounds (issue 28). A foot's ground height is a sanity bound here: what

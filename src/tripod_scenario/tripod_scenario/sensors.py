@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
 
-from tripod_msgs_py.params import finite_nonnegative, finite_positive, load_config
+from tripod_common.params import finite_nonnegative, finite_positive, load_config
 
 SECTION = "sensors"  # /**: ros__parameters: sensors: {...}
 

@@ -39,8 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripod_common.params import finite_positive
 from tripod_description import ACTUATED, BASE, NQ, NU, RobotModel
-from tripod_msgs_py.params import finite_positive
 
 TANGENTIAL_ROWS = np.array([0, 1, 3, 4, 6, 7])  # x, y of each foot in λ [9]
 STAMP_EPS_S = 1e-7  # stamps are whole control periods; this absorbs their float rounding

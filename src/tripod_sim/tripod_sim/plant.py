@@ -9,8 +9,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from tripod_common.shapes import as_shape
 from tripod_description import LEGS, NQ, NU, RobotModel
-from tripod_description.arrays import as_shape
 from tripod_sim.kernels import set_inputs, state_ok
 
 # MuJoCo's warnings of a state it found non-finite or huge, and reset (mj_checkPos, mj_checkVel,

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from tripod_common.schedule import RateSchedule
 from tripod_description import NU, RobotModel
-from tripod_msgs_py.schedule import RateSchedule
 from tripod_scenario.sensors import SensorSpec
 from tripod_sim.kernels import SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp
 

@@ -16,11 +16,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from tripod_common.errors import MessageError
+from tripod_common.params import build_sections
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
-from tripod_msgs_py.params import build_sections
 from tripod_msgs_py.ros_runtime import (
     MujocoReport,
     PublishCounts,

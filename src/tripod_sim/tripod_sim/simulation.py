@@ -16,9 +16,9 @@ from enum import Enum
 
 import numpy as np
 
+from tripod_common.params import finite_positive
+from tripod_common.stamps import check_stamp_order, ns_to_s
 from tripod_description import NU, RobotModel
-from tripod_msgs_py.params import finite_positive
-from tripod_msgs_py.stamps import check_stamp_order, ns_to_s
 from tripod_scenario import DisturbanceSchedule, ScenarioConfig, SensorSpec
 from tripod_scenario.terrain import plant_mjcf, plant_robot, start_configuration
 from tripod_sim.drives import CommandWatchdog, DrivesConfig

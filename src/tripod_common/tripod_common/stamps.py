@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from tripod_msgs_py.errors import MessageError
+from tripod_common.errors import MessageError
 
 NS_PER_S = 1_000_000_000
 
