@@ -7,7 +7,7 @@ Each law (its gains from config/<law>.yaml) runs the paper scenario of config/sc
 config/noise.yaml and the seed, as a lock-step `ClosedLoop`: once on the true state
 (``estimator="truth"``: the laws alone) and once on the stance UKF of config/estimator.yaml
 (the paper's Fig. 2). Six runs in a process pool (2 workers by default: one per core), each
-run's figures from `tripod_bringup.metrics.from_loop` + `compute_metrics` (the same figures
+run's figures from `tripod_loop.metrics.from_loop` + `compute_metrics` (the same figures
 `tripod-analyze` gives a recording). Then the ratio DHSMC / ID of the tracking figures, the
 paper's claim being that DHSMC tracks better (ratio < 1), and DHSMC / ISMC beside it.
 """
@@ -38,9 +38,9 @@ RATIO_KEYS = ("base_xy_rmse_mm", "shock_peak_err_mm", "load_mean_err_mm", "torqu
 
 def run_one(law: str, estimator: str, duration_s: float | None, seed: int, progress) -> dict:
     """One ClosedLoop run and its metrics (in a worker process)."""
-    from tripod_bringup.closed_loop import ClosedLoop
-    from tripod_bringup.metrics import compute_metrics, from_loop
     from tripod_estimator.config import EstimatorConfig
+    from tripod_loop.closed_loop import ClosedLoop
+    from tripod_loop.metrics import compute_metrics, from_loop
     from tripod_scenario import SensorSpec, load_scenario
     t0 = time.perf_counter()
     scenario = load_scenario(CONFIG / "scenario.yaml")

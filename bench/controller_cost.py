@@ -54,7 +54,7 @@ def load_old(rev: str):
 
 
 def recorded_states(seconds: float):
-    from tripod_bringup.closed_loop import ClosedLoop
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     scenario = load_scenario(CONFIG / "scenario.yaml")
     loop = ClosedLoop(scenario, controller="dhsmc", law_params=CONFIG / "dhsmc.yaml",

@@ -38,11 +38,11 @@ TARGET_D, TARGET_RMSE_MM = 3, 2.0
 
 def run_point(law: str, d: int, compensate: bool, estimator: str, duration_s: float | None):
     """(figures of one run, wall s)."""
-    from tripod_bringup.closed_loop import ClosedLoop
-    from tripod_bringup.metrics import compute_metrics, from_loop
     from tripod_controller.controller import make_controller
     from tripod_description import RobotModel
     from tripod_estimator.config import EstimatorConfig
+    from tripod_loop.closed_loop import ClosedLoop
+    from tripod_loop.metrics import compute_metrics, from_loop
     from tripod_scenario import SensorSpec, load_scenario
 
     scenario = replace(load_scenario(CONFIG / "scenario.yaml"), command_delay_periods=d)

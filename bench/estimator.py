@@ -86,7 +86,7 @@ class Recording:
 def record(seconds: float, *, seed: int = 0, scenario=None) -> Recording:
     """The paper's scenario (or ``scenario``, a ScenarioConfig) under the DHSMC on the true
     state, ``seconds`` of it."""
-    from tripod_bringup.closed_loop import ClosedLoop
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     scenario = scenario or load_scenario(CONFIG / "scenario.yaml")
     sensors = SensorSpec.from_yaml(CONFIG / "noise.yaml")

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from tripod_bringup.metrics import AnalysisConfig, high_frequency_power
+from tripod_loop.metrics import AnalysisConfig, high_frequency_power
 
 pytestmark = pytest.mark.core
 

@@ -8,12 +8,12 @@ error-dynamics tests use a short run each.
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
-from tripod_bringup.metrics import compute_metrics, from_loop
 from tripod_controller.controller import make_controller
 from tripod_controller.laws import CONTROLLERS
 from tripod_controller.reference import ReferenceTrajectory
 from tripod_description import RobotModel
+from tripod_loop.closed_loop import ClosedLoop
+from tripod_loop.metrics import compute_metrics, from_loop
 from tripod_scenario.scenario import ScenarioConfig, load_scenario
 from tripod_sim.plant import Plant
 

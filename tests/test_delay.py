@@ -9,12 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
-from tripod_bringup.metrics import compute_metrics, from_loop
 from tripod_controller.controller import DelayPredictor, make_controller
 from tripod_controller.laws import CONTROLLERS
 from tripod_description import RobotModel
 from tripod_estimator.config import EstimatorConfig
+from tripod_loop.closed_loop import ClosedLoop
+from tripod_loop.metrics import compute_metrics, from_loop
 from tripod_scenario import SensorSpec, load_scenario
 
 DELAY_PERIODS = 3

@@ -18,9 +18,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_controller.controller import make_controller
 from tripod_description import NU, RobotModel
+from tripod_loop.closed_loop import ClosedLoop
 from tripod_msgs_py.names import ACTUATED_JOINTS
 from tripod_scenario import load_scenario
 

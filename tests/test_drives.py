@@ -10,10 +10,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tripod_bringup.metrics import com_path, contact_points, foot_slip
 from tripod_controller.controller import make_controller
 from tripod_controller.inverse_dynamics import ConstrainedInverseDynamics
 from tripod_description import ACTUATED, NQ, RobotModel, support_margin
+from tripod_loop.metrics import com_path, contact_points, foot_slip
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import CommandWatchdog, DrivesConfig, stance_gravity_torque
 from tripod_sim.simulation import Action, SimConfig, Simulation

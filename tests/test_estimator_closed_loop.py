@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_description.stance_dynamics import NX
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import KINEMATIC
+from tripod_loop.closed_loop import ClosedLoop
 from tripod_scenario import SensorSpec, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_description import RobotModel
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.stream import MAX_GAP_PERIODS, SensorStream
+from tripod_loop.closed_loop import ClosedLoop
 from tripod_scenario import SensorSpec, load_scenario
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

@@ -251,8 +251,8 @@ def test_a_two_second_estimator_outage_holds_the_stance_and_tracking_resumes(ros
     on and the reference drives a side of the square); every law's robot keeps its footing over
     the whole run (CoM inside the true support triangle, no foot slipping 3 mm, the
     definitions of metrics.py), and the law takes over again when estimates return."""
-    from tripod_bringup.metrics import com_path, contact_points, foot_slip
     from tripod_description import support_margin
+    from tripod_loop.metrics import com_path, contact_points, foot_slip
     args = node_args("--duration", "30", "--controller", law, extra={
         "sim_node": ["-p", "lock_step_timeout_s:=0.05"]})
     pipe = Pipeline(ros_context, args)

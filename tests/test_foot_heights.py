@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_description import RobotModel
 from tripod_description.stance import StanceKinematics
 from tripod_description.stance_dynamics import NX, NX_HEIGHTS, propagate_kernel
 from tripod_estimator import sigma_kernels, step_kernels
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import KINEMATIC, Estimator, Sx
+from tripod_loop.closed_loop import ClosedLoop
 from tripod_scenario import ScenarioConfig, SensorSpec, load_scenario
 from tripod_scenario.terrain import start_configuration
 

@@ -14,7 +14,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_controller.gain_condition import (
     LEG_JOINTS,
     disturbance_acceleration,
@@ -25,6 +24,7 @@ from tripod_controller.gain_condition import (
 )
 from tripod_controller.laws import DhsmcConfig
 from tripod_description import COORDINATES
+from tripod_loop.closed_loop import ClosedLoop
 from tripod_scenario import ScenarioConfig
 
 pytestmark = pytest.mark.core

@@ -30,11 +30,11 @@ from conftest import next_domain_id
 from harness import stop_processes
 
 from tripod_bringup import analysis
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.metrics import compute_metrics, from_loop
 from tripod_description import RobotModel
 from tripod_estimator.config import EstimatorConfig
+from tripod_loop.closed_loop import ClosedLoop
+from tripod_loop.metrics import compute_metrics, from_loop
 from tripod_msgs_py import topics
 from tripod_scenario import SensorSpec, load_scenario
 
@@ -83,7 +83,7 @@ def hosts():
 
 def single_host_run(seed: int):
     """The same run on one host: ClosedLoop with the launcher's parameter files, as the
-    RunArrays of `tripod_bringup.metrics`."""
+    RunArrays of `tripod_loop.metrics`."""
     scenario = load_scenario(CONFIG / "scenario.yaml")
     loop = ClosedLoop(scenario, controller="dhsmc", law_params=CONFIG / "dhsmc.yaml",
                       estimator="ukf",

@@ -9,11 +9,11 @@ kept its footing; the estimate's q error is 0.20-0.34 of the encoders' and its q
 """
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
-from tripod_bringup.metrics import compute_metrics, from_loop
 from tripod_controller.laws import CONTROLLERS
 from tripod_description import RobotModel
 from tripod_estimator.config import EstimatorConfig
+from tripod_loop.closed_loop import ClosedLoop
+from tripod_loop.metrics import compute_metrics, from_loop
 from tripod_scenario import SensorSpec, load_scenario
 
 SCALES = (3.0, 5.0)

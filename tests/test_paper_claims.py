@@ -31,12 +31,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
-from tripod_bringup.metrics import com_path, contact_points
 from tripod_controller.laws import CONTROLLERS
 from tripod_description import support_margin
 from tripod_description.robot_model import constrained_acceleration
 from tripod_estimator.config import EstimatorConfig
+from tripod_loop.closed_loop import ClosedLoop
+from tripod_loop.metrics import com_path, contact_points
 from tripod_scenario import SensorSpec, load_scenario
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`

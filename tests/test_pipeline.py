@@ -129,8 +129,8 @@ def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(ros_context)
     crosses a topic unchanged (float64 arrays, whole-nanosecond stamps): with the same
     parameter files and seed the true trajectory is the same, bit for bit, period by
     period, whatever the start-up re-sends and the executor did in the ROS run."""
-    from tripod_bringup.closed_loop import ClosedLoop
     from tripod_estimator.config import EstimatorConfig
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     probe, _, _ = run_in_process(ros_context, "dhsmc", seed=3)
     loop = ClosedLoop(load_scenario(CONFIG / "scenario.yaml"), controller="dhsmc",
@@ -235,8 +235,8 @@ def test_on_rough_terrain_every_node_starts_where_the_plant_stands_and_the_run_i
 
     import yaml
 
-    from tripod_bringup.closed_loop import ClosedLoop
     from tripod_estimator.config import EstimatorConfig
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     config = tmp_path / "config"
     shutil.copytree(CONFIG, config)

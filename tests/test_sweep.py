@@ -22,8 +22,8 @@ import sweep_support
 from conftest import next_domain_id
 
 from tripod_bringup import sweep, sweep_report
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_bringup.sweep_grid import Cell, SweepBase, base_fell, load_grid, parse_grid, run_cell
+from tripod_loop.closed_loop import ClosedLoop
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"

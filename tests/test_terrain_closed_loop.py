@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripod_bringup.closed_loop import ClosedLoop
 from tripod_estimator.config import EstimatorConfig
+from tripod_loop.closed_loop import ClosedLoop
 from tripod_scenario import SensorSpec, load_scenario
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"

@@ -69,7 +69,7 @@ def counter_vector(status) -> tuple[list[str], list[int], str]:
 
 
 def stance_ukf() -> dict:
-    from tripod_bringup.closed_loop import ClosedLoop
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     scenario = load_scenario(CONFIG / "scenario.yaml")
     sensors = SensorSpec.from_yaml(CONFIG / "noise.yaml")

@@ -59,7 +59,7 @@ MODULES = {
     "tripod_description.stance": "tripod_description/stance.py",
     "tripod_description.stance_dynamics": "tripod_description/stance_dynamics.py",
     "tripod_scenario.disturbance": "tripod_scenario/disturbance.py",
-    "tripod_bringup.metrics": "tripod_bringup/metrics.py",
+    "tripod_loop.metrics": "tripod_loop/metrics.py",
 }
 # Left out of the run for its length: each takes 4 to 10 s (a closed-loop scenario, a planned
 # gait, a filter comparison) and would run again for every mutant of the many functions it

@@ -14,6 +14,7 @@
   <exec_depend>tripod_controller</exec_depend>
   <exec_depend>tripod_description</exec_depend>
   <exec_depend>tripod_estimator</exec_depend>
+  <exec_depend>tripod_loop</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>
   <exec_depend>tripod_sim</exec_depend>

@@ -22,8 +22,12 @@ from typing import Callable, Mapping, NamedTuple
 import numpy as np
 from mcap_ros2.decoder import DecoderFactory
 
-from tripod_bringup import metrics
-from tripod_bringup.metrics import (  # noqa: F401 (the analysis API re-exports them)
+from tripod_bringup.recording import RecorderAccount, Recording, RecordingError, open_recording
+from tripod_common.errors import MessageError
+from tripod_common.stamps import NS_PER_S
+from tripod_description import RobotModel
+from tripod_loop import metrics
+from tripod_loop.metrics import (  # noqa: F401 (the analysis API re-exports them)
     METRIC_DEFINITIONS,
     AnalysisConfig,
     RunArrays,
@@ -33,10 +37,6 @@ from tripod_bringup.metrics import (  # noqa: F401 (the analysis API re-exports 
     json_safe,
     settling_time,
 )
-from tripod_bringup.recording import RecorderAccount, Recording, RecordingError, open_recording
-from tripod_common.errors import MessageError
-from tripod_common.stamps import NS_PER_S
-from tripod_description import RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_scenario.scenario import ScenarioConfig
@@ -271,7 +271,7 @@ def _truth_and_reference(run: RunData):
 
 
 def run_arrays(run: RunData) -> RunArrays:
-    """The recording as the arrays of `tripod_bringup.metrics` (every stream matched to the
+    """The recording as the arrays of `tripod_loop.metrics` (every stream matched to the
     ground-truth stamps: the reference with a zero-order hold, the estimate and the encoders
     exactly)."""
     t, q, qd, q_ref = _truth_and_reference(run)

@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tripod_bringup.closed_loop import ESTIMATORS, ClosedLoop
-from tripod_bringup.metrics import compute_metrics, from_loop, json_safe
 from tripod_controller.controller import make_controller
 from tripod_controller.laws import CONTROLLERS, load_law_params
 from tripod_controller.reference import ReferenceTrajectory
 from tripod_description import COORDINATES, RobotModel
 from tripod_estimator.config import EstimatorConfig
+from tripod_loop.closed_loop import ESTIMATORS, ClosedLoop
+from tripod_loop.metrics import compute_metrics, from_loop, json_safe
 from tripod_scenario import ScenarioConfig, SensorSpec, load_scenario
 from tripod_scenario.terrain import start_configuration
 

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tripod_bringup.metrics import METRIC_DEFINITIONS
 from tripod_bringup.sweep_grid import AXES, DEFAULT_DISTURBANCE_JOINT
 from tripod_controller.laws import CONTROLLERS
+from tripod_loop.metrics import METRIC_DEFINITIONS
 
 LAW_LABEL = {"dhsmc": "DHSMC", "ismc": "ISMC", "id": "ID"}
 LAW_COLOUR = {"dhsmc": "tab:blue", "ismc": "tab:orange", "id": "tab:green"}

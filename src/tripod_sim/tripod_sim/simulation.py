@@ -1,7 +1,7 @@
 """The simulator's core: plant, sensors, disturbance, command delay, zero-order hold, protocol.
 
 Pure (no rclpy): `sim_node` only turns what this returns into messages (DESIGN.md sections 5
-and 6), and `tripod_bringup.closed_loop.ClosedLoop` drives the same object without ROS. One
+and 6), and `tripod_loop.closed_loop.ClosedLoop` drives the same object without ROS. One
 ``seed`` makes a run reproducible: the sensor noise generator is rebuilt from it at every
 reset. Time is counted in whole control periods: the stamp of period k is exactly
 k × control_period_ns, so the stamps a node receives and the times the closed loop uses are
