@@ -60,7 +60,7 @@ def run_one(law: str, estimator: str, duration_s: float | None, seed: int, progr
 
 
 def print_table(results: dict) -> None:
-    from tripod_bringup.report import format_cell
+    from tripod_bringup.analysis.report import format_cell
     head = f"{'law':<6} {'estimator':<9}" + "".join(f"{h:>13}" for _, h, _ in COLUMNS) + \
         f"{'loop s':>8}"
     print("\n" + head)

@@ -118,7 +118,7 @@ def run_flooder(stamps: str, rate_hz: float, namespace: str, only=None) -> int:
     from rosgraph_msgs.msg import Clock
 
     from tripod_msgs_py import qos, topics
-    from tripod_msgs_py.ros_runtime import make_executor, spin_while
+    from tripod_runtime.spinning import make_executor, spin_while
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("flooder")
     clock, stop = [Time()], []
@@ -259,11 +259,11 @@ def run_stack(mode: str, opts, log_dir: Path) -> list[dict]:
     """Windows quiet, flood (stamps 0), quiet, flood (current stamps), quiet of one run."""
     import rclpy
 
-    from tripod_msgs_py.ros_runtime import make_executor
+    from tripod_runtime.spinning import make_executor
     from tripod_scenario.scenario import load_scenario
     period_s = load_scenario(CONFIG / "scenario.yaml").control_period_s
     env = dict(os.environ)
-    cmd = [sys.executable, "-m", "tripod_bringup.launch", "--duration", "100000", "--quiet",
+    cmd = [sys.executable, "-m", "tripod_bringup.launch.main", "--duration", "100000", "--quiet",
            "--config-dir", str(CONFIG), "--namespace", run_namespace(mode),
            "--second-source", "report"] + \
         (["--in-process"] if mode == "in-process" else [])

@@ -214,7 +214,7 @@ def launch_args(*, duration_s: float, free_run: bool, no_ukf: bool,
 
 def node_plan(**kw):
     """Each node's ROS arguments and environment, exactly as tripod-launch builds them."""
-    from tripod_bringup.launch import parse_args, plan
+    from tripod_bringup.launch.main import parse_args, plan
     return plan(parse_args(launch_args(**kw)))
 
 
@@ -234,8 +234,9 @@ def in_process_lock_step(duration_s: float, *, no_ukf: bool, domain_id: int) -> 
     """The three nodes in one EventsExecutor, lock-step, every callback timed."""
     import rclpy
 
-    from tripod_bringup.pipeline import build_nodes
-    from tripod_msgs_py.ros_runtime import freeze_start_up_objects, make_executor, spin_while
+    from tripod_bringup.launch.nodes import build_nodes
+    from tripod_runtime.process import freeze_start_up_objects
+    from tripod_runtime.spinning import make_executor, spin_while
     t_build = time.monotonic()
     ctx = new_context(domain_id)
     timings = Timings()
@@ -304,8 +305,9 @@ def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
                            log_dir: Path, rt_priority: str = "auto") -> dict:
     import rclpy
 
-    from tripod_bringup.launch import NODES
-    from tripod_msgs_py.ros_runtime import PARENT_ENV, make_executor
+    from tripod_bringup.launch.main import NODES
+    from tripod_runtime.process import PARENT_ENV
+    from tripod_runtime.spinning import make_executor
     # the nodes stop when this bench dies, even by SIGKILL (as under tripod-launch)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **{PARENT_ENV: str(os.getpid())})
     tag = ("raw" if no_ukf else "ukf") + ("" if rt_priority == "auto" else f"_rt{rt_priority}")
@@ -393,13 +395,13 @@ def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: 
     as the reviewer does (`recording_timing`)."""
     import rclpy
 
-    from tripod_msgs_py.ros_runtime import make_executor
+    from tripod_runtime.spinning import make_executor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     tag = "free_run_recorded" if free_run else "lock_step"
     mcap = log_dir / f"{tag}.mcap"
     log = log_dir / f"{tag}_launch.log"
     namespace = f"/bench_pipeline_{os.getpid()}_{tag}"  # the run's (tripod-launch --namespace)
-    cmd = [sys.executable, "-m", "tripod_bringup.launch", "--record", str(mcap),
+    cmd = [sys.executable, "-m", "tripod_bringup.launch.main", "--record", str(mcap),
            "--namespace", namespace,
            *launch_args(duration_s=duration_s, free_run=free_run, no_ukf=False)]
     ctx = new_context(domain_id)
@@ -455,8 +457,8 @@ def recording_timing(path: Path) -> dict:
     log time), the share of /joint_states measurements without a command of the same stamp
     logged within one control period, and per 500 Hz loop topic the periods between its
     first and last stamp that have no message; plus the recorder's own loss record."""
-    from tripod_bringup.analysis import load_file
-    from tripod_bringup.recording import open_recording
+    from tripod_bringup.analysis.run_data import load_file
+    from tripod_bringup.recording.mcap_file import open_recording
     period_ns = int(round(1e9 / RATE_HZ))
     run = load_file(path)
     clock = run.stream("/clock")
@@ -512,7 +514,7 @@ def paper_cell() -> dict:
     """CPU of one paper-scenario cell of the sweep (DHSMC + UKF, 7.3 s, seed 0), as a sweep
     worker pays it: `run_cell` in this process, twice (the first also builds the reference
     and loads the compiled kernels: what a worker's first cell costs)."""
-    from tripod_bringup.sweep_grid import Cell, SweepBase, run_cell
+    from tripod_bringup.sweep.grid import Cell, SweepBase, run_cell
     base = SweepBase.from_config_dir(CONFIG)
     cell = Cell("dhsmc", "ukf", 1.0, 1.0, 1.0, 0, 0)
     first, second = run_cell(cell, base), run_cell(cell, base)

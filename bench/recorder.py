@@ -89,12 +89,12 @@ def serve_baseline(out: str, topic_names: list[str]) -> int:
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
 
-    from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter, SequenceGaps
-    from tripod_bringup.recording import RECORDER_METADATA
+    from tripod_bringup.recording.mcap_file import RECORDER_METADATA
+    from tripod_bringup.recording.recorder import ChannelSpec, McapRecordingWriter, SequenceGaps
     from tripod_msgs_py import qos, topics
     from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES, cdr_leading_stamp_ns
     from tripod_msgs_py.mcap_schema import ros2msg_schema
-    from tripod_msgs_py.ros_runtime import realtime_priority_from_env, realtime_scheduling
+    from tripod_runtime.realtime import realtime_priority_from_env, realtime_scheduling
     rclpy.init()
     node = Node("recorder_node")
     specs, in_seq = [], {}
@@ -155,14 +155,14 @@ def measure(kind: str, out: Path, opts, data: dict[str, bytes]) -> dict:
     import rclpy
     from rclpy.duration import Duration
 
-    from tripod_bringup.recording import open_recording
+    from tripod_bringup.recording.mcap_file import open_recording
     from tripod_msgs_py import qos, topics
     names = list(data)
     env = {**os.environ, "TRIPOD_RT_PRIORITY": str(opts.priority)}
     if kind == "baseline":
         cmd = [sys.executable, __file__, "--serve-baseline", str(out), *names]
     else:
-        cmd = [sys.executable, "-m", "tripod_bringup.recorder_node", "--ros-args", "-p",
+        cmd = [sys.executable, "-m", "tripod_bringup.recording.recorder_node", "--ros-args", "-p",
                f"output:={out}", "-p", f"topics:=[{','.join(names)}]"]
     if opts.taskset:
         cmd = ["taskset", "-c", opts.taskset] + cmd

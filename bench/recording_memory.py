@@ -36,7 +36,7 @@ def _rss_kb() -> int:
 
 
 def write_for(minutes: float, rtf: float, chunk_bytes: int, out: Path) -> dict:
-    from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter
+    from tripod_bringup.recording.recorder import ChannelSpec, McapRecordingWriter
     from tripod_msgs_py import qos, topics
     from tripod_msgs_py.mcap_schema import ros2msg_schema
 
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
             print(json.dumps(write_for(opts.minutes, opts.rtf, opts.child * 1024,
                                        Path(tmp) / "memory.mcap")))
         return 0
-    from tripod_bringup.recorder import CHUNK_SIZE_BYTES
+    from tripod_bringup.recording.recorder import CHUNK_SIZE_BYTES
     sizes = opts.chunk_kb or [256, CHUNK_SIZE_BYTES // 1024]
     print(f"recorder writer memory, {opts.minutes:g} min at {opts.rtf:g}x "
           "(resident memory after the first minute and at the end; target growth < 2 % of the "

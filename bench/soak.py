@@ -94,7 +94,7 @@ class Follower:
 
         from tripod_msgs_py import conversions as conv
         from tripod_msgs_py import qos, topics
-        from tripod_msgs_py.ros_runtime import make_executor
+        from tripod_runtime.spinning import make_executor
         self._conv = conv
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
@@ -136,7 +136,7 @@ class Follower:
 
 def launch(rtf: float, end_s: float, record: Path | None, log: Path,
            namespace: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "tripod_bringup.launch", "--free-run", "--real-time-factor",
+    cmd = [sys.executable, "-m", "tripod_bringup.launch.main", "--free-run", "--real-time-factor",
            f"{rtf:g}", "--duration", "1000000", "--quiet", "--config-dir", str(CONFIG),
            "--namespace", namespace,
            "--set", "sim_node", f"end_time_s:={end_s:.3f}"]
@@ -207,7 +207,7 @@ def recording_counts(path: Path):
 def _factor(text: str) -> float | None:
     """``--real-time-factor``: the launcher's (`launch.real_time_factor_argument`), but > 0
     (a soak is paced), or "auto" (None: found by short runs)."""
-    from tripod_bringup.launch import real_time_factor_argument
+    from tripod_bringup.launch.main import real_time_factor_argument
     rtf = real_time_factor_argument(text)
     if rtf == "auto":
         return None

@@ -44,7 +44,7 @@ _namespaces = (f"/stall_{os.getpid()}_{k}" for k in range(1_000_000))
 
 
 def launch(args: list[str], record: Path, log: Path, namespace: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "tripod_bringup.launch", "--quiet", "--config-dir",
+    cmd = [sys.executable, "-m", "tripod_bringup.launch.main", "--quiet", "--config-dir",
            str(CONFIG), "--namespace", namespace, "--discovery-wait", "0", "--record",
            str(record), *args]
     return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT)
@@ -56,8 +56,8 @@ def judge(record: Path, until_s: float) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
 
-    from tripod_bringup import analysis as an
-    from tripod_bringup.recording import open_recording
+    import tripod_bringup.analysis.run_data as an
+    from tripod_bringup.recording.mcap_file import open_recording
     from tripod_description import RobotModel, support_margin
     from tripod_msgs_py import conversions as conv
     from tripod_msgs_py import topics

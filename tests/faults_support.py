@@ -13,11 +13,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from tripod_bringup import launch
-from tripod_bringup.pipeline import build_nodes
+import tripod_bringup.launch.main as launch
+from tripod_bringup.launch.nodes import build_nodes
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 ADVERSARY_FRAME = "adversary"  # frame_id of the test's bad messages: the probe skips them
 WARN = 30  # rcl_interfaces/Log level of a warning

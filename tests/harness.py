@@ -1,8 +1,8 @@
 """The harness the tests and the benches share (bench/ puts tests/ on sys.path for it).
 
 - `spin_until`: spin an executor until something happened, on
-  `ros_runtime.spin_while` (every executor wait bounded); the wall deadline is only against a
-  hang: a test counts periods and messages, never wall time.
+  `tripod_runtime.spinning.spin_while` (every executor wait bounded); the wall deadline is only
+  against a hang: a test counts periods and messages, never wall time.
 - `stop_processes` / `kill_processes`: end the node processes a test or bench started.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ import signal
 import subprocess
 from collections.abc import Iterable, Mapping
 
-from tripod_msgs_py.ros_runtime import spin_while
+from tripod_runtime.spinning import spin_while
 
 WALL_DEADLINE_S = 60.0  # against a hang only: discovery takes 0.1 to 3.4 s here
 

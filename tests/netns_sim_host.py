@@ -4,7 +4,7 @@ sim_node and recorder_node exactly as tripod-launch does (the recorder first, pr
 hosts. Arguments: tripod-launch's."""
 import sys
 
-from tripod_bringup import launch
+import tripod_bringup.launch.main as launch
 
 
 def main(argv=None) -> int:

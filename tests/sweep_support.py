@@ -8,7 +8,7 @@ import signal
 import uuid
 from pathlib import Path
 
-from tripod_bringup.sweep_grid import run_cell
+from tripod_bringup.sweep.grid import run_cell
 
 
 class CountingCell:

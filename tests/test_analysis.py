@@ -10,9 +10,9 @@ import pytest
 from mcap.writer import Writer
 from rclpy.serialization import serialize_message
 
-from tripod_bringup import analysis as an
-from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter
-from tripod_bringup.report import analyze
+import tripod_bringup.analysis.run_data as an
+from tripod_bringup.analysis.report import analyze
+from tripod_bringup.recording.recorder import ChannelSpec, McapRecordingWriter
 from tripod_description import ARM, support_margin
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
@@ -177,8 +177,8 @@ def test_analyze_writes_metrics_report_and_plots(runs, tmp_path):
 
 
 def _analyze_cli(*args):
-    return subprocess.run([sys.executable, "-c", "from tripod_bringup.report import cli_main; "
-                           "cli_main()", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-c", "from tripod_bringup.analysis.report import "
+                           "cli_main; cli_main()", *map(str, args)], capture_output=True, text=True,
                           timeout=120)
 
 
@@ -209,7 +209,7 @@ def test_the_recorders_loss_is_reported_and_told_apart_from_skipped_estimates(ro
     # the recorder's account (12 lost /joint_states) against the stamps: 5 estimates that
     # the estimator never published (2 of them before its first) show as missing periods,
     # not as the recorder's loss
-    from tripod_bringup.report import main
+    from tripod_bringup.analysis.report import main
     write_run(tmp_path / "lossy.mcap", robot, lambda t: 0.0,
               lost={topics.JOINT_STATES: 12}, skip_estimates=(0, 1, 100, 101, 300))
     write_run(tmp_path / "whole.mcap", robot, lambda t: 0.0, lost={})
@@ -251,7 +251,7 @@ def test_the_demo_refuses_a_recording_with_holes(robot, tmp_path, monkeypatch, c
             "refusing to analyse a recording with holes") in err
     assert not (out / "metrics.json").exists()
     # a recording without the recorder's account is refused alike; a whole one is not
-    from tripod_bringup.report import LossyRecording, refuse_holes
+    from tripod_bringup.analysis.report import LossyRecording, refuse_holes
     write_run(tmp_path / "unknown.mcap", robot, lambda t: 0.0)
     with pytest.raises(LossyRecording, match="run u: .*loss unknown"):
         refuse_holes(tmp_path / "unknown.mcap", "u")
@@ -265,7 +265,7 @@ def test_tripod_launch_prints_the_recorders_account_beside_the_simulators_counts
     # what the simulator says it published beyond the last message recorded
     from types import SimpleNamespace
 
-    from tripod_bringup.launch import print_recording_account
+    from tripod_bringup.launch.main import print_recording_account
     lossy, whole = tmp_path / "lossy.mcap", tmp_path / "whole.mcap"
     write_run(lossy, robot, lambda t: 0.0, lost={topics.CLOCK: 4})
     write_run(whole, robot, lambda t: 0.0, lost={})

@@ -72,7 +72,7 @@ def test_workspace_installs_every_package_and_the_config(install):
     first = env["PYTHONPATH"].split(os.pathsep)[0]
     assert first.startswith(str(install)), f"PYTHONPATH does not start in install/: {first}"
     # The launcher finds the parameter files in the installed share/ through ament_index.
-    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch import "
+    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch.main import "
                         "default_config_dir; print(default_config_dir())"],
                        env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
@@ -99,7 +99,7 @@ class ClockProbe:
         self.node.create_subscription(
             Clock, topics.CLOCK, lambda m: setattr(self, "t_s", conv.clock_from_msg(m)),
             qos.CLOCK_QOS)
-        from tripod_msgs_py.ros_runtime import make_executor
+        from tripod_runtime.spinning import make_executor
         self.executor = make_executor(self.ctx)
         self.executor.add_node(self.node)
 
@@ -118,7 +118,7 @@ class ClockProbe:
 
 
 def test_installed_executables_close_the_loop_and_stop_cleanly(install, tmp_path):
-    from tripod_bringup.launch import parse_args, plan
+    from tripod_bringup.launch.main import parse_args, plan
     env = sourced_env(install)
     env["PYTHONVERBOSE"] = "1"  # stderr names the file of every imported module
     config = install / "tripod_bringup" / "share" / "tripod_bringup" / "config"

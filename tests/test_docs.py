@@ -172,7 +172,7 @@ def _check_paths(where: str, argv: list[str]) -> None:
 
 
 def _check_launch(where: str, args: list[str]) -> None:
-    from tripod_bringup import launch
+    import tripod_bringup.launch.main as launch
     try:
         opts = launch.parse_args(args)
     except SystemExit as exc:
@@ -193,7 +193,7 @@ def _check_node(where: str, node: str, args: list[str], tmp_path: Path) -> None:
     the node's own rules (the launcher's check of the same files)."""
     import yaml
 
-    from tripod_bringup import launch
+    import tripod_bringup.launch.main as launch
     assert args[:1] == ["--ros-args"], f"{where}: {node}: expected --ros-args, got {args}"
     files, values, i = [], {}, 1
     while i < len(args):
@@ -453,7 +453,7 @@ def _help(argv: list[str], monkeypatch, capsys) -> str:
     """What ``argv --help`` prints (its parser's options), run in this process."""
     exe = Path(argv[0]).name
     if exe == "tripod-launch":
-        from tripod_bringup import launch
+        import tripod_bringup.launch.main as launch
         run = lambda: launch.parse_args(["--help"])  # noqa: E731
     elif exe in _entry_points():
         module, func = _entry_points()[exe].split(":")

@@ -28,7 +28,7 @@ from tripod_estimator.stream import PENDING_MAX, STAMP_MAX_FUTURE_S
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.names import ACTUATED_JOINTS
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 PERIOD_S = 0.002
 T0_S = 1.0

@@ -1,11 +1,16 @@
-"""docs/foxglove/tripod_layout.json (issue 13): what tripod_bringup.foxglove_layout builds with
+"""docs/foxglove/tripod_layout.json (issue 13): what tripod_bringup.view.foxglove_layout builds with
 the SDK's layout classes, and every topic it shows is one of the contract's."""
 import json
 import re
 
 import pytest
 
-from tripod_bringup.foxglove_layout import BASE_ERROR_TOPIC, LAYOUT_FILE, build_layout, layout_json
+from tripod_bringup.view.foxglove_layout import (
+    BASE_ERROR_TOPIC,
+    LAYOUT_FILE,
+    build_layout,
+    layout_json,
+)
 from tripod_msgs_py import topics
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
@@ -19,7 +24,7 @@ def _panels(node):
 
 
 def test_committed_layout_is_the_generated_one():
-    # regenerate with: .venv/bin/python -m tripod_bringup.foxglove_layout
+    # regenerate with: .venv/bin/python -m tripod_bringup.view.foxglove_layout
     assert LAYOUT_FILE.read_text() == layout_json()
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from harness import kill_processes
 
-from tripod_bringup.recording import open_recording
+from tripod_bringup.recording.mcap_file import open_recording
 from tripod_msgs_py import topics
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -27,7 +27,7 @@ COMPARED = (topics.GROUND_TRUTH_STATE, topics.ESTIMATOR_STATE,
 
 def _launch(out: Path, seed: int) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "tripod_bringup.launch", "--in-process", "--duration",
+        [sys.executable, "-m", "tripod_bringup.launch.main", "--in-process", "--duration",
          str(DURATION_S), "--seed", str(seed), "--config-dir", str(CONFIG), "--quiet",
          "--record", str(out)],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from conftest import next_domain_id
 
-from tripod_bringup import launch
+import tripod_bringup.launch.main as launch
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 # file -> (the controller a run with it uses, the bad value: (old text, new text, the key,
@@ -143,7 +143,7 @@ def test_the_command_line_says_one_line_and_starts_no_node(tmp_path):
     path, *_ = _broken(tmp_path, "dhsmc.yaml", "broken_yaml")
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain_id()),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    done = subprocess.run([sys.executable, "-m", "tripod_bringup.launch", "--config-dir",
+    done = subprocess.run([sys.executable, "-m", "tripod_bringup.launch.main", "--config-dir",
                            str(path.parent), "--quiet"], capture_output=True, text=True,
                           env=env, timeout=300)  # (a deadline against a hang only)
     assert done.returncode == 2, done.stderr

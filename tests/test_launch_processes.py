@@ -24,12 +24,12 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from tripod_bringup import analysis as an
-from tripod_bringup.recording import open_recording
+import tripod_bringup.analysis.run_data as an
+from tripod_bringup.recording.mcap_file import open_recording
 from tripod_description import RobotModel, support_margin
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DEADLINE_S = 300.0  # wall seconds, against a hang only (a loaded 2-core machine)
@@ -67,7 +67,7 @@ class LaunchRun:
         self.executor.add_node(self.node)
         waited = [*(["recorder_node"] if "--record" in args else []), self.FOLLOWER]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tripod_bringup.launch", "--config-dir", str(CONFIG),
+            [sys.executable, "-m", "tripod_bringup.launch.main", "--config-dir", str(CONFIG),
              "--quiet", "--namespace", self.namespace, "--discovery-wait", "0",
              "--set", "sim_node", f"start_wait_s:={DEADLINE_S}",
              "--set", "sim_node", f"start_wait_nodes:=[{', '.join(waited)}]", *args],

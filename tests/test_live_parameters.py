@@ -191,7 +191,7 @@ def test_the_estimator_takes_new_noise_and_the_simulator_refuses_a_pace_in_lock_
 
 
 def test_a_free_run_takes_a_new_pace_at_its_next_tick(ros_context):
-    from tripod_msgs_py.ros_runtime import make_executor
+    from tripod_runtime.spinning import make_executor
     from tripod_sim.sim_node import SimNode
     sim = SimNode(context=ros_context, cli_args=["--ros-args", "-p", "lock_step:=false",
                                                  "-p", "end_time_s:=0.05"])

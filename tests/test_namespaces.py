@@ -20,17 +20,18 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from test_analysis import bump, write_run
 
-from tripod_bringup import analysis as an
-from tripod_bringup import launch
-from tripod_bringup.pipeline import build_nodes
-from tripod_bringup.player import playback
-from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter
-from tripod_bringup.recording import RecordingError, open_recording
+import tripod_bringup.analysis.run_data as an
+import tripod_bringup.launch.main as launch
+from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.recording.mcap_file import RecordingError, open_recording
+from tripod_bringup.recording.player import playback
+from tripod_bringup.recording.recorder import ChannelSpec, McapRecordingWriter
 from tripod_controller.laws import DhsmcLaw
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import EXIT_SECOND_RUN, make_executor
-from tripod_msgs_py.sources import SecondSimulator, SecondSource, node_fqn, second_sources
+from tripod_runtime.graph import EXIT_SECOND_RUN
+from tripod_runtime.sources import SecondSimulator, SecondSource, node_fqn, second_sources
+from tripod_runtime.spinning import make_executor
 from tripod_sim.sim_node import SimNode
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,7 +197,8 @@ def test_plain_ns_remap_puts_every_topic_and_the_clock_under_the_namespace(ros_c
 def test_a_nodes_clock_follows_its_namespace_unless_the_user_remaps_it(ros_context):
     from rclpy.parameter import Parameter
 
-    from tripod_msgs_py.ros_runtime import _ros_arguments, node_options
+    from tripod_runtime.parameters import node_options
+    from tripod_runtime.process import _ros_arguments
     sim_time = [Parameter("use_sim_time", value=True)]
 
     def clock_of(*rules):
@@ -269,7 +271,7 @@ def test_every_node_reports_a_second_simulator_on_diagnostics(ros_context):
 # --- tripod-launch processes --------------------------------------------------------------------
 
 def _launch(*args: str, env) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "tripod_bringup.launch", "--config-dir",
+    return subprocess.Popen([sys.executable, "-m", "tripod_bringup.launch.main", "--config-dir",
                              str(CONFIG), "--quiet", *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 

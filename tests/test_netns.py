@@ -29,8 +29,8 @@ import pytest
 from conftest import next_domain_id
 from harness import stop_processes
 
-from tripod_bringup import analysis
-from tripod_bringup.launch import parse_args, plan
+import tripod_bringup.analysis.run_data as analysis
+from tripod_bringup.launch.main import parse_args, plan
 from tripod_description import RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_loop.closed_loop import ClosedLoop

@@ -1,7 +1,7 @@
-"""tripod_bringup.node_cli: the bringup tools' options as the ROS parameters of their node."""
+"""tripod_runtime.node_cli: the bringup tools' options as the ROS parameters of their node."""
 import pytest
 
-from tripod_bringup.node_cli import play_argv, record_argv, split_ros_args, view_argv
+from tripod_runtime.node_cli import play_argv, record_argv, split_ros_args, view_argv
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 

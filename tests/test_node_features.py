@@ -16,12 +16,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_srvs.srv import SetBool, Trigger
 
-from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.pipeline import build_nodes
+from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.nodes import build_nodes
 from tripod_description import ACTUATED
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -151,7 +151,7 @@ def test_launcher_exits_2_for_a_parameter_a_node_would_refuse(tmp_path):
     shutil.copytree(CONFIG, cfg)
     (cfg / "dhsmc.yaml").write_text("/**/controller_node:\n  ros__parameters:\n"
                                     "    controller: dhsmc\n    k1: -1.0\n")
-    r = subprocess.run([sys.executable, "-m", "tripod_bringup.launch", "--duration", "1",
+    r = subprocess.run([sys.executable, "-m", "tripod_bringup.launch.main", "--duration", "1",
                         "--config-dir", str(cfg), "--quiet"], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 2, r.stderr
@@ -160,7 +160,7 @@ def test_launcher_exits_2_for_a_parameter_a_node_would_refuse(tmp_path):
 
 def _nodes_of(launcher_pid: int) -> list[int]:
     """Pids of the live node processes a tripod-launch started (their environment names it)."""
-    from tripod_msgs_py.ros_runtime import PARENT_ENV
+    from tripod_runtime.process import PARENT_ENV
     mark = f"{PARENT_ENV}={launcher_pid}".encode()
     found = []
     for d in Path("/proc").iterdir():
@@ -178,7 +178,7 @@ def test_no_node_outlives_the_launcher(how):
     """SIGTERM (a `timeout`, a supervisor) stops the nodes as Ctrl-C does; after a SIGKILL,
     which the launcher cannot catch, the kernel tells each node (PR_SET_PDEATHSIG) and they
     stop too: no orphaned simulator keeps publishing into the next run."""
-    launcher = subprocess.Popen([sys.executable, "-m", "tripod_bringup.launch", "--duration",
+    launcher = subprocess.Popen([sys.executable, "-m", "tripod_bringup.launch.main", "--duration",
                                  "1000", "--config-dir", str(CONFIG), "--quiet"])
     try:
         deadline = time.monotonic() + 60.0
@@ -243,7 +243,7 @@ def test_the_clock_guard_takes_what_the_simulator_could_have_run_and_resets_once
 def test_spin_while_in_chunks_handles_every_event_and_stops_on_its_condition(ros_context):
     # spin_while(poll_s=...) (issue 10): the events of a chunk are handled without a return to
     # Python, the condition is asked between chunks, and every wait stays bounded
-    from tripod_msgs_py.ros_runtime import spin_while
+    from tripod_runtime.spinning import spin_while
     node = rclpy.create_node("spin_probe", context=ros_context)
     ex = make_executor(ros_context)
     ex.add_node(node)
@@ -271,7 +271,7 @@ def test_spin_while_in_chunks_keeps_its_memory_flat(ros_context):
     # (tracemalloc counts Python allocations only; an iterator counts the chunks, no list)
     import tracemalloc
 
-    from tripod_msgs_py.ros_runtime import spin_while
+    from tripod_runtime.spinning import spin_while
     node = rclpy.create_node("spin_memory_probe", context=ros_context)
     ex = make_executor(ros_context, message_info=True)
     ex.add_node(node)

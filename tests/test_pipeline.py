@@ -12,12 +12,12 @@ import rclpy
 from conftest import next_domain_id
 from sensor_msgs.msg import JointState
 
-from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.pipeline import build_nodes
+from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.nodes import build_nodes
 from tripod_controller.laws import DhsmcLaw, IdLaw, IsmcLaw
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -155,7 +155,7 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     ex.add_node(probe_node)
     env = dict(os.environ)  # the launcher inherits this test's domain id
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tripod_bringup.launch", "--duration", str(DURATION_S),
+        [sys.executable, "-m", "tripod_bringup.launch.main", "--duration", str(DURATION_S),
          "--config-dir", str(CONFIG), "--quiet", "--namespace", "/tracked",
          "--discovery-wait", "0", "--record", str(mcap)], env=env, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
@@ -177,8 +177,8 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     # The recording holds the run from t = 0 (the simulator held it until the recorder had
     # matched the true state) and every period of it (the publishers' deep history), and the
     # recorder saw no gap in any publisher's sequence numbers.
-    from tripod_bringup.recorder_node import RECORDER_METADATA
-    from tripod_bringup.recording import open_recording
+    from tripod_bringup.recording.mcap_file import open_recording
+    from tripod_bringup.recording.recorder_node import RECORDER_METADATA
     rec = open_recording(mcap)
     truth = sorted({m.publish_time_ns for m in rec.messages
                     if m.topic == topics.GROUND_TRUTH_STATE})

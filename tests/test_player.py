@@ -13,14 +13,14 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from tripod_bringup.player import Outgoing, PlayerConfig, due, play, playback
-from tripod_bringup.player_node import PlayerNode
-from tripod_bringup.recorder import ChannelSpec, McapRecordingWriter
-from tripod_bringup.recording import open_recording
+from tripod_bringup.recording.mcap_file import open_recording
+from tripod_bringup.recording.player import Outgoing, PlayerConfig, due, play, playback
+from tripod_bringup.recording.player_node import PlayerNode
+from tripod_bringup.recording.recorder import ChannelSpec, McapRecordingWriter
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.mcap_schema import ros2msg_schema
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 N = 20
 # The contract's /clock reader keeps only the newest clock (depth 1): a listener that counts
@@ -198,7 +198,8 @@ def test_tripod_play_command_line_rate_topics_and_remap(ros_context, tmp_path):
     # loaded machine (up to ~3.4 s, README); checked below: both topics matched before that
     start_delay_s = 5.0
     proc = subprocess.Popen(
-        [sys.executable, "-c", "from tripod_bringup.player_node import cli_main; cli_main()",
+        [sys.executable, "-c",
+         "from tripod_bringup.recording.player_node import cli_main; cli_main()",
          str(path), "--rate", str(CLI_RATE), "--topics", topics.JOINT_STATES, topics.CLOCK,
          "--remap", f"{topics.JOINT_STATES}:=/replayed", "--start-delay", str(start_delay_s)],
         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

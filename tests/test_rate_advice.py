@@ -1,10 +1,17 @@
 """What real-time factor to recommend, and how `--real-time-factor auto` probes for it
-(tripod_bringup.rate_advice, rate_probe; issue 24), without ROS: the probe's runner is given."""
+(tripod_bringup.launch.rate_advice, rate_probe; issue 24), without ROS: the probe's runner is
+given."""
 import math
 
 import pytest
 
-from tripod_bringup.rate_advice import FACTOR_LADDER, LATENCY_MARGIN, MIN_FACTOR, advise, next_probe
+from tripod_bringup.launch.rate_advice import (
+    FACTOR_LADDER,
+    LATENCY_MARGIN,
+    MIN_FACTOR,
+    advise,
+    next_probe,
+)
 
 pytestmark = pytest.mark.core  # no ROS node, no process: `pytest -m core`
 
@@ -68,8 +75,8 @@ def test_bad_counts_are_refused(kw, match):
 
 
 def test_auto_probes_down_to_the_first_factor_that_holds(tmp_path, capsys):
-    from tripod_bringup.launch import parse_args
-    from tripod_bringup.rate_probe import probe_real_time_factor
+    from tripod_bringup.launch.main import parse_args
+    from tripod_bringup.launch.rate_probe import probe_real_time_factor
     opts = parse_args(["--free-run", "--real-time-factor", "auto", "--record",
                        str(tmp_path / "run.mcap")])
     opts.real_time_factor, opts.namespace, opts.namespace_chosen = 1.0, "/r", True
@@ -93,7 +100,7 @@ def test_auto_probes_down_to_the_first_factor_that_holds(tmp_path, capsys):
 
 
 def test_auto_is_for_free_runs_only():
-    from tripod_bringup.launch import parse_args
+    from tripod_bringup.launch.main import parse_args
     with pytest.raises(SystemExit) as e:
         parse_args(["--real-time-factor", "auto"])
     assert e.value.code == 2

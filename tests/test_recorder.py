@@ -22,14 +22,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from tripod_bringup.recorder import SequenceGaps, recover
-from tripod_bringup.recorder_node import RecorderNode
-from tripod_bringup.recording import RecordingError, open_recording
+from tripod_bringup.recording.mcap_file import RecordingError, open_recording
+from tripod_bringup.recording.recorder import SequenceGaps, recover
+from tripod_bringup.recording.recorder_node import RecorderNode
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns
 from tripod_msgs_py.mcap_schema import ros2msg_schema
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 RATE_HZ = 100.0
 N_MSGS = 60               # 0.6 s of /joint_states at 100 Hz, stamps k / RATE_HZ
@@ -91,14 +91,14 @@ def test_the_publishers_counts_close_the_end_of_a_stream():
                                "last /a": "3", "last /c": "7"}
     # what a publisher's count says beyond the last number received (tripod-launch's check
     # with the simulator's counts)
-    from tripod_bringup.recording import RecorderAccount
+    from tripod_bringup.recording.mcap_file import RecorderAccount
     account = RecorderAccount.from_metadata(g.as_metadata())
     assert account.unaccounted({"/a": 5, "/c": 7, "/b": 12, "/x": 3}) == {}  # (counted)
     assert account.unaccounted({"/a": 6, "/c": 9}) == {"/a": 1, "/c": 2}
 
 
 def test_diagnostics_published_reads_every_nodes_counts_from_cdr():
-    from tripod_bringup.recorder import diagnostics_published
+    from tripod_bringup.recording.recorder import diagnostics_published
     msg = conv.diagnostics_to_msg(1.5, [
         conv.diagnostic_status("tripod_sim", {"published /clock": 12, "late": 3,
                                               "published /imu": 0}, message="ok"),
@@ -117,7 +117,7 @@ def test_diagnostics_published_reads_every_nodes_counts_from_cdr():
     (MarkerArray(), ""),
 ])
 def test_publisher_source_is_read_from_cdr(msg, source):
-    from tripod_bringup.recorder import publisher_source
+    from tripod_bringup.recording.recorder import publisher_source
     name = ros2msg_schema(type(msg)).name
     assert publisher_source(name, serialize_message(msg)) == source
     assert publisher_source(name, serialize_message(msg)[:9]) == ""  # cut off: unknown
@@ -266,7 +266,8 @@ def test_recording_decodes_with_mcap_and_rosbags(ros_context, tmp_path):
 def _start_recorder(out: Path, flush_s: float):
     env = dict(os.environ)
     return subprocess.Popen(
-        [sys.executable, "-c", "from tripod_bringup.recorder_node import cli_main; cli_main()",
+        [sys.executable, "-c",
+         "from tripod_bringup.recording.recorder_node import cli_main; cli_main()",
          str(out), "--topics", topics.JOINT_STATES, "--run-info", "controller=id",
          "--ros-args", "-p", f"flush_period_s:={flush_s}"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -499,7 +500,7 @@ def test_at_1x_chunks_close_by_the_flush_period_not_by_size(tmp_path):
     8 MB over 10 minutes, bench/recording_memory.py)."""
     from test_analysis import _specs as channel_specs
 
-    from tripod_bringup.recorder import McapRecordingWriter, RecorderConfig
+    from tripod_bringup.recording.recorder import McapRecordingWriter, RecorderConfig
     q18 = np.linspace(-1.0, 1.0, 18)
     one = serialize_message(conv.coordinates_to_msg(1.0, q18, q18))
     names = ("/ground_truth/state", "/estimator/state", "/controller/reference")
@@ -527,7 +528,7 @@ def test_at_1x_chunks_close_by_the_flush_period_not_by_size(tmp_path):
 
 # --- the receive thread's policies (ReceiveStalls, DrainWait), on an injected clock -------
 def test_a_stall_names_the_topics_that_were_coming_and_took_nothing_since():
-    from tripod_bringup.recorder import ReceiveStalls
+    from tripod_bringup.recording.recorder import ReceiveStalls
     stalls = ReceiveStalls(0.5, now_s=0.0)
     stalls.turn(0.0)
     stalls.fed("/old", 0.0)  # /old stops at 0 s; /imu and /clock keep coming
@@ -545,7 +546,7 @@ def test_a_stall_names_the_topics_that_were_coming_and_took_nothing_since():
 
 
 def test_the_drain_ends_when_quiet_or_on_a_message_received_after_the_stop():
-    from tripod_bringup.recorder import DrainWait
+    from tripod_bringup.recording.recorder import DrainWait
     drain = DrainWait(0.3, now_s=10.0)
     drain.received(10.0, received_ns=1_000)
     assert not drain.drained(10.1, now_ns=2_000)  # the stop, at 2000 ns: still receiving

@@ -10,12 +10,12 @@ from harness import spin_until
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.pipeline import build_nodes
-from tripod_bringup.recording import open_recording
+from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.recording.mcap_file import open_recording
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DURATION_S = 0.6  # 300 control periods, the shock-free start of the scenario

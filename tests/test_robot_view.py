@@ -13,8 +13,8 @@ from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
 from rosbags.highlevel import AnyReader
 
-from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.pipeline import build_nodes
+from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.nodes import build_nodes
 from tripod_msgs_py import topics
 from tripod_msgs_py.markers import ESTIMATE_ALPHA
 from tripod_msgs_py.mcap_schema import ros2msg_schema
@@ -159,7 +159,7 @@ def test_markers_off_means_no_publisher(ros_context):
 
 
 def _synthetic_run(t, q_d, q):
-    from tripod_bringup import analysis as an
+    import tripod_bringup.analysis.run_data as an
     log = (t * 1e9).astype(np.int64)
     streams = {topics.GROUND_TRUTH_STATE: an.Stream(t, log, {"q": q, "qd": np.zeros_like(q)}),
                topics.CONTROLLER_REFERENCE: an.Stream(t, log, {"q": q_d,
@@ -169,7 +169,7 @@ def _synthetic_run(t, q_d, q):
 
 
 def test_snapshots_are_at_the_start_the_corners_and_the_end(robot):
-    from tripod_bringup.robot_figures import snapshot_indices
+    from tripod_bringup.analysis.robot_figures import snapshot_indices
     t = np.arange(0, 601) * 0.01  # the reference visits the corners at 1, 2, 3 and 4 s
     corners = [(0.045, 0.045), (-0.045, 0.045), (-0.045, -0.045), (0.045, -0.045)]
     path = np.interp(t, [0, 1, 2, 3, 4, 5, 6], [0, 1, 2, 3, 4, 1, 0])
@@ -189,8 +189,13 @@ def test_robot_pictures_from_the_recording(recording, robot, tmp_path):
     from matplotlib.colors import to_rgb
     from PIL import Image
 
-    from tripod_bringup import analysis as an
-    from tripod_bringup.robot_figures import COM_COLOR, GIF_FPS, frame_indices, robot_figures
+    import tripod_bringup.analysis.run_data as an
+    from tripod_bringup.analysis.robot_figures import (
+        COM_COLOR,
+        GIF_FPS,
+        frame_indices,
+        robot_figures,
+    )
     run = an.load_file(recording)
     png, gif = robot_figures([run], robot, tmp_path)
     assert (png.name, gif.name) == ("robot_run.png", "robot_run.gif")

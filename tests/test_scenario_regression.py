@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tripod_bringup.sweep_grid import Cell, SweepBase, run_cell
+from tripod_bringup.sweep.grid import Cell, SweepBase, run_cell
 from tripod_controller.laws import CONTROLLERS
 
 pytestmark = pytest.mark.scenario

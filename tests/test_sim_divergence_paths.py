@@ -21,7 +21,7 @@ from harness import kill_processes, spin_until
 from test_faults_timing import StandInController
 
 from tripod_description import NQ, NU, RobotModel
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 from tripod_sim.plant import Plant
 
 HUGE_LOAD_NM = 1e30  # on leg1_hip_yaw: q̈ far beyond MuJoCo's 1e10 limit in the first substep

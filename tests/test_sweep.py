@@ -21,8 +21,9 @@ import pytest
 import sweep_support
 from conftest import next_domain_id
 
-from tripod_bringup import sweep, sweep_report
-from tripod_bringup.sweep_grid import Cell, SweepBase, base_fell, load_grid, parse_grid, run_cell
+import tripod_bringup.sweep.report as sweep_report
+import tripod_bringup.sweep.run as sweep
+from tripod_bringup.sweep.grid import Cell, SweepBase, base_fell, load_grid, parse_grid, run_cell
 from tripod_loop.closed_loop import ClosedLoop
 
 REPO = Path(__file__).resolve().parents[1]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tripod_bringup.sweep_grid import Cell, SweepBase, parse_grid
+from tripod_bringup.sweep.grid import Cell, SweepBase, parse_grid
 from tripod_controller.laws import IdConfig
 
 pytestmark = pytest.mark.core

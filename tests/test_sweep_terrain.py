@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from tripod_bringup import sweep_report
-from tripod_bringup.sweep_grid import Cell, SweepBase, load_grid, parse_grid
+import tripod_bringup.sweep.report as sweep_report
+from tripod_bringup.sweep.grid import Cell, SweepBase, load_grid, parse_grid
 
 pytestmark = pytest.mark.core
 

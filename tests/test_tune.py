@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripod_bringup import tune
-from tripod_bringup.sweep_grid import run_cell
-from tripod_bringup.tune_plan import load_plan, parse_plan, scenario_key
-from tripod_bringup.tune_space import spaces
+import tripod_bringup.sweep.tune as tune
+from tripod_bringup.sweep.grid import run_cell
+from tripod_bringup.sweep.tune_plan import load_plan, parse_plan, scenario_key
+from tripod_bringup.sweep.tune_space import spaces
 from tripod_controller.laws import DISTURBANCE_BOUND, DhsmcConfig, IdConfig, IsmcConfig
 
 REPO = Path(__file__).resolve().parents[1]

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripod_bringup import launch
-from tripod_bringup.sweep_grid import SweepBase
+import tripod_bringup.launch.main as launch
+from tripod_bringup.sweep.grid import SweepBase
 from tripod_common.params import ROS_BUILTIN_PARAMETERS, build_sections, read_params
 from tripod_controller.gain_condition import LEG_JOINTS, epsilon, switching_gain, violations
 from tripod_controller.laws import CONTROLLERS, load_law_params

@@ -53,7 +53,7 @@ def test_view_serves_joint_states_and_markers(ros_context):
                                                for _ in iter(stop.is_set, True)], daemon=True)
     spinner.start()
     proc = subprocess.Popen(
-        [sys.executable, "-c", "from tripod_bringup.view_node import cli_main; cli_main()",
+        [sys.executable, "-c", "from tripod_bringup.view.view_node import cli_main; cli_main()",
          "--host", "127.0.0.1", "--port", "0", "--topics", *WANTED, topics.CLOCK,
          "--ros-args", "-r", f"__ns:={NAMESPACE}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -24,7 +24,7 @@ from std_srvs.srv import SetBool
 from test_view import SUBPROTOCOL, _read_url
 from websockets.sync.client import connect
 
-from tripod_bringup.foxglove_relay import like, parameter_name, split_parameter_name
+from tripod_bringup.view.foxglove_relay import like, parameter_name, split_parameter_name
 from tripod_msgs_py import topics
 
 NAMESPACE = "/tuned"
@@ -115,7 +115,7 @@ def test_foxglove_lists_sets_and_sees_a_refusal_of_the_run_s_parameters(ros_cont
         assert _wait(paused.done, deadline) and paused.result().success
         t_paused = sim.sim.t_s
         proc = subprocess.Popen(
-            [sys.executable, "-c", "from tripod_bringup.view_node import cli_main; cli_main()",
+            [sys.executable, "-c", "from tripod_bringup.view.view_node import cli_main; cli_main()",
              "--host", "127.0.0.1", "--port", "0", "--topics", topics.CLOCK,
              "--ros-args", "-r", f"__ns:={NAMESPACE}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE)

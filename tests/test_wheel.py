@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 from conftest import next_domain_id
 
-from tripod_bringup.recording import open_recording
+from tripod_bringup.recording.mcap_file import open_recording
 
 REPO = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
@@ -124,7 +124,7 @@ def test_every_package_carries_the_pyproject_version():
 
 
 def test_config_is_one_copy_found_through_the_package(monkeypatch):
-    from tripod_bringup.launch import default_config_dir, parse_args
+    from tripod_bringup.launch.main import default_config_dir, parse_args
     config = REPO / "config"
     assert config.is_symlink() and config.resolve() == CONFIG_DATA, \
         "the repository's config/ must be a link to tripod_bringup's package data"
@@ -173,7 +173,7 @@ def test_installed_wheel_launches_records_and_analyzes_outside_the_repo(target, 
     for cli in VERSIONED_CLIS:
         r = run(target, cwd, cli, "--version")
         assert (r.returncode, r.stdout.strip()) == (0, f"{cli} {VERSION}"), r.stderr
-    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch import "
+    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch.main import "
                         "default_config_dir; print(default_config_dir())"],
                        cwd=cwd, env=installed_env(target), capture_output=True, text=True,
                        timeout=RUN_TIMEOUT_S)
@@ -213,7 +213,7 @@ def test_installed_demo_writes_results_of_the_directory_it_runs_from(target, tmp
     # separate node processes: each loaded its node from the wheel too
     ours, outside = loaded_outside(r.stderr, target)
     for node in ("tripod_sim/sim_node.py", "tripod_controller/controller_node.py",
-                 "tripod_bringup/recorder_node.py"):
+                 "tripod_bringup/recording/recorder_node.py"):
         assert any(p.endswith(node) for p in ours), f"no load of {node} seen"
     assert not outside, f"modules loaded from outside the wheel's target: {outside[:5]}"
     results = cwd / "results"

@@ -248,11 +248,12 @@ CONSTANTS = [
      "a closed-form property a test states (the 0.8 σ² of white noise)"),
     (r"Λ T ≤ 0\.2, σ T ≤ 0\.5 and ω T ≤ 0\.4|κ ∈ \[1\.1, 2\]|a 10 % margin|1\.5 × the bound|"
      r"factor 10|up to 10x|1\.1 ≤|95 %\s+(?:interval|CI)",
-     "the tuning space's bounds (tripod_bringup/tune_space.py, config/tune.yaml)"),
+     "the tuning space's bounds (tripod_bringup/sweep/tune_space.py, config/tune.yaml)"),
     (r"≤ 1\.0 ms, critical path ≤ 0\.6 ms|RTF ≥ 0\.99, < 0\.5 % late|≤ 0\.6 ms \(moonshot "
      r"0\.3\)|≤ 0\.3 ms|≤ 2\.5 s|≤ 60 s|≥ 50 %|≤ 15 us|< 5 %|< 2 %|< 0\.5 % aimed|under 1 %|"
      r"1\.5x over",
-     "issue 24's and 25's targets, and the rate advice's rule (tripod_bringup/rate_advice.py)"),
+     "issue 24's and 25's targets, and the rate advice's rule "
+     "(tripod_bringup/launch/rate_advice.py)"),
     (r"Python 3\.11|a 300 s timeout|License 2\.0|127\.0\.0\.1|1e-\d+|\d+\.\d+\.\d+(?:\.\d+)?|"
      r"§ \d+\.\d+",
      "versions, addresses, the paper's section numbers and tolerances of the code, not figures"),
@@ -292,7 +293,7 @@ def input_scales() -> set[float]:
     for name in ("sweep.yaml", "sweep_terrain.yaml", "tune.yaml"):
         walk(yaml.safe_load((REPO / "config" / name).read_text()))
     sys.path.insert(0, str(REPO / "src" / "tripod_bringup"))
-    from tripod_bringup.rate_advice import FACTOR_LADDER
+    from tripod_bringup.launch.rate_advice import FACTOR_LADDER
     return values | set(FACTOR_LADDER) | {1.5}  # 1.5: bench/slowdown.py's --slowdown 1.5
 
 

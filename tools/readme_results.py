@@ -83,14 +83,14 @@ def settling(value, band_mm: float) -> str:
 
 
 def cell(m: dict, key: str, fmt: str | None, band_mm: float) -> str:
-    from tripod_bringup.report import format_cell
+    from tripod_bringup.analysis.report import format_cell
     if key == "settling_time_s":
         return settling(m.get(key), band_mm)
     return format_cell(m.get(key), fmt or "{}")
 
 
 def table(runs: dict[str, dict]) -> str:
-    from tripod_bringup.analysis import AnalysisConfig
+    from tripod_bringup.analysis.run_data import AnalysisConfig
     band = AnalysisConfig.settle_band_mm
     labels = run_labels()
     lines = ["| run | " + " | ".join(h for _, h, _ in COLUMNS) + " |",
@@ -139,7 +139,7 @@ def timing(t: dict | None) -> str:
 
 def claims(runs: dict[str, dict]) -> str:
     """The paper's claims as this run's figures say them (docs/results.md)."""
-    from tripod_bringup.analysis import AnalysisConfig
+    from tripod_bringup.analysis.run_data import AnalysisConfig
     band = AnalysisConfig.settle_band_mm
     d, s, i = runs["dhsmc_ukf"], runs["ismc_ukf"], runs["id_ukf"]
     raw, own = runs["dhsmc_raw"], runs["dhsmc_ukf_no_mocap"]
@@ -174,7 +174,7 @@ def claims(runs: dict[str, dict]) -> str:
 
 
 def definitions() -> str:
-    from tripod_bringup.report import definitions_table
+    from tripod_bringup.analysis.report import definitions_table
     return definitions_table()
 
 

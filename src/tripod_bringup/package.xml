@@ -16,6 +16,7 @@
   <exec_depend>tripod_estimator</exec_depend>
   <exec_depend>tripod_loop</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
+  <exec_depend>tripod_runtime</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>
   <exec_depend>tripod_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -12,6 +12,7 @@
   <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
+  <exec_depend>tripod_runtime</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -25,9 +25,8 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
-from tripod_bringup import launch
-from tripod_bringup.recording import RecordingError
-from tripod_bringup.report import (
+import tripod_bringup.launch.main as launch
+from tripod_bringup.analysis.report import (
     analysis_pool,
     analyze_one,
     comparison_table,
@@ -35,7 +34,8 @@ from tripod_bringup.report import (
     run_names,
     write_report,
 )
-from tripod_bringup.version import add_version_argument
+from tripod_bringup.recording.mcap_file import RecordingError
+from tripod_runtime.version import add_version_argument
 
 
 class DemoRun(NamedTuple):

@@ -26,19 +26,17 @@ from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport,
-    PublishCounts,
-    Rejections,
-    SourceCheck,
+from tripod_runtime.clock import guard_sim_clock
+from tripod_runtime.counters import MujocoReport, PublishCounts, Rejections
+from tripod_runtime.graph import SourceCheck
+from tripod_runtime.parameters import (
     accept_live_changes,
     contract_publisher,
     declare_defaults,
-    guard_sim_clock,
     node_options,
-    run,
-    steady_timer,
 )
+from tripod_runtime.process import run
+from tripod_runtime.spinning import steady_timer
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds

@@ -33,19 +33,17 @@ from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
 from tripod_msgs_py.markers import MarkersConfig, estimate_markers
 from tripod_msgs_py.names import COORDINATES
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport,
-    PublishCounts,
-    Rejections,
-    SourceCheck,
+from tripod_runtime.clock import guard_sim_clock
+from tripod_runtime.counters import MujocoReport, PublishCounts, Rejections
+from tripod_runtime.graph import SourceCheck
+from tripod_runtime.parameters import (
     accept_live_changes,
     contract_publisher,
     declare_config,
-    guard_sim_clock,
     node_options,
-    run,
-    steady_timer,
 )
+from tripod_runtime.process import run
+from tripod_runtime.spinning import steady_timer
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_scenario.terrain import start_configuration
 

@@ -7,8 +7,9 @@ namespace, written absolute as DESIGN.md writes them (and as recordings, the ana
 Foxglove layout name the channels). A node creates its endpoints with `node_topic`: relative
 names, which ROS resolves under the node's namespace (``-r __ns:=/run1``: /run1/joint_states).
 /clock stays absolute, because rclpy's TimeSource subscribes to "/clock" itself; every node
-maps it into its namespace with the rule ``/clock:=clock`` (ros_runtime.node_options), so that
-a user's own rule for /clock still moves every clock endpoint of the node together.
+maps it into its namespace with the rule ``/clock:=clock``
+(tripod_runtime.parameters.node_options), so that a user's own rule for /clock still moves
+every clock endpoint of the node together.
 """
 from __future__ import annotations
 

@@ -21,20 +21,17 @@ from tripod_common.params import build_sections
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
-from tripod_msgs_py.ros_runtime import (
-    MujocoReport,
-    PublishCounts,
-    Rejections,
-    SourceCheck,
+from tripod_runtime.counters import MujocoReport, PublishCounts, Rejections
+from tripod_runtime.graph import SourceCheck, refuse_second_simulator
+from tripod_runtime.parameters import (
     accept_live_changes,
     contract_publisher,
     declare_config,
     node_options,
-    refuse_second_simulator,
-    run,
-    steady_timer,
 )
-from tripod_msgs_py.sources import GraphConfig
+from tripod_runtime.process import run
+from tripod_runtime.sources import GraphConfig
+from tripod_runtime.spinning import steady_timer
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
 from tripod_sim.pacing import sim_status
@@ -94,7 +91,7 @@ class SimNode(Node):
         return self.runner.pacer
 
     @property
-    def exit_code(self) -> int:  # 1 after the plant diverged (ros_runtime.run)
+    def exit_code(self) -> int:  # 1 after the plant diverged (tripod_runtime.process.run)
         return self.runner.exit_code
 
     def _truth_subscribers(self) -> set[str] | None:
@@ -155,7 +152,7 @@ class SimNode(Node):
                 log.warning(text)
 
     def _announce_run(self) -> None:
-        """A new run on /sim/run, before its first clock (ros_runtime.guard_sim_clock)."""
+        """A new run on /sim/run, before its first clock (tripod_runtime.clock.guard_sim_clock)."""
         self._pub["run"].publish(conv.run_start_to_msg(time.time_ns(), start=self.sim.t_s))
 
     def _on_reset(self, request, response):

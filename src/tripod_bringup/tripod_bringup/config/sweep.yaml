@@ -1,4 +1,4 @@
-# The default grid of `tripod-sweep` / `make sweep` (issue 12; tripod_bringup.sweep_grid).
+# The default grid of `tripod-sweep` / `make sweep` (issue 12; tripod_bringup.sweep.grid).
 # Not a ROS parameter file: a grid is a union of blocks, each block the product of its axes;
 # an axis a block does not name takes the top-level value, else its default (controller: all
 # three laws; estimator: ukf; disturbance_scale, mass_scale, noise_scale: 1; delay_periods: 0;

@@ -1,5 +1,5 @@
 # The terrain-and-payload grid of issue 28 (`tripod-sweep --grid config/sweep_terrain.yaml`;
-# tripod_bringup.sweep_grid). The three laws on the UKF and the robot's own sensors (no
+# tripod_bringup.sweep.grid). The three laws on the UKF and the robot's own sensors (no
 # motion capture: the estimator's base comes from the legs and the IMU alone), the paper's
 # disturbance, one axis at a time:
 #   roughness_m  the largest height difference between the feet's grounds (front foot r/2

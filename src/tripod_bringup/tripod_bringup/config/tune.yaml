@@ -1,4 +1,4 @@
-# The tuning plan of `tripod-tune` / `make tune` (issue 27; tripod_bringup.tune_plan).
+# The tuning plan of `tripod-tune` / `make tune` (issue 27; tripod_bringup.sweep.tune_plan).
 # Not a ROS parameter file. Every law gets the same budget: `trials` Optuna trials, each one
 # run of every training cell with the trial's gains (a cell: one lock-step ClosedLoop run,
 # as in tripod-sweep; axes and key as in config/sweep.yaml, plus disturbance_joint: the
