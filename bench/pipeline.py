@@ -214,7 +214,8 @@ def launch_args(*, duration_s: float, free_run: bool, no_ukf: bool,
 
 def node_plan(**kw):
     """Each node's ROS arguments and environment, exactly as tripod-launch builds them."""
-    from tripod_bringup.launch.main import parse_args, plan
+    from tripod_bringup.launch.arguments import parse_args
+    from tripod_bringup.launch.planning import plan
     return plan(parse_args(launch_args(**kw)))
 
 
@@ -305,7 +306,7 @@ def multi_process_free_run(duration_s: float, *, no_ukf: bool, domain_id: int,
                            log_dir: Path, rt_priority: str = "auto") -> dict:
     import rclpy
 
-    from tripod_bringup.launch.main import NODES
+    from tripod_bringup.launch.planning import NODES
     from tripod_runtime.process import PARENT_ENV
     from tripod_runtime.spinning import make_executor
     # the nodes stop when this bench dies, even by SIGKILL (as under tripod-launch)

@@ -207,7 +207,7 @@ def recording_counts(path: Path):
 def _factor(text: str) -> float | None:
     """``--real-time-factor``: the launcher's (`launch.real_time_factor_argument`), but > 0
     (a soak is paced), or "auto" (None: found by short runs)."""
-    from tripod_bringup.launch.main import real_time_factor_argument
+    from tripod_bringup.launch.arguments import real_time_factor_argument
     rtf = real_time_factor_argument(text)
     if rtf == "auto":
         return None

@@ -13,7 +13,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-import tripod_bringup.launch.main as launch
+import tripod_bringup.launch.arguments as launch_arguments
+import tripod_bringup.launch.planning as planning
 from tripod_bringup.launch.nodes import build_nodes
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
@@ -29,7 +30,7 @@ ROSOUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 def node_args(*launcher_args: str, nodes=("sim_node", "estimator_node", "controller_node"),
               extra: dict[str, list[str]] | None = None) -> dict[str, list[str]]:
     """The ROS arguments tripod-launch gives each node (config/*.yaml), plus ``extra``."""
-    p = launch.plan(launch.parse_args(["--quiet", *launcher_args]))
+    p = planning.plan(launch_arguments.parse_args(["--quiet", *launcher_args]))
     out = {}
     for name in nodes:
         out[name] = list(p.args[name]) + list((extra or {}).get(name, []))

@@ -4,16 +4,18 @@ sim_node and recorder_node exactly as tripod-launch does (the recorder first, pr
 hosts. Arguments: tripod-launch's."""
 import sys
 
-import tripod_bringup.launch.main as launch
+import tripod_bringup.launch.arguments as arguments
+import tripod_bringup.launch.planning as planning
+import tripod_bringup.launch.processes as processes
 
 
 def main(argv=None) -> int:
-    opts = launch.parse_args(argv)
+    opts = arguments.parse_args(argv)
     opts.namespace_chosen = False  # the root namespace of a host of its own: no other run
-    p = launch.plan(opts)
+    p = planning.plan(opts)
     for name in ("estimator_node", "controller_node"):
         del p.args[name]
-    return launch.run_processes(p, opts)
+    return processes.run_processes(p, opts)
 
 
 if __name__ == "__main__":

@@ -265,7 +265,7 @@ def test_tripod_launch_prints_the_recorders_account_beside_the_simulators_counts
     # what the simulator says it published beyond the last message recorded
     from types import SimpleNamespace
 
-    from tripod_bringup.launch.main import print_recording_account
+    from tripod_bringup.launch.progress import print_recording_account
     lossy, whole = tmp_path / "lossy.mcap", tmp_path / "whole.mcap"
     write_run(lossy, robot, lambda t: 0.0, lost={topics.CLOCK: 4})
     write_run(whole, robot, lambda t: 0.0, lost={})

@@ -72,7 +72,7 @@ def test_workspace_installs_every_package_and_the_config(install):
     first = env["PYTHONPATH"].split(os.pathsep)[0]
     assert first.startswith(str(install)), f"PYTHONPATH does not start in install/: {first}"
     # The launcher finds the parameter files in the installed share/ through ament_index.
-    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch.main import "
+    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch.planning import "
                         "default_config_dir; print(default_config_dir())"],
                        env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
@@ -118,7 +118,8 @@ class ClockProbe:
 
 
 def test_installed_executables_close_the_loop_and_stop_cleanly(install, tmp_path):
-    from tripod_bringup.launch.main import parse_args, plan
+    from tripod_bringup.launch.arguments import parse_args
+    from tripod_bringup.launch.planning import plan
     env = sourced_env(install)
     env["PYTHONVERBOSE"] = "1"  # stderr names the file of every imported module
     config = install / "tripod_bringup" / "share" / "tripod_bringup" / "config"

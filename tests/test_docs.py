@@ -172,18 +172,20 @@ def _check_paths(where: str, argv: list[str]) -> None:
 
 
 def _check_launch(where: str, args: list[str]) -> None:
-    import tripod_bringup.launch.main as launch
+    import tripod_bringup.launch.arguments as launch_arguments
+    import tripod_bringup.launch.param_files as param_files
+    import tripod_bringup.launch.planning as planning
     try:
-        opts = launch.parse_args(args)
+        opts = launch_arguments.parse_args(args)
     except SystemExit as exc:
         if exc.code == 0:  # --version, --help: accepted, and nothing to plan
             return
         pytest.fail(f"{where}: tripod-launch {' '.join(args)}: refused by parse_args ({exc})")
-    if opts.real_time_factor == "auto":  # as `launch.main`: the files checked at 1x first
+    if opts.real_time_factor == "auto":  # as `main.main`: the files checked at 1x first
         opts.real_time_factor = 1.0
-    p = launch.plan(opts)
+    p = planning.plan(opts)
     try:
-        launch.check_parameter_files(p)
+        param_files.check_parameter_files(p)
     finally:
         shutil.rmtree(next(iter(p.own.values())).parent, ignore_errors=True)
 
@@ -193,7 +195,8 @@ def _check_node(where: str, node: str, args: list[str], tmp_path: Path) -> None:
     the node's own rules (the launcher's check of the same files)."""
     import yaml
 
-    import tripod_bringup.launch.main as launch
+    import tripod_bringup.launch.param_files as param_files
+    import tripod_bringup.launch.planning as planning
     assert args[:1] == ["--ros-args"], f"{where}: {node}: expected --ros-args, got {args}"
     files, values, i = [], {}, 1
     while i < len(args):
@@ -209,8 +212,8 @@ def _check_node(where: str, node: str, args: list[str], tmp_path: Path) -> None:
         i += 2
     own = tmp_path / f"{node}.yaml"
     own.write_text(yaml.safe_dump({f"/**/{node}": {"ros__parameters": values}}))
-    p = launch.LaunchPlan(files={node: [*files, own]}, own={node: own})
-    launch.check_parameter_files(p)
+    p = planning.LaunchPlan(files={node: [*files, own]}, own={node: own})
+    param_files.check_parameter_files(p)
 
 
 def _check_pytest(where: str, args: list[str]) -> None:
@@ -453,8 +456,8 @@ def _help(argv: list[str], monkeypatch, capsys) -> str:
     """What ``argv --help`` prints (its parser's options), run in this process."""
     exe = Path(argv[0]).name
     if exe == "tripod-launch":
-        import tripod_bringup.launch.main as launch
-        run = lambda: launch.parse_args(["--help"])  # noqa: E731
+        import tripod_bringup.launch.arguments as launch_arguments
+        run = lambda: launch_arguments.parse_args(["--help"])  # noqa: E731
     elif exe in _entry_points():
         module, func = _entry_points()[exe].split(":")
         main = getattr(importlib.import_module(module), func)

@@ -19,7 +19,12 @@ from pathlib import Path
 import pytest
 from conftest import next_domain_id
 
-import tripod_bringup.launch.main as launch
+import tripod_bringup.launch.arguments as arguments
+import tripod_bringup.launch.main as launch_main
+import tripod_bringup.launch.param_files as param_files
+import tripod_bringup.launch.planning as planning
+import tripod_bringup.launch.processes as launch_processes
+import tripod_bringup.launch.restarts as launch_restarts
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 # file -> (the controller a run with it uses, the bad value: (old text, new text, the key,
@@ -75,7 +80,7 @@ def test_a_bad_parameter_file_stops_the_launcher_with_one_line_and_exit_2(
     import rclpy
     path, line, key, rule = _broken(tmp_path, name, fault)
     before = _children()
-    code = launch.main(["--config-dir", str(path.parent), "--controller", BAD_VALUES[name][0],
+    code = launch_main.main(["--config-dir", str(path.parent), "--controller", BAD_VALUES[name][0],
                         "--quiet"])
     out, err = capsys.readouterr()
     assert code == 2, err
@@ -94,7 +99,7 @@ def test_a_bad_parameter_file_stops_the_launcher_with_one_line_and_exit_2(
 
 @pytest.mark.core
 def test_a_value_set_on_the_command_line_is_named_as_such(capsys):
-    code = launch.main(["--config-dir", str(CONFIG), "--quiet",
+    code = launch_main.main(["--config-dir", str(CONFIG), "--quiet",
                         "--set", "sim_node", "drives.command_timeout_s:=-1.0"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1, err
@@ -109,16 +114,16 @@ def test_a_terrain_set_for_the_simulator_is_the_start_of_every_loop_node():
     (`start_configuration` of the same terrain keys): a --set of one for one node reaches
     the three (a terrain given the plant alone started the filter on flat ground's legs);
     two different values for two nodes are refused, naming the key."""
-    opts = launch.parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
+    opts = arguments.parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
                               "scenario.terrain_heights_m:=[0.03, -0.03, 0.0]"])
     for node in ("sim_node", "estimator_node", "controller_node"):
         assert opts.set[node]["scenario.terrain_heights_m"] == [0.03, -0.03, 0.0], node
     assert "recorder_node" not in opts.set
-    opts = launch.parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
+    opts = arguments.parse_args(["--config-dir", str(CONFIG), "--set", "sim_node",
                               "drives.command_timeout_s:=0.02"])
     assert set(opts.set) == {"sim_node"}  # other keys stay the node's own
     with pytest.raises(SystemExit) as exc:
-        launch.parse_args(["--set", "sim_node", "scenario.slope_deg:=5.0",
+        arguments.parse_args(["--set", "sim_node", "scenario.slope_deg:=5.0",
                            "--set", "controller_node", "scenario.slope_deg:=0.0"])
     assert exc.value.code == 2
 
@@ -132,9 +137,9 @@ def test_numbers_are_read_as_rcl_reads_them(tmp_path):
     noise = cfg / "noise.yaml"
     noise.write_text(noise.read_text().replace("position_std_rad: 1.0e-3",
                                                "position_std_rad: 1e-3"))
-    p = launch.plan(launch.parse_args(["--config-dir", str(cfg), "--quiet"]))
-    launch.check_parameter_files(p)  # no error
-    assert launch.yaml.load("a: 1e-3", Loader=launch._ParamsLoader) == {"a": 0.001}
+    p = planning.plan(arguments.parse_args(["--config-dir", str(cfg), "--quiet"]))
+    param_files.check_parameter_files(p)  # no error
+    assert planning.yaml.load("a: 1e-3", Loader=param_files._ParamsLoader) == {"a": 0.001}
 
 
 def test_the_command_line_says_one_line_and_starts_no_node(tmp_path):
@@ -153,7 +158,7 @@ def test_the_command_line_says_one_line_and_starts_no_node(tmp_path):
 
 @pytest.mark.core
 def test_respawn_restarts_only_the_estimator_and_the_controller_and_at_most_the_limit():
-    r = launch.Restarts(launch.RESPAWNABLE, limit=2)
+    r = launch_restarts.Restarts(launch_restarts.RESPAWNABLE, limit=2)
     assert r.stop_reason("estimator_node", -9, wall_s=0.0) == ""  # restarted, counted
     assert r.stop_reason("estimator_node", -9, wall_s=1.0) == ""
     assert r.stop_reason("estimator_node", -9, wall_s=2.0) == \
@@ -163,12 +168,12 @@ def test_respawn_restarts_only_the_estimator_and_the_controller_and_at_most_the_
     assert r.stop_reason("recorder_node", 1, wall_s=2.0).endswith("never restarted)")
     assert r.counts == {"estimator_node": 2}
     # the killed process may stay on the graph for the middleware's lease (20 s)
-    assert r.recent(1.0 + launch.GHOST_S - 0.1) == {"estimator_node"}
-    assert r.recent(1.0 + launch.GHOST_S + 0.1) == set()
+    assert r.recent(1.0 + launch_restarts.GHOST_S - 0.1) == {"estimator_node"}
+    assert r.recent(1.0 + launch_restarts.GHOST_S + 0.1) == set()
     assert r.summary() == "[tripod-launch] restarts: controller_node 0, estimator_node 2"
-    only = launch.Restarts(("controller_node",))  # --respawn controller_node
+    only = launch_restarts.Restarts(("controller_node",))  # --respawn controller_node
     assert only.stop_reason("estimator_node", -9, wall_s=0.0) == "estimator_node exited with -9"
-    none = launch.Restarts()  # no --respawn: as before, any end stops the run
+    none = launch_restarts.Restarts()  # no --respawn: as before, any end stops the run
     assert none.stop_reason("sim_node", 1, wall_s=0.0) == "sim_node exited with 1"
 
 
@@ -180,7 +185,7 @@ def test_respawn_restarts_only_the_estimator_and_the_controller_and_at_most_the_
     ({"sim_node": 1}, "", 1)])
 def test_exit_codes_as_the_readme_promises(bad, failed, code):
     # the issue's case: a node refusing its parameters (2) while the others were stopped
-    assert launch.exit_code(bad, failed) == code
+    assert launch_processes.exit_code(bad, failed) == code
 
 
 @pytest.mark.core
@@ -189,15 +194,15 @@ def test_exit_codes_as_the_readme_promises(bad, failed, code):
     (["--respawn", "--in-process"], "needs separate processes")])
 def test_respawn_refuses_what_it_cannot_do(capsys, argv, says):
     with pytest.raises(SystemExit) as exc:
-        launch.parse_args(argv)
+        arguments.parse_args(argv)
     assert exc.value.code == 2 and says in capsys.readouterr().err
 
 
 @pytest.mark.core
 def test_respawn_without_names_is_the_estimator_and_the_controller():
-    assert launch.parse_args(["--respawn"]).respawn == launch.RESPAWNABLE
-    assert launch.parse_args(["--respawn", "controller_node"]).respawn == ("controller_node",)
-    assert launch.parse_args([]).respawn == ()
+    assert arguments.parse_args(["--respawn"]).respawn == launch_restarts.RESPAWNABLE
+    assert arguments.parse_args(["--respawn", "controller_node"]).respawn == ("controller_node",)
+    assert arguments.parse_args([]).respawn == ()
 
 
 @pytest.mark.core
@@ -208,5 +213,5 @@ def test_a_node_still_starting_when_the_run_stops_is_stopped_not_failed():
     starting = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     done = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
     done.wait(timeout=60)
-    assert launch.stop({"estimator_node": starting, "controller_node": done}) == \
+    assert launch_processes.stop({"estimator_node": starting, "controller_node": done}) == \
         {"estimator_node": 0, "controller_node": 3}  # (one that had ended keeps its code)

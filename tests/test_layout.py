@@ -15,7 +15,8 @@ PACKAGES = tuple(sorted(p.name for p in
 # launcher's process control and in-process run. rclpy.qos is plain data (profiles), so the
 # contract's QoS may use it; nothing else in a core may touch rclpy.
 ROS_SHELLS = re.compile(r"_node\.py$")
-ROS_MODULES = {"tripod_msgs_py/qos.py", "tripod_bringup/launch/main.py"}
+ROS_MODULES = {"tripod_msgs_py/qos.py", "tripod_bringup/launch/processes.py",
+               "tripod_bringup/launch/in_process.py", "tripod_bringup/launch/planning.py"}
 ROS_PACKAGES = {"tripod_runtime"}  # except its pure modules below
 PURE_RUNTIME = {"sources.py", "realtime.py", "node_cli.py", "version.py"}
 
@@ -80,7 +81,7 @@ ALLOWED_IMPORTS = {
     "tripod_bringup.analysis": _BELOW_BRINGUP | {"tripod_bringup.recording"},
     # the launcher builds the nodes of an in-process run and records it
     "tripod_bringup.launch": _BELOW_BRINGUP | {"tripod_bringup.recording"},
-    # the sweep takes the launcher's parameter files (launch.main.default_config_dir)
+    # the sweep takes the launcher's parameter files (launch.planning.default_config_dir)
     "tripod_bringup.sweep": _BELOW_BRINGUP | {"tripod_bringup.launch"},
     "tripod_bringup": _BELOW_BRINGUP | {"tripod_bringup.launch", "tripod_bringup.recording",
                                         "tripod_bringup.analysis", "tripod_bringup.sweep",

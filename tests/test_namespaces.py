@@ -21,7 +21,8 @@ from sensor_msgs.msg import JointState
 from test_analysis import bump, write_run
 
 import tripod_bringup.analysis.run_data as an
-import tripod_bringup.launch.main as launch
+import tripod_bringup.launch.arguments as launch_arguments
+import tripod_bringup.launch.planning as planning
 from tripod_bringup.launch.nodes import build_nodes
 from tripod_bringup.recording.mcap_file import RecordingError, open_recording
 from tripod_bringup.recording.player import playback
@@ -64,17 +65,17 @@ def test_split_namespace_finds_the_contract_topic_under_any_namespace():
 
 def test_run_namespace_option_then_environment_then_a_fresh_one():
     fresh = iter(["/tripod_1_1", "/tripod_1_2"]).__next__
-    assert launch.run_namespace("run1", {"TRIPOD_NAMESPACE": "/env"}, fresh) == ("/run1", True)
-    assert launch.run_namespace(None, {"TRIPOD_NAMESPACE": "env"}, fresh) == ("/env", True)
-    assert launch.run_namespace("/", {}, fresh) == ("/", True)  # the root, on purpose
-    assert launch.run_namespace(None, {"TRIPOD_NAMESPACE": ""}, fresh) == ("/tripod_1_1", False)
-    assert launch.run_namespace(None, {}, fresh) == ("/tripod_1_2", False)
+    assert planning.run_namespace("run1", {"TRIPOD_NAMESPACE": "/env"}, fresh) == ("/run1", True)
+    assert planning.run_namespace(None, {"TRIPOD_NAMESPACE": "env"}, fresh) == ("/env", True)
+    assert planning.run_namespace("/", {}, fresh) == ("/", True)  # the root, on purpose
+    assert planning.run_namespace(None, {"TRIPOD_NAMESPACE": ""}, fresh) == ("/tripod_1_1", False)
+    assert planning.run_namespace(None, {}, fresh) == ("/tripod_1_2", False)
     for bad in ("1run", "/a-b", "/a/"):
         with pytest.raises(ValueError, match="namespace"):
-            launch.run_namespace(bad, {}, fresh)
-    a, b = launch.fresh_namespace(), launch.fresh_namespace()
+            planning.run_namespace(bad, {}, fresh)
+    a, b = planning.fresh_namespace(), planning.fresh_namespace()
     assert a != b and a.startswith(f"/tripod_{os.getpid()}_")
-    launch.namespace_argument(a)  # a valid ROS namespace
+    planning.namespace_argument(a)  # a valid ROS namespace
 
 
 def test_second_sources_names_the_topic_the_producer_and_the_nodes():
@@ -96,22 +97,24 @@ def test_second_sources_names_the_topic_the_producer_and_the_nodes():
 
 
 def test_plan_puts_every_node_in_the_namespace_and_refuses_bare_node_sections(tmp_path):
-    opts = launch.parse_args(["--config-dir", str(CONFIG), "--record", str(tmp_path / "r.mcap"),
-                              "--namespace", "run1"])
-    for name, args in launch.plan(opts).args.items():
+    opts = launch_arguments.parse_args(["--config-dir", str(CONFIG),
+                                        "--record", str(tmp_path / "r.mcap"),
+                                        "--namespace", "run1"])
+    for name, args in planning.plan(opts).args.items():
         assert args[:3] == ["--ros-args", "-r", "__ns:=/run1"], name
-    assert all("__ns:=" not in " ".join(a) for a in launch.plan(
-        launch.parse_args(["--config-dir", str(CONFIG)])).args.values())
+    assert all("__ns:=" not in " ".join(a) for a in planning.plan(
+        launch_arguments.parse_args(["--config-dir", str(CONFIG)])).args.values())
     # rcl gives a bare "controller_node:" section to the root namespace's node only: refused
     cfg = tmp_path / "config"
     cfg.mkdir()
     for f in CONFIG.glob("*.yaml"):
         (cfg / f.name).write_text(f.read_text())
     (cfg / "dhsmc.yaml").write_text("controller_node:\n  ros__parameters:\n    controller: dhsmc\n")
-    bare = launch.parse_args(["--config-dir", str(cfg), "--namespace", "run1"])
+    bare = launch_arguments.parse_args(["--config-dir", str(cfg), "--namespace", "run1"])
     with pytest.raises(ValueError, match=r"'/\*\*/controller_node:'"):
-        launch.plan(bare)
-    launch.plan(launch.parse_args(["--config-dir", str(cfg), "--namespace", "/"]))  # the root
+        planning.plan(bare)
+    # the root
+    planning.plan(launch_arguments.parse_args(["--config-dir", str(cfg), "--namespace", "/"]))
 
 
 # --- recordings of a namespaced run ----------------------------------------------------------
@@ -163,7 +166,7 @@ def _endpoints(node: Node) -> set[str]:
 
 def test_plain_ns_remap_puts_every_topic_and_the_clock_under_the_namespace(ros_context):
     # the launcher's arguments without its namespace, plus nothing but -r __ns:=/iso
-    args = {n: a + ["-r", "__ns:=/iso"] for n, a in launch.plan(launch.parse_args(
+    args = {n: a + ["-r", "__ns:=/iso"] for n, a in planning.plan(launch_arguments.parse_args(
         ["--config-dir", str(CONFIG), "--duration", "0.1"])).args.items()}
     nodes = build_nodes(args, context=ros_context)
     inside = rclpy.create_node("probe", namespace="/iso", context=ros_context)
@@ -236,8 +239,9 @@ def test_simulator_refuses_to_start_where_another_publishes_the_clock(ros_contex
 
 
 def test_every_node_reports_a_second_simulator_on_diagnostics(ros_context):
-    args = launch.plan(launch.parse_args(["--config-dir", str(CONFIG), "--namespace", "/dup",
-                                          "--set", "sim_node", "diagnostics_period_s:=0.25"]))
+    args = planning.plan(launch_arguments.parse_args(
+        ["--config-dir", str(CONFIG), "--namespace", "/dup",
+         "--set", "sim_node", "diagnostics_period_s:=0.25"]))
     nodes = build_nodes(args.args, context=ros_context)
     # a second simulator's clock appears after the run started (it slipped past the checks)
     impostor = rclpy.create_node("impostor", namespace="/dup", context=ros_context)
@@ -287,7 +291,7 @@ def _finish(proc: subprocess.Popen) -> tuple[int, str]:
 
 def _own_env() -> dict:
     """The user's environment on a domain of this test's own; no TRIPOD_NAMESPACE."""
-    env = {k: v for k, v in os.environ.items() if k != launch.NAMESPACE_ENV}
+    env = {k: v for k, v in os.environ.items() if k != planning.NAMESPACE_ENV}
     return dict(env, ROS_DOMAIN_ID=str(next_domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
@@ -349,7 +353,7 @@ def _common_stamps(a: an.RunData, b: an.RunData) -> np.ndarray:
 
 def test_two_runs_at_once_give_the_metrics_of_each_alone(tmp_path, robot, ros_context):
     # one domain for all (the context's): only the namespaces keep the runs apart
-    env = {k: v for k, v in os.environ.items() if k != launch.NAMESPACE_ENV}
+    env = {k: v for k, v in os.environ.items() if k != planning.NAMESPACE_ENV}
     files = {}
     for name, run in (("a", RUN_A), ("b", RUN_B)):
         files["solo", name] = tmp_path / f"solo_{name}.mcap"
@@ -450,7 +454,7 @@ def _run_probe(ros_context, namespace: str):
 
 def test_a_late_second_run_is_refused_and_a_second_clock_stops_the_first(ros_context):
     env = dict(os.environ)  # the domain of ros_context, so that the probe sees the run
-    env.pop(launch.NAMESPACE_ENV, None)
+    env.pop(planning.NAMESPACE_ENV, None)
     probe, clocks, reports = _run_probe(ros_context, "/shared")
     ex = make_executor(ros_context)
     ex.add_node(probe)
@@ -502,7 +506,7 @@ def test_second_source_report_lets_a_deliberate_second_publisher_through(ros_con
     report the second clock publisher, the launcher warns once, and the run goes to its end
     (exit 0) instead of stopping."""
     env = dict(os.environ)
-    env.pop(launch.NAMESPACE_ENV, None)
+    env.pop(planning.NAMESPACE_ENV, None)
     probe, clocks, reports = _run_probe(ros_context, "/injected")
     ex = make_executor(ros_context)
     ex.add_node(probe)

@@ -30,7 +30,8 @@ from conftest import next_domain_id
 from harness import stop_processes
 
 import tripod_bringup.analysis.run_data as analysis
-from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.arguments import parse_args
+from tripod_bringup.launch.planning import plan
 from tripod_description import RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_loop.closed_loop import ClosedLoop

@@ -16,8 +16,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_srvs.srv import SetBool, Trigger
 
-from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.arguments import parse_args
 from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.launch.planning import plan
 from tripod_description import ACTUATED
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics

@@ -12,8 +12,9 @@ import rclpy
 from conftest import next_domain_id
 from sensor_msgs.msg import JointState
 
-from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.arguments import parse_args
 from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.launch.planning import plan
 from tripod_controller.laws import DhsmcLaw, IdLaw, IsmcLaw
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics

@@ -75,7 +75,7 @@ def test_bad_counts_are_refused(kw, match):
 
 
 def test_auto_probes_down_to_the_first_factor_that_holds(tmp_path, capsys):
-    from tripod_bringup.launch.main import parse_args
+    from tripod_bringup.launch.arguments import parse_args
     from tripod_bringup.launch.rate_probe import probe_real_time_factor
     opts = parse_args(["--free-run", "--real-time-factor", "auto", "--record",
                        str(tmp_path / "run.mcap")])
@@ -100,7 +100,7 @@ def test_auto_probes_down_to_the_first_factor_that_holds(tmp_path, capsys):
 
 
 def test_auto_is_for_free_runs_only():
-    from tripod_bringup.launch.main import parse_args
+    from tripod_bringup.launch.arguments import parse_args
     with pytest.raises(SystemExit) as e:
         parse_args(["--real-time-factor", "auto"])
     assert e.value.code == 2

@@ -16,7 +16,8 @@ import time
 import pytest
 from harness import kill_processes
 
-from tripod_bringup.launch.main import DEFAULT_RT_PRIORITY, LOOP_NODES, parse_args, plan
+from tripod_bringup.launch.arguments import parse_args
+from tripod_bringup.launch.planning import DEFAULT_RT_PRIORITY, LOOP_NODES, plan
 from tripod_runtime.realtime import RT_PRIORITY_ENV, realtime_priority_from_env
 
 WAIT_S = 60.0  # only against a hang (a node process starts in 2-5 s)
@@ -60,7 +61,7 @@ def test_the_launcher_asks_for_it_in_a_paced_free_run_only():
 def test_on_a_single_cpu_auto_leaves_the_loop_to_the_normal_scheduler():
     # (taskset -c 0: three real-time processes of one priority starved each other and the
     # recorder; measured p50 command latency 2.3 s at 1x) an explicit priority is still given
-    from tripod_bringup.launch.main import rt_priority
+    from tripod_bringup.launch.planning import rt_priority
     paced = parse_args(["--quiet", "--free-run"])
     assert rt_priority(paced, cpus=2) == DEFAULT_RT_PRIORITY
     assert rt_priority(paced, cpus=1) == 0

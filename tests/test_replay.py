@@ -10,8 +10,9 @@ from harness import spin_until
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.arguments import parse_args
 from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.launch.planning import plan
 from tripod_bringup.recording.mcap_file import open_recording
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics

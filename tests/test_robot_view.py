@@ -13,8 +13,9 @@ from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
 from rosbags.highlevel import AnyReader
 
-from tripod_bringup.launch.main import parse_args, plan
+from tripod_bringup.launch.arguments import parse_args
 from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.launch.planning import plan
 from tripod_msgs_py import topics
 from tripod_msgs_py.markers import ESTIMATE_ALPHA
 from tripod_msgs_py.mcap_schema import ros2msg_schema

@@ -234,7 +234,7 @@ def test_a_recordings_run_info_tells_the_pictures_the_terrain(tmp_path):
     import tripod_bringup.analysis.robot_figures as robot_figures
     import tripod_bringup.analysis.run_data as analysis
     from tripod_bringup.demo import RUNS, _config_of
-    from tripod_bringup.launch.main import RUN_INFO_TERRAIN_KEYS, _run_info_value
+    from tripod_bringup.launch.planning import RUN_INFO_TERRAIN_KEYS, _run_info_value
     run = next(r for r in RUNS if r.scenario)
     config = _config_of(run, Path("config"), tmp_path)
     sc = load_scenario(config / "scenario.yaml")

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import tripod_bringup.launch.main as launch
+import tripod_bringup.launch.arguments as arguments
+import tripod_bringup.launch.planning as planning
 from tripod_bringup.sweep.grid import SweepBase
 from tripod_common.params import ROS_BUILTIN_PARAMETERS, build_sections, read_params
 from tripod_controller.gain_condition import LEG_JOINTS, epsilon, switching_gain, violations
@@ -49,7 +50,7 @@ def test_every_node_validates_what_the_launcher_gives_it_from_config_tuned(law):
     from tripod_controller.config import node_parameters
     from tripod_estimator.estimator_node import SECTIONS as ESTIMATOR
     from tripod_sim.sim_node import SECTIONS as SIM
-    plan = launch.plan(launch.parse_args(["--quiet", "--config-dir", str(TUNED),
+    plan = planning.plan(arguments.parse_args(["--quiet", "--config-dir", str(TUNED),
                                           "--controller", law]))
     for node, sections in (("sim_node", SIM), ("estimator_node", ESTIMATOR)):
         given = _merged(_files(plan.args[node]), node)

@@ -124,7 +124,8 @@ def test_every_package_carries_the_pyproject_version():
 
 
 def test_config_is_one_copy_found_through_the_package(monkeypatch):
-    from tripod_bringup.launch.main import default_config_dir, parse_args
+    from tripod_bringup.launch.arguments import parse_args
+    from tripod_bringup.launch.planning import default_config_dir
     config = REPO / "config"
     assert config.is_symlink() and config.resolve() == CONFIG_DATA, \
         "the repository's config/ must be a link to tripod_bringup's package data"
@@ -173,7 +174,7 @@ def test_installed_wheel_launches_records_and_analyzes_outside_the_repo(target, 
     for cli in VERSIONED_CLIS:
         r = run(target, cwd, cli, "--version")
         assert (r.returncode, r.stdout.strip()) == (0, f"{cli} {VERSION}"), r.stderr
-    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch.main import "
+    r = subprocess.run([sys.executable, "-c", "from tripod_bringup.launch.planning import "
                         "default_config_dir; print(default_config_dir())"],
                        cwd=cwd, env=installed_env(target), capture_output=True, text=True,
                        timeout=RUN_TIMEOUT_S)

@@ -25,7 +25,8 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
-import tripod_bringup.launch.main as launch
+import tripod_bringup.launch.main as launch_main
+import tripod_bringup.launch.planning as planning
 from tripod_bringup.analysis.report import (
     analysis_pool,
     analyze_one,
@@ -79,8 +80,8 @@ def main(argv=None) -> int:
     t_start = time.monotonic()
     runs = [r for r in RUNS if opts.runs is None or r.name in opts.runs]
     # every file of every run checked up front: a missing one is one line, not a late failure
-    config = Path(opts.config_dir) if opts.config_dir else launch.default_config_dir()
-    launch.check_config_dir(config, sorted({r.controller for r in runs}), "tripod-demo")
+    config = Path(opts.config_dir) if opts.config_dir else planning.default_config_dir()
+    planning.check_config_dir(config, sorted({r.controller for r in runs}), "tripod-demo")
     duration_s = opts.duration
     if duration_s is None:
         try:
@@ -137,7 +138,7 @@ def _run_all(runs, opts, config: Path, duration_s: float, out: Path, files: list
         print(f"\n=== run {i}/{len(runs)}: {run.name} ({run.controller}, {run.sensors}) -> "
               f"{path}", flush=True)
         t0 = time.monotonic()
-        code = launch.main(args)
+        code = launch_main.main(args)
         run_wall[run.name] = time.monotonic() - t0
         if code != 0:
             print(f"tripod-demo: run {run.name} failed (exit {code})", file=sys.stderr)

@@ -21,7 +21,7 @@ PROBE_WALL_S = 3.0  # wall seconds each probe runs: its start (1 s of sim time) 
 def probe_opts(opts, factor: float, scratch: Path, k: int):
     """The run's options for probe ``k`` at ``factor``: quiet, without restarts, in a fresh
     namespace, recording (if the run records) to ``scratch``."""
-    from tripod_bringup.launch.main import fresh_namespace
+    from tripod_bringup.launch.planning import fresh_namespace
     probe = copy.copy(opts)
     probe.real_time_factor = factor
     probe.duration = max(PROBE_WALL_S * factor, START_S + 0.5)  # sim s: past the start
@@ -35,7 +35,7 @@ def probe_real_time_factor(opts, run_once) -> tuple[float, int]:
     """(the largest factor a probe held, 0) or (0, the failed probe's exit code); (0, 0) when
     not even MIN_FACTOR holds (said on stderr). ``run_once(plan, opts, outcome)`` runs one
     probe (`launch.run_once`)."""
-    from tripod_bringup.launch.main import plan
+    from tripod_bringup.launch.planning import plan
     factor = FACTOR_LADDER[0]
     with tempfile.TemporaryDirectory(prefix="tripod-rtf-") as scratch:
         for k in range(len(FACTOR_LADDER)):

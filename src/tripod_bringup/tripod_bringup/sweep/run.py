@@ -257,7 +257,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     opts = parse_args(argv)
     if opts.config_dir is None:
-        from tripod_bringup.launch.main import default_config_dir  # one lookup of the files
+        from tripod_bringup.launch.planning import default_config_dir  # one lookup of the files
         opts.config_dir = str(default_config_dir())
     try:
         grid = load_grid(opts.grid)
