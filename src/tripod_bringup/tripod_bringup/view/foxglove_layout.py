@@ -21,7 +21,7 @@ import foxglove.layouts as fl
 from tripod_msgs_py import topics
 from tripod_msgs_py.names import ACTUATED_JOINTS, coordinate_index
 
-LAYOUT_FILE = Path(__file__).resolve().parents[3] / "docs" / "foxglove" / "tripod_layout.json"
+LAYOUT_FILE = Path(__file__).resolve().parents[4] / "docs" / "foxglove" / "tripod_layout.json"
 BASE_ERROR_TOPIC = "/tripod/base_error"  # made in the app by the layout's user script
 
 BASE_ERROR_SCRIPT = f"""\
