@@ -8,8 +8,10 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>tripod_common</exec_depend>
   <exec_depend>tripod_description</exec_depend>
   <exec_depend>tripod_msgs_py</exec_depend>
+  <exec_depend>tripod_runtime</exec_depend>
   <exec_depend>tripod_scenario</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -34,7 +34,7 @@ from tests.harness import kill_processes, spin_until
 from tripod_description import NQ, NU, RobotModel
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 from tripod_sim.plant import Plant
 
 SHOCK_START_S = 0.05

@@ -12,12 +12,13 @@ import rclpy
 from sensor_msgs.msg import JointState
 
 from tests.conftest import next_domain_id
-from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.pipeline import build_nodes
+from tripod_bringup.launch.arguments import parse_args
+from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.launch.planning import plan
 from tripod_controller.laws import DhsmcLaw, IdLaw, IsmcLaw
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config"
@@ -129,8 +130,8 @@ def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(ros_context)
     crosses a topic unchanged (float64 arrays, whole-nanosecond stamps): with the same
     parameter files and seed the true trajectory is the same, bit for bit, period by
     period, whatever the start-up re-sends and the executor did in the ROS run."""
-    from tripod_bringup.closed_loop import ClosedLoop
     from tripod_estimator.config import EstimatorConfig
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     probe, _, _ = run_in_process(ros_context, "dhsmc", seed=3)
     loop = ClosedLoop(load_scenario(CONFIG / "scenario.yaml"), controller="dhsmc",
@@ -155,7 +156,7 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     ex.add_node(probe_node)
     env = dict(os.environ)  # the launcher inherits this test's domain id
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tripod_bringup.launch", "--duration", str(DURATION_S),
+        [sys.executable, "-m", "tripod_bringup.launch.main", "--duration", str(DURATION_S),
          "--config-dir", str(CONFIG), "--quiet", "--namespace", "/tracked",
          "--discovery-wait", "0", "--record", str(mcap)], env=env, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
@@ -177,8 +178,8 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     # The recording holds the run from t = 0 (the simulator held it until the recorder had
     # matched the true state) and every period of it (the publishers' deep history), and the
     # recorder saw no gap in any publisher's sequence numbers.
-    from tripod_bringup.recorder_node import RECORDER_METADATA
-    from tripod_bringup.recording import open_recording
+    from tripod_bringup.recording.mcap_file import open_recording
+    from tripod_bringup.recording.recorder_node import RECORDER_METADATA
     rec = open_recording(mcap)
     truth = sorted({m.publish_time_ns for m in rec.messages
                     if m.topic == topics.GROUND_TRUTH_STATE})
@@ -235,8 +236,8 @@ def test_on_rough_terrain_every_node_starts_where_the_plant_stands_and_the_run_i
 
     import yaml
 
-    from tripod_bringup.closed_loop import ClosedLoop
     from tripod_estimator.config import EstimatorConfig
+    from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
     config = tmp_path / "config"
     shutil.copytree(CONFIG, config)

@@ -10,12 +10,13 @@ from sensor_msgs.msg import Imu, JointState
 
 from tests.conftest import next_domain_id
 from tests.harness import spin_until
-from tripod_bringup.launch import parse_args, plan
-from tripod_bringup.pipeline import build_nodes
-from tripod_bringup.recording import open_recording
+from tripod_bringup.launch.arguments import parse_args
+from tripod_bringup.launch.nodes import build_nodes
+from tripod_bringup.launch.planning import plan
+from tripod_bringup.recording.mcap_file import open_recording
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py.ros_runtime import make_executor
+from tripod_runtime.spinning import make_executor
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 DURATION_S = 0.6  # 300 control periods, the shock-free start of the scenario

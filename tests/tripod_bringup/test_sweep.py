@@ -19,11 +19,12 @@ import cloudpickle
 import numpy as np
 import pytest
 
+import tripod_bringup.sweep.report as sweep_report
+import tripod_bringup.sweep.run as sweep
 from tests import sweep_support
 from tests.conftest import next_domain_id
-from tripod_bringup import sweep, sweep_report
-from tripod_bringup.closed_loop import ClosedLoop
-from tripod_bringup.sweep_grid import Cell, SweepBase, base_fell, load_grid, parse_grid, run_cell
+from tripod_bringup.sweep.grid import Cell, SweepBase, base_fell, load_grid, parse_grid, run_cell
+from tripod_loop.closed_loop import ClosedLoop
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from tripod_bringup import sweep_report
-from tripod_bringup.sweep_grid import Cell, SweepBase, load_grid, parse_grid
+import tripod_bringup.sweep.report as sweep_report
+from tripod_bringup.sweep.grid import Cell, SweepBase, load_grid, parse_grid
 from tripod_controller.laws import IdConfig
 
 pytestmark = pytest.mark.core

@@ -233,9 +233,9 @@ def test_after_a_restart_only_an_estimate_of_the_new_run_is_admitted():
     estimate may lead the clock by RESET_MAX_LEAD_S only (a straggler of the old run, 0.1 s
     ahead, is refused); once one is taken, STAMP_MAX_FUTURE_S again. A stale one on arrival
     is counted and not read."""
+    from tripod_common.errors import MessageError
+    from tripod_common.stamps import RESET_MAX_LEAD_S
     from tripod_controller.supervised import STAMP_MAX_FUTURE_S
-    from tripod_msgs_py.errors import MessageError
-    from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
     assert RESET_MAX_LEAD_S < 0.1 < STAMP_MAX_FUTURE_S  # (what the stamps below probe)
     core, _ = _build()
     core.on_clock(0.0)

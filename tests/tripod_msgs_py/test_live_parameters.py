@@ -22,10 +22,10 @@ from rclpy.parameter import Parameter
 from tests.faults_support import Pipeline, node_args
 from tests.harness import spin_until
 from tests.tripod_controller.test_controller_node import Feeder, _clock, _estimate, _state
+from tripod_common.params import LiveParameters, build_sections
 from tripod_controller.config import node_parameters
 from tripod_controller.laws import DhsmcConfig, DhsmcLaw, IdConfig, IsmcConfig, IsmcLaw
 from tripod_controller.reference import Reference
-from tripod_msgs_py.params import LiveParameters, build_sections
 from tripod_sim.simulation import SimConfig
 
 T0_S = 1.0
@@ -191,7 +191,7 @@ def test_the_estimator_takes_new_noise_and_the_simulator_refuses_a_pace_in_lock_
 
 
 def test_a_free_run_takes_a_new_pace_at_its_next_tick(ros_context):
-    from tripod_msgs_py.ros_runtime import make_executor
+    from tripod_runtime.spinning import make_executor
     from tripod_sim.sim_node import SimNode
     sim = SimNode(context=ros_context, cli_args=["--ros-args", "-p", "lock_step:=false",
                                                  "-p", "end_time_s:=0.05"])

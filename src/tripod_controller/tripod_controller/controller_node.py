@@ -16,28 +16,30 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from tripod_common.errors import MessageError
 from tripod_controller.config import live_gains, node_parameters, parameter_defaults
 from tripod_controller.supervised import STAMP_MAX_FUTURE_S, Notice, SupervisedControl
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py import ros_runtime as rt
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
+from tripod_runtime import clock as rt_clock
+from tripod_runtime import counters as rt_counters
+from tripod_runtime import graph, parameters, process, spinning
 
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
 
 
 class ControllerNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("controller_node", **rt.node_options(**kwargs))
+        super().__init__("controller_node", **parameters.node_options(**kwargs))
         self.cfg, scenario, law = node_parameters(self.get_name(), {
             n: p.value for n, p in self.get_parameters_by_prefix("").items()})
         cfg = self.cfg
-        rt.declare_defaults(self, parameter_defaults(law))
+        parameters.declare_defaults(self, parameter_defaults(law))
         self.core = SupervisedControl.build(cfg, scenario, law, encoders=self._read_encoders)
         self.ctrl, self.supervisor = self.core.ctrl, self.core.supervisor
-        self.rejections, self._mujoco = rt.Rejections(self), rt.MujocoReport(self)
+        self.rejections, self._mujoco = rt_counters.Rejections(self), rt_counters.MujocoReport(self)
         self._encoders = None  # CDR bytes of the newest /joint_states, for stance_hold
         self._cmd_out, self._ref_out, self._s_out = (
             conv.JointStateOut(names) for names in (ACTUATED_JOINTS, COORDINATES, COORDINATES))
@@ -45,7 +47,7 @@ class ControllerNode(Node):
         if not self.get_clock().ros_time_is_active:  # no TimeSource /clock: one of our own,
             self.create_subscription(Clock, node_topic(topics.CLOCK), lambda msg: None,
                                      qos.CLOCK_QOS)  # for the guard
-        self.clock_guard = rt.guard_sim_clock(
+        self.clock_guard = rt_clock.guard_sim_clock(
             self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S, on_clock=self._on_clock,
             on_reset=self._restart)
         self.create_subscription(JointState, node_topic(topics.ESTIMATOR_STATE),
@@ -55,15 +57,15 @@ class ControllerNode(Node):
             self.create_subscription(JointState, node_topic(topics.JOINT_STATES),
                                      self._on_encoders, qos.SENSOR_QOS, raw=True)
             inputs.append(topics.JOINT_STATES)
-        self.sources = rt.SourceCheck(self, inputs)
-        self._effort_pub = rt.contract_publisher(self, topics.CONTROLLER_EFFORT_COMMANDS)
-        self._ref_pub = rt.contract_publisher(self, topics.CONTROLLER_REFERENCE)
-        self._s_pub = rt.contract_publisher(self, topics.CONTROLLER_SLIDING_SURFACE)
-        self._diag_pub = rt.contract_publisher(self, topics.DIAGNOSTICS)
-        self.published = rt.PublishCounts(self)  # every publisher is made by now
-        rt.steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.sources = graph.SourceCheck(self, inputs)
+        self._effort_pub = parameters.contract_publisher(self, topics.CONTROLLER_EFFORT_COMMANDS)
+        self._ref_pub = parameters.contract_publisher(self, topics.CONTROLLER_REFERENCE)
+        self._s_pub = parameters.contract_publisher(self, topics.CONTROLLER_SLIDING_SURFACE)
+        self._diag_pub = parameters.contract_publisher(self, topics.DIAGNOSTICS)
+        self.published = rt_counters.PublishCounts(self)  # every publisher is made by now
+        spinning.steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         gains, live_what = live_gains(cfg.controller)  # live: taken at the next estimate
-        self.live = rt.accept_live_changes(
+        self.live = parameters.accept_live_changes(
             self, lambda values: node_parameters(self.get_name(), values)[2].cfg, gains,
             live_what=live_what)
         self.get_logger().info(self.core.summary(cfg.controller, scenario.duration_s))
@@ -148,7 +150,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(rt.run(ControllerNode, args))
+    raise SystemExit(process.run(ControllerNode, args))
 
 
 if __name__ == "__main__":

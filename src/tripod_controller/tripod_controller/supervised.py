@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripod_common.errors import MessageError
+from tripod_common.stamps import RESET_MAX_LEAD_S
 from tripod_controller.config import ControllerNodeConfig
 from tripod_controller.controller import Controller, ControlOutput
 from tripod_controller.reference import ReferenceTrajectory
@@ -23,8 +25,6 @@ from tripod_controller.safe_hold import SafeAction
 from tripod_controller.supervisor import Command, ResumeBlend, Supervisor
 from tripod_description import ACTUATED, NU, RobotModel
 from tripod_msgs_py.conversions import DIAG_ERROR, DIAG_OK, DIAG_WARN
-from tripod_msgs_py.errors import MessageError
-from tripod_msgs_py.stamps import RESET_MAX_LEAD_S
 from tripod_msgs_py.topics import ESTIMATOR_STATE
 from tripod_scenario import ScenarioConfig
 from tripod_scenario.terrain import start_configuration

@@ -18,17 +18,21 @@ from functools import partial
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from tripod_common.errors import MessageError
+from tripod_common.params import build_sections
 from tripod_estimator.config import EstimatorConfig, live_noise
 from tripod_estimator.estimate_messages import EstimateMessages
 from tripod_estimator.status import EventCounts, node_status
 from tripod_estimator.stream import STAMP_MAX_FUTURE_S, SensorStream
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py import ros_runtime as rt
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig
-from tripod_msgs_py.params import build_sections
+from tripod_runtime import clock as rt_clock
+from tripod_runtime import counters as rt_counters
+from tripod_runtime import graph, spinning
+from tripod_runtime import parameters as rt_parameters
+from tripod_runtime import process as rt_process
 from tripod_scenario import SENSORS, ScenarioConfig, SensorSpec
 
 SECTIONS = {"": EstimatorConfig, "scenario": ScenarioConfig, "sensors": SensorSpec,
@@ -38,15 +42,15 @@ DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
 
 class EstimatorNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("estimator_node", **rt.node_options(**kwargs))
-        c = rt.declare_config(self, SECTIONS)
+        super().__init__("estimator_node", **rt_parameters.node_options(**kwargs))
+        c = rt_parameters.declare_config(self, SECTIONS)
         self.cfg = c[""]
         self.stream, robot = SensorStream.for_node(self.cfg, c["scenario"], c["sensors"])
         self.ukf = self.stream.ukf
-        self.rejections = rt.Rejections(self)
-        self._mujoco = rt.MujocoReport(self)  # MuJoCo's warnings: counted, not printed
+        self.rejections = rt_counters.Rejections(self)
+        self._mujoco = rt_counters.MujocoReport(self)  # MuJoCo's warnings: counted, not printed
         self._clock_s: float | None = None  # the sim clock the guard last took (None: none)
-        self.clock_guard = rt.guard_sim_clock(
+        self.clock_guard = rt_clock.guard_sim_clock(
             self, self.rejections, max_jump_s=STAMP_MAX_FUTURE_S, on_clock=self._on_clock,
             on_reset=self._on_time_reset)
         self.add_post_set_parameters_callback(self._on_parameters)
@@ -62,18 +66,18 @@ class EstimatorNode(Node):
         if self.ukf is not None and self.cfg.predict_ahead:  # the command: predict ahead
             self.create_subscription(JointState, node_topic(topics.CONTROLLER_EFFORT_COMMANDS),
                                      self._on_command, qos.COMMAND_QOS, raw=True)
-        self.sources = rt.SourceCheck(self, (topics.CLOCK, *(
+        self.sources = graph.SourceCheck(self, (topics.CLOCK, *(
             topics.SENSOR_TOPICS[s.name] for s in SENSORS)))
-        self._pub = {k: rt.contract_publisher(self, t) for k, t in (
+        self._pub = {k: rt_parameters.contract_publisher(self, t) for k, t in (
             ("state", topics.ESTIMATOR_STATE), ("odom", topics.ESTIMATOR_ODOM),
             ("diag", topics.DIAGNOSTICS))}
-        rt.steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        spinning.steady_timer(self, DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self._markers = self._out.markers  # a translucent robot at the estimate (issue 13)
         if self._markers is not None:
-            self._pub["markers"] = rt.contract_publisher(self, topics.ROBOT_MARKERS)
-        self.published = rt.PublishCounts(self)  # every publisher is made by now
+            self._pub["markers"] = rt_parameters.contract_publisher(self, topics.ROBOT_MARKERS)
+        self.published = rt_counters.PublishCounts(self)  # every publisher is made by now
         live, live_what = live_noise(self.ukf is not None)  # taken at the next sample
-        self.live = rt.accept_live_changes(
+        self.live = rt_parameters.accept_live_changes(
             self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""], live,
             live_what=live_what)
         self.get_logger().info(self.ukf.summary if self.ukf else
@@ -170,7 +174,7 @@ class EstimatorNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(rt.run(EstimatorNode, args))
+    raise SystemExit(rt_process.run(EstimatorNode, args))
 
 
 if __name__ == "__main__":

@@ -37,11 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripod_common.stamps import RESET_MAX_LEAD_S, check_stamp_order
 from tripod_description import RobotModel
 from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.passthrough import RawStateAssembler
-from tripod_msgs_py.stamps import RESET_MAX_LEAD_S, check_stamp_order
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_scenario.sensors import WAITING
 from tripod_scenario.terrain import start_configuration
@@ -75,7 +75,7 @@ class Estimate:
 class SensorStream:
     """Feeds ``ukf`` (or, when None, the raw pass-through ``raw``) from arriving samples.
 
-    Every method raises tripod_msgs_py.errors.MessageError ("stamp") for a sample more than
+    Every method raises tripod_common.errors.MessageError ("stamp") for a sample more than
     STAMP_MAX_FUTURE_S ahead of the last step or of ``now_s`` (the node's sim clock, None
     without one), and for an encoder sample older than the last step; an IMU or pose sample
     older than the last step is late (dropped and counted) up to LATE_MAX_S behind it.

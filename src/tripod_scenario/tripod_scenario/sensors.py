@@ -14,7 +14,7 @@ import operator
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
-from tripod_msgs_py.params import finite_nonnegative, finite_positive, load_config
+from tripod_common.params import finite_nonnegative, finite_positive, load_config
 
 SECTION = "sensors"  # /**: ros__parameters: sensors: {...}
 

@@ -16,13 +16,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from tripod_common.errors import MessageError
+from tripod_common.params import build_sections
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
-from tripod_msgs_py import ros_runtime as rt
-from tripod_msgs_py.errors import MessageError
 from tripod_msgs_py.markers import MarkersConfig, truth_markers
-from tripod_msgs_py.params import build_sections
-from tripod_msgs_py.sources import GraphConfig
+from tripod_runtime import counters as rt_counters
+from tripod_runtime import graph as rt_graph
+from tripod_runtime import parameters, process, spinning
+from tripod_runtime.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
 from tripod_sim.runner import Notice, SimRunner
@@ -39,35 +41,35 @@ PUBLISHED = {"clock": topics.CLOCK, "run": topics.SIM_RUN, "imu": topics.IMU,
 
 class SimNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("sim_node", **rt.node_options(**kwargs))
-        c = rt.declare_config(self, SECTIONS)
-        rt.refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
+        super().__init__("sim_node", **parameters.node_options(**kwargs))
+        c = parameters.declare_config(self, SECTIONS)
+        rt_graph.refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
         self.cfg, self.sensors = c[""], c["sensors"]
         self.sim = Simulation(self.cfg, self.sensors, c["scenario"], c["drives"])
-        self.rejections, self._mujoco = rt.Rejections(self), rt.MujocoReport(self)
+        self.rejections, self._mujoco = rt_counters.Rejections(self), rt_counters.MujocoReport(self)
         sq = c["scenario"].square_corners_xy(self.sim.robot.stance_q()[:2])
         self._markers = truth_markers(self.sim.robot, c["markers"], square_xy=sq)  # rate 0: None
         self._out = SimMessages(c["sensors"], self._markers)
         self.runner = SimRunner(self.sim, self._out, send=self._send,
                                 subscribers=self._truth_subscribers, clock=time.monotonic)
-        self._pub = {k: rt.contract_publisher(self, t) for k, t in PUBLISHED.items()}
+        self._pub = {k: parameters.contract_publisher(self, t) for k, t in PUBLISHED.items()}
         if self._markers is not None:
-            self._pub["markers"] = rt.contract_publisher(self, topics.ROBOT_MARKERS)
+            self._pub["markers"] = parameters.contract_publisher(self, topics.ROBOT_MARKERS)
         # raw: a command is judged by its stamp before it is decoded (SimRunner.command)
         self.create_subscription(JointState, topics.node_topic(topics.CONTROLLER_EFFORT_COMMANDS),
                                  self._on_command, qos.COMMAND_QOS, raw=True)
-        self.sources = rt.SourceCheck(self, (topics.CLOCK, topics.CONTROLLER_EFFORT_COMMANDS))
+        self.sources = rt_graph.SourceCheck(self, (topics.CLOCK, topics.CONTROLLER_EFFORT_COMMANDS))
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
-        self.published = rt.PublishCounts(self)  # every publisher is made by now
+        self.published = rt_counters.PublishCounts(self)  # every publisher is made by now
         # Ticks come from the timer and from every command: the EventsExecutor runs a timer
         # only after the messages queued before it (issue 11: a flood must not stop the run).
-        self._tick_timer = rt.steady_timer(self, self.runner.pacer.period_s, self._pace)
+        self._tick_timer = spinning.steady_timer(self, self.runner.pacer.period_s, self._pace)
         live, live_what = self.runner.live_parameters  # taken at the next tick
-        self.live = rt.accept_live_changes(
+        self.live = parameters.accept_live_changes(
             self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""], live,
             live_what=live_what)
-        rt.steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
+        spinning.steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
         self.get_logger().info(self.runner.summary)
         self._announce_run()
         self.runner.start()
@@ -77,7 +79,7 @@ class SimNode(Node):
         return self.runner.pacer
 
     @property
-    def exit_code(self) -> int:  # 1 after the plant diverged (ros_runtime.run)
+    def exit_code(self) -> int:  # 1 after the plant diverged (tripod_runtime.process.run)
         return self.runner.exit_code
 
     def _truth_subscribers(self) -> set[str] | None:
@@ -132,7 +134,7 @@ class SimNode(Node):
                 log.warning(text)
 
     def _announce_run(self) -> None:
-        """A new run on /sim/run, before its first clock (ros_runtime.guard_sim_clock)."""
+        """A new run on /sim/run, before its first clock (tripod_runtime.clock.guard_sim_clock)."""
         self._pub["run"].publish(conv.run_start_to_msg(time.time_ns(), start=self.sim.t_s))
 
     def _on_reset(self, request, response):
@@ -160,7 +162,7 @@ class SimNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(rt.run(SimNode, args))
+    raise SystemExit(process.run(SimNode, args))
 
 
 if __name__ == "__main__":

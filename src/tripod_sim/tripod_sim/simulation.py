@@ -1,7 +1,7 @@
 """The simulator's core: plant, sensors, disturbance, command delay, zero-order hold, protocol.
 
 Pure (no rclpy): `sim_node` only turns what this returns into messages (DESIGN.md sections 5
-and 6), and `tripod_bringup.closed_loop.ClosedLoop` drives the same object without ROS. One
+and 6), and `tripod_loop.closed_loop.ClosedLoop` drives the same object without ROS. One
 ``seed`` makes a run reproducible: the sensor noise generator is rebuilt from it at every
 reset. Time is counted in whole control periods: the stamp of period k is exactly
 k × control_period_ns, so the stamps a node receives and the times the closed loop uses are
@@ -16,9 +16,9 @@ from enum import Enum
 
 import numpy as np
 
+from tripod_common.params import finite_positive
+from tripod_common.stamps import check_stamp_order, ns_to_s
 from tripod_description import NU, RobotModel
-from tripod_msgs_py.params import finite_positive
-from tripod_msgs_py.stamps import check_stamp_order, ns_to_s
 from tripod_scenario import DisturbanceSchedule, ScenarioConfig, SensorSpec
 from tripod_scenario.terrain import plant_mjcf, plant_robot, start_configuration
 from tripod_sim.drives import CommandWatchdog, DrivesConfig
