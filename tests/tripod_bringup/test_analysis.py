@@ -242,7 +242,7 @@ def test_the_demo_refuses_a_recording_with_holes(robot, tmp_path, monkeypatch, c
         write_run(out, robot, lambda t: 0.0, lost={topics.CONTROLLER_EFFORT_COMMANDS: 7,
                                                    topics.JOINT_STATES: 2})
         return 0
-    monkeypatch.setattr(demo.launch, "main", lossy_launch)
+    monkeypatch.setattr(demo.launch_main, "main", lossy_launch)
     out = tmp_path / "results"
     assert demo.main(["--out", str(out), "--runs", "id_ukf", "--duration", "1"]) == 1
     err = capsys.readouterr().err
