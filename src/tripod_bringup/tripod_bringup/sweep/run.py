@@ -232,33 +232,45 @@ def local_cluster(n_workers: int):
                         silence_logs=logging.ERROR)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="tripod-sweep", description=__doc__.splitlines()[0])
-    add_version_argument(ap)
-    ap.add_argument("grid", help="the grid file (see config/sweep.yaml)")
-    ap.add_argument("--out", required=True, help="output directory (resumes what it holds)")
+def add_cluster_arguments(ap: argparse.ArgumentParser, *, config_what: str) -> None:
+    """The options tripod-sweep and tripod-tune share: where the cells run (``--scheduler``,
+    ``--workers``) and the parameter files they read (``--config-dir``, ``config_what``)."""
     ap.add_argument("--scheduler", metavar="ADDRESS", default=None,
                     help="a running Dask scheduler (tcp://host:8786); default: a LocalCluster")
     ap.add_argument("--workers", type=int, default=None,
                     help="LocalCluster worker processes (default: the number of CPUs)")
     ap.add_argument("--config-dir", default=None,
-                    help="parameter files (default: $TRIPOD_CONFIG_DIR, else those installed "
+                    help=f"{config_what} (default: $TRIPOD_CONFIG_DIR, else those installed "
                     "with the package)")
-    ap.add_argument("--report-only", action="store_true",
-                    help="write sweep.csv, report.md and the figures from the finished cells")
-    opts = ap.parse_args(argv)
+
+
+def check_cluster_arguments(ap: argparse.ArgumentParser, opts: argparse.Namespace) -> None:
+    """``add_cluster_arguments``' rules (argparse's exit 2 on a bad one); ``opts.config_dir``
+    the installed files where none was given."""
     if opts.workers is not None and opts.workers < 1:
         ap.error(f"--workers must be >= 1, got {opts.workers}")
     if opts.scheduler and opts.workers:
         ap.error("--workers is for the LocalCluster; a --scheduler has its own workers")
+    if opts.config_dir is None:
+        from tripod_bringup.launch.planning import default_config_dir  # one lookup of the files
+        opts.config_dir = str(default_config_dir())
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="tripod-sweep", description=__doc__.splitlines()[0])
+    add_version_argument(ap)
+    ap.add_argument("grid", help="the grid file (see config/sweep.yaml)")
+    ap.add_argument("--out", required=True, help="output directory (resumes what it holds)")
+    add_cluster_arguments(ap, config_what="parameter files")
+    ap.add_argument("--report-only", action="store_true",
+                    help="write sweep.csv, report.md and the figures from the finished cells")
+    opts = ap.parse_args(argv)
+    check_cluster_arguments(ap, opts)
     return opts
 
 
 def main(argv=None) -> int:
     opts = parse_args(argv)
-    if opts.config_dir is None:
-        from tripod_bringup.launch.planning import default_config_dir  # one lookup of the files
-        opts.config_dir = str(default_config_dir())
     try:
         grid = load_grid(opts.grid)
         base = SweepBase.from_config_dir(opts.config_dir, grid.scenario_overrides)

@@ -49,7 +49,14 @@ from typing import Callable
 import numpy as np
 
 from tripod_bringup.sweep.grid import SweepBase, run_cell
-from tripod_bringup.sweep.run import Batch, SweepError, local_cluster, run_batches
+from tripod_bringup.sweep.run import (
+    Batch,
+    SweepError,
+    add_cluster_arguments,
+    check_cluster_arguments,
+    local_cluster,
+    run_batches,
+)
 from tripod_bringup.sweep.tune_plan import TunePlan, load_plan, scenario_key
 from tripod_bringup.sweep.tune_space import RULES, Space, spaces
 from tripod_controller.laws import CONTROLLERS, load_law_params
@@ -454,30 +461,18 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="trials per law (default: the plan's; the same for every law)")
     ap.add_argument("--tuned-dir", default=None,
                     help="where the tuned parameter files go (default: OUT/tuned)")
-    ap.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                    help="a running Dask scheduler (tcp://host:8786); default: a LocalCluster")
-    ap.add_argument("--workers", type=int, default=None,
-                    help="LocalCluster worker processes (default: the number of CPUs)")
-    ap.add_argument("--config-dir", default=None,
-                    help="the hand-tuned parameter files (default: $TRIPOD_CONFIG_DIR, else "
-                    "those installed with the package)")
+    add_cluster_arguments(ap, config_what="the hand-tuned parameter files")
     ap.add_argument("--no-held-out", action="store_true",
                     help="tune and write the files only; no held-out evaluation")
     opts = ap.parse_args(argv)
-    if opts.workers is not None and opts.workers < 1:
-        ap.error(f"--workers must be >= 1, got {opts.workers}")
+    check_cluster_arguments(ap, opts)
     if opts.trials is not None and opts.trials < 1:
         ap.error(f"--trials must be >= 1, got {opts.trials}")
-    if opts.scheduler and opts.workers:
-        ap.error("--workers is for the LocalCluster; a --scheduler has its own workers")
     return opts
 
 
 def main(argv=None) -> int:
     opts = parse_args(argv)
-    if opts.config_dir is None:
-        from tripod_bringup.launch.planning import default_config_dir  # one lookup of the files
-        opts.config_dir = str(default_config_dir())
     laws = tuple(c for c in CONTROLLERS if c in (opts.law or CONTROLLERS))
     try:
         plan = load_plan(opts.plan)
