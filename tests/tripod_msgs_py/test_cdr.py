@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
@@ -124,6 +125,50 @@ def test_imu_and_pose_bytes_read_back_as_the_filled_message(rng, frame_id):
         assert deserialize_message(data, PoseWithCovarianceStamped) == msg
         assert fields_equal(msg, rosbags_read(data, PoseWithCovarianceStamped))
         same(outcome(conv.pose_from_cdr, data), outcome(conv.pose_from_msg, msg))
+
+
+@pytest.mark.parametrize("child", FRAMES)
+def test_odometry_bytes_read_back_as_odom_to_msg(rng, child):
+    """Every padding after the two strings (the child's length runs over every residue): the
+    85 doubles start where rclpy puts them."""
+    frame_id = "world"
+    out = conv.OdomOut(frame_id=frame_id, child_frame_id=child)
+    for k in range(2):
+        stamp = conv.s_to_stamp(float(rng.uniform(0, 100))) if k % 2 else 0.002 * k
+        fields = (rng.normal(size=3), unit_quat(rng), rng.normal(size=3), rng.normal(size=3))
+        covs = {"pose_cov": spd(rng, 6), "twist_cov": spd(rng, 6)}
+        data = out.cdr(stamp, *fields, **covs)
+        msg = conv.odom_to_msg(stamp, *fields, **covs, frame_id=frame_id, child_frame_id=child)
+        assert deserialize_message(data, Odometry) == msg
+        assert fields_equal(msg, rosbags_read(data, Odometry))
+
+
+def test_odometry_writer_refuses_what_odom_to_msg_refuses(rng):
+    out = conv.OdomOut()
+    good = {"position": np.zeros(3), "quat_wxyz": np.array([1.0, 0, 0, 0]),
+            "linear_velocity": np.zeros(3), "angular_velocity": np.zeros(3),
+            "pose_cov": np.eye(6), "twist_cov": np.eye(6)}
+    bad = [(f, v) for f in ("position", "linear_velocity", "angular_velocity")
+           for v in _bad_vectors(3)]
+    bad += [("quat_wxyz", q) for q in _quats()]
+    bad += [(f, v) for f in ("pose_cov", "twist_cov")
+            for v in (np.where(np.eye(6) > 0, math.nan, 0.0), np.eye(5), np.ones(36))]
+    for field, v in bad:
+        kw = dict(good, **{field: v})
+        args = [kw.pop(f) for f in ("position", "quat_wxyz", "linear_velocity",
+                                    "angular_velocity")]
+        got, want = outcome(out.cdr, 1.0, *args, **kw), \
+            outcome(conv.odom_to_msg, 1.0, *args, **kw)
+        assert got[0] == want[0], (field, v)
+        if got[0] == "error":
+            assert got[1:] == want[1:]
+        else:
+            assert deserialize_message(got[1], Odometry) == want[1]
+    # two bad fields: the first in odom_to_msg's order is the one named
+    kw = dict(good, position=np.full(3, math.nan), twist_cov=np.full((6, 6), math.nan))
+    args = [kw.pop(f) for f in ("position", "quat_wxyz", "linear_velocity",
+                                "angular_velocity")]
+    assert outcome(out.cdr, 1.0, *args, **kw) == outcome(conv.odom_to_msg, 1.0, *args, **kw)
 
 
 @pytest.mark.parametrize("canonical", [ACTUATED_JOINTS, COORDINATES])

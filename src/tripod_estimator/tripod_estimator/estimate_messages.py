@@ -1,10 +1,10 @@
 """The estimator's outgoing messages and its answer to a re-sent sample, pure (no rclpy).
 
-estimator_node only publishes what this builds (STYLE.md 6): /estimator/state as CDR bytes,
-/estimator/odom while somebody subscribes, the translucent robot on /robot/markers when due
-(issue 13). Each answer carries the stamp of the /joint_states it answers, echoed exactly; a
-repeated stamp (the simulator re-sends while the pipeline starts) is answered with the last
-estimate again (`again`), the filter stepping once.
+estimator_node only publishes what this builds (STYLE.md 6): /estimator/state and, while
+somebody subscribes, /estimator/odom as CDR bytes, the translucent robot on /robot/markers
+when due (issue 13). Each answer carries the stamp of the /joint_states it answers, echoed
+exactly; a repeated stamp (the simulator re-sends while the pipeline starts) is answered with
+the last estimate again (`again`), the filter stepping once.
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ class EstimateMessages:
 
     def __init__(self, robot: RobotModel, markers: MarkersConfig):
         self._state = conv.JointStateOut(COORDINATES)
+        self._odom = conv.OdomOut()
         self.markers = estimate_markers(robot, markers)  # None: rate 0, no markers
         self.last = None  # (stamp, Estimate) of the last answer
 
@@ -28,16 +29,25 @@ class EstimateMessages:
         """``est`` answers the sample of stamp ``stamp_ns``: remembered for `messages`."""
         self.last = (conv.ns_to_stamp(stamp_ns), est)
 
-    def messages(self, *, odom: bool) -> tuple[bytes, object | None] | None:
-        """(state CDR, Odometry or None unless ``odom``) of the last answer (None: none yet).
-        Raises MessageError for an estimate the contract refuses (nothing NaN goes out: the
-        caller keeps what it published last)."""
+    def state(self) -> bytes | None:
+        """/estimator/state's CDR of the last answer (None: none yet). Raises MessageError for
+        an estimate the contract refuses (nothing NaN goes out: the caller keeps what it
+        published last)."""
         if self.last is None:
             return None
         stamp, est = self.last
-        state = self._state.cdr(stamp, position=est.q, velocity=est.qd)
-        return state, (base_odometry(est.t_s, est.q, est.qd, est.pose_cov, est.twist_cov)
-                       if odom else None)
+        return self._state.cdr(stamp, position=est.q, velocity=est.qd)
+
+    def odometry(self) -> bytes | None:
+        """/estimator/odom's CDR of the last answer (None: none yet; MessageError as `state`).
+        Built after the state is out (issue 24: on the critical path it made a recorded
+        period 0.1-0.2 ms later)."""
+        if self.last is None:
+            return None
+        est = self.last[1]
+        *fields, pose_cov, twist_cov = base_odometry(est.q, est.qd, est.pose_cov,
+                                                     est.twist_cov)
+        return self._odom.cdr(est.t_s, *fields, pose_cov=pose_cov, twist_cov=twist_cov)
 
     def markers_due(self, est: Estimate, *, wanted) -> object | None:
         """The MarkerArray of ``est`` when due on its sim time and ``wanted()`` (somebody

@@ -147,15 +147,14 @@ class EstimatorNode(Node):
             self.rejections.reject(topics.CONTROLLER_EFFORT_COMMANDS, exc)
 
     def _publish(self) -> None:
-        try:  # never publish NaN: keep the last good estimate
-            out = self._out.messages(odom=self._pub["odom"].get_subscription_count() > 0)
+        try:  # never publish NaN: keep the last good estimate; the state first (the loop's)
+            state = self._out.state()
+            if state is not None:
+                self._pub["state"].publish(state)
+                if self._pub["odom"].get_subscription_count():
+                    self._pub["odom"].publish(self._out.odometry())
         except MessageError as exc:
-            return self.get_logger().error(f"estimate not published: {exc}",
-                                           throttle_duration_sec=2.0)
-        if out is not None:
-            self._pub["state"].publish(out[0])
-            if out[1] is not None:
-                self._pub["odom"].publish(out[1])
+            self.get_logger().error(f"estimate not published: {exc}", throttle_duration_sec=2.0)
 
     def _on_time_reset(self) -> None:
         self.stream.restart()

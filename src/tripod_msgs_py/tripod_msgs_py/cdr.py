@@ -318,7 +318,8 @@ def clock_bytes(sec: int, nanosec: int) -> bytes:
 
 class HeaderDoublesWriter:
     """The CDR of a type whose body is a std_msgs/Header and a fixed block of ``n`` float64 (the
-    layout `read_header_doubles` reads: sensor_msgs/Imu, PoseWithCovarianceStamped).
+    layout `read_header_doubles` reads: sensor_msgs/Imu, PoseWithCovarianceStamped), or a
+    header, a ``child_frame_id`` string and the block (nav_msgs/Odometry).
 
     A template holds the message: `set` writes the block's constant values once (a sensor's
     covariances), and `pack` writes each message's stamp and its ``variable`` runs of values
@@ -326,8 +327,12 @@ class HeaderDoublesWriter:
     not shared between threads.
     """
 
-    def __init__(self, frame_id: str, n: int, variable: Sequence[tuple[int, int]]):
+    def __init__(self, frame_id: str, n: int, variable: Sequence[tuple[int, int]], *,
+                 child_frame_id: str | None = None):
         buf = bytearray(_LE_HEADER) + _STAMP.pack(0, 0) + _cdr_string(frame_id)
+        if child_frame_id is not None:  # a string after the header (nav_msgs/Odometry)
+            _pad(buf, 4)
+            buf += _cdr_string(child_frame_id)
         _pad(buf, 8)
         self.offset = len(buf)  # of the block
         self.n = n

@@ -785,6 +785,35 @@ def odom_to_msg(stamp: StampLike, position, quat_wxyz, linear_velocity, angular_
     return msg
 
 
+class OdomOut:
+    """An outgoing /estimator/odom as CDR bytes (issue 24: the estimator builds one every
+    period while the recorder subscribes, and rclpy's Odometry with its serializing cost
+    about 0.1 ms a period): the checks, in their order, and the values of `odom_to_msg`."""
+
+    def __init__(self, *, frame_id: str = WORLD_FRAME, child_frame_id: str = BASE_FRAME):
+        self._writer = cdr.HeaderDoublesWriter(
+            _check_frame("frame_id", frame_id), _ODOM_DOUBLES, _ODOM_RUNS,
+            child_frame_id=_check_frame("child_frame_id", child_frame_id))
+
+    def cdr(self, stamp: StampLike, position, quat_wxyz, linear_velocity, angular_velocity, *,
+            pose_cov, twist_cov) -> bytes:
+        sec, nanosec = _sec_nanosec(stamp)
+        p = _out_floats("position", position, 3)
+        w, x, y, z = _out_quat_floats("orientation", quat_wxyz)
+        pc = _out_array("pose_cov", pose_cov, (6, 6)).ravel().tolist()
+        v = _out_floats("linear_velocity", linear_velocity, 3)
+        om = _out_floats("angular_velocity", angular_velocity, 3)
+        tc = _out_array("twist_cov", twist_cov, (6, 6)).ravel().tolist()
+        return self._writer.pack(sec, nanosec, p, (x, y, z, w), pc, v, om, tc)
+
+
+# nav_msgs/Odometry after its header and child_frame_id: 85 float64, position (0),
+# orientation x y z w (3), pose covariance (7), linear (43) and angular (46) velocity, twist
+# covariance (49); every message writes them all
+_ODOM_DOUBLES = 85
+_ODOM_RUNS = ((0, 3), (3, 4), (7, 36), (43, 3), (46, 3), (49, 36))
+
+
 def odom_from_msg(msg: Odometry) -> OdomSample:
     """/estimator/odom -> OdomSample; reasons: stamp, nonfinite, quaternion."""
     t_s = stamp_to_s(msg.header.stamp)
