@@ -6,9 +6,10 @@ Measured in this one run, beside a baseline of the same run: one control period 
 (Simulation.step: two 1 ms MuJoCo steps). ``marker_cost()`` returns the figures and
 ``print_marker_cost()`` prints them, so bench/pipeline.py can call it too.
 
-- per MarkerArray: ``RobotMarkers.to_msg`` (kinematics of the state, the 32 markers refilled)
-  and ``publish`` on a real rclpy publisher with nobody subscribed (serialization), timed
-  separately with perf_counter.
+- per MarkerArray: ``RobotMarkers.to_cdr`` (kinematics of the state, the poses written into
+  the bytes: what the nodes publish) and ``publish`` of those bytes on a real rclpy publisher
+  with nobody subscribed; beside them the rclpy-message path, ``to_msg`` (the 32 markers
+  refilled) and its ``publish`` (serialization); timed separately with perf_counter.
 - per period, in a real in-process sim_node (its own Context and domain):
   ``SimRunner.advance`` (step, sample, convert and publish everything due) with
   markers.rate_hz 0, and with 30 and a subscriber (as a recorder or tripod-view would be);
@@ -86,15 +87,21 @@ def marker_cost(periods: int = 1500, *, domain_id: int | None = None) -> dict:
         markers = truth_markers(sim.robot, MarkersConfig(rate_hz=RATE_HZ),
                                 square_xy=ScenarioConfig().square_corners_xy((0.0, 0.0)))
         q = sim.plant.q
-        build, publish = [], []
+        build, publish, build_cdr, publish_cdr = [], [], [], []
         for k in range(max(100, periods // 5)):
             t0 = time.perf_counter()
             msg = markers.to_msg(k * 0.002, q)
             t1 = time.perf_counter()
             pub.publish(msg)
             t2 = time.perf_counter()
+            data = markers.to_cdr(k * 0.002, q)
+            t3 = time.perf_counter()
+            pub.publish(data)
+            t4 = time.perf_counter()
             build.append(t1 - t0)
             publish.append(t2 - t1)
+            build_cdr.append(t3 - t2)
+            publish_cdr.append(t4 - t3)
         node.destroy_node()
         costs = {}
         for label, rate, listener in (("off", 0.0, False), ("on", RATE_HZ, True)):
@@ -120,7 +127,8 @@ def marker_cost(periods: int = 1500, *, domain_id: int | None = None) -> dict:
                                 repeat=5)) / 10000
     n_on = int(np.ceil(periods * 0.002 * RATE_HZ))
     return {"periods": periods, "step": _ms(step), "to_msg": _ms(build),
-            "publish": _ms(publish), "period_off": _ms(costs["off"]),
+            "publish": _ms(publish), "to_cdr": _ms(build_cdr),
+            "publish_cdr": _ms(publish_cdr), "period_off": _ms(costs["off"]),
             "period_on": _ms(costs["on"]), "arrays_on": n_on,
             "off_check_ns": check_s * 1e9, "markers": len(msg.markers)}
 
@@ -132,14 +140,19 @@ def print_marker_cost(r: dict) -> None:
           f"time, 500 Hz control), ms")
     print(f"  {'':<62} {'mean':>8} {'p50':>8} {'p99':>8} {'calls':>6}")
     line("baseline: Simulation.step (one 2 ms control period)", r["step"])
-    line("per MarkerArray: RobotMarkers.to_msg (FK + refill)", r["to_msg"])
-    line("per MarkerArray: publish (serialize, no subscriber)", r["publish"])
+    line("per MarkerArray: RobotMarkers.to_cdr (FK + poses into bytes)", r["to_cdr"])
+    line("per MarkerArray: publish its bytes (no subscriber)", r["publish_cdr"])
+    line("baseline: RobotMarkers.to_msg (FK + refill rclpy Markers)", r["to_msg"])
+    line("baseline: publish the message (serialize, no subscriber)", r["publish"])
     line("sim_node period (advance), markers.rate_hz 0", r["period_off"])
     line(f"sim_node period (advance), markers.rate_hz {RATE_HZ:g}, a subscriber",
          r["period_on"])
-    per_array = r["to_msg"]["mean"] + r["publish"]["mean"]
-    print(f"  one MarkerArray: {per_array:.3f} ms = {per_array / r['step']['mean']:.1f} plant "
-          f"periods; at {RATE_HZ:g} Hz {per_array * RATE_HZ / 1e3 * 100:.2f} % of one core")
+    per_array = r["to_cdr"]["mean"] + r["publish_cdr"]["mean"]
+    per_msg = r["to_msg"]["mean"] + r["publish"]["mean"]
+    print(f"  one MarkerArray as the nodes publish it (bytes): {per_array:.3f} ms = "
+          f"{per_array / r['step']['mean']:.1f} plant periods; at {RATE_HZ:g} Hz "
+          f"{per_array * RATE_HZ / 1e3 * 100:.2f} % of one core (as an rclpy message: "
+          f"{per_msg:.3f} ms)")
     print(f"  markers off: {r['off_check_ns']:.0f} ns per period (one `is None` test) = "
           f"{r['off_check_ns'] * 1e-6 / r['step']['mean'] * 100:.4f} % of a plant period")
 

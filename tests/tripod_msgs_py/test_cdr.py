@@ -462,3 +462,26 @@ def test_stamp_reads_are_the_general_arithmetic():
         with pytest.raises(MessageError) as err:
             cdr.cdr_stamp_s(bad)
         assert err.value.reason == "stamp"
+
+
+def test_a_fixed_layout_writer_writes_its_fields_where_rclpy_puts_them(rng):
+    """`FixedLayoutWriter` on an Imu (doubles after a string of every padding): the bytes it
+    packs read back as the message with those values and that stamp, the other fields as
+    they were; a field that is not in the message is refused when the layout is found."""
+    for frame_id in FRAMES:
+        msg = Imu()
+        msg.header.frame_id = frame_id
+        msg.orientation_covariance = rng.normal(size=9)
+        fields = [(msg.orientation, a) for a in "xyzw"] + [(msg.linear_acceleration, "z")]
+        writer = cdr.FixedLayoutWriter(msg, fields, [msg.header.stamp])
+        before = [getattr(o, a) for o, a in fields]
+        values = rng.normal(size=5)
+        got = deserialize_message(writer.pack(7, 123, values), Imu)
+        assert [getattr(o, a) for o, a in fields] == before  # the message is left as it was
+        for (o, a), v in zip(fields, values):
+            setattr(o, a, float(v))
+        msg.header.stamp = Time(sec=7, nanosec=123)
+        assert got == msg
+    stranger = Imu()
+    with pytest.raises(ValueError, match="found once"):
+        cdr.FixedLayoutWriter(msg, [(stranger.orientation, "x")], [msg.header.stamp])

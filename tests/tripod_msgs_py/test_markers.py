@@ -176,3 +176,25 @@ def test_marker_array_stamp_is_its_first_markers(robot):
     assert cdr_leading_stamp_ns(serialize_message(msg), in_sequence=True) == 12_345_678_901
     with pytest.raises(ValueError, match="empty sequence"):
         cdr_leading_stamp_ns(serialize_message(MarkerArray()) + bytes(8), in_sequence=True)
+
+
+@pytest.mark.parametrize("which", ["truth", "estimate"])
+def test_the_bytes_the_nodes_publish_are_the_message_to_msg_builds(robot, which):
+    """`RobotMarkers.to_cdr` (the poses written into the first message's bytes) reads back as
+    `to_msg` of the same state and stamp, for states and stamps unlike the first's."""
+    rng = np.random.default_rng(6)
+    sq = rng.normal(size=(4, 2))
+
+    def make():
+        if which == "truth":
+            return truth_markers(robot, MarkersConfig(), square_xy=sq)
+        return estimate_markers(robot, MarkersConfig())
+    fast, reference = make(), make()
+    for k in range(4):
+        q, _ = _posed(robot, rng)
+        stamp = 0.002 * k + float(rng.uniform(0, 50))
+        got = deserialize_message(fast.to_cdr(stamp, q), MarkerArray)
+        assert got == reference.to_msg(stamp, q), k
+    q[4] = np.nan
+    with pytest.raises(MessageError, match="nonfinite"):
+        fast.to_cdr(0.0, q)

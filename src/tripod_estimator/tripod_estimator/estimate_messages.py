@@ -53,7 +53,7 @@ class EstimateMessages:
         """The MarkerArray of ``est`` when due on its sim time and ``wanted()`` (somebody
         subscribes), else None (the schedule moves on either way)."""
         if self.markers is not None and self.markers.due(est.t_s) and wanted():
-            return self.markers.to_msg(est.t_s, est.q)
+            return self.markers.to_cdr(est.t_s, est.q)
         return None
 
     def forget(self) -> None:

@@ -27,6 +27,8 @@ import struct
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
+
 from tripod_common.errors import MessageError
 from tripod_common.stamps import NS_PER_S, ns_to_s
 
@@ -415,3 +417,65 @@ class JointStateWriter:
                 values += a
         st.pack_into(buf, start, *values)
         return bytes(buf)
+
+
+class FixedLayoutWriter:
+    """The CDR of one message object whose layout never changes (the same strings and sequence
+    lengths in every message: a MarkerArray of a fixed robot), rewriting only its stamps and a
+    fixed list of its float64 fields. rclpy serializes the message once, with a distinct
+    sentinel in each of those fields, to find where CDR puts them; `pack` writes a message's
+    values there with two numpy assignments (issue 24: rclpy's serializing of the robot's 32
+    markers cost 0.6 ms, which made a period late 30 times a second while recording).
+
+    ``doubles``: (object, attribute) of each float64 field, in the order `pack` takes their
+    values; ``stamps``: the builtin_interfaces/Time objects every message stamps alike.
+    """
+
+    def __init__(self, msg, doubles: Sequence[tuple[object, str]], stamps: Sequence[object]):
+        from rclpy.serialization import serialize_message  # (the one use: finding the layout)
+
+        saved = [getattr(o, a) for o, a in doubles], [(t.sec, t.nanosec) for t in stamps]
+        sentinels = [float(2.0 ** -1000 * (1 + k)) for k in range(len(doubles))]
+        try:
+            for (o, a), s in zip(doubles, sentinels):
+                setattr(o, a, s)
+            for k, t in enumerate(stamps):
+                t.sec, t.nanosec = _STAMP_SENTINEL + k, 0
+            self._buf = bytearray(serialize_message(msg))
+        finally:
+            for (o, a), v in zip(doubles, saved[0]):
+                setattr(o, a, v)
+            for t, (sec, nanosec) in zip(stamps, saved[1]):
+                t.sec, t.nanosec = sec, nanosec
+        if self._buf[:4] != _LE_HEADER:
+            raise ValueError(f"expected little-endian CDR, got encapsulation {self._buf[:4]!r}")
+        words = (len(self._buf) - 4) // 8
+        self._f64 = np.frombuffer(self._buf, dtype="<f8", count=words, offset=4)
+        self._u32 = np.frombuffer(self._buf, dtype="<u4", count=2 * words, offset=4)
+        self.double_index = self._find(self._f64, sentinels, "float64 field")
+        self.stamp_index = self._find(self._u32, [_STAMP_SENTINEL + k for k in
+                                                  range(len(stamps))], "stamp")
+        self._f64[self.double_index] = saved[0]  # the message as it was, until `pack`
+        self._u32[self.stamp_index] = [sec for sec, _ in saved[1]]
+        self._u32[self.stamp_index + 1] = [ns for _, ns in saved[1]]
+
+    @staticmethod
+    def _find(words, sentinels, what: str):
+        sentinels = np.asarray(sentinels, dtype=words.dtype)
+        hits = np.flatnonzero(np.isin(words, sentinels))
+        order = np.argsort(words[hits], kind="stable")
+        if len(hits) != len(sentinels) or not np.array_equal(words[hits][order], sentinels):
+            raise ValueError(f"every {what} must be found once in the serialized message "
+                             f"({len(sentinels)} asked, {len(hits)} found)")
+        return hits[order]
+
+    def pack(self, sec: int, nanosec: int, values) -> bytes:
+        """The message's bytes with every stamp (sec, nanosec) and these values [n] of the
+        float64 fields (checked by the caller: nothing here refuses a NaN)."""
+        self._u32[self.stamp_index] = sec
+        self._u32[self.stamp_index + 1] = nanosec
+        self._f64[self.double_index] = values
+        return bytes(self._buf)
+
+
+_STAMP_SENTINEL = 0x5A5A0000  # + k: the k-th stamp's seconds while the layout is found

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -30,7 +31,14 @@ from tripod_common.errors import MessageError
 from tripod_common.params import finite_nonnegative
 from tripod_common.schedule import RateSchedule
 from tripod_description import GeomShapes, RobotModel
-from tripod_msgs_py.conversions import WORLD_FRAME, StampLike, _out_array, _stamp
+from tripod_msgs_py.cdr import FixedLayoutWriter
+from tripod_msgs_py.conversions import (
+    WORLD_FRAME,
+    StampLike,
+    _out_array,
+    _sec_nanosec,
+    _stamp,
+)
 
 TRUTH_NS = "truth"
 ESTIMATE_NS = "estimate"
@@ -182,6 +190,10 @@ class RobotMarkers:
         self.schedule = RateSchedule(cfg.rate_hz)
         self._data = robot.make_data()
         self._qd = np.zeros(robot.mj.nv)  # the shapes depend on positions only
+        self._writer: FixedLayoutWriter | None = None  # `to_cdr`'s, from its first message
+        kinds = robot.geom_shapes(self._data).kinds  # a capsule is two markers (_add_links)
+        self._link_geoms = np.array([g for g, k in enumerate(kinds)
+                                     for _ in range(2 if k == "capsule" else 1)])
 
     def due(self, t_s: float) -> bool:
         return self.schedule.due(t_s)
@@ -199,6 +211,54 @@ class RobotMarkers:
                                          alpha=self.alpha, square_xy=self.square_xy,
                                          out=self._msg, **extra)
         return self._msg
+
+
+    def to_cdr(self, stamp: StampLike, q) -> bytes:
+        """`to_msg` as CDR bytes, for ``Publisher.publish``: the same message, its poses and
+        stamps written into the bytes of the first (`cdr.FixedLayoutWriter`) instead of
+        refilling ~30 rclpy Markers and serializing them (0.9 ms a MarkerArray, now a
+        twentieth of it; issue 24). The same checks: MessageError for NaN/Inf."""
+        if self._writer is None:
+            msg = self.to_msg(stamp, q)  # the reference message: its layout, its checks
+            for m in msg.markers:  # (they share one Time: a stamp of its own each)
+                m.header.stamp = Time(sec=m.header.stamp.sec, nanosec=m.header.stamp.nanosec)
+            self._writer = FixedLayoutWriter(msg, _variable_doubles(msg), [
+                m.header.stamp for m in msg.markers])
+        q = _out_array("q", q, (self.robot.mj.nq,))
+        robot, data = self.robot, self._data
+        robot.set_state(data, q, self._qd)
+        shapes = robot.geom_shapes(data)
+        poses = [np.hstack([shapes.pos, shapes.quat_wxyz[:, [1, 2, 3, 0]]])[self._link_geoms]]
+        points = ()
+        if self.overlays:
+            cp, c = robot.contact_points(data), robot.com(data)
+            poses += [np.hstack([cp, np.tile(_XYZW_IDENTITY, (3, 1))]),  # feet
+                      [(0.0, 0.0, 0.0, *_XYZW_IDENTITY)],  # the support triangle's frame
+                      [(*c, *_XYZW_IDENTITY)], [(c[0], c[1], 0.0, *_XYZW_IDENTITY)]]
+            points = _closed(cp).ravel()
+        if self.square_xy is not None:
+            poses.append([(0.0, 0.0, 0.0, *_XYZW_IDENTITY)])
+        values = np.concatenate([np.vstack(poses).ravel(), points])
+        if not np.all(np.isfinite(values)):
+            raise MessageError("nonfinite", "markers: refusing to publish NaN/Inf poses",
+                               field="markers")
+        return self._writer.pack(*_sec_nanosec(stamp), values)
+
+
+_XYZW_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def _variable_doubles(msg: MarkerArray) -> list[tuple[object, str]]:
+    """The fields `RobotMarkers.to_cdr` writes, in its order: each marker's pose (position x y
+    z, orientation x y z w), then the support triangle's points."""
+    fields = []
+    for m in msg.markers:
+        p, o = m.pose.position, m.pose.orientation
+        fields += [(p, "x"), (p, "y"), (p, "z"), (o, "x"), (o, "y"), (o, "z"), (o, "w")]
+    for m in msg.markers:
+        if m.ns.endswith("/support"):
+            fields += [(pt, a) for pt in m.points for a in ("x", "y", "z")]
+    return fields
 
 
 def truth_markers(robot: RobotModel, cfg: MarkersConfig, *, square_xy) -> RobotMarkers | None:

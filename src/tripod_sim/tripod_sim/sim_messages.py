@@ -77,7 +77,7 @@ class SimMessages:
             out.append(("dist", self.disturbance(stamp, disturbance())))
         if self.markers is not None and wanted("markers"):
             if self.markers.due(t_s):
-                self._last_markers = (t_s, self.markers.to_msg(t_s, plant.q))
+                self._last_markers = (t_s, self.markers.to_cdr(t_s, plant.q))
             if self._last_markers is not None and self._last_markers[0] == t_s:
                 out.append(("markers", self._last_markers[1]))
         return out
