@@ -41,8 +41,9 @@ figure beside a baseline of the same run:
   command within one period, periods missing per loop topic) and by the recorder's loss
   record. Baselines: the unrecorded free run, at SCHED_FIFO and at normal priority.
 - multi-process lock-step: what `make demo` runs, ``tripod-launch --record`` (recorder
-  included) as a subprocess; RTF from /clock as above. Baseline: the in-process lock-step RTF
-  with the UKF (the same work without the process hops).
+  included, the loop under SCHED_FIFO where permitted) as a subprocess; RTF from /clock as
+  above. Baselines: the in-process lock-step RTF with the UKF (the same work without the
+  process hops), and the same run at normal priority (``--rt-priority 0``).
 - a paper-scenario cell of the sweep (`run_cell`, DHSMC + UKF, 7.3 s): its process CPU, as
   the sweep and the tuning pay it per run. Baseline: the worker's first cell.
 - UKF predict + encoder update: bench/estimator.py's `measure_estimator` (plain filterpy UKF
@@ -390,7 +391,8 @@ def scheduling(pid: int) -> str:
     return "+".join(sorted(seen))
 
 
-def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: Path) -> dict:
+def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: Path,
+                 rt_priority: str = "auto") -> dict:
     """tripod-launch --record as a subprocess, exactly as a user runs it: lock-step (what
     `make demo` runs for each of its runs) or the free run at 1x with the recorder (issue
     24's judged run); RTF from /clock as received by a probe here, and the recording judged
@@ -399,13 +401,15 @@ def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: 
 
     from tripod_runtime.spinning import make_executor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    tag = "free_run_recorded" if free_run else "lock_step"
+    tag = ("free_run_recorded" if free_run else "lock_step") + \
+        ("" if rt_priority == "auto" else f"_rt{rt_priority}")
     mcap = log_dir / f"{tag}.mcap"
     log = log_dir / f"{tag}_launch.log"
     namespace = f"/bench_pipeline_{os.getpid()}_{tag}"  # the run's (tripod-launch --namespace)
     cmd = [sys.executable, "-m", "tripod_bringup.launch.main", "--record", str(mcap),
            "--namespace", namespace,
-           *launch_args(duration_s=duration_s, free_run=free_run, no_ukf=False)]
+           *launch_args(duration_s=duration_s, free_run=free_run, no_ukf=False,
+                        rt_priority=rt_priority)]
     ctx = new_context(domain_id)
     node = rclpy.create_node("bench_probe", context=ctx)
     probe = Probe(node, namespace)
@@ -749,6 +753,11 @@ def main(argv=None) -> int:
         multi = recorded_run(opts.multi_lock_step_s, free_run=False, domain_id=opts.domain_id,
                              log_dir=log_dir)
         done(f"{multi['run']}: RTF {multi['rtf']:.3f}")
+        multi_normal = None if opts.no_baselines else recorded_run(
+            opts.multi_lock_step_s, free_run=False, domain_id=opts.domain_id, log_dir=log_dir,
+            rt_priority="0")
+        if multi_normal is not None:
+            done(f"{multi_normal['run']} at normal priority: RTF {multi_normal['rtf']:.3f}")
 
     chain, chain_raw = chain_costs(inproc[False]), chain_costs(inproc[True])
     n = chain["nodes"]
@@ -808,7 +817,9 @@ def main(argv=None) -> int:
         "what": "multi-process lock-step (what make demo runs: tripod-launch --record)",
         "measured": f"RTF {multi['rtf']:.3f} (command latency p50 {fmt(multi['p50'], '.2f')} "
                     f"ms, p99 {fmt(multi['p99'], '.2f')} ms, {multi['timeouts']} timeouts)",
-        "baseline": f"in-process lock-step with the UKF: RTF {u['rtf']:.3f}",
+        "baseline": f"in-process lock-step with the UKF: RTF {u['rtf']:.3f}" + (
+            "" if multi_normal is None else "; at normal priority (--rt-priority 0): RTF "
+            f"{multi_normal['rtf']:.3f} (latency p50 {fmt(multi_normal['p50'], '.2f')} ms)"),
         "target": f"RTF ≥ {TARGETS['multi_rtf']}",
         "result": verdict(multi["rtf"] >= TARGETS["multi_rtf"])})
     demo = demo_timing()

@@ -148,6 +148,18 @@ def test_linear_update_is_the_kalman_update_and_matches_filterpys_ukf():
     np.testing.assert_allclose(sig.P, P_kf, atol=1e-10)
 
 
+@pytest.mark.parametrize("p", [1e-6, 1e-3, 0.05])
+def test_the_gates_are_the_chi_square_quantiles_of_their_dimensions(robot, p):
+    """The Mahalanobis gate of each sensor is the χ² quantile with that false-rejection
+    probability: P(χ²_k > gate) = p for k = 24 (encoders) and 6 (IMU, base pose), and the
+    very numbers scipy.stats.chi2.isf gives."""
+    from scipy.stats import chi2
+    ukf = Estimator(robot, replace(EstimatorConfig(), gate_probability=p), SensorSpec())
+    for sensor, k in (("encoders", 24), ("imu", 6), ("base_pose", 6)):
+        assert ukf._gate[sensor] == chi2.isf(p, k)
+        assert chi2.sf(ukf._gate[sensor], k) == pytest.approx(p, rel=1e-9)
+
+
 def test_gate_rejects_without_touching_the_state():
     rng = np.random.default_rng(2)
     ukf = BatchedUKF(4, 0.01, RobustSigmaPoints(4, 0.5, 2.0, 0.0), fx_batch=None)

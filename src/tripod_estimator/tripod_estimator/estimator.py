@@ -51,7 +51,7 @@ from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from tripod_description import NQ, NU, RobotModel
 from tripod_description.stance import (
@@ -255,9 +255,11 @@ class Estimator:
         self._plausible_limits = tuple(float(PLAUSIBLE[k]) for k in (
             "base_height_m", "tilt_rad", "foot_distance_m", "speed_m_s", "rate_rad_s",
             "acceleration"))
-        self._gate = {"encoders": float(chi2.isf(cfg.gate_probability, 2 * NU)),
-                      "imu": float(chi2.isf(cfg.gate_probability, 6)),
-                      "base_pose": float(chi2.isf(cfg.gate_probability, 6))}
+        # χ² quantiles: chdtri(k, p) is what scipy.stats.chi2.isf(p, k) computes (scipy.stats
+        # cost the estimator node a second of start-up to import)
+        self._gate = {"encoders": float(chdtri(2 * NU, cfg.gate_probability)),
+                      "imu": float(chdtri(6, cfg.gate_probability)),
+                      "base_pose": float(chdtri(6, cfg.gate_probability))}
         # A consistent filter's encoder NIS averages its 24 dof; under the paper's shock it
         # reaches ~35 over 50 updates (the unmodelled acceleration is caught within a few
         # periods), a filter that lost track stays far above: a bound of 3 x 24 tells them apart
