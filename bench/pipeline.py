@@ -41,9 +41,10 @@ figure beside a baseline of the same run:
   command within one period, periods missing per loop topic) and by the recorder's loss
   record. Baselines: the unrecorded free run, at SCHED_FIFO and at normal priority.
 - multi-process lock-step: what `make demo` runs, ``tripod-launch --record`` (recorder
-  included, the loop under SCHED_FIFO where permitted) as a subprocess; RTF from /clock as
-  above. Baselines: the in-process lock-step RTF with the UKF (the same work without the
-  process hops), and the same run at normal priority (``--rt-priority 0``).
+  included) at the demo's ``--rt-priority`` (`planning.unattended_priority`) as a
+  subprocess; RTF from /clock as above. Baselines: the in-process lock-step RTF with the
+  UKF (the same work without the process hops), and the same run at normal priority
+  (``--rt-priority 0``).
 - a paper-scenario cell of the sweep (`run_cell`, DHSMC + UKF, 7.3 s): its process CPU, as
   the sweep and the tuning pay it per run. Baseline: the worker's first cell.
 - UKF predict + encoder update: bench/estimator.py's `measure_estimator` (plain filterpy UKF
@@ -750,8 +751,9 @@ def main(argv=None) -> int:
         recorded = recorded_run(opts.recorded_free_run_s, free_run=True,
                                 domain_id=opts.domain_id, log_dir=log_dir)
         done(f"{recorded['run']}: RTF {recorded['rtf']:.3f}, late {recorded['late']:.2f} %")
+        from tripod_bringup.launch.planning import unattended_priority
         multi = recorded_run(opts.multi_lock_step_s, free_run=False, domain_id=opts.domain_id,
-                             log_dir=log_dir)
+                             log_dir=log_dir, rt_priority=str(unattended_priority()))
         done(f"{multi['run']}: RTF {multi['rtf']:.3f}")
         multi_normal = None if opts.no_baselines else recorded_run(
             opts.multi_lock_step_s, free_run=False, domain_id=opts.domain_id, log_dir=log_dir,

@@ -38,23 +38,19 @@ def _env(*argv: str) -> dict[str, dict[str, str]]:
 
 
 @pytest.mark.core
-def test_the_launcher_asks_for_it_in_a_paced_free_run_and_in_lock_step():
-    for argv in (("--free-run",), ()):
-        env = _env(*argv)
-        assert {n: env[n][RT_PRIORITY_ENV] for n in LOOP_NODES} == \
-            dict.fromkeys(LOOP_NODES, str(DEFAULT_RT_PRIORITY)), argv
+def test_the_launcher_asks_for_it_in_a_paced_free_run_only():
+    free = _env("--free-run")
+    assert {n: free[n][RT_PRIORITY_ENV] for n in LOOP_NODES} == \
+        dict.fromkeys(LOOP_NODES, str(DEFAULT_RT_PRIORITY))
     # the recorder below the loop (at normal priority it fell behind and lost messages)
     recorded = _env("--free-run", "--record", "/tmp/x.mcap")
     assert recorded["recorder_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY - 5)
     assert recorded["sim_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY)
-    assert _env("--record", "/tmp/x.mcap")["recorder_node"][RT_PRIORITY_ENV] == \
-        str(DEFAULT_RT_PRIORITY - 5)  # lock-step, recorded
-    assert _env("--free-run", "--real-time-factor", "0", "--record", "/tmp/x.mcap")[
-        "recorder_node"][RT_PRIORITY_ENV] == "0"
+    assert _env("--record", "/tmp/x.mcap")["recorder_node"][RT_PRIORITY_ENV] == "0"
     assert _env("--rt-priority", "3", "--record", "/tmp/x.mcap")[
         "recorder_node"][RT_PRIORITY_ENV] == "1"
-    for argv in (("--free-run", "--real-time-factor", "0"),  # as fast as possible: never waits
-                 ("--free-run", "--rt-priority", "0"), ("--rt-priority", "0")):
+    for argv in ((), ("--free-run", "--real-time-factor", "0"),  # lock-step; never sleeps
+                 ("--free-run", "--rt-priority", "0")):
         assert {e[RT_PRIORITY_ENV] for e in _env(*argv).values()} == {"0"}, argv
     assert _env("--rt-priority", "3")["sim_node"][RT_PRIORITY_ENV] == "3"  # asked for: given
     with pytest.raises(SystemExit):
@@ -66,9 +62,9 @@ def test_on_a_single_cpu_auto_leaves_the_loop_to_the_normal_scheduler():
     # (taskset -c 0: three real-time processes of one priority starved each other and the
     # recorder; measured p50 command latency 2.3 s at 1x) an explicit priority is still given
     from tripod_bringup.launch.planning import rt_priority
-    for argv in (["--quiet", "--free-run"], ["--quiet"]):  # paced; lock-step
-        assert rt_priority(parse_args(argv), cpus=2) == DEFAULT_RT_PRIORITY
-        assert rt_priority(parse_args(argv), cpus=1) == 0
+    paced = parse_args(["--quiet", "--free-run"])
+    assert rt_priority(paced, cpus=2) == DEFAULT_RT_PRIORITY
+    assert rt_priority(paced, cpus=1) == 0
     assert rt_priority(parse_args(["--quiet", "--free-run", "--rt-priority", "7"]), cpus=1) == 7
 
 
@@ -123,3 +119,13 @@ def test_a_bad_priority_variable_stops_the_node_with_exit_2():
                           capture_output=True, text=True, timeout=WAIT_S)
     assert done.returncode == 2, done.stderr
     assert RT_PRIORITY_ENV in done.stderr and "urgent" in done.stderr
+
+
+@pytest.mark.core
+def test_the_demo_runs_its_lock_step_runs_real_time_on_two_cpus_or_more():
+    # (a lock-step chain is one core's worth of work; nothing but the recorder watches a demo
+    # run) the launcher's own default leaves lock-step at normal priority
+    from tripod_bringup.launch.planning import rt_priority, unattended_priority
+    assert unattended_priority(cpus=2) == DEFAULT_RT_PRIORITY
+    assert unattended_priority(cpus=1) == 0
+    assert rt_priority(parse_args(["--quiet"]), cpus=2) == 0

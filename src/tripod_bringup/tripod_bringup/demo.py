@@ -6,7 +6,8 @@ motion-capture base pose sensor off, issue 14) and DHSMC + UKF on them on rough 
 an unknown 1 kg payload taken at 2 s (issue 28: the front foot's ground 3 cm up, the back
 left one's 3 cm down; its parameter files are the others' with that scenario, written to
 ``results/config_<run>/``), each as separate node processes recorded to
-``results/<run>.mcap``, then analyzes the recordings into ``results/metrics.json``,
+``results/<run>.mcap`` (under SCHED_FIFO where permitted: `planning.unattended_priority`),
+then analyzes the recordings into ``results/metrics.json``,
 ``results/report.md``, the PNG figures and the pictures of the robot (``robot_<run>.png``,
 ``robot_<run>.gif``), and prints the comparison table, each run's wall time and real-time
 factor, and its own wall time (issue 10), also written to ``results/demo_timing.json``.
@@ -132,7 +133,7 @@ def _run_all(runs, opts, config: Path, duration_s: float, out: Path, files: list
         run_config = _config_of(run, config, out)
         args = ["--controller", run.controller, "--seed", str(opts.seed), "--record", str(path),
                 "--duration", str(duration_s), "--config-dir", str(run_config),
-                *run.launch_args]
+                "--rt-priority", str(planning.unattended_priority()), *run.launch_args]
         if not run.ukf:
             args.append("--no-ukf")
         print(f"\n=== run {i}/{len(runs)}: {run.name} ({run.controller}, {run.sensors}) -> "

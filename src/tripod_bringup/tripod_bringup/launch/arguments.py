@@ -64,8 +64,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="SCHED_FIFO priority (1-99) of the simulator, estimator and controller "
                     f"processes (the recorder's {RECORDER_PRIORITY_BELOW} below), 0 for normal "
                     "scheduling; default auto: "
-                    f"{DEFAULT_RT_PRIORITY} in lock-step and in a free run paced at a real-time "
-                    "factor > 0, 0 as fast as possible or on one CPU "
+                    f"{DEFAULT_RT_PRIORITY} in a free run paced at a real-time factor > 0, else 0 "
                     "(needs root, CAP_SYS_NICE or an rtprio limit; otherwise each node says "
                     "so and runs at normal priority)")
     ap.add_argument("--seed", type=int, default=0)

@@ -8,13 +8,12 @@ separate processes with the parameter files installed with tripod_bringup (the r
 
 It never touches ROS_DOMAIN_ID or ROS_AUTOMATIC_DISCOVERY_RANGE: the nodes inherit yours.
 
-A free run paced at a real-time factor, and a lock-step run, run the simulator, estimator and
-controller processes under SCHED_FIFO (``--rt-priority``, default 10 there;
-$TRIPOD_RT_PRIORITY tells each node, `tripod_runtime.realtime.realtime_scheduling`), as a
-ros2_control node runs its control thread: on a machine shared with other work, a loop at
-normal priority waits behind it (issues 10, 24); the recorder runs below them
-(`recorder_priority`). Where that is not permitted each node says so once and runs at normal
-priority.
+A free run paced at a real-time factor runs the simulator, estimator and controller processes
+under SCHED_FIFO (``--rt-priority``, default 10 there; $TRIPOD_RT_PRIORITY tells each node,
+`tripod_runtime.realtime.realtime_scheduling`), as a ros2_control node runs its control thread: on a
+machine shared with other work, a loop at normal priority waits behind it (issue 10); the
+recorder runs below them (`recorder_priority`). Where that is not permitted each node says so
+once and runs at normal priority.
 
 Before it starts any process it checks every parameter file it will pass (issue 25): YAML
 syntax, then each node's own rules, built by the node's config dataclasses and

@@ -173,21 +173,32 @@ def pacing(opts: argparse.Namespace) -> tuple[float, float] | None:
 
 def rt_priority(opts: argparse.Namespace, cpus: int | None = None) -> int:
     """The SCHED_FIFO priority of the loop's three processes: ``--rt-priority``, or with
-    "auto" DEFAULT_RT_PRIORITY on two CPUs or more in a paced free run (the run that must keep
-    real time) and in lock-step, whose chain is one message at a time, so at most one core's
-    worth of real-time work (issue 24: a recorded lock-step run waited behind the recorder
-    and every other process at each of its three hops, RTF 0.50-0.64 on this loaded 2-core
-    machine, under SCHED_FIFO 1.01-1.12). None as fast as possible (three processes that never
-    wait must not be real-time), and none on a single CPU (``cpus``: the launcher's affinity,
-    e.g. ``taskset -c 0``): there three real-time processes of one priority starve each other
-    and the recorder as soon as one falls behind (measured, 1x on one core: command latency
-    p50 2.3 s, the recorder stopped for 3.5 s), where the normal scheduler shares the core."""
+    "auto" DEFAULT_RT_PRIORITY in a paced free run (the run that must keep real time) on two
+    CPUs or more, none in lock-step or as fast as possible (a process that never sleeps must
+    not be real-time), and none on a single CPU (``cpus``: the launcher's affinity, e.g.
+    ``taskset -c 0``): there three real-time processes of one priority starve each other and
+    the recorder as soon as one falls behind (measured, 1x on one core: command latency p50
+    2.3 s, the recorder stopped for 3.5 s), where the normal scheduler shares the core."""
     if opts.rt_priority != "auto":
         return int(opts.rt_priority)
     if cpus is None:
         cpus = len(os.sched_getaffinity(0))
-    as_fast_as_possible = opts.free_run and opts.real_time_factor == 0
-    return DEFAULT_RT_PRIORITY if not as_fast_as_possible and cpus >= 2 else 0
+    paced = opts.free_run and opts.real_time_factor > 0
+    return DEFAULT_RT_PRIORITY if paced and cpus >= 2 else 0
+
+
+def unattended_priority(cpus: int | None = None) -> int:
+    """The SCHED_FIFO priority `tripod-demo` gives its recorded lock-step runs (on two CPUs or
+    more; 0 on one). A lock-step chain passes one message at a time, so it is at most one
+    core's worth of real-time work, and nothing but the recorder (real-time too) watches a
+    demo run; at normal priority each of its three hops waited behind the recorder and every
+    other process (issue 24: RTF 0.50-0.64 on this loaded 2-core machine, under SCHED_FIFO
+    1.01-1.12). Not the launcher's default: a lock-step run that goes as fast as a core
+    allows starves an observer at normal priority (a viewer, a test's probe: one saw 19 of
+    1000 periods)."""
+    if cpus is None:
+        cpus = len(os.sched_getaffinity(0))
+    return DEFAULT_RT_PRIORITY if cpus >= 2 else 0
 
 
 def _run_info_value(v) -> str:
