@@ -284,3 +284,17 @@ def test_the_diagnostics_level_follows_the_hold_and_a_second_source():
     assert level == DIAG_WARN and "stance_hold" in message and stamp == 0.0
     _, level, message, _ = core.status("dhsmc", {}, second_source="/clock: 2 publishers")
     assert (level, message) == (DIAG_ERROR, "/clock: 2 publishers")
+
+
+def test_every_notice_has_the_severity_and_throttle_the_shell_said_it_with():
+    """`SAYINGS` (the shell logs by it): a failed law or an unpublishable torque an error
+    and a re-sync a warning, throttled per kind (they can come every period); the hold and
+    the resume, which come once per outage, unthrottled."""
+    from tripod_common.notices import WARN_THROTTLE_S, Say, Severity
+    from tripod_controller.supervised import SAYINGS
+    assert set(SAYINGS) == set(Notice)
+    assert SAYINGS[Notice.CONTROL_FAILED] == SAYINGS[Notice.OUTPUT_REJECTED] == \
+        Say(Severity.ERROR, WARN_THROTTLE_S)
+    assert SAYINGS[Notice.RESYNC] == Say(Severity.WARNING, WARN_THROTTLE_S)
+    assert SAYINGS[Notice.RESUMED] == Say(Severity.INFO)
+    assert SAYINGS[Notice.STALE] == Say(Severity.WARNING)

@@ -293,3 +293,16 @@ def test_the_runner_says_what_is_live_its_start_line_and_its_status():
                                          second_source="/clock: 2 publishers")
     assert values["rejected_commands"] == 2 and values["published_imu"] == 3
     assert (level, message) == (conv.DIAG_ERROR, "/clock: 2 publishers")
+
+
+def test_every_notice_has_the_severity_and_throttle_the_shell_said_it_with():
+    """`SAYINGS` (the shell logs by it): the divergence an error at once, the drives' hold and
+    the lock-step timeouts warnings throttled per kind, what the runner says once unthrottled."""
+    from tripod_common.notices import WARN_THROTTLE_S, Say, Severity
+    from tripod_sim.runner import SAYINGS
+    assert set(SAYINGS) == set(Notice)
+    assert SAYINGS[Notice.DIVERGED] == Say(Severity.ERROR)
+    assert SAYINGS[Notice.DRIVES_HOLD] == SAYINGS[Notice.LOCK_STEP_TIMEOUT] == \
+        Say(Severity.WARNING, WARN_THROTTLE_S)
+    assert SAYINGS[Notice.DRIVES_RELEASED] == Say(Severity.INFO, WARN_THROTTLE_S)
+    assert SAYINGS[Notice.OVERRUN] == SAYINGS[Notice.NO_RECORDER] == Say(Severity.WARNING)

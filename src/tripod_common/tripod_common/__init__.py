@@ -8,4 +8,5 @@ Modules (no rclpy, no messages; import them directly):
 - `shapes`: `as_shape`, the one array shape check.
 - `quaternions`: the Hamilton product and the exponential map.
 - `errors`: `MessageError`, the one exception for a rejected input.
+- `notices`: how loud a core's notices are (`Say`), throttled per kind (`NoticeThrottle`).
 """

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 
 from tripod_common.errors import MessageError
 from tripod_controller.config import live_gains, node_parameters, parameter_defaults
-from tripod_controller.supervised import STAMP_MAX_FUTURE_S, Notice, SupervisedControl
+from tripod_controller.supervised import SAYINGS, STAMP_MAX_FUTURE_S, SupervisedControl
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import qos, topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
@@ -26,6 +26,7 @@ from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
 from tripod_runtime import clock as rt_clock
 from tripod_runtime import counters as rt_counters
 from tripod_runtime import graph, parameters, process, spinning
+from tripod_runtime.notices import NoticeLog
 
 DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
 
@@ -40,6 +41,7 @@ class ControllerNode(Node):
         self.core = SupervisedControl.build(cfg, scenario, law, encoders=self._read_encoders)
         self.ctrl, self.supervisor = self.core.ctrl, self.core.supervisor
         self.rejections, self._mujoco = rt_counters.Rejections(self), rt_counters.MujocoReport(self)
+        self._log = NoticeLog(self, SAYINGS)
         self._encoders = None  # CDR bytes of the newest /joint_states, for stance_hold
         self._cmd_out, self._ref_out, self._s_out = (
             conv.JointStateOut(names) for names in (ACTUATED_JOINTS, COORDINATES, COORDINATES))
@@ -100,18 +102,7 @@ class ControllerNode(Node):
             self._s_pub.publish(self._s_out.cdr(stamp, position=answer.out.s))
 
     def _say(self) -> None:
-        log = self.get_logger()
-        for notice, text in self.core.take_notices():  # (a call site each: see Notice)
-            if notice is Notice.RESUMED:
-                log.info(text)
-            elif notice is Notice.STALE:
-                log.warning(text)
-            elif notice is Notice.CONTROL_FAILED:
-                log.error(text, throttle_duration_sec=2.0)
-            elif notice is Notice.OUTPUT_REJECTED:
-                log.error(text, throttle_duration_sec=2.0)
-            else:  # RESYNC
-                log.warning(text, throttle_duration_sec=2.0)
+        self._log.say(self.core.take_notices())
 
     def _on_encoders(self, data: bytes) -> None:
         """Keep the newest raw encoder sample (cheap: read only when it is needed)."""

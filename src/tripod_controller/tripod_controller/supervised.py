@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tripod_common.errors import MessageError
+from tripod_common.notices import WARN_THROTTLE_S, Say, Severity
 from tripod_common.stamps import RESET_MAX_LEAD_S
 from tripod_controller.config import ControllerNodeConfig
 from tripod_controller.controller import Controller, ControlOutput
@@ -33,13 +34,19 @@ STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest cloc
 
 
 class Notice(enum.Enum):
-    """What the shell says (each at a log call of its own: rclpy throttles per call site)."""
+    """What the shell says, each kind as `SAYINGS` gives it."""
 
-    RESUMED = "resumed"                # info
-    STALE = "stale"                    # warning: the hold starts
-    CONTROL_FAILED = "control_failed"  # error, throttled: a state the model cannot take
-    RESYNC = "resync"                  # warning, throttled: the plan re-synchronized
-    OUTPUT_REJECTED = "output_rejected"  # error, throttled: the law's torque not publishable
+    RESUMED = "resumed"
+    STALE = "stale"                    # the hold starts
+    CONTROL_FAILED = "control_failed"  # a state the model cannot take
+    RESYNC = "resync"                  # the plan re-synchronized
+    OUTPUT_REJECTED = "output_rejected"  # the law's torque not publishable
+
+
+SAYINGS = {Notice.RESUMED: Say(Severity.INFO), Notice.STALE: Say(Severity.WARNING),
+           Notice.CONTROL_FAILED: Say(Severity.ERROR, WARN_THROTTLE_S),
+           Notice.RESYNC: Say(Severity.WARNING, WARN_THROTTLE_S),
+           Notice.OUTPUT_REJECTED: Say(Severity.ERROR, WARN_THROTTLE_S)}
 
 
 @dataclass

@@ -6,6 +6,7 @@ Modules by concern (import them directly):
   changes judged; the Node options of every shell (`node_options`).
 - `spinning`: the executor (`make_executor`) and every bounded spin (`spin_while`).
 - `counters`: what a node counts for /diagnostics (rejections, publications, MuJoCo).
+- `notices`: a core's notices on the node's log (`NoticeLog`).
 - `clock`: the sim clock guard (`guard_sim_clock`).
 - `graph`: publishers of an input, a second simulator refused, `SourceCheck`;
   `sources`: its pure rules (no rclpy).

@@ -9,8 +9,7 @@ from collections import Counter
 from rclpy.node import Node
 
 from tripod_common.errors import MessageError
-
-WARN_THROTTLE_S = 2.0  # at most one warning per kind and node every 2 s
+from tripod_common.notices import WARN_THROTTLE_S
 
 
 class Rejections:

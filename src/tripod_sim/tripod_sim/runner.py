@@ -24,6 +24,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Iterable, Sequence
 
+from tripod_common.notices import WARN_THROTTLE_S, Say, Severity
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_msgs_py.cdr import cdr_stamp_s
@@ -40,14 +41,22 @@ from tripod_sim.simulation import Action, SimConfig, Simulation
 
 
 class Notice(enum.Enum):
-    """What the shell says (each at a log call of its own: rclpy throttles per call site)."""
+    """What the shell says, each kind as `SAYINGS` gives it."""
 
-    DIVERGED = "diverged"                    # error, then /diagnostics at once; exit code 1
-    DRIVES_HOLD = "drives_hold"              # warning, throttled
-    DRIVES_RELEASED = "drives_released"      # info, throttled
-    LOCK_STEP_TIMEOUT = "lock_step_timeout"  # warning, throttled
-    OVERRUN = "overrun"                      # warning, once per pace
-    NO_RECORDER = "no_recorder"              # warning, once: the start hold expired
+    DIVERGED = "diverged"                    # then /diagnostics at once; exit code 1
+    DRIVES_HOLD = "drives_hold"
+    DRIVES_RELEASED = "drives_released"
+    LOCK_STEP_TIMEOUT = "lock_step_timeout"
+    OVERRUN = "overrun"                      # once per pace (`repace`)
+    NO_RECORDER = "no_recorder"              # once: the start hold expired
+
+
+SAYINGS = {Notice.DIVERGED: Say(Severity.ERROR),
+           Notice.DRIVES_HOLD: Say(Severity.WARNING, WARN_THROTTLE_S),
+           Notice.DRIVES_RELEASED: Say(Severity.INFO, WARN_THROTTLE_S),
+           Notice.LOCK_STEP_TIMEOUT: Say(Severity.WARNING, WARN_THROTTLE_S),
+           Notice.OVERRUN: Say(Severity.WARNING),
+           Notice.NO_RECORDER: Say(Severity.WARNING)}
 
 
 class SimRunner:

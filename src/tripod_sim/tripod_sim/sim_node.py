@@ -24,10 +24,11 @@ from tripod_msgs_py.markers import MarkersConfig, truth_markers
 from tripod_runtime import counters as rt_counters
 from tripod_runtime import graph as rt_graph
 from tripod_runtime import parameters, process, spinning
+from tripod_runtime.notices import NoticeLog
 from tripod_runtime.sources import GraphConfig
 from tripod_scenario import ScenarioConfig, SensorSpec
 from tripod_sim.drives import DrivesConfig
-from tripod_sim.runner import Notice, SimRunner
+from tripod_sim.runner import SAYINGS, Notice, SimRunner
 from tripod_sim.sim_messages import SimMessages
 from tripod_sim.simulation import SimConfig, Simulation
 
@@ -47,6 +48,7 @@ class SimNode(Node):
         self.cfg, self.sensors = c[""], c["sensors"]
         self.sim = Simulation(self.cfg, self.sensors, c["scenario"], c["drives"])
         self.rejections, self._mujoco = rt_counters.Rejections(self), rt_counters.MujocoReport(self)
+        self._log = NoticeLog(self, SAYINGS)
         sq = c["scenario"].square_corners_xy(self.sim.robot.stance_q()[:2])
         self._markers = truth_markers(self.sim.robot, c["markers"], square_xy=sq)  # rate 0: None
         self._out = SimMessages(c["sensors"], self._markers)
@@ -119,19 +121,8 @@ class SimNode(Node):
         self._say()
 
     def _say(self) -> None:
-        log = self.get_logger()
-        for notice, text in self.runner.take_notices():  # (a call site each: see Notice)
-            if notice is Notice.DIVERGED:
-                log.error(text)
-                self._publish_diagnostics()
-            elif notice is Notice.DRIVES_HOLD:
-                log.warning(text, throttle_duration_sec=2.0)
-            elif notice is Notice.DRIVES_RELEASED:
-                log.info(text, throttle_duration_sec=2.0)
-            elif notice is Notice.LOCK_STEP_TIMEOUT:
-                log.warning(text, throttle_duration_sec=2.0)
-            else:  # OVERRUN, NO_RECORDER: said once
-                log.warning(text)
+        if Notice.DIVERGED in self._log.say(self.runner.take_notices()):
+            self._publish_diagnostics()  # at once: the run stops here
 
     def _announce_run(self) -> None:
         """A new run on /sim/run, before its first clock (tripod_runtime.clock.guard_sim_clock)."""
