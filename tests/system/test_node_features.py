@@ -207,7 +207,7 @@ def test_launcher_set_overrides_the_parameter_files(ros_context):
     sim = build_nodes({"sim_node": args["sim_node"]}, context=ros_context)["sim_node"]
     try:
         assert sim.sensors.imu.rate_hz == 125.0
-        assert sim.cfg.lock_step_timeout_s == 2.5
+        assert sim.runner.cfg.lock_step_timeout_s == 2.5
     finally:
         sim.destroy_node()
 

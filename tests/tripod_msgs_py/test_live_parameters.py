@@ -185,7 +185,7 @@ def test_the_estimator_takes_new_noise_and_the_simulator_refuses_a_pace_in_lock_
         assert result.reason == "sim_node: real_time_factor cannot change at run time (a " \
             "lock-step run is paced by its commands: nothing is live); restart the node " \
             "with the new value"
-        assert sim.cfg.real_time_factor == 1.0
+        assert sim.runner.cfg.real_time_factor == 1.0
     finally:
         pipe.close()
 
@@ -199,12 +199,12 @@ def test_a_free_run_takes_a_new_pace_at_its_next_tick(ros_context):
     ex.add_node(sim)
     try:
         period = sim.sim.scenario.control_period_s
-        assert sim.pacer.period_s == period  # 1x real time
+        assert sim.runner.pacer.period_s == period  # 1x real time
         [result] = sim.set_parameters([Parameter("real_time_factor", value=4.0)])
         assert result.successful, result.reason
-        assert sim.pacer.period_s == period  # until the next tick
-        assert spin_until(ex, lambda: sim.pacer.period_s != period, WAIT_S)
-        assert sim.pacer.period_s == period / 4.0
+        assert sim.runner.pacer.period_s == period  # until the next tick
+        assert spin_until(ex, lambda: sim.runner.pacer.period_s != period, WAIT_S)
+        assert sim.runner.pacer.period_s == period / 4.0
         assert sim._tick_timer.timer_period_ns == round(period / 4.0 * 1e9)
         [result] = sim.set_parameters([Parameter("seed", value=1)])
         assert not result.successful and "seed cannot change at run time (live: " \

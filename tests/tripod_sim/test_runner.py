@@ -170,12 +170,12 @@ def test_a_malformed_command_raises_for_the_shell_to_count_and_steps_nothing():
 def test_a_pause_takes_no_command_and_its_resume_re_sends_the_waiting_measurement():
     s = Shell()
     s.runner.start()
-    s.runner.pause(True)
+    assert s.runner.pause(True) == "paused"  # (the service's answer)
     s.runner.command(command(0.0))
     assert s.sim.k == 0 and s.runner.commands_received == 1  # counted, not taken
     s.tick(5.0)  # paused: no re-send, no timeout
     assert len(s.sent) == 1 and s.sim.counters.lock_step_timeouts == 0
-    s.runner.pause(False)
+    assert s.runner.pause(False) == "running"
     assert len(s.sent) == 2 and s.sent[1][1] is s.sent[0][1]  # sent again on resume
     s.runner.command(command(0.0))
     assert s.sim.k == 1
@@ -239,6 +239,30 @@ def test_free_run_says_an_overrun_once_per_pace_and_again_after_a_new_pace():
     assert not s.runner.pacer.due(s.now_s) and s.runner.pacer.due(s.now_s + PERIOD_S / 0.5)
     s.tick(PERIOD_S / 0.5)
     assert s.notices() == [Notice.OVERRUN]  # the new pace is judged again
+
+
+def test_pace_ticks_only_when_due_and_takes_a_live_change_of_the_pace_only_at_a_due_tick():
+    s = Shell(lock_step=False, real_time_factor=1.0)
+    s.runner.start()
+    s.runner.command(command(0.0))  # stepped; its samples wait for the tick
+    asked = []
+
+    def take(cfg=None):
+        asked.append(s.now_s)
+        return cfg
+    # the pacer starts at the runner's construction (now): the first call is due
+    assert s.runner.pace(take) is None and len(s.sent) == 2 and asked == [100.0]
+    assert s.runner.pace(take) is None and len(s.sent) == 2  # not due: no tick...
+    assert asked == [100.0]  # ...and no change taken (it waits for the next due tick)
+    slower = s.sim.cfg.__class__(lock_step=False, real_time_factor=0.5)
+    s.now_s += PERIOD_S
+    assert s.runner.pace(lambda: take(slower)) == PERIOD_S / 0.5  # the shell's new period
+    assert s.runner.cfg is slower and s.runner.pacer.period_s == PERIOD_S / 0.5
+    assert len(s.sent) == 3 and s.sim.k == 2  # this tick still ticked: on the held command
+    s.now_s += PERIOD_S  # the old period: not due at the new pace
+    assert s.runner.pace(take) is None and len(s.sent) == 3
+    s.now_s += PERIOD_S
+    assert s.runner.pace(take) is None and len(s.sent) == 4  # due: a tick, no new pace
 
 
 def test_a_divergence_is_said_with_exit_code_one_and_nothing_more_is_sent():

@@ -99,9 +99,9 @@ def test_free_run_steps_one_period_per_tick_of_its_real_time_factors_schedule(ro
         ros_context, launcher=("--free-run", "--real-time-factor", str(factor)))
     ex, node = pipe.executor, pipe.nodes["sim_node"]
     sim = node.sim
-    assert node.pacer.period_s == pytest.approx(PERIOD_S / factor, rel=1e-12)
+    assert node.runner.pacer.period_s == pytest.approx(PERIOD_S / factor, rel=1e-12)
     ticks = [0]
-    due = node.pacer.due
+    due = node.runner.pacer.due
 
     def counted(now_s):
         d = due(now_s)
@@ -109,7 +109,7 @@ def test_free_run_steps_one_period_per_tick_of_its_real_time_factors_schedule(ro
         return d
     try:
         assert spin_until(ex, lambda: sim.k >= 50, WAIT_S)
-        node.pacer.due = counted
+        node.runner.pacer.due = counted
         k0 = sim.k
         assert spin_until(ex, lambda: sim.k >= k0 + 300, WAIT_S)
         stepped = sim.k - k0

@@ -131,7 +131,7 @@ class ControllerNode(Node):
         self.core.restart()
 
     def _publish_diagnostics(self) -> None:
-        second = self.sources.last if self.sources.check() else ""
+        second = self.sources.second_source()  # (first: the counters below are its counts)
         values, level, message, stamp = self.core.status(self.cfg.controller, {
             "rejected_messages": self.rejections.total, **self.rejections.as_counters(),
             **self.live.as_counters(), **self._mujoco.counters(),

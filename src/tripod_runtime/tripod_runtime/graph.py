@@ -72,6 +72,15 @@ def refuse_second_simulator(node: Node, wait_s: float) -> None:
         raise SecondSimulator(clock, names)
 
 
+def subscriber_nodes(node: Node, publisher) -> set[str] | None:
+    """Names of the nodes in ``node``'s namespace with a subscription on ``publisher``'s
+    topic, None while no subscription has matched ``publisher``."""
+    if not publisher.get_subscription_count():
+        return None
+    return {i.node_name for i in node.get_subscriptions_info_by_topic(publisher.topic_name)
+            if i.node_namespace == node.get_namespace()}
+
+
 class SourceCheck:
     """Each input of a node comes from one source (issue 18): `check` counts the publishers of
     every input on the graph; more than one is a second run in the namespace, counted
@@ -96,6 +105,10 @@ class SourceCheck:
             self._node.get_logger().error(f"{self.last}: two runs share this namespace",
                                           throttle_duration_sec=WARN_THROTTLE_S)
         return self.found
+
+    def second_source(self) -> str:
+        """`check`, for /diagnostics: the second source found now, "" for none."""
+        return self.last if self.check() else ""
 
     def as_counters(self) -> dict[str, int | str]:
         return {**{f"publishers {t}": n for t, n in self._counts.items()},

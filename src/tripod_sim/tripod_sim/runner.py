@@ -170,6 +170,18 @@ class SimRunner:
         elif action is Action.HOLD:
             self.sim.command = tau.copy()
 
+    def pace(self, take_cfg: Callable[[], SimConfig | None]) -> float | None:
+        """The shell's timer or a command came: a protocol tick if one is due, with a live
+        change of the pace (``take_cfg()``: the new config or None, asked only at a due
+        tick) from this tick on. Returns the new tick period in s when the pace changed (the
+        shell's timer follows), else None."""
+        if not self.pacer.due(self._clock()):
+            return None
+        cfg = take_cfg()
+        tick_s = None if cfg is None else self.repace(cfg)
+        self.tick()
+        return tick_s
+
     def repace(self, cfg: SimConfig) -> float:
         """A free run's new real_time_factor (a live change, at a tick): ticks at its period
         from now on; the overrun may be said again, for the new pace. Returns the period."""
@@ -214,13 +226,15 @@ class SimRunner:
         self.sim.reset()
         self._drives_holding = self.prepared = self._overrun_said = False
 
-    def pause(self, paused: bool) -> None:
+    def pause(self, paused: bool) -> str:
+        """Pause or resume; returns what the run is now ("paused" or "running")."""
         self.paused = bool(paused)
         if not self.paused and self.sim.stepping.waiting and self.cfg.lock_step:
             # the measurement waiting at the pause is still the one to answer (no command is
             # taken while paused): sent again, its re-send and timeout clocks from now
             self._send_out(*self.last)
             self.sim.stepping.resumed(self._clock())
+        return "paused" if self.paused else "running"
 
     def measured_real_time_factor(self) -> float:
         return self.rtf.measure(self._clock(), self.sim.t_s)

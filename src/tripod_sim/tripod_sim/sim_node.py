@@ -45,15 +45,16 @@ class SimNode(Node):
         super().__init__("sim_node", **parameters.node_options(**kwargs))
         c = parameters.declare_config(self, SECTIONS)
         rt_graph.refuse_second_simulator(self, c["graph"].discovery_wait_s)  # before any endpoint
-        self.cfg, self.sensors = c[""], c["sensors"]
-        self.sim = Simulation(self.cfg, self.sensors, c["scenario"], c["drives"])
+        self.sensors = c["sensors"]
+        self.sim = Simulation(c[""], self.sensors, c["scenario"], c["drives"])
         self.rejections, self._mujoco = rt_counters.Rejections(self), rt_counters.MujocoReport(self)
         self._log = NoticeLog(self, SAYINGS)
         sq = c["scenario"].square_corners_xy(self.sim.robot.stance_q()[:2])
         self._markers = truth_markers(self.sim.robot, c["markers"], square_xy=sq)  # rate 0: None
         self._out = SimMessages(c["sensors"], self._markers)
-        self.runner = SimRunner(self.sim, self._out, send=self._send,
-                                subscribers=self._truth_subscribers, clock=time.monotonic)
+        self.runner = SimRunner(  # the start hold's view of the graph: the truth's subscribers
+            self.sim, self._out, send=self._send, clock=time.monotonic,
+            subscribers=lambda: rt_graph.subscriber_nodes(self, self._pub["truth"]))
         self._pub = {k: parameters.contract_publisher(self, t) for k, t in PUBLISHED.items()}
         if self._markers is not None:
             self._pub["markers"] = parameters.contract_publisher(self, topics.ROBOT_MARKERS)
@@ -71,26 +72,14 @@ class SimNode(Node):
         self.live = parameters.accept_live_changes(
             self, lambda values: build_sections(self.get_name(), SECTIONS, values)[""], live,
             live_what=live_what)
-        spinning.steady_timer(self, self.cfg.diagnostics_period_s, self._publish_diagnostics)
+        spinning.steady_timer(self, c[""].diagnostics_period_s, self._publish_diagnostics)
         self.get_logger().info(self.runner.summary)
         self._announce_run()
         self.runner.start()
 
     @property
-    def pacer(self):  # (the runner's: a live change replaces it)
-        return self.runner.pacer
-
-    @property
     def exit_code(self) -> int:  # 1 after the plant diverged (tripod_runtime.process.run)
         return self.runner.exit_code
-
-    def _truth_subscribers(self) -> set[str] | None:
-        """The start hold's view of the graph: the truth's subscribers in this namespace."""
-        truth = self._pub["truth"]
-        if not truth.get_subscription_count():
-            return None
-        return {i.node_name for i in self.get_subscriptions_info_by_topic(truth.topic_name)
-                if i.node_namespace == self.get_namespace()}
 
     def _send(self, t: float, stamp, out) -> None:
         """The samples, and the analysis topics for whoever subscribes now (a re-send serves
@@ -111,13 +100,10 @@ class SimNode(Node):
             self._pace()
 
     def _pace(self) -> None:
-        """A protocol tick if one is due; a live change of the pace from this tick on."""
-        if self.runner.pacer.due(time.monotonic()):
-            cfg = self.live.take()
-            if cfg is not None:
-                self.cfg = cfg
-                self._tick_timer.timer_period_ns = round(self.runner.repace(cfg) * 1e9)
-            self.runner.tick()
+        """A protocol tick if one is due, a live change of the pace first (`SimRunner.pace`)."""
+        tick_s = self.runner.pace(self.live.take)
+        if tick_s is not None:
+            self._tick_timer.timer_period_ns = round(tick_s * 1e9)
         self._say()
 
     def _say(self) -> None:
@@ -137,13 +123,11 @@ class SimNode(Node):
         return response
 
     def _on_pause(self, request, response):
-        self.runner.pause(request.data)
-        response.success = True
-        response.message = "paused" if self.runner.paused else "running"
+        response.success, response.message = True, self.runner.pause(request.data)
         return response
 
     def _publish_diagnostics(self) -> None:
-        second = self.sources.last if self.sources.check() else ""
+        second = self.sources.second_source()  # (first: the counters below are its counts)
         values, level, message = self.runner.status({
             **self.rejections.as_counters(), **self.live.as_counters(), **self._mujoco.counters(),
             **self.published.as_counters(), **self.sources.as_counters()},
