@@ -131,8 +131,7 @@ def test_dependencies_point_down_only(pkg):
 # ReceiveStalls, DrainWait; the tools' command lines: tripod_runtime's node_cli.py). The
 # shells still above it may not grow: the ratchet below only falls.
 SHELL_LINES = 150
-SHELL_LINES_NOW = {"estimator_node.py": 181,
-                   "recorder_node.py": 212}  # each +2 to +6 on the shells branch's counts: the
+SHELL_LINES_NOW = {"estimator_node.py": 181}  # each +2 to +6 on the shells branch's counts: the
 # layered runtime's imports (tripod_runtime's modules by name) take more lines
 
 

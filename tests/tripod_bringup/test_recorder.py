@@ -193,7 +193,7 @@ def test_recording_decodes_with_mcap_and_rosbags(ros_context, tmp_path):
     sent = _publish_paced(ex, pub, N_MSGS, clock_pub=clock_pub,
                           reader_matched=lambda: _subscribed(rec, topics.JOINT_STATES)()
                           and _subscribed(rec, topics.CLOCK)())
-    _spin_until(ex, lambda: rec.writer._counts.get(topics.JOINT_STATES, 0) >= N_MSGS,
+    _spin_until(ex, lambda: rec.sink.writer._counts.get(topics.JOINT_STATES, 0) >= N_MSGS,
                 RECORD_TIMEOUT_S)
     rec.destroy_node()  # finishes the file
     talker.destroy_node()
@@ -351,7 +351,7 @@ def _lossy_recording(ros_context, tmp_path, extra_params, hold, release, receive
     ex = make_executor(ros_context, message_info=True)
     ex.add_node(rec)
     ex.add_node(talker)
-    received = lambda: rec.gaps.received.get(topics.JOINT_STATES, 0)  # noqa: E731
+    received = lambda: rec.sink.gaps.received.get(topics.JOINT_STATES, 0)  # noqa: E731
     try:
         sent = _publish_paced(ex, pub, BEFORE, reader_matched=_subscribed(rec, topics.JOINT_STATES))
         assert _spin_until(ex, lambda: received() == BEFORE, RECORD_TIMEOUT_S), received()
@@ -391,7 +391,7 @@ def test_a_recorder_starved_of_cpu_counts_exactly_what_its_reader_queue_dropped(
     from rclpy.parameter import Parameter
     out, sent = _lossy_recording(
         ros_context, tmp_path, [Parameter("queue_depth", value=HELD)],
-        hold=lambda rec: rec.hold_receiving(), release=lambda rec: rec.release_receiving(),
+        hold=lambda rec: rec.receiver.hold(), release=lambda rec: rec.receiver.release(),
         received_burst=HELD, queued_in_hold=0)
     kept, account = _kept_and_account(out)
     want = sent[:BEFORE] + sent[BEFORE + BURST - HELD:]
@@ -436,7 +436,7 @@ def test_the_end_of_a_stream_lost_is_found_by_its_publishers_counts(ros_context,
     ex = make_executor(ros_context, message_info=True)
     ex.add_node(rec)
     ex.add_node(talker)
-    got = lambda t: rec.gaps.received.get(t, 0)  # noqa: E731
+    got = lambda t: rec.sink.gaps.received.get(t, 0)  # noqa: E731
     try:
         assert _spin_until(ex, lambda: all(_subscribed(rec, t)() for t in (
             topics.IMU, topics.DIAGNOSTICS)) and imu.get_subscription_count() > 0
@@ -476,14 +476,14 @@ def test_a_recorder_that_could_not_run_until_its_publishers_were_gone_says_so(
     ex.add_node(talker)
     try:
         _publish_paced(ex, pub, BEFORE, reader_matched=_subscribed(rec, topics.JOINT_STATES))
-        assert _spin_until(ex, lambda: rec.gaps.received.get(topics.JOINT_STATES) == BEFORE,
+        assert _spin_until(ex, lambda: rec.sink.gaps.received.get(topics.JOINT_STATES) == BEFORE,
                            RECORD_TIMEOUT_S)
-        assert rec.hold_receiving()
+        assert rec.receiver.hold()
         ex.remove_node(talker)
         talker.destroy_node()
-        assert _spin_until(ex, lambda: rec._publisher_count(topics.JOINT_STATES) == 0,
+        assert _spin_until(ex, lambda: rec.receiver.publisher_count(topics.JOINT_STATES) == 0,
                            DISCOVERY_TIMEOUT_S)
-        rec.release_receiving()
+        rec.receiver.release()
     finally:
         rec.destroy_node()
         ex.shutdown()
@@ -622,3 +622,79 @@ def test_the_channels_and_the_run_record_follow_the_configuration():
     cfg = RecorderConfig(output="x.mcap", topics=(topics.IMU,), run_info=("seed=3",))
     assert run_record(cfg, "/run1", started_wall_ns=5) == {
         "seed": "3", "started_wall_ns": "5", "recorder_topics": "/imu", "namespace": "/run1"}
+
+
+def test_the_truth_waits_for_the_gate_only_when_recorded_with_topics_to_match_first():
+    from tripod_bringup.recording.recorder import RecorderConfig, TruthGate, subscribed_first
+    recorded = (topics.JOINT_STATES, topics.GROUND_TRUTH_STATE, topics.IMU)
+    gated = RecorderConfig(topics=recorded, matched_first=(topics.JOINT_STATES,),
+                           matched_first_s=3.0)
+    assert subscribed_first(gated) == [topics.JOINT_STATES, topics.IMU]  # the truth later
+    gate = TruthGate.for_config(gated, now_s=10.0)
+    assert gate.matched_first == (topics.JOINT_STATES,) and gate.deadline_s == 13.0
+    assert gate.missed([topics.JOINT_STATES]) == \
+        "no publisher matched on ['joint_states'] within 3 s: recording without it"
+    for cfg in (RecorderConfig(topics=recorded),  # nothing to match first
+                RecorderConfig(topics=(topics.JOINT_STATES, topics.IMU),  # no truth recorded
+                               matched_first=(topics.JOINT_STATES,))):
+        assert subscribed_first(cfg) == list(cfg.topics)
+        assert TruthGate.for_config(cfg, now_s=10.0) is None
+
+
+def test_the_type_hash_is_looked_for_on_the_topic_then_on_the_recorded_topics_of_its_type():
+    from tripod_bringup.recording.recorder import same_type_first
+    recorded = (topics.IMU, topics.ESTIMATOR_STATE, topics.CONTROLLER_REFERENCE)
+    assert same_type_first(topics.GROUND_TRUTH_STATE, recorded) == [
+        topics.GROUND_TRUTH_STATE, topics.ESTIMATOR_STATE, topics.CONTROLLER_REFERENCE]
+    assert same_type_first(topics.IMU, recorded) == [topics.IMU, topics.IMU]
+
+
+def test_the_sink_follows_its_configuration_and_the_finish_says_why_receiving_stopped(
+        tmp_path):
+    """`open_sink` and `finish_recording` on a real file: the queue bound in MiB, the
+    MarkerArray stamped by its first marker, the compression, the run record; the record's
+    error names the receive error and the stall."""
+    from tripod_bringup.recording.recorder import (
+        ReceiveStalls,
+        RecorderConfig,
+        channel_specs,
+        finish_recording,
+        open_sink,
+    )
+    from tripod_msgs_py.names import ACTUATED_JOINTS
+    cfg = RecorderConfig(output=str(tmp_path / "run.mcap"), compression="lz4",
+                         topics=(topics.JOINT_STATES, topics.ROBOT_MARKERS),
+                         run_info=("seed=3",), max_queued_mb=0.0007)  # 734 bytes
+    sink = open_sink(cfg, channel_specs(cfg.topics, lambda t: ""), namespace="/run1",
+                     started_wall_ns=5, publishers=lambda t: 1, on_gap=lambda t, n: None,
+                     on_reject=lambda t, e: None, on_error=lambda e: None, poll_s=0.01,
+                     writer_priority=0)
+    marker = Marker()
+    marker.header.stamp = conv.s_to_stamp(2.5)
+    markers = serialize_message(MarkerArray(markers=[marker]))
+    joints = conv.JointStateOut(ACTUATED_JOINTS).cdr(conv.s_to_stamp(1.0),
+                                                     position=np.zeros(12))
+    assert len(markers) + len(joints) <= 734 < len(markers) + 2 * len(joints)  # (premise)
+    assert sink.hold_writing()  # nothing written meanwhile: the queue holds what is put
+    for topic, data, seq in ((topics.ROBOT_MARKERS, markers, 1),
+                             (topics.JOINT_STATES, joints, 1), (topics.JOINT_STATES, joints, 2)):
+        sink.put(topic, data, {"received_timestamp": 7_000_000_000,
+                               "publication_sequence_number": seq})
+    sink.release_writing()
+    stalls = ReceiveStalls(0.5, now_s=0.0)
+    stalls.fed(topics.JOINT_STATES, 0.0)
+    stalls.turn(3.0)  # 3 s without a turn, after which the encoders took nothing more
+    starved, text = finish_recording(sink, stalls, RuntimeError("context gone"))
+    assert starved.startswith("the recorder could not run for 3.0 s")
+    assert text.startswith(f"wrote 2 messages to {cfg.output}; lost 1")
+    rec = open_recording(cfg.output)
+    account = rec.recorder_account
+    assert account.received == {topics.ROBOT_MARKERS: 1, topics.JOINT_STATES: 2}
+    assert account.lost == {topics.JOINT_STATES: 1}  # the second: past 0.0007 MiB queued
+    assert account.error == f"receiving stopped: RuntimeError: context gone; {starved}"
+    [m] = [m for m in rec.messages if m.topic == topics.ROBOT_MARKERS]
+    assert m.publish_time_ns == 2_500_000_000  # its first marker's stamp (in_sequence)
+    assert rec.run_info["seed"] == "3" and rec.run_info["namespace"] == "/run1"
+    assert rec.run_info["started_wall_ns"] == "5"
+    with open(cfg.output, "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"lz4"}

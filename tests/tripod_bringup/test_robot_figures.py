@@ -45,7 +45,7 @@ def _run(ctx, out: Path, *extra):
     assert sim.finished, f"the run did not finish within {WALL_DEADLINE_S} s"
     n_truth = sim.counters.periods + 1  # one truth message per period and the initial one
     # let the recorder take the last messages (counted, not timed)
-    while rec.writer._counts.get(topics.GROUND_TRUTH_STATE, 0) < n_truth - 5 and \
+    while rec.sink.writer._counts.get(topics.GROUND_TRUTH_STATE, 0) < n_truth - 5 and \
             time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
     for _ in range(20):

@@ -62,3 +62,22 @@ def test_the_second_source_is_said_and_counted_by_the_check_that_found_it(nodes)
     counters = check.as_counters()  # after the check: its counts
     assert counters[f"publishers {topics.CLOCK}"] == 2 and counters["source_conflicts"] == 1
     assert counters["source_conflict"] == second
+
+
+def test_the_type_hash_is_that_of_the_nodes_own_subscription_on_the_first_name_it_has(nodes):
+    from sensor_msgs.msg import Imu
+    rec = nodes("recorder")
+    rec.create_subscription(Imu, "imu", lambda m: None, qos.SENSOR_QOS)
+    other = nodes("estimator")  # a subscription on joint_states, but not the recorder's
+    other.create_subscription(JointState, "joint_states", lambda m: None, qos.SENSOR_QOS)
+
+    def own_imu_seen():
+        return any(i.node_name == "recorder" and i.topic_type_hash
+                   for i in rec.get_subscriptions_info_by_topic("imu")) and \
+            any(i.node_name == "estimator" for i in rec.get_subscriptions_info_by_topic(
+                "joint_states"))
+    assert graph.wait_for_graph(own_imu_seen, DISCOVERY_S)
+    imu_hash = graph.own_type_hash(rec, ["joint_states", "imu"])  # not the estimator's
+    [estimator] = rec.get_subscriptions_info_by_topic("joint_states")
+    assert imu_hash.startswith("RIHS01_") and imu_hash != str(estimator.topic_type_hash)
+    assert graph.own_type_hash(rec, ["clock"]) == ""

@@ -81,6 +81,16 @@ def subscriber_nodes(node: Node, publisher) -> set[str] | None:
             if i.node_namespace == node.get_namespace()}
 
 
+def own_type_hash(node: Node, names) -> str:
+    """The type hash (``RIHS01_<sha256>``, as rmw gives it) of ``node``'s own subscription on
+    the first topic of ``names`` (as the node names them) it subscribes to; "" for none."""
+    for name in names:
+        for info in node.get_subscriptions_info_by_topic(name):
+            if info.node_name == node.get_name() and info.node_namespace == node.get_namespace():
+                return str(info.topic_type_hash)
+    return ""
+
+
 class SourceCheck:
     """Each input of a node comes from one source (issue 18): `check` counts the publishers of
     every input on the graph; more than one is a second run in the namespace, counted

@@ -49,7 +49,7 @@ from tripod_bringup.recording.mcap_file import (
     open_recording,
 )
 from tripod_msgs_py.mcap_schema import MESSAGE_ENCODING, SCHEMA_ENCODING
-from tripod_msgs_py.topics import ALL_TOPICS
+from tripod_msgs_py.topics import ALL_TOPICS, GROUND_TRUTH_STATE
 
 ROSBAG2_METADATA_VERSION = 9  # Jazzy
 ROS_DISTRO = "jazzy"
@@ -346,6 +346,48 @@ def run_record(cfg: RecorderConfig, namespace: str, *, started_wall_ns: int) -> 
     recorder recorded, and the namespace it recorded from (issue 18)."""
     return {**parse_run_info(cfg.run_info), "started_wall_ns": str(started_wall_ns),
             "recorder_topics": " ".join(cfg.topics), "namespace": namespace}
+
+
+def truth_gated(cfg: RecorderConfig) -> bool:
+    """Whether the truth waits for the `TruthGate` (recorded, with topics to match first)."""
+    return GROUND_TRUTH_STATE in cfg.topics and bool(cfg.matched_first)
+
+
+def subscribed_first(cfg: RecorderConfig) -> list[str]:
+    """The topics the recorder subscribes to at once, in the order recorded: all, the truth
+    excepted while it is gated (`TruthGate`)."""
+    gated = truth_gated(cfg)
+    return [t for t in cfg.topics if not (gated and t == GROUND_TRUTH_STATE)]
+
+
+def same_type_first(topic: str, recorded: Sequence[str]) -> list[str]:
+    """``topic``, then every recorded topic of its type: where the recorder's own
+    subscriptions tell the type hash of ``topic`` (the gated truth has none yet)."""
+    from tripod_msgs_py.topics import topic_type
+    kind = topic_type(topic)
+    return [topic] + [t for t in recorded if topic_type(t) is kind]
+
+
+def open_sink(cfg: RecorderConfig, specs: Sequence[ChannelSpec], *, namespace: str,
+              started_wall_ns: int, publishers: Callable[[str], int],
+              on_gap: Callable[[str, int], None], on_reject: Callable[[str, Exception], None],
+              on_error: Callable[[Exception], None], poll_s: float,
+              writer_priority: int) -> RecordingSink:
+    """The recording of ``cfg`` (its file, chunks, compression and flush period) with the
+    channels ``specs``, its ``tripod_run`` record (`run_record`), behind its writer thread
+    (`RecordingSink`, holding at most ``max_queued_mb``; the other arguments are its)."""
+    from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES
+    from tripod_msgs_py.topics import DIAGNOSTICS
+    writer = McapRecordingWriter(
+        cfg.output, specs, run_info=run_record(cfg, namespace, started_wall_ns=started_wall_ns),
+        flush_period_s=cfg.flush_period_s, chunk_size_bytes=cfg.chunk_size_bytes,
+        compression=cfg.compression)
+    return RecordingSink(
+        writer, schema_names={c.topic: c.schema_name for c in specs},
+        in_sequence={c.topic: c.schema_name in SEQUENCE_STAMPED_TYPES for c in specs},
+        publishers=publishers, max_queued_bytes=int(cfg.max_queued_mb * 1024 * 1024),
+        on_gap=on_gap, on_reject=on_reject, on_error=on_error, poll_s=poll_s,
+        diagnostics_topic=DIAGNOSTICS, writer_priority=writer_priority)
 
 
 @dataclass(frozen=True)
@@ -713,6 +755,20 @@ def stop_summary(summary: RecordingSummary, gaps: SequenceGaps) -> str:
         "publishers' counts)" if gaps.silent else "")
 
 
+def finish_recording(sink: RecordingSink, stalls: ReceiveStalls,
+                     receive_error: Exception | None) -> tuple[str, str]:
+    """Close the recording of ``sink`` once its receive path stopped (on ``receive_error``,
+    None: it was stopped): the ``tripod_recorder`` record says why it stopped and the
+    receive thread's stalls (`ReceiveStalls.summary`) as its ``error``. Returns (the stalls'
+    sentence, "" none: an error to log; the `stop_summary`)."""
+    from tripod_bringup.recording.mcap_file import RECORDER_METADATA
+    error = receive_error and f"receiving stopped: {type(receive_error).__name__}: " \
+        f"{receive_error}"
+    starved = stalls.summary()
+    summary = sink.close(RECORDER_METADATA, "; ".join(e for e in (error, starved) if e))
+    return starved, stop_summary(summary, sink.gaps)
+
+
 class TruthGate:
     """The recorder's start gate (issue 24): the truth, on whose subscription the simulator
     starts its run (its start hold), is subscribed once every ``matched_first`` topic has a
@@ -720,6 +776,20 @@ class TruthGate:
 
     def __init__(self, matched_first: Sequence[str], wait_s: float, *, now_s: float):
         self.matched_first, self.deadline_s = tuple(matched_first), now_s + wait_s
+        self.wait_s = wait_s
+
+    @classmethod
+    def for_config(cls, cfg: RecorderConfig, *, now_s: float) -> TruthGate | None:
+        """The gate of ``cfg`` from ``now_s`` on; None when the truth is not gated."""
+        if not truth_gated(cfg):
+            return None
+        return cls(cfg.matched_first, cfg.matched_first_s, now_s=now_s)
+
+    def missed(self, waiting: Sequence[str]) -> str:
+        """The warning when the wait ended with ``waiting`` still without a publisher."""
+        from tripod_msgs_py.topics import node_topic
+        return (f"no publisher matched on {[node_topic(t) for t in waiting]} within "
+                f"{self.wait_s:g} s: recording without it")
 
     def check(self, now_s: float, publishers: Callable[[str], int]) -> list[str] | None:
         """None: wait on; else open now, with the topics still without a publisher (``[]``:

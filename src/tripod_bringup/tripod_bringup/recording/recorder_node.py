@@ -31,28 +31,21 @@ import time
 
 from rclpy.node import Node
 
-from tripod_bringup.recording.mcap_file import RECORDER_METADATA
 from tripod_bringup.recording.recorder import (
     DrainWait,
-    McapRecordingWriter,
     ReceiveStalls,
     RecorderConfig,
-    RecordingSink,
     TruthGate,
     channel_specs,
+    finish_recording,
+    open_sink,
     recover_command,
-    run_record,
-    stop_summary,
+    same_type_first,
+    subscribed_first,
 )
-from tripod_bringup.recording.recorder_receive import (
-    Receiver,
-    TakenByTheNode,
-    recorder_qos,
-    writer_priority,
-)
+from tripod_bringup.recording.recorder_receive import Receiver, writer_priority
 from tripod_msgs_py import topics
-from tripod_msgs_py.cdr import SEQUENCE_STAMPED_TYPES
-from tripod_runtime import counters, parameters, process
+from tripod_runtime import counters, graph, parameters, process
 
 DRAIN_QUIET_S = 0.3  # on SIGINT/SIGTERM: take what is queued until nothing came for this long
 WRITE_POLL_S = 0.02  # the writer thread writes what was handed over this often (no wake-ups)
@@ -70,79 +63,32 @@ class RecorderNode(Node):
         self.cfg: RecorderConfig = parameters.declare_config(self, {"": RecorderConfig})[""]
         self.rejections = counters.Rejections(self)
         self.drain = DrainWait(DRAIN_QUIET_S, now_s=time.monotonic())  # (`drained`)
-        self._taken_group = TakenByTheNode()
-        self.receiver = Receiver(self.context, self.drain, on_error=self._receive_failed)
-        self._publishers_of = {}  # topic -> its subscription (matched publishers)
-        truth = topics.GROUND_TRUTH_STATE
-        self._gated = truth in self.cfg.topics and bool(self.cfg.matched_first)
-        for topic in self.cfg.topics:  # first: the type hash is read from the subscriptions
-            if not (self._gated and topic == truth):
-                self._subscribe(topic)
-        specs = channel_specs(self.cfg.topics, self._type_hash)
-        run_info = run_record(self.cfg, self.get_namespace(), started_wall_ns=time.time_ns())
-        writer = McapRecordingWriter(
-            self.cfg.output, specs, run_info=run_info, flush_period_s=self.cfg.flush_period_s,
-            chunk_size_bytes=self.cfg.chunk_size_bytes, compression=self.cfg.compression)
-        self.sink = RecordingSink(
-            writer, schema_names={c.topic: c.schema_name for c in specs},
-            in_sequence={c.topic: c.schema_name in SEQUENCE_STAMPED_TYPES for c in specs},
-            publishers=self._publisher_count,
-            max_queued_bytes=int(self.cfg.max_queued_mb * 1024 * 1024),
-            on_gap=self._warn_lost, on_reject=self.rejections.reject,
-            on_error=self._write_failed, poll_s=WRITE_POLL_S,
-            diagnostics_topic=topics.DIAGNOSTICS, writer_priority=writer_priority())
+        self.receiver = Receiver(self, self.drain, on_error=self._receive_failed)
+        for topic in subscribed_first(self.cfg):  # first: the type hash is read from them
+            self.receiver.subscribe(topic, self.cfg.queue_depth)
+        self.sink = open_sink(
+            self.cfg, channel_specs(self.cfg.topics, self._type_hash),
+            namespace=self.get_namespace(), started_wall_ns=time.time_ns(),
+            publishers=self.receiver.publisher_count, on_gap=self._warn_lost,
+            on_reject=self.rejections.reject, on_error=self._write_failed, poll_s=WRITE_POLL_S,
+            writer_priority=writer_priority())
         self.stalls = ReceiveStalls(self.cfg.stall_s, now_s=time.monotonic())
         self.receiver.start(self.sink.put, self.stalls)
-        if self._gated:
-            self.gate = TruthGate(self.cfg.matched_first, self.cfg.matched_first_s,
-                                  now_s=time.monotonic())
+        self.gate = TruthGate.for_config(self.cfg, now_s=time.monotonic())  # None: not gated
+        if self.gate is not None:
             self._gate = self.create_timer(0.02, self._open_gate)
         self.get_logger().info(f"recording {len(self.cfg.topics)} topics to {self.cfg.output}")
-
-    @property
-    def writer(self) -> McapRecordingWriter:
-        return self.sink.writer
-
-    @property
-    def gaps(self):
-        return self.sink.gaps
-
-    def _subscribe(self, topic: str) -> None:
-        sub = self.create_subscription(
-            topics.topic_type(topic), topics.node_topic(topic), lambda *_: None,
-            recorder_qos(topic, self.cfg.queue_depth), raw=True,
-            callback_group=self._taken_group)
-        self._publishers_of[topic] = sub
-        self.receiver.add(topic, sub)
-
-    def _publisher_count(self, topic: str) -> int:
-        sub = self._publishers_of.get(topic)
-        try:
-            return sub.get_publisher_count() if sub is not None else 0
-        except Exception:  # noqa: BLE001 (destroyed at shutdown: nothing to judge by)
-            return 0
-
-    def hold_receiving(self, timeout_s: float = 10.0) -> bool:
-        """Test hook: the receive thread takes nothing until `release_receiving` (a recorder
-        starved of CPU: what comes meanwhile waits in the reader queues, ``queue_depth``, and
-        the middleware drops the oldest past it); True once it holds."""
-        return self.receiver.hold(timeout_s)
-
-    def release_receiving(self) -> None:
-        self.receiver.release()
 
     def _open_gate(self) -> None:
         """Subscribe to the truth once every ``matched_first`` topic's publisher has matched
         (or the wait is over, said): the simulator starts its run on that subscription."""
-        waiting = self.gate.check(time.monotonic(), self._publisher_count)
+        waiting = self.gate.check(time.monotonic(), self.receiver.publisher_count)
         if waiting is None:
             return
         if waiting:
-            names = [topics.node_topic(t) for t in waiting]
-            self.get_logger().warning(f"no publisher matched on {names} within "
-                                      f"{self.cfg.matched_first_s:g} s: recording without it")
+            self.get_logger().warning(self.gate.missed(waiting))
         self._gate.cancel()
-        self._subscribe(topics.GROUND_TRUTH_STATE)
+        self.receiver.subscribe(topics.GROUND_TRUTH_STATE, self.cfg.queue_depth)
 
     def drained(self) -> bool:
         """What was queued when the stop came is taken (`DrainWait`).
@@ -167,26 +113,15 @@ class RecorderNode(Node):
         """RIHS01_<sha256> of the topic's type, as rmw gives it for this node's subscription
         (rosbag2 writes its publishers': the same type, the same hash); for the truth, not
         subscribed yet when gated, that of another topic of its type."""
-        kind = topics.topic_type(topic)
-        same_type = [t for t in self.cfg.topics if topics.topic_type(t) is kind]
-        for name in [topic] + same_type:
-            for info in self.get_subscriptions_info_by_topic(topics.node_topic(name)):
-                if info.node_name == self.get_name() and \
-                        info.node_namespace == self.get_namespace():
-                    return str(info.topic_type_hash)
-        return ""
+        return graph.own_type_hash(self, [topics.node_topic(t) for t in
+                                          same_type_first(topic, self.cfg.topics)])
 
     def destroy_node(self):
-        if not self.writer.closed:
+        if not self.sink.writer.closed:
             self.receiver.stop()
-            exc = self.receiver.error
-            error = exc and f"receiving stopped: {type(exc).__name__}: {exc}"
-            starved = self.stalls.summary()
+            starved, text = finish_recording(self.sink, self.stalls, self.receiver.error)
             if starved:
                 self.get_logger().error(starved)
-            summary = self.sink.close(RECORDER_METADATA, "; ".join(
-                e for e in (error, starved) if e))
-            text = stop_summary(summary, self.gaps)
             if self.context.ok():
                 self.get_logger().info(text)
             else:  # after SIGINT/SIGTERM /rosout is gone; the console still is not

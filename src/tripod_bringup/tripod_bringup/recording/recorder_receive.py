@@ -18,7 +18,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile
 
 from tripod_bringup.recording.recorder import name_os_thread
-from tripod_msgs_py import qos
+from tripod_msgs_py import qos, topics
 from tripod_runtime.realtime import realtime_priority_from_env
 
 TAKE_WAIT_NS = 50_000_000  # the receive thread looks for new subscriptions and a stop this often
@@ -64,12 +64,15 @@ class TakenByTheNode(CallbackGroup):
 
 
 class Receiver:
-    """The receive thread over the subscriptions `add`ed (``context``: the node's); ``drain``
-    (`DrainWait`) hears of every batch; ``on_error(exc)`` is told when receiving stopped on an
-    error (kept in ``error``). `start` hands it the sink's ``put`` and the `ReceiveStalls`."""
+    """The receive thread over the subscriptions ``node`` makes by `subscribe` (or `add`ed);
+    ``drain`` (`DrainWait`) hears of every batch; ``on_error(exc)`` is told when receiving
+    stopped on an error (kept in ``error``). `start` hands it the sink's ``put`` and the
+    `ReceiveStalls`."""
 
-    def __init__(self, context, drain, on_error):
-        self._context, self.drain, self._on_error = context, drain, on_error
+    def __init__(self, node, drain, on_error):
+        self._node, self._context = node, node.context
+        self.drain, self._on_error = drain, on_error
+        self._group = TakenByTheNode()
         self.taken: list[tuple[str, object]] = []  # (topic, rclpy Subscription)
         self._taking = threading.Event()  # cleared: hold (`hold`)
         self._taking.set()
@@ -78,8 +81,28 @@ class Receiver:
         self.error: Exception | None = None
         self._thread = threading.Thread(target=self._loop, name="recorder-receive", daemon=True)
 
+    def subscribe(self, topic: str, depth: int) -> None:
+        """Subscribe ``node`` to contract topic ``topic`` (under its namespace) as raw bytes,
+        with the contract's reliability and durability and a reader queue ``depth`` deep,
+        taken by this thread (no executor runs it)."""
+        sub = self._node.create_subscription(
+            topics.topic_type(topic), topics.node_topic(topic), lambda *_: None,
+            recorder_qos(topic, depth), raw=True, callback_group=self._group)
+        self.add(topic, sub)
+
     def add(self, topic: str, sub) -> None:
         self.taken = self.taken + [(topic, sub)]  # (a new list: the receive thread's copy)
+
+    def publisher_count(self, topic: str) -> int:
+        """Publishers matched to the subscription of ``topic`` (0: not subscribed, or its
+        subscription destroyed at shutdown: nothing to judge by)."""
+        for name, sub in self.taken:
+            if name == topic:
+                try:
+                    return sub.get_publisher_count()
+                except Exception:  # noqa: BLE001 (destroyed at shutdown)
+                    return 0
+        return 0
 
     def start(self, put, stalls) -> None:
         self._put, self.stalls = put, stalls
@@ -141,8 +164,10 @@ class Receiver:
             except Exception:  # noqa: BLE001 (a subscription already gone: nothing to take)
                 continue
 
-    def hold(self, timeout_s: float) -> bool:
-        """The thread takes nothing until `release`; True once it holds."""
+    def hold(self, timeout_s: float = 10.0) -> bool:
+        """Test hook: the thread takes nothing until `release` (a recorder starved of CPU:
+        what comes meanwhile waits in the reader queues, ``queue_depth``, and the middleware
+        drops the oldest past it); True once it holds."""
         self._taking.clear()
         return self._held.wait(timeout_s)
 
