@@ -136,6 +136,21 @@ def test_the_stance_hold_reads_the_encoders_only_while_they_are_fresh():
     assert damping.hold_reference(0.0) is None and core.hold_reference(0.0) is not None
 
 
+@pytest.mark.parametrize("safe_mode", ["stance_hold", "damping", "zero_torque"])
+def test_the_shell_subscribes_to_the_encoders_exactly_when_the_safe_action_reads_them(
+        safe_mode):
+    reads = []
+
+    def encoders():
+        reads.append(True)
+        return None
+    core, _ = _build(encoders=encoders, safe_mode=safe_mode)
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 10)  # an outage: the safe action holds
+    assert core.supervisor.holding
+    assert core.reads_encoders == bool(reads)
+
+
 @pytest.mark.parametrize("sample_age_periods", [None, 6, 50])
 def test_without_fresh_encoders_the_stance_hold_leaves_the_robot_to_the_drives(
         sample_age_periods):

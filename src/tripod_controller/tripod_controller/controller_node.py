@@ -55,7 +55,7 @@ class ControllerNode(Node):
         self.create_subscription(JointState, node_topic(topics.ESTIMATOR_STATE),
                                  self._on_estimate, qos.STATE_QOS, raw=True)
         inputs = [topics.CLOCK, topics.ESTIMATOR_STATE]
-        if cfg.safe_mode == "stance_hold":  # raw: kept as bytes, read when needed
+        if self.core.reads_encoders:  # raw: kept as bytes, read when needed
             self.create_subscription(JointState, node_topic(topics.JOINT_STATES),
                                      self._on_encoders, qos.SENSOR_QOS, raw=True)
             inputs.append(topics.JOINT_STATES)

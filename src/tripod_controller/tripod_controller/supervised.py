@@ -95,6 +95,12 @@ class SupervisedControl:
         return cls(ctrl, safe, supervisor, ResumeBlend(cfg.resume_blend_periods), q0=q0,
                    safe_mode=cfg.safe_mode, encoders=encoders)
 
+    @property
+    def reads_encoders(self) -> bool:
+        """Whether the safe action servoes on the encoders (``stance_hold``): only then does
+        the shell subscribe to them for ``encoders()``."""
+        return self.safe_mode == "stance_hold"
+
     def take_notices(self) -> Sequence[tuple[Notice, str]]:
         if not self.notices:  # (asked every tick: no allocation when there is nothing)
             return ()  # (a constant)
