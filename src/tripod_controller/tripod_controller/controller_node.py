@@ -34,8 +34,8 @@ DIAGNOSTICS_PERIOD_S = 1.0  # wall seconds
 class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("controller_node", **parameters.node_options(**kwargs))
-        self.cfg, scenario, law = node_parameters(self.get_name(), {
-            n: p.value for n, p in self.get_parameters_by_prefix("").items()})
+        self.cfg, scenario, law = node_parameters(self.get_name(),
+                                                  parameters.given_parameters(self))
         cfg = self.cfg
         parameters.declare_defaults(self, parameter_defaults(law))
         self.core = SupervisedControl.build(cfg, scenario, law, encoders=self._read_encoders)
