@@ -178,8 +178,7 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     # The recording holds the run from t = 0 (the simulator held it until the recorder had
     # matched the true state) and every period of it (the publishers' deep history), and the
     # recorder saw no gap in any publisher's sequence numbers.
-    from tripod_bringup.recording.mcap_file import open_recording
-    from tripod_bringup.recording.recorder_node import RECORDER_METADATA
+    from tripod_bringup.recording.mcap_file import RECORDER_METADATA, open_recording
     rec = open_recording(mcap)
     truth = sorted({m.publish_time_ns for m in rec.messages
                     if m.topic == topics.GROUND_TRUTH_STATE})
