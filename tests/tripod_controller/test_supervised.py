@@ -136,6 +136,21 @@ def test_the_stance_hold_reads_the_encoders_only_while_they_are_fresh():
     assert damping.hold_reference(0.0) is None and core.hold_reference(0.0) is not None
 
 
+@pytest.mark.parametrize("safe_mode", ["stance_hold", "damping", "zero_torque"])
+def test_the_shell_subscribes_to_the_encoders_exactly_when_the_safe_action_reads_them(
+        safe_mode):
+    reads = []
+
+    def encoders():
+        reads.append(True)
+        return None
+    core, _ = _build(encoders=encoders, safe_mode=safe_mode)
+    core.on_estimate(*_estimate(core, 0))
+    _stall(core, 1, 10)  # an outage: the safe action holds
+    assert core.supervisor.holding
+    assert core.reads_encoders == bool(reads)
+
+
 @pytest.mark.parametrize("sample_age_periods", [None, 6, 50])
 def test_without_fresh_encoders_the_stance_hold_leaves_the_robot_to_the_drives(
         sample_age_periods):
@@ -284,3 +299,17 @@ def test_the_diagnostics_level_follows_the_hold_and_a_second_source():
     assert level == DIAG_WARN and "stance_hold" in message and stamp == 0.0
     _, level, message, _ = core.status("dhsmc", {}, second_source="/clock: 2 publishers")
     assert (level, message) == (DIAG_ERROR, "/clock: 2 publishers")
+
+
+def test_every_notice_has_the_severity_and_throttle_the_shell_said_it_with():
+    """`SAYINGS` (the shell logs by it): a failed law or an unpublishable torque an error
+    and a re-sync a warning, throttled per kind (they can come every period); the hold and
+    the resume, which come once per outage, unthrottled."""
+    from tripod_common.notices import WARN_THROTTLE_S, Say, Severity
+    from tripod_controller.supervised import SAYINGS
+    assert set(SAYINGS) == set(Notice)
+    assert SAYINGS[Notice.CONTROL_FAILED] == SAYINGS[Notice.OUTPUT_REJECTED] == \
+        Say(Severity.ERROR, WARN_THROTTLE_S)
+    assert SAYINGS[Notice.RESYNC] == Say(Severity.WARNING, WARN_THROTTLE_S)
+    assert SAYINGS[Notice.RESUMED] == Say(Severity.INFO)
+    assert SAYINGS[Notice.STALE] == Say(Severity.WARNING)

@@ -72,6 +72,25 @@ def refuse_second_simulator(node: Node, wait_s: float) -> None:
         raise SecondSimulator(clock, names)
 
 
+def subscriber_nodes(node: Node, publisher) -> set[str] | None:
+    """Names of the nodes in ``node``'s namespace with a subscription on ``publisher``'s
+    topic, None while no subscription has matched ``publisher``."""
+    if not publisher.get_subscription_count():
+        return None
+    return {i.node_name for i in node.get_subscriptions_info_by_topic(publisher.topic_name)
+            if i.node_namespace == node.get_namespace()}
+
+
+def own_type_hash(node: Node, names) -> str:
+    """The type hash (``RIHS01_<sha256>``, as rmw gives it) of ``node``'s own subscription on
+    the first topic of ``names`` (as the node names them) it subscribes to; "" for none."""
+    for name in names:
+        for info in node.get_subscriptions_info_by_topic(name):
+            if info.node_name == node.get_name() and info.node_namespace == node.get_namespace():
+                return str(info.topic_type_hash)
+    return ""
+
+
 class SourceCheck:
     """Each input of a node comes from one source (issue 18): `check` counts the publishers of
     every input on the graph; more than one is a second run in the namespace, counted
@@ -96,6 +115,10 @@ class SourceCheck:
             self._node.get_logger().error(f"{self.last}: two runs share this namespace",
                                           throttle_duration_sec=WARN_THROTTLE_S)
         return self.found
+
+    def second_source(self) -> str:
+        """`check`, for /diagnostics: the second source found now, "" for none."""
+        return self.last if self.check() else ""
 
     def as_counters(self) -> dict[str, int | str]:
         return {**{f"publishers {t}": n for t, n in self._counts.items()},

@@ -24,6 +24,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Iterable, Sequence
 
+from tripod_common.notices import WARN_THROTTLE_S, Say, Severity
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_msgs_py.cdr import cdr_stamp_s
@@ -40,14 +41,22 @@ from tripod_sim.simulation import Action, SimConfig, Simulation
 
 
 class Notice(enum.Enum):
-    """What the shell says (each at a log call of its own: rclpy throttles per call site)."""
+    """What the shell says, each kind as `SAYINGS` gives it."""
 
-    DIVERGED = "diverged"                    # error, then /diagnostics at once; exit code 1
-    DRIVES_HOLD = "drives_hold"              # warning, throttled
-    DRIVES_RELEASED = "drives_released"      # info, throttled
-    LOCK_STEP_TIMEOUT = "lock_step_timeout"  # warning, throttled
-    OVERRUN = "overrun"                      # warning, once per pace
-    NO_RECORDER = "no_recorder"              # warning, once: the start hold expired
+    DIVERGED = "diverged"                    # then /diagnostics at once; exit code 1
+    DRIVES_HOLD = "drives_hold"
+    DRIVES_RELEASED = "drives_released"
+    LOCK_STEP_TIMEOUT = "lock_step_timeout"
+    OVERRUN = "overrun"                      # once per pace (`repace`)
+    NO_RECORDER = "no_recorder"              # once: the start hold expired
+
+
+SAYINGS = {Notice.DIVERGED: Say(Severity.ERROR),
+           Notice.DRIVES_HOLD: Say(Severity.WARNING, WARN_THROTTLE_S),
+           Notice.DRIVES_RELEASED: Say(Severity.INFO, WARN_THROTTLE_S),
+           Notice.LOCK_STEP_TIMEOUT: Say(Severity.WARNING, WARN_THROTTLE_S),
+           Notice.OVERRUN: Say(Severity.WARNING),
+           Notice.NO_RECORDER: Say(Severity.WARNING)}
 
 
 class SimRunner:
@@ -161,6 +170,18 @@ class SimRunner:
         elif action is Action.HOLD:
             self.sim.command = tau.copy()
 
+    def pace(self, take_cfg: Callable[[], SimConfig | None]) -> float | None:
+        """The shell's timer or a command came: a protocol tick if one is due, with a live
+        change of the pace (``take_cfg()``: the new config or None, asked only at a due
+        tick) from this tick on. Returns the new tick period in s when the pace changed (the
+        shell's timer follows), else None."""
+        if not self.pacer.due(self._clock()):
+            return None
+        cfg = take_cfg()
+        tick_s = None if cfg is None else self.repace(cfg)
+        self.tick()
+        return tick_s
+
     def repace(self, cfg: SimConfig) -> float:
         """A free run's new real_time_factor (a live change, at a tick): ticks at its period
         from now on; the overrun may be said again, for the new pace. Returns the period."""
@@ -205,13 +226,15 @@ class SimRunner:
         self.sim.reset()
         self._drives_holding = self.prepared = self._overrun_said = False
 
-    def pause(self, paused: bool) -> None:
+    def pause(self, paused: bool) -> str:
+        """Pause or resume; returns what the run is now ("paused" or "running")."""
         self.paused = bool(paused)
         if not self.paused and self.sim.stepping.waiting and self.cfg.lock_step:
             # the measurement waiting at the pause is still the one to answer (no command is
             # taken while paused): sent again, its re-send and timeout clocks from now
             self._send_out(*self.last)
             self.sim.stepping.resumed(self._clock())
+        return "paused" if self.paused else "running"
 
     def measured_real_time_factor(self) -> float:
         return self.rtf.measure(self._clock(), self.sim.t_s)
