@@ -17,7 +17,6 @@ from tripod_bringup.launch.planning import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     NODES,
-    RECORDER_WAIT_S,
     LaunchPlan,
     pacing,
 )
@@ -125,15 +124,11 @@ def run_processes(p: LaunchPlan, opts, outcome: dict | None = None) -> int:
                         pacing=pacing(opts))
     failed = ""
     try:  # from the first process on: whatever stops the launcher stops them all
-        if "recorder_node" in p.args:  # the recorder first, so that it sees the run from t = 0
-            start("recorder_node")
-            deadline = time.monotonic() + RECORDER_WAIT_S
-            # its subscriptions are there (the truth's comes once the nodes' writers matched)
-            truth = topics.node_topic(topics.JOINT_STATES)
-            while node.count_subscribers(truth) < 1 and \
-                    time.monotonic() < deadline and procs["recorder_node"].poll() is None:
-                executor.spin_once(timeout_sec=0.05)
-        for name in p.args:
+        # every process at once, the recorder first: the simulator holds t = 0 until the
+        # recorder has matched every stream (its start hold, `pacing.StartHold`), so nothing
+        # waits here for the recorder to start (issue 24: that wait was a second or two of
+        # each recorded run, of `make demo`'s six)
+        for name in sorted(p.args, key=lambda n: n != "recorder_node"):
             if name not in procs:
                 start(name)
         while not progress.done:
