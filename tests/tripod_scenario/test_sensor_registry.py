@@ -58,7 +58,7 @@ def test_the_simulator_publishes_in_the_registrys_order_what_the_layout_says():
     enc = np.arange(24.0) * 0.01
     _, sent = out.measurements(Measurements(0.5, encoders=enc, imu=imu, base_pose=pose),
                                np.zeros(NU))
-    assert [k for k, _ in sent] == ["imu", "pose", "joints", "clock"]  # SENSORS, then clock
+    assert [k for k, _ in sent] == ["imu", "base_pose", "encoders", "clock"]  # SENSORS, then clock
     t_s, z = conv.SAMPLE_FROM_CDR["imu"](sent[0][1])
     np.testing.assert_array_equal(z[IMU.slice("angular_velocity")], imu[4:7])
     t_s, z, _ = conv.encoder_measurement_from_cdr(sent[2][1])
@@ -80,3 +80,130 @@ def test_the_filter_updates_in_the_registrys_order_with_a_model_per_sensor():
         assert callable(getattr(RawStateAssembler, f"update_{name}"))
     stream = SensorStream(None, np.zeros(18), control_period_s=0.002)
     assert tuple(stream.pending) == WAITING == tuple(stream.late_samples)
+
+
+# --- issue 30: every consumer reads the one definition of each sensor --------------------
+def test_every_consumer_takes_the_registrys_orders():
+    """The simulator's publish order, its samples' fields, the filter's counters: each the
+    registry's (a consumer that listed sensors by hand would drift from it; the gates:
+    `test_r_and_the_gates_are_the_registrys_noise`, the estimator node's subscriptions:
+    tests/tripod_estimator/test_inputs.py)."""
+    from tripod_estimator.estimator import EstimatorStatus
+    from tripod_scenario.sensors import REGISTRY, UPDATE_ORDER
+    assert [name for name, _ in SimMessages(SensorSpec())._encode] == list(SENSOR_NAMES)
+    assert [f.name for f in fields(Measurements)][1:] == [s.name for s in REGISTRY]
+    assert tuple(EstimatorStatus().updates) == UPDATE_ORDER == tuple(EstimatorStatus().gated)
+
+
+def test_each_sensor_topic_has_the_sensor_qos_and_the_simulator_as_its_producer():
+    from tripod_msgs_py import qos
+    from tripod_scenario.sensors import REGISTRY
+    assert list(topics.SENSOR_TOPICS) == [s.name for s in REGISTRY]
+    for topic in topics.SENSOR_TOPICS.values():
+        assert qos.TOPIC_QOS[topic] == qos.SENSOR_QOS
+        assert topics.PRODUCERS[topic] == "simulator"
+        assert topic in topics.TOPIC_TYPES
+
+
+def test_the_noise_layout_is_the_compiled_samplers():
+    """tripod_sim.kernels' bias offsets are constants numba compiles in; the registry's noise
+    layout must put each field's noise where they say (else the simulator would add one
+    sensor's bias to another's reading). [24] encoders, IMU [3 + 3 + 3], pose [3 + 3]."""
+    from tripod_scenario.sensors import noise_offsets
+    from tripod_sim import kernels
+    off = noise_offsets()
+    assert (off["encoders", "position"], off["imu", "orientation"],
+            off["imu", "angular_velocity"], off["base_pose", "position"],
+            off["base_pose", "orientation"]) == (
+        kernels.ENC, kernels.IMU_ORIENTATION, kernels.IMU_RATES, kernels.BASE_POSITION,
+        kernels.BASE_ORIENTATION)
+    assert (ENCODERS.noise_size, IMU.noise_size, BASE_POSE.noise_size) == (24, 9, 6)
+
+
+SPEC = SensorSpec.from_dict({  # every value distinct: a field read for another shows
+    "encoders": {"position_std_rad": 2e-3, "velocity_std_rad_s": 0.3,
+                 "position_bias_std_rad": 1e-3, "velocity_bias_std_rad_s": 0.02},
+    "imu": {"orientation_std_rad": 0.02, "gyro_std_rad_s": 0.007, "accel_std_m_s2": 0.04,
+            "orientation_bias_std_rad": 0.003, "gyro_bias_std_rad_s": 0.004,
+            "accel_bias_std_m_s2": 0.05},
+    "base_pose": {"position_std_m": 3e-3, "orientation_std_rad": 6e-3,
+                  "position_bias_std_m": 7e-4, "orientation_bias_std_rad": 8e-4}})
+
+
+def test_the_sampler_draws_the_registrys_noise_in_its_order():
+    """The simulator's white noise of each sensor is the registry's standard deviations over
+    its noise layout, and its biases are drawn field by field in the registry's order: a
+    seed's biases are what drawing them by hand in that order gives."""
+    from tripod_description import RobotModel
+    from tripod_sim.sensors import SensorSuite
+    suite = SensorSuite(RobotModel.load(), SPEC, np.random.default_rng(7))
+    np.testing.assert_array_equal(suite._noise_std[True, True, True], np.concatenate(
+        [np.repeat([2e-3, 0.3], 12), np.repeat([0.02, 0.007, 0.04], 3),
+         np.repeat([3e-3, 6e-3], 3)]))
+    np.testing.assert_array_equal(suite._noise_std[False, True, False],
+                                  IMU.noise_std(SPEC))
+    rng = np.random.default_rng(7)
+    by_hand = np.concatenate([rng.normal(0.0, s, n) for s, n in (
+        (1e-3, 12), (0.02, 12), (0.003, 3), (0.004, 3), (0.05, 3), (7e-4, 3), (8e-4, 3))])
+    np.testing.assert_array_equal(suite._bias, by_hand)
+    np.testing.assert_array_equal(suite.imu_rate_bias, by_hand[27:33])
+    np.testing.assert_array_equal(suite.base_orientation_bias, by_hand[36:39])
+
+
+def test_r_and_the_gates_are_the_registrys_noise():
+    """The filter's R is the specification's noise of each field its models read (the IMU's
+    accelerometer is not), an r_* override replacing one; its gates have the dof of those
+    fields' noise (a rotation: 3)."""
+    from scipy.stats import chi2
+
+    from tripod_description import RobotModel
+    from tripod_estimator import step_kernels as steps
+    from tripod_estimator.config import EstimatorConfig, MeasurementNoise
+    from tripod_estimator.estimator import Estimator
+    from tripod_scenario.sensors import REGISTRY
+    by_name = {s.name: s for s in REGISTRY}
+    for sensor, field_name in MeasurementNoise.OF.values():  # each a field of the registry
+        by_name[sensor].field(field_name)
+    r_fields = {f.name for f in fields(EstimatorConfig) if f.name.startswith("r_")}
+    assert r_fields == {"r_" + name for name in MeasurementNoise.OF}
+    assert list(MeasurementNoise.OF) == [f.name for f in fields(MeasurementNoise)]
+    n = EstimatorConfig().noise(SPEC)
+    np.testing.assert_array_equal(n.std("encoders"), ENCODERS.noise_std(SPEC))
+    np.testing.assert_array_equal(n.std("base_pose"), BASE_POSE.noise_std(SPEC))
+    np.testing.assert_array_equal(n.std("imu"), IMU.noise_std(SPEC)[:6])  # no accelerometer
+    assert EstimatorConfig(r_imu_gyro_rad_s=0.5).noise(SPEC).imu_gyro_rad_s == 0.5
+    est = Estimator(RobotModel.load(), EstimatorConfig(), SPEC)
+    np.testing.assert_array_equal(est._R_enc, np.diag(ENCODERS.noise_std(SPEC) ** 2))
+    x = est.x  # at the stance: roll = pitch = 0, where the IMU's R is diagonal
+    _, R = steps.imu_measurement(x, np.r_[1.0, np.zeros(9)], n.imu_orientation_rad,
+                                 n.imu_gyro_rad_s)
+    np.testing.assert_allclose(np.diag(R)[3:], 0.007 ** 2, rtol=0)
+    assert {k: MeasurementNoise.dof(k) for k in est._gate} == {
+        "encoders": 24, "imu": 6, "base_pose": 6}
+    assert est._gate["imu"] == float(chi2.isf(EstimatorConfig().gate_probability, 6))
+
+
+def test_a_sensor_added_to_a_copy_of_the_registry_takes_its_place_in_every_order():
+    """A magnetometer appended to a copy of the registry: it waits, so it is published and
+    subscribed before the encoders and updated after them; its noise follows the others'
+    (their layout, hence a seed's draws for them, unchanged); a second sensor that steps is
+    refused."""
+    from tripod_scenario.sensors import (
+        REGISTRY,
+        Field,
+        SensorDef,
+        noise_offsets,
+        publish_order,
+        update_order,
+    )
+    mag = SensorDef("magnetometer", (Field("field", 3, "T, base frame", "field_std_t",
+                                           "field_bias_std_t"),))
+    registry = REGISTRY + (mag,)
+    assert [s.name for s in publish_order(registry)] == [
+        "imu", "base_pose", "magnetometer", "encoders"]
+    assert update_order(registry) == ("encoders", "imu", "base_pose", "magnetometer")
+    off = noise_offsets(registry)
+    assert {k: v for k, v in off.items() if k[0] != "magnetometer"} == noise_offsets()
+    assert off["magnetometer", "field"] == 39
+    with pytest.raises(ValueError, match="exactly one sensor that steps"):
+        publish_order(registry + (SensorDef("odometer", mag.fields, steps=True),))

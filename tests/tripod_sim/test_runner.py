@@ -132,7 +132,7 @@ def test_lock_step_steps_one_period_per_answer_and_ignores_an_old_one():
     s.runner.start()
     assert [t for t, _ in s.sent] == [0.0]
     keys = [k for k, _ in s.sent[0][1]]
-    assert keys.index("imu") < keys.index("joints") < keys.index("clock")  # IMU, encoders, clock
+    assert keys.index("imu") < keys.index("encoders") < keys.index("clock")  # IMU, encoders, clock
     for k in range(3):
         s.runner.command(command(s.sim.t_s))
     assert s.sim.k == 3 and [t for t, _ in s.sent] == pytest.approx([0.0, 0.002, 0.004, 0.006])

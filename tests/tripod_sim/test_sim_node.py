@@ -161,7 +161,7 @@ def test_each_period_sends_the_imu_then_the_encoders_then_the_clock(ros_context)
     sent: list[tuple[str, float]] = []
     try:
         pubs = pipe.nodes["sim_node"]._pub
-        for key, topic in (("imu", topics.IMU), ("joints", topics.JOINT_STATES),
+        for key, topic in (("imu", topics.IMU), ("encoders", topics.JOINT_STATES),
                            ("clock", topics.CLOCK)):
             def publish(msg, _topic=topic, _publish=pubs[key].publish):
                 sent.append((_topic, cdr_stamp_s(bytes(msg))))

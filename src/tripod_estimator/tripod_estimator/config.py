@@ -10,11 +10,16 @@ the simulator samples its noise from, issue 19); an ``r_*`` value > 0 overrides 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
+from types import MappingProxyType
+from typing import ClassVar, Mapping
 
 import numpy as np
 
 from tripod_common.params import load_config
 from tripod_scenario import SensorSpec
+from tripod_scenario.sensors import REGISTRY
+
+SENSOR_OF = {s.name: s for s in REGISTRY}
 
 NODE_KEY = "estimator_node"
 FOOT_HEIGHT_MODES = ("auto", "learned", "held")
@@ -156,17 +161,15 @@ class EstimatorConfig:
         return self._diag("p0_", foot_heights)
 
     def noise(self, sensors: SensorSpec) -> "MeasurementNoise":
-        """Standard deviations of every measurement: the sensor specification's, or this
-        config's override where an ``r_*`` is > 0."""
-        pick = lambda override, spec: override if override > 0 else spec  # noqa: E731
-        e, i, b = sensors.encoders, sensors.imu, sensors.base_pose
-        return MeasurementNoise(
-            encoder_position_rad=pick(self.r_encoder_position_rad, e.position_std_rad),
-            encoder_velocity_rad_s=pick(self.r_encoder_velocity_rad_s, e.velocity_std_rad_s),
-            imu_orientation_rad=pick(self.r_imu_orientation_rad, i.orientation_std_rad),
-            imu_gyro_rad_s=pick(self.r_imu_gyro_rad_s, i.gyro_std_rad_s),
-            base_position_m=pick(self.r_base_position_m, b.position_std_m),
-            base_orientation_rad=pick(self.r_base_orientation_rad, b.orientation_std_rad))
+        """Standard deviations of every measurement the filter models: the sensor
+        specification's (`MeasurementNoise.OF`: the registry's sensor and field), or this
+        config's override ``r_<name>`` where it is > 0."""
+        values = {}
+        for name, (sensor, field_name) in MeasurementNoise.OF.items():
+            override = getattr(self, "r_" + name)
+            values[name] = override if override > 0 else SENSOR_OF[sensor].std(sensors,
+                                                                               field_name)
+        return MeasurementNoise(**values)
 
     # --- parameter files -------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -199,7 +202,9 @@ def live_noise(enabled: bool) -> tuple[frozenset[str], str]:
 
 @dataclass(frozen=True)
 class MeasurementNoise:
-    """Standard deviations R is built from (one sample of each sensor)."""
+    """Standard deviations R is built from (one sample of each sensor): those of the fields
+    of the registry's sensors that the measurement models read (`OF`; the IMU's
+    accelerometer is not: `Estimator.update_imu`), each overridden by ``r_<name>``."""
 
     encoder_position_rad: float
     encoder_velocity_rad_s: float
@@ -208,8 +213,31 @@ class MeasurementNoise:
     base_position_m: float
     base_orientation_rad: float
 
+    # each one's (sensor, field) of the registry (tripod_scenario.sensors), in its order
+    OF: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType({
+        "encoder_position_rad": ("encoders", "position"),
+        "encoder_velocity_rad_s": ("encoders", "velocity"),
+        "imu_orientation_rad": ("imu", "orientation"),
+        "imu_gyro_rad_s": ("imu", "angular_velocity"),
+        "base_position_m": ("base_pose", "position"),
+        "base_orientation_rad": ("base_pose", "orientation")})
+
     def __post_init__(self):
         for f in fields(self):
             if not getattr(self, f.name) > 0:
                 raise ValueError(f"measurement noise {f.name} must be > 0 (a filter cannot "
                                  f"trust a sensor exactly), got {getattr(self, f.name)!r}")
+
+    @staticmethod
+    def dof(sensor: str) -> int:
+        """The dimension of ``sensor``'s measurement as the filter models it: its modelled
+        fields' noise sizes (a rotation: 3), the degrees of freedom of its gate."""
+        return sum(SENSOR_OF[s].field(f).noise_size for s, f in MeasurementNoise.OF.values()
+                   if s == sensor)
+
+    def std(self, sensor: str) -> np.ndarray:
+        """[dof] the standard deviation of each entry of ``sensor``'s modelled measurement,
+        field by field (R's diagonal where R does not depend on the state: the encoders)."""
+        return np.concatenate([np.full(SENSOR_OF[s].field(f).noise_size, getattr(self, name),
+                                       dtype=np.float64)
+                               for name, (s, f) in self.OF.items() if s == sensor])

@@ -63,12 +63,12 @@ from tripod_description.stance import (
 from tripod_description.stance_dynamics import NX, NX_HEIGHTS, StanceDynamics
 from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator import step_kernels as steps
-from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
+from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig, MeasurementNoise
 from tripod_estimator.robust import CholeskyPath, symmetrize
 from tripod_estimator.state_checks import all_finite, finite_with_positive_variances, standing_state
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
-from tripod_scenario.sensors import UPDATE_ORDER
+from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU, UPDATE_ORDER
 
 
 class Sx(IntEnum):
@@ -255,13 +255,12 @@ class Estimator:
         self._plausible_limits = tuple(float(PLAUSIBLE[k]) for k in (
             "base_height_m", "tilt_rad", "foot_distance_m", "speed_m_s", "rate_rad_s",
             "acceleration"))
-        self._gate = {"encoders": float(chi2.isf(cfg.gate_probability, 2 * NU)),
-                      "imu": float(chi2.isf(cfg.gate_probability, 6)),
-                      "base_pose": float(chi2.isf(cfg.gate_probability, 6))}
+        self._gate = {name: float(chi2.isf(cfg.gate_probability, MeasurementNoise.dof(name)))
+                      for name in SENSORS}
         # A consistent filter's encoder NIS averages its 24 dof; under the paper's shock it
         # reaches ~35 over 50 updates (the unmodelled acceleration is caught within a few
         # periods), a filter that lost track stays far above: a bound of 3 x 24 tells them apart
-        self._nis_bound = cfg.consistency_nis_factor * 2 * NU
+        self._nis_bound = cfg.consistency_nis_factor * MeasurementNoise.dof("encoders")
         self._nis: deque[float] = deque(maxlen=cfg.consistency_window)
         self._tau = np.zeros(NU)
         self._before: tuple | None = None  # the filter before the predictions made ahead
@@ -276,8 +275,7 @@ class Estimator:
         self.config = cfg
         self.noise = n = cfg.noise(self.sensors)
         self.ukf.Q = np.ascontiguousarray(cfg.Q(self.learns_foot_heights), dtype=np.float64)
-        self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
-                                        NU) ** 2)
+        self._R_enc = np.diag(n.std("encoders") ** 2)  # (the IMU's and pose's: per state)
 
     def retune_noise(self, cfg: EstimatorConfig) -> None:
         """Q and R of ``cfg`` from the next prediction and update on (a live change of the
@@ -684,7 +682,7 @@ class Estimator:
     def update_encoders(self, z) -> UpdateInfo:
         """z [24] = [q_act (12), q̇_act (12)]: the leg angles and rates through the stance
         kinematics (unscented), the arm directly. Feeds the consistency monitor."""
-        z = _check("encoders z", z, 2 * NU)
+        z = _check("encoders z", z, ENCODERS.size)
         if all_finite(z):
             self._last_encoders = z.copy()
         assumed = self._assumed_torque
@@ -782,7 +780,7 @@ class Estimator:
         an unscented update. The accelerometer is not used: it depends on q̈, which is not in
         the state, and the tilt it would tell is measured directly by the orientation.
         """
-        z = _check("imu z", z, 10)
+        z = _check("imu z", z, IMU.size)
         n = self.noise
         if not self.config.use_imu:
             return UpdateInfo("imu", False, False, float("nan"), float(self._gate["imu"]),
@@ -795,7 +793,7 @@ class Estimator:
 
     def update_base_pose(self, z) -> UpdateInfo:
         """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
-        z = _check("base_pose z", z, 7)
+        z = _check("base_pose z", z, BASE_POSE.size)
         n = self.noise
         if all_finite(z):
             self._last_pose, self._pose_age = z.copy(), 0

@@ -80,9 +80,7 @@ def offered(profile: QoSProfile) -> QoSProfile:
 TOPIC_QOS: Mapping[str, QoSProfile] = MappingProxyType({
     topics.CLOCK: CLOCK_QOS,
     topics.SIM_RUN: RUN_QOS,
-    topics.JOINT_STATES: SENSOR_QOS,
-    topics.IMU: SENSOR_QOS,
-    topics.BASE_POSE: SENSOR_QOS,
+    **dict.fromkeys(topics.SENSOR_TOPICS.values(), SENSOR_QOS),  # every sensor's
     topics.GROUND_TRUTH_STATE: STATE_QOS,
     topics.DISTURBANCE: STATE_QOS,
     topics.ESTIMATOR_STATE: STATE_QOS,

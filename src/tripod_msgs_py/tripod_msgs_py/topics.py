@@ -28,8 +28,10 @@ SIM_RUN = "/sim/run"  # sim: when the current run started (latched); a reset ann
 JOINT_STATES = "/joint_states"  # sim: 12 actuated joints, noisy q, q̇; applied τ
 IMU = "/imu"  # sim: noisy base IMU, covariances filled
 BASE_POSE = "/base_pose"  # sim: optional base position sensor
-# the topic of each sensor of the registry (tripod_scenario.sensors.SENSORS), by its name
-SENSOR_TOPICS = {"encoders": JOINT_STATES, "imu": IMU, "base_pose": BASE_POSE}
+# the topic of each sensor of the registry (tripod_scenario.sensors.REGISTRY), by its name:
+# the simulator publishes it, with the sensors' QoS (qos.SENSOR_QOS)
+SENSOR_TOPICS: Mapping[str, str] = MappingProxyType(
+    {"encoders": JOINT_STATES, "imu": IMU, "base_pose": BASE_POSE})
 GROUND_TRUTH_STATE = "/ground_truth/state"  # sim: 18 coordinates, exact (analysis only)
 DISTURBANCE = "/disturbance"  # sim: applied disturbance per coordinate (effort)
 ESTIMATOR_STATE = "/estimator/state"  # estimator: 18 coordinates, q and q̇
@@ -62,7 +64,7 @@ ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)
 # Who alone publishes each input of the control loop in a run (DESIGN.md section 6, "from"):
 # a second publisher on one of them is a second run in the same namespace (issue 18).
 PRODUCERS: Mapping[str, str] = MappingProxyType({
-    CLOCK: "simulator", JOINT_STATES: "simulator", IMU: "simulator", BASE_POSE: "simulator",
+    CLOCK: "simulator", **dict.fromkeys(SENSOR_TOPICS.values(), "simulator"),
     ESTIMATOR_STATE: "estimator", CONTROLLER_EFFORT_COMMANDS: "controller",
 })
 

@@ -23,9 +23,39 @@ import mujoco
 import numpy as np
 
 from tripod_common.schedule import RateSchedule
-from tripod_description import NU, RobotModel
-from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU, SensorSpec
+from tripod_description import RobotModel
+from tripod_scenario.sensors import (
+    BASE_POSE,
+    ENCODERS,
+    IMU,
+    REGISTRY,
+    SensorDef,
+    SensorSpec,
+    noise_offsets,
+)
+from tripod_sim import kernels
 from tripod_sim.kernels import SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp
+
+# The compiled sampler (`kernels.noisy_samples`) is the per-sensor code of what each sensor
+# measures; its layout of the biases is a constant numba freezes at compile time (and caches),
+# so it is written there and checked against the registry's here.
+_KERNEL_LAYOUT = {("encoders", "position"): kernels.ENC,
+                  ("imu", "orientation"): kernels.IMU_ORIENTATION,
+                  ("imu", "angular_velocity"): kernels.IMU_RATES,
+                  ("base_pose", "position"): kernels.BASE_POSITION,
+                  ("base_pose", "orientation"): kernels.BASE_ORIENTATION}
+if any(noise_offsets()[k] != v for k, v in _KERNEL_LAYOUT.items()) \
+        or [s.name for s in REGISTRY] != ["encoders", "imu", "base_pose"]:
+    raise ImportError(f"tripod_sim.kernels' sensor layout {_KERNEL_LAYOUT} is not the "
+                      f"registry's {noise_offsets()}: write the new sensor's sampling there")
+
+
+def _draw_bias(sensor: SensorDef, spec: SensorSpec, rng: np.random.Generator) -> np.ndarray:
+    """[noise_size] the constant bias of ``sensor``: each field's ``rng.normal(0, bias_std)``
+    in turn (one call per field: the draws a seed has always given)."""
+    section = sensor.section(spec)
+    return np.concatenate([rng.normal(0.0, getattr(section, f.bias), f.noise_size)
+                           for f in sensor.fields])
 
 
 def _perturb_quat(quat, rotvec) -> np.ndarray:
@@ -84,41 +114,35 @@ class SensorSuite:
         start = int(imu_index[0])
         self._imu_index = slice(start, start + 10) if np.array_equal(
             imu_index, np.arange(start, start + 10)) else imu_index
-        e, i, b = config.encoders, config.imu, config.base_pose
-        self.encoder_bias = np.concatenate([rng.normal(0.0, e.position_bias_std_rad, NU),
-                                            rng.normal(0.0, e.velocity_bias_std_rad_s, NU)])
-        self.imu_orientation_bias = rng.normal(0.0, i.orientation_bias_std_rad, 3)
-        self.imu_rate_bias = np.concatenate([rng.normal(0.0, i.gyro_bias_std_rad_s, 3),
-                                             rng.normal(0.0, i.accel_bias_std_m_s2, 3)])
-        self.base_position_bias = rng.normal(0.0, b.position_bias_std_m, 3)
-        self.base_orientation_bias = rng.normal(0.0, b.orientation_bias_std_rad, 3)
-        # the white noise of each sensor, in the order drawn (encoders [24]; IMU orientation
-        # [3], rates [6]; base position [3], orientation [3]): one draw for the sensors due
-        stds = (np.repeat([e.position_std_rad, e.velocity_std_rad_s], NU),
-                np.repeat([i.orientation_std_rad, i.gyro_std_rad_s, i.accel_std_m_s2], 3),
-                np.repeat([b.position_std_m, b.orientation_std_rad], 3))
+        # the constant biases, drawn once in the registry's order (each field's in turn)
+        self.bias = {sensor.name: _draw_bias(sensor, config, rng) for sensor in REGISTRY}
+        enc_bias, imu_bias, pose_bias = (self.bias[s.name] for s in (ENCODERS, IMU, BASE_POSE))
+        self.encoder_bias = enc_bias
+        self.imu_orientation_bias = imu_bias[IMU.noise_slice("orientation")]
+        self.imu_rate_bias = imu_bias[IMU.noise_slice("orientation").stop:]
+        self.base_position_bias = pose_bias[BASE_POSE.noise_slice("position")]
+        self.base_orientation_bias = pose_bias[BASE_POSE.noise_slice("orientation")]
+        # the white noise of the sensors due in a sample, one draw in the registry's order,
+        # by which are due (a flag per sensor of the registry)
+        stds = [sensor.noise_std(config) for sensor in REGISTRY]
         self._noise_std = {due: np.concatenate([std for d, std in zip(due, stds) if d])
-                           for due in itertools.product((False, True), repeat=3) if any(due)}
-        # every bias, in kernels' layout (ENC, IMU_ORIENTATION, ... : the drawing order)
-        self._bias = np.concatenate([self.encoder_bias, self.imu_orientation_bias,
-                                     self.imu_rate_bias, self.base_position_bias,
-                                     self.base_orientation_bias])
+                           for due in itertools.product((False, True), repeat=len(REGISTRY))
+                           if any(due)}
+        # every bias, in kernels' layout (the registry's: `noise_offsets`)
+        self._bias = np.concatenate([self.bias[sensor.name] for sensor in REGISTRY])
         self.reset()
 
     def reset(self) -> None:
         """Restart the rate schedules (biases stay: they belong to the hardware)."""
-        self._schedules = {"encoders": RateSchedule(self.config.encoders.rate_hz),
-                           "imu": RateSchedule(self.config.imu.rate_hz),
-                           "base_pose": RateSchedule(self.config.base_pose.rate_hz)}
+        self._schedules = [(sensor.enabled(self.config), RateSchedule(sensor.rate_hz(self.config)))
+                           for sensor in REGISTRY]
 
     def sample(self, plant, t_s: float | None = None) -> Measurements:
         """The measurements due at ``t_s`` (default: the plant's time)."""
         t = plant.t_s if t_s is None else t_s
-        schedules = self._schedules
-        enc = schedules["encoders"].due(t)
-        imu = schedules["imu"].due(t)
-        pose = self.config.base_pose.enabled and schedules["base_pose"].due(t)
-        return self._measure(plant, t, enc, imu, pose)
+        # (a disabled sensor's schedule is never asked)
+        return self._measure(plant, t, *[enabled and schedule.due(t)
+                                         for enabled, schedule in self._schedules])
 
     def encoders(self, plant) -> np.ndarray:
         """[24] noisy [q_act, q̇_act] of the 12 actuated joints."""

@@ -24,42 +24,41 @@ class SimMessages:
 
     def __init__(self, sensors: SensorSpec, markers: RobotMarkers | None = None):
         """``markers``: the robot's markers (`truth_markers`; None: none published)."""
-        i, b = sensors.imu, sensors.base_pose
         self.markers, self._last_markers = markers, None  # (t, MarkerArray) last sent
         self._joints = conv.JointStateOut(ACTUATED_JOINTS)
         self._truth = conv.JointStateOut(COORDINATES)
         self._dist = conv.JointStateOut(COORDINATES)
-        self._imu = conv.ImuOut(orientation_cov=np.eye(3) * i.orientation_std_rad ** 2,
-                                angular_velocity_cov=np.eye(3) * i.gyro_std_rad_s ** 2,
-                                linear_acceleration_cov=np.eye(3) * i.accel_std_m_s2 ** 2)
-        self._pose = conv.PoseOut(np.diag([b.position_std_m ** 2] * 3
-                                          + [b.orientation_std_rad ** 2] * 3))
-        # (key, CDR) of each sensor's sample, by its name in the registry
+        imu = lambda field: np.eye(3) * IMU.std(sensors, field) ** 2  # noqa: E731
+        self._imu = conv.ImuOut(orientation_cov=imu("orientation"),
+                                angular_velocity_cov=imu("angular_velocity"),
+                                linear_acceleration_cov=imu("linear_acceleration"))
+        self._pose = conv.PoseOut(np.diag(BASE_POSE.noise_std(sensors) ** 2))
+        # the CDR of each sensor's sample (its conversion), by its name in the registry
         encode = {IMU.name: self._imu_cdr, BASE_POSE.name: self._pose_cdr,
                   ENCODERS.name: self._encoders_cdr}
         self._encode = [(sensor.name, encode[sensor.name]) for sensor in SENSORS]
 
     def _imu_cdr(self, stamp, z, tau):
-        return "imu", self._imu.cdr(stamp, *IMU.split(z))
+        return self._imu.cdr(stamp, *IMU.split(z))
 
     def _pose_cdr(self, stamp, z, tau):
-        return "pose", self._pose.cdr(stamp, *BASE_POSE.split(z))
+        return self._pose.cdr(stamp, *BASE_POSE.split(z))
 
     def _encoders_cdr(self, stamp, z, tau):
         position, velocity = ENCODERS.split(z)
-        return "joints", self._joints.cdr(stamp, position=position, velocity=velocity,
-                                          effort=tau)
+        return self._joints.cdr(stamp, position=position, velocity=velocity, effort=tau)
 
     def measurements(self, m: Measurements, applied_torque: np.ndarray):
-        """(stamp, [(key, CDR)]) of the sensors due in ``m``, then the clock; keys "imu",
-        "pose", "joints", "clock". The encoders' effort is the torque applied during the
-        period that ended at the sample, [12]."""
+        """(stamp, [(key, CDR)]) of the sensors due in ``m``, then the clock; keys: each
+        sensor's name in the registry (its topic: topics.SENSOR_TOPICS), then "clock". The
+        encoders' effort is the torque applied during the period that ended at the sample,
+        [12]."""
         stamp = conv.s_to_stamp(m.t_s)
         out = []
         for name, encode in self._encode:  # (the registry's order; layouts: its fields)
             z = getattr(m, name)
             if z is not None:
-                out.append(encode(stamp, z, applied_torque))
+                out.append((name, encode(stamp, z, applied_torque)))
         out.append(("clock", conv.clock_to_cdr(stamp)))
         return stamp, out
 

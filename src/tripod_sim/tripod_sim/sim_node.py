@@ -33,8 +33,7 @@ from tripod_sim.simulation import SimConfig, Simulation
 
 SECTIONS = {"": SimConfig, "sensors": SensorSpec, "scenario": ScenarioConfig,
             "markers": MarkersConfig, "graph": GraphConfig, "drives": DrivesConfig}
-PUBLISHED = {"clock": topics.CLOCK, "run": topics.SIM_RUN, "imu": topics.IMU,
-             "pose": topics.BASE_POSE, "joints": topics.JOINT_STATES,
+PUBLISHED = {"clock": topics.CLOCK, "run": topics.SIM_RUN, **topics.SENSOR_TOPICS,
              "truth": topics.GROUND_TRUTH_STATE, "dist": topics.DISTURBANCE,
              "diag": topics.DIAGNOSTICS}
 
