@@ -127,11 +127,11 @@ def test_dependencies_point_down_only(pkg):
 # STYLE.md convention 6 (issue 30): a node shell holds parameters, publishers, subscriptions,
 # conversions and one core call, about SHELL_LINES lines; its policy lives in pure modules
 # with their own tests (sim: runner.py, pacing.py, sim_messages.py; controller: supervised.py;
-# estimator: stream.py, status.py, estimate_messages.py; recorder: recorder.py's
+# estimator: stream.py, inputs.py, status.py, estimate_messages.py; recorder: recorder.py's
 # ReceiveStalls, DrainWait; the tools' command lines: tripod_runtime's node_cli.py). The
 # shells still above it may not grow: the ratchet below only falls.
 SHELL_LINES = 150
-SHELL_LINES_NOW = {"sim_node.py": 169, "controller_node.py": 157, "estimator_node.py": 181,
+SHELL_LINES_NOW = {"sim_node.py": 169, "controller_node.py": 157,
                    "recorder_node.py": 212}  # each +2 to +6 on the shells branch's counts: the
 # layered runtime's imports (tripod_runtime's modules by name) take more lines
 
@@ -153,6 +153,7 @@ def test_the_policy_modules_of_the_shells_are_ros_free():
                 "tripod_estimator/tripod_estimator/estimate_messages.py",
                 "tripod_controller/tripod_controller/supervised.py",
                 "tripod_estimator/tripod_estimator/status.py",
+                "tripod_estimator/tripod_estimator/inputs.py",
                 "tripod_runtime/tripod_runtime/node_cli.py",
                 "tripod_runtime/tripod_runtime/sources.py",
                 "tripod_runtime/tripod_runtime/realtime.py"):

@@ -150,7 +150,7 @@ def test_markers_off_means_no_publisher(ros_context):
     nodes = build_nodes(args, context=ros_context)
     try:
         for name in ("sim_node", "estimator_node"):
-            assert nodes[name]._markers is None
+            assert nodes[name]._out.markers is None  # (their outgoing messages')
             published = {p.topic_name for p in nodes[name].publishers}
             assert topics.ROBOT_MARKERS not in published, name
         assert topics.JOINT_STATES in {p.topic_name for p in nodes["sim_node"].publishers}
