@@ -134,15 +134,15 @@ class SensorSuite:
 
     def reset(self) -> None:
         """Restart the rate schedules (biases stay: they belong to the hardware)."""
-        self._schedules = [(sensor.enabled(self.config), RateSchedule(sensor.rate_hz(self.config)))
-                           for sensor in REGISTRY]
+        # whether each sensor of the registry is due at t (a disabled one never: its schedule
+        # is not asked)
+        self._dues = tuple(RateSchedule(sensor.rate_hz(self.config)).due
+                           if sensor.enabled(self.config) else _never for sensor in REGISTRY)
 
     def sample(self, plant, t_s: float | None = None) -> Measurements:
         """The measurements due at ``t_s`` (default: the plant's time)."""
         t = plant.t_s if t_s is None else t_s
-        # (a disabled sensor's schedule is never asked)
-        return self._measure(plant, t, *[enabled and schedule.due(t)
-                                         for enabled, schedule in self._schedules])
+        return self._measure(plant, t, *[due(t) for due in self._dues])
 
     def encoders(self, plant) -> np.ndarray:
         """[24] noisy [q_act, q̇_act] of the 12 actuated joints."""
@@ -200,6 +200,10 @@ class SensorSuite:
                 _normalize_hemisphere(z_pose[BASE_POSE.slice("orientation")])
         return Measurements(t_s=t_s, encoders=z_enc if enc else None,
                             imu=z_imu if imu else None, base_pose=z_pose if pose else None)
+
+
+def _never(t_s: float) -> bool:
+    return False
 
 
 _NOTHING = np.zeros(10)  # stands for the arrays of a sensor not due (never read or written)
