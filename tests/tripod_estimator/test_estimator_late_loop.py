@@ -68,11 +68,11 @@ class Feed:
                                    max_lag_s=MAX_LAG_S)
         self.answered: dict[int, object] = {}
 
-    def send(self, k, now_s, parts=("imu", "base_pose", "joints")):
+    def send(self, k, now_s, parts=("imu", "base_pose", "encoders")):
         t, enc, imu, pose, effort, _ = self.run[k]
         for part in parts:
-            if part == "joints":
-                if self.stream.admits("joints", t, now_s=now_s):
+            if part == "encoders":
+                if self.stream.admits("encoders", t, now_s=now_s):
                     est = self.stream.joints(t, enc, effort, now_s=now_s)
                     if est is not None:
                         self.answered[k] = est
@@ -97,7 +97,7 @@ class Feed:
                 self.send(k, now)
         else:
             for k in ks:
-                self.send(k, now, ("joints",))
+                self.send(k, now, ("encoders",))
             for k in ks:
                 self.send(k, now, ("imu", "base_pose"))
         return k0 + periods

@@ -75,7 +75,7 @@ def test_encoder_samples_far_behind_the_clock_are_used_and_counted():
     q, now = ROBOT.stance_q(), 2.0
     for k, (t, lagging) in enumerate(((now - 7 * PERIOD, 1), (now - 6 * PERIOD, 2),
                                       (now - 5 * PERIOD, 2))):  # within the lag: not counted
-        assert s.admits("joints", t, now_s=now)
+        assert s.admits("encoders", t, now_s=now)
         assert s.joints(t, enc(q), np.zeros(12), now_s=now) is not None
         assert s.lagging_samples == lagging, k
     assert s.joints(now - 4 * PERIOD, enc(q), np.zeros(12)) is not None  # no clock: no lag
@@ -117,7 +117,7 @@ def test_where_the_filter_starts_does_not_depend_on_which_subscription_matched_f
         s = SensorStream(Estimator(ROBOT), q, control_period_s=PERIOD)
         out = []
         for what in order:
-            if what == "joints":
+            if what == "encoders":
                 out.append(s.joints(0.0, enc(q), np.zeros(12)))
             else:
                 s.take(what, 0.0, z_imu if what == "imu" else z_pose)
@@ -126,8 +126,9 @@ def test_where_the_filter_starts_does_not_depend_on_which_subscription_matched_f
         s.ukf.close()
         return final, nxt, out
 
-    in_order, nxt_in_order, _ = run(["imu", "base_pose", "joints"])
-    late, nxt_late, answers = run(["joints", "imu", "joints", "joints", "base_pose", "joints"])
+    in_order, nxt_in_order, _ = run(["imu", "base_pose", "encoders"])
+    late, nxt_late, answers = run(["encoders", "imu", "encoders", "encoders", "base_pose",
+                                   "encoders"])
     assert [a is None for a in answers] == [False, False, True, False]  # redone per late sample
     assert np.abs(in_order.q - answers[0].q).max() > 1e-4  # the late samples do matter
     # the same computation in the same order: equal to the last bit

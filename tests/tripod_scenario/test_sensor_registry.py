@@ -1,6 +1,7 @@
-"""The sensor registry (tripod_scenario.sensors.SENSORS, issue 30): each sensor's sample
-layout and the order of a period's samples, defined once and read by the simulator, the
-contract, the estimator node and ClosedLoop."""
+"""The sensor registry (tripod_scenario.sensors.REGISTRY, issue 30): each sensor's sample
+and noise layout and its place in a period's order, defined once and read by the simulator's
+sampler and messages, the contract's topics and QoS, the estimator's R, gates and node, and
+ClosedLoop."""
 from dataclasses import fields
 
 import numpy as np

@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from tripod_estimator.status import EventCounts
-from tripod_estimator.stream import Estimate, SensorStream
+from tripod_estimator.stream import STEPPING, Estimate, SensorStream
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py import topics
 from tripod_msgs_py.cdr import cdr_leading_stamp_ns, cdr_stamp_s
@@ -87,7 +87,7 @@ class EstimatorInputs:
         take it. ``before()`` runs once it is admitted, before it is decoded and filtered
         (the node takes the parameter changes accepted since the last sample)."""
         now_s = self.now_s
-        if not self.stream.admits("joints", cdr_stamp_s(data), now_s=now_s):
+        if not self.stream.admits(STEPPING, cdr_stamp_s(data), now_s=now_s):
             return None
         before()
         t_s, z, effort = conv.encoder_measurement_from_cdr(data)

@@ -43,9 +43,10 @@ from tripod_estimator.config import EstimatorConfig
 from tripod_estimator.estimator import Estimator
 from tripod_estimator.passthrough import RawStateAssembler
 from tripod_scenario import ScenarioConfig, SensorSpec
-from tripod_scenario.sensors import WAITING
+from tripod_scenario.sensors import SENSORS, WAITING
 from tripod_scenario.terrain import start_configuration
 
+STEPPING = SENSORS[-1].name  # the sensor whose sample steps the filter (the encoders)
 STAMP_EPS_S = 1e-7         # stamps closer than this are the same sample
 STAMP_MAX_FUTURE_S = 0.5   # sim s a stamp may lead the clock or the last step (250 periods)
 LATE_MAX_S = 0.05          # sim s an IMU or pose sample may trail the last step and be late
@@ -146,15 +147,15 @@ class SensorStream:
         check_stamp_order(t_s, last_s=last_s, now_s=now_s, max_future_s=lead)
 
     def admits(self, sensor: str, t_s: float, *, now_s: float | None = None) -> bool:
-        """Whether a sample of ``sensor`` ("joints", "imu", "base_pose") stamped t_s can be
-        used, judged from its stamp alone (before it is decoded: issue 11). Raises
-        MessageError ("stamp") as `take`; False for an IMU or pose sample whose stamp one
-        already waiting or already used has (a sensor gives one sample per instant: a copy,
-        a re-sent one included, is dropped and counted in ``duplicate_samples``), and for one
-        older than the last step (late: counted in ``late_samples``; the filter is past its
-        time). An encoder sample, however
-        far behind the clock, is always used (see the module docstring)."""
-        if sensor == "joints":
+        """Whether a sample of ``sensor`` (its name in the registry: "encoders", "imu",
+        "base_pose") stamped t_s can be used, judged from its stamp alone (before it is
+        decoded: issue 11). Raises MessageError ("stamp") as `take`; False for an IMU or pose
+        sample whose stamp one already waiting or already used has (a sensor gives one sample
+        per instant: a copy, a re-sent one included, is dropped and counted in
+        ``duplicate_samples``), and for one older than the last step (late: counted in
+        ``late_samples``; the filter is past its time). An encoder sample, however far behind
+        the clock, is always used (see the module docstring)."""
+        if sensor == STEPPING:
             self._admit(t_s, now_s)
             return True
         if self.t_s is not None and t_s < self.t_s - STAMP_EPS_S:

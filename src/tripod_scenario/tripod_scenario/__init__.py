@@ -6,6 +6,7 @@ one owner for each value of a run.
 from tripod_scenario.disturbance import DisturbanceSchedule
 from tripod_scenario.scenario import PROFILES, ScenarioConfig, load_scenario
 from tripod_scenario.sensors import (
+    REGISTRY,
     SENSORS,
     BasePoseNoise,
     EncoderNoise,
@@ -15,4 +16,4 @@ from tripod_scenario.sensors import (
 )
 
 __all__ = ["BasePoseNoise", "DisturbanceSchedule", "EncoderNoise", "ImuNoise", "PROFILES",
-           "SENSORS", "ScenarioConfig", "SensorDef", "SensorSpec", "load_scenario"]
+           "REGISTRY", "SENSORS", "ScenarioConfig", "SensorDef", "SensorSpec", "load_scenario"]

@@ -93,9 +93,11 @@ class SensorSuite:
     """Samples encoders, IMU and (if enabled) base pose from a `Plant`, each at its rate.
 
     ``rng`` draws the constant biases at construction and the white noise at every sample,
-    so one seed reproduces a run. ``sample(plant)`` returns `Measurements` at ``plant.t_s``
-    (each sensor None unless due); ``encoders(plant)``, ``imu(plant)``, ``base_pose(plant)``
-    sample one sensor now, ignoring its rate.
+    so one seed reproduces a run: each in the sensor registry's order and noise layout
+    (tripod_scenario.sensors.REGISTRY, `noise_offsets`), its standard deviations the
+    specification's (`SensorDef.noise_std`, `bias_std`). ``sample(plant)`` returns
+    `Measurements` at ``plant.t_s`` (each sensor None unless due); ``encoders(plant)``,
+    ``imu(plant)``, ``base_pose(plant)`` sample one sensor now, ignoring its rate.
     """
 
     def __init__(self, robot: RobotModel, config: SensorSpec, rng: np.random.Generator):
@@ -110,10 +112,11 @@ class SensorSuite:
             np.arange(int(m.sensor(name).adr[0]), int(m.sensor(name).adr[0])
                       + int(m.sensor(name).dim[0]))
             for name in ("imu_orientation", "imu_gyro", "imu_accel")])
-        # [10] of sensordata: a slice where they are stored in this order (as in the MJCF)
-        start = int(imu_index[0])
-        self._imu_index = slice(start, start + 10) if np.array_equal(
-            imu_index, np.arange(start, start + 10)) else imu_index
+        # [10] of sensordata (IMU.size): a slice where they are stored in this order (as in
+        # the MJCF)
+        start, n = int(imu_index[0]), IMU.size
+        self._imu_index = slice(start, start + n) if np.array_equal(
+            imu_index, np.arange(start, start + n)) else imu_index
         # the constant biases, drawn once in the registry's order (each field's in turn)
         self.bias = {sensor.name: _draw_bias(sensor, config, rng) for sensor in REGISTRY}
         enc_bias, imu_bias, pose_bias = (self.bias[s.name] for s in (ENCODERS, IMU, BASE_POSE))
