@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tripod_description import ACTUATED, NU, RobotModel
+from tripod_description import ACTUATED, RobotModel
+from tripod_scenario.sensors import ENCODERS
 
 SAFE_MODES = ("stance_hold", "damping", "zero_torque")
 
@@ -52,9 +53,9 @@ class StanceHold:
         terms = self.robot.terms(self._data, ref.q, ref.qd, geometry=False)
         tau = self.inverse_dynamics.compute(terms, ref.qdd).tau
         if encoders is not None:
-            enc = np.asarray(encoders, dtype=np.float64)
-            tau = tau + self.kp * (ref.q[ACTUATED] - enc[:NU]) + \
-                self.kd * (ref.qd[ACTUATED] - enc[NU:])
+            angles, rates = ENCODERS.split(np.asarray(encoders, dtype=np.float64))
+            tau = tau + self.kp * (ref.q[ACTUATED] - angles) + \
+                self.kd * (ref.qd[ACTUATED] - rates)
         limits = self.robot.torque_limits
         return np.clip(tau, -limits, limits)
 

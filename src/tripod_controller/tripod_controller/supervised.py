@@ -23,10 +23,11 @@ from tripod_controller.controller import Controller, ControlOutput
 from tripod_controller.reference import ReferenceTrajectory
 from tripod_controller.safe_hold import SafeAction
 from tripod_controller.supervisor import Command, ResumeBlend, Supervisor
-from tripod_description import ACTUATED, NU, RobotModel
+from tripod_description import ACTUATED, RobotModel
 from tripod_msgs_py.conversions import DIAG_ERROR, DIAG_OK, DIAG_WARN
 from tripod_msgs_py.topics import ESTIMATOR_STATE
 from tripod_scenario import ScenarioConfig
+from tripod_scenario.sensors import ENCODERS
 from tripod_scenario.terrain import start_configuration
 
 STAMP_MAX_FUTURE_S = 0.5  # sim s an estimate or /clock may lead the newest clock or estimate
@@ -198,7 +199,7 @@ class SupervisedControl:
         plan = self.ctrl.plan
         if plan.lapsed(t_s):  # back from a pause: the plan waits where the robot stands
             resyncs = plan.resyncs
-            plan.resync(t_s, self._last_q[ACTUATED] if enc is None else enc[:NU])
+            plan.resync(t_s, self._last_q[ACTUATED] if enc is None else ENCODERS.split(enc)[0])
             self._say_resync(resyncs, t_s)
         tau = self.blend.held(self.safe.torque(t_s, self._last_qd, enc))
         plan.commanded(t_s)

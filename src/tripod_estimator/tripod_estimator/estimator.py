@@ -53,7 +53,7 @@ from enum import IntEnum
 import numpy as np
 from scipy.stats import chi2
 
-from tripod_description import NQ, NU, RobotModel
+from tripod_description import ACTUATED, ARM, NQ, NU, RobotModel
 from tripod_description.stance import (
     StanceKinematics,
     base_pose_from_feet,
@@ -85,6 +85,7 @@ class Sx(IntEnum):
 
 
 ACCELERATION = slice(Sx.ACCELERATION, Sx.FOOT_HEIGHTS)
+ARM_OF_ACTUATED = slice(ARM.start - ACTUATED.start, ARM.stop - ACTUATED.start)  # [9:12]
 
 
 # Bounds of `Estimator._plausible`: a leg reaches 0.33 m from the base centre (hip circle
@@ -743,6 +744,7 @@ class Estimator:
         starts again too (the first rejection of the new filter is an outlier, not "again": a
         re-initialized filter inflated P0 at its second sample and started over at once)."""
         self._settle()
+        angles, rates = ENCODERS.split(z_enc)  # [12] each, ACTUATED_JOINTS' order
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         if self._pose_is_recent():
             # motion capture says where the base is: the feet go where the legs put them
@@ -751,14 +753,14 @@ class Estimator:
             x[Sx.BASE_X:Sx.ARM], _ = steps.base_pose_measurement(
                 x, self._last_pose, self.noise.base_position_m, self.noise.base_orientation_rad)
             q = np.zeros(NQ)
-            q[:6], q[6:] = x[Sx.BASE_X:Sx.ARM], z_enc[:NU]
+            q[:6], q[6:] = x[Sx.BASE_X:Sx.ARM], angles
             x[Sx.FEET:Sx.BASE_VX] = self.robot.feet_fk(q)[:, :2].reshape(6)
         else:
             feet = self.kinematics.foot_centres(self._stance_position(x))[0]
-            x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, z_enc[:NU])
-        x[Sx.ARM:Sx.FEET] = z_enc[9:12]
+            x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, angles)
+        x[Sx.ARM:Sx.FEET] = angles[ARM_OF_ACTUATED]
         x[Sx.BASE_VX:Sx.FOOT_HEIGHTS] = 0.0  # (the heights, when states, stay: landmarks)
-        x[Sx.ARM_RATE:Sx.ACCELERATION] = z_enc[21:24]
+        x[Sx.ARM_RATE:Sx.ACCELERATION] = rates[ARM_OF_ACTUATED]
         if not np.isfinite(x).all():
             x = self._x_good.copy()
         self.ukf.x, self.ukf.P = x, self._P0.copy()
