@@ -208,3 +208,31 @@ def test_a_sensor_added_to_a_copy_of_the_registry_takes_its_place_in_every_order
     assert off["magnetometer", "field"] == 39
     with pytest.raises(ValueError, match="exactly one sensor that steps"):
         publish_order(registry + (SensorDef("odometer", mag.fields, steps=True),))
+
+
+def test_each_sensors_message_is_what_its_conversion_class_writes_byte_for_byte():
+    """The simulator's messages come from the contract's writer of each sensor
+    (`conv.SAMPLE_TO_CDR`, made from the specification's noise): the very bytes the message
+    classes write with the covariances of the specification, each field from its slice of
+    the sample; a sample of another length is refused, naming the sensor."""
+    imu = np.array([0.6, 0.8, 0, 0, 0.1, 0.2, 0.3, 0.4, 0.5, 9.81])
+    pose = np.array([0.1, 0.2, 0.11, 0.0, 0.6, 0.8, 0])
+    enc, tau = np.arange(24.0) * 0.01, np.arange(12.0)
+    stamp, sent = SimMessages(SPEC).measurements(
+        Measurements(0.5, encoders=enc, imu=imu, base_pose=pose), tau)
+    sent = dict(sent)
+    eye = np.eye(3)
+    assert sent["imu"] == conv.ImuOut(
+        orientation_cov=eye * 0.02 ** 2, angular_velocity_cov=eye * 0.007 ** 2,
+        linear_acceleration_cov=eye * 0.04 ** 2).cdr(stamp, imu[:4], imu[4:7], imu[7:])
+    assert sent["base_pose"] == conv.PoseOut(np.diag([3e-3 ** 2] * 3 + [6e-3 ** 2] * 3)).cdr(
+        stamp, pose[:3], pose[3:])
+    from tripod_msgs_py.names import ACTUATED_JOINTS
+    assert sent["encoders"] == conv.JointStateOut(ACTUATED_JOINTS).cdr(
+        stamp, position=enc[:12], velocity=enc[12:], effort=tau)
+    assert set(conv.SAMPLE_TO_CDR) == set(SENSOR_NAMES)
+    for sensor in SENSORS:
+        write = conv.SAMPLE_TO_CDR[sensor.name](*[1.0] * len(sensor.fields))
+        with pytest.raises(ValueError, match=f"{sensor.name}: expected a sample of "
+                                             f"{sensor.size}, got {sensor.size - 1}"):
+            write(stamp, np.zeros(sensor.size - 1), tau)

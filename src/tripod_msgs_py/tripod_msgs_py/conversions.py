@@ -905,6 +905,54 @@ def _parse_diag_value(text: str) -> int | float | str:
     return value if math.isfinite(value) else text
 
 
-# (t_s, z) of a sample's CDR bytes, by the sensor's name in the registry
-# (tripod_scenario.sensors.SENSORS) for the sensors whose samples wait for the encoders'
+# --- each sensor's sample vector as its message, both ways (issue 30) ----------------------------
+# The sample layouts are the sensor registry's (tripod_scenario.sensors.REGISTRY: encoders
+# [24] = [position (12), velocity (12)], IMU [10] = [quaternion w x y z, angular velocity (3),
+# linear acceleration (3)], base pose [7] = [position (3), quaternion w x y z]); the contract
+# sits below it and keys both tables by the sensor's name.
+
+def _sample(name: str, z, n: int):
+    if len(z) != n:
+        raise ValueError(f"{name}: expected a sample of {n}, got {len(z)}")
+    return z
+
+
+def _encoders_writer(position_std: float, velocity_std: float):
+    """/joint_states has no covariance: the standard deviations are not sent."""
+    out = JointStateOut(ACTUATED_JOINTS)
+
+    def write(stamp: StampLike, z, effort) -> bytes:
+        z = _sample("encoders", z, 24)
+        return out.cdr(stamp, position=z[0:12], velocity=z[12:24], effort=effort)
+    return write
+
+
+def _imu_writer(orientation_std: float, angular_velocity_std: float,
+                linear_acceleration_std: float):
+    out = ImuOut(orientation_cov=np.eye(3) * orientation_std ** 2,
+                 angular_velocity_cov=np.eye(3) * angular_velocity_std ** 2,
+                 linear_acceleration_cov=np.eye(3) * linear_acceleration_std ** 2)
+
+    def write(stamp: StampLike, z, effort) -> bytes:
+        z = _sample("imu", z, 10)
+        return out.cdr(stamp, z[0:4], z[4:7], z[7:10])
+    return write
+
+
+def _pose_writer(position_std: float, orientation_std: float):
+    out = PoseOut(np.diag([position_std ** 2] * 3 + [orientation_std ** 2] * 3))
+
+    def write(stamp: StampLike, z, effort) -> bytes:
+        z = _sample("base_pose", z, 7)
+        return out.cdr(stamp, z[0:3], z[3:7])
+    return write
+
+
+# A writer of each sensor's samples, made once from the white noise's standard deviation of
+# each of its fields in the registry's order (the covariances its message carries):
+# ``SAMPLE_TO_CDR[name](*stds)(stamp, z, effort) -> CDR bytes`` (effort: the encoders' [12],
+# the torque applied during the period that ended at the sample; the others ignore it).
+SAMPLE_TO_CDR = {"encoders": _encoders_writer, "imu": _imu_writer, "base_pose": _pose_writer}
+# (t_s, z) of a sample's CDR bytes, by the sensor's name, for the sensors whose samples wait
+# for the encoders' (those: `encoder_measurement_from_cdr`, which gives the effort too)
 SAMPLE_FROM_CDR = {"imu": imu_measurement_from_cdr, "base_pose": pose_measurement_from_cdr}

@@ -13,9 +13,8 @@ import numpy as np
 
 from tripod_msgs_py import conversions as conv
 from tripod_msgs_py.markers import RobotMarkers
-from tripod_msgs_py.names import ACTUATED_JOINTS, COORDINATES
+from tripod_msgs_py.names import COORDINATES
 from tripod_scenario import SENSORS, SensorSpec
-from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU
 from tripod_sim.sensors import Measurements
 
 
@@ -25,28 +24,13 @@ class SimMessages:
     def __init__(self, sensors: SensorSpec, markers: RobotMarkers | None = None):
         """``markers``: the robot's markers (`truth_markers`; None: none published)."""
         self.markers, self._last_markers = markers, None  # (t, MarkerArray) last sent
-        self._joints = conv.JointStateOut(ACTUATED_JOINTS)
         self._truth = conv.JointStateOut(COORDINATES)
         self._dist = conv.JointStateOut(COORDINATES)
-        imu = lambda field: np.eye(3) * IMU.std(sensors, field) ** 2  # noqa: E731
-        self._imu = conv.ImuOut(orientation_cov=imu("orientation"),
-                                angular_velocity_cov=imu("angular_velocity"),
-                                linear_acceleration_cov=imu("linear_acceleration"))
-        self._pose = conv.PoseOut(np.diag(BASE_POSE.noise_std(sensors) ** 2))
-        # the CDR of each sensor's sample (its conversion), by its name in the registry
-        encode = {IMU.name: self._imu_cdr, BASE_POSE.name: self._pose_cdr,
-                  ENCODERS.name: self._encoders_cdr}
-        self._encode = [(sensor.name, encode[sensor.name]) for sensor in SENSORS]
-
-    def _imu_cdr(self, stamp, z, tau):
-        return self._imu.cdr(stamp, *IMU.split(z))
-
-    def _pose_cdr(self, stamp, z, tau):
-        return self._pose.cdr(stamp, *BASE_POSE.split(z))
-
-    def _encoders_cdr(self, stamp, z, tau):
-        position, velocity = ENCODERS.split(z)
-        return self._joints.cdr(stamp, position=position, velocity=velocity, effort=tau)
+        # the writer of each sensor's samples (the contract's conversion), the covariances
+        # its message carries from the specification's noise, in the registry's order
+        self._encode = [(s.name, conv.SAMPLE_TO_CDR[s.name](*(s.std(sensors, f.name)
+                                                               for f in s.fields)))
+                        for s in SENSORS]
 
     def measurements(self, m: Measurements, applied_torque: np.ndarray):
         """(stamp, [(key, CDR)]) of the sensors due in ``m``, then the clock; keys: each
