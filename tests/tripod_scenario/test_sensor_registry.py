@@ -236,3 +236,18 @@ def test_each_sensors_message_is_what_its_conversion_class_writes_byte_for_byte(
         with pytest.raises(ValueError, match=f"{sensor.name}: expected a sample of "
                                              f"{sensor.size}, got {sensor.size - 1}"):
             write(stamp, np.zeros(sensor.size - 1), tau)
+
+
+def test_each_noise_parameter_of_a_section_is_read_by_exactly_one_field():
+    """Every standard deviation of a sensor's SensorSpec section is some field's noise or
+    bias, once, and each field names two of them: a parameter of noise.yaml no field reads
+    (silently ignored by the simulator and R) or a field naming a typo would fail here."""
+    from tripod_scenario.sensors import REGISTRY
+    spec = SensorSpec()
+    for sensor in REGISTRY:
+        section = sensor.section(spec)
+        named = [n for f in sensor.fields for n in (f.noise, f.bias)]
+        stds = [f.name for f in fields(section) if f.name not in ("rate_hz", "enabled")]
+        assert sorted(named) == sorted(stds), sensor.name
+        assert sensor.rate_hz(spec) > 0 and sensor.enabled(spec) is True
+    assert not BASE_POSE.enabled(spec.without_base_pose())
