@@ -245,7 +245,9 @@ def node_costs(old_node_module, rounds: int, periods: int, domain_id: int, *,
     tt = time.thread_time
     try:
         listener = rclpy.create_node("bench_messages_listener", context=ctx)
-        nodes, core = {}, {}
+        nodes, core, namespaces = {}, {}, {}
+        watched = (topics.IMU, topics.BASE_POSE, topics.JOINT_STATES, topics.CLOCK) + \
+            ((topics.GROUND_TRUTH_STATE, topics.DISTURBANCE) if recorded else ())
         for name, module in (("old", old_node_module), ("new", new_node_module)):
             ns = f"/bench_messages_{name}{'_recorded' if recorded else ''}"
             rclpy.logging.set_logger_level(f"{ns[1:]}.sim_node",
@@ -254,12 +256,11 @@ def node_costs(old_node_module, rounds: int, periods: int, domain_id: int, *,
             node = module.SimNode(context=ctx, namespace=ns, parameter_overrides=[
                 Parameter("lock_step_resend_s", value=600.0),
                 Parameter("lock_step_timeout_s", value=1200.0)])
-            for topic in (topics.IMU, topics.BASE_POSE, topics.JOINT_STATES, topics.CLOCK) + \
-                    ((topics.GROUND_TRUTH_STATE, topics.DISTURBANCE) if recorded else ()):
+            for topic in watched:
                 listener.create_subscription(topics.topic_type(topic),
                                              topics.in_namespace(ns, topic), lambda m: None,
                                              qos.TOPIC_QOS[topic], raw=True)
-            nodes[name] = node
+            nodes[name], namespaces[name] = node, ns
             core[name] = [0.0]
             sim = node.sim
             for method in ("step", "sample"):
@@ -273,9 +274,10 @@ def node_costs(old_node_module, rounds: int, periods: int, domain_id: int, *,
                         _acc[0] += tt() - c0
                 setattr(sim, method, timed)
         deadline = time.monotonic() + 30.0
-        while any(n._pub[k].get_subscription_count() == 0 for n in nodes.values()
-                  for k in ("imu", "pose", "joints", "clock")
-                  + (("truth", "dist") if recorded else ())):
+        # (by topic: the old and the new node may key their publishers differently)
+        while any(pub.get_subscription_count() == 0 for name, n in nodes.items()
+                  for pub in n._pub.values() if pub.topic_name in
+                  {topics.in_namespace(namespaces[name], t) for t in watched}):
             if time.monotonic() > deadline:
                 raise RuntimeError("the listener did not match every loop topic within 30 s")
             time.sleep(0.02)
