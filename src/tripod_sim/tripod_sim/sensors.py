@@ -145,7 +145,9 @@ class SensorSuite:
     def sample(self, plant, t_s: float | None = None) -> Measurements:
         """The measurements due at ``t_s`` (default: the plant's time)."""
         t = plant.t_s if t_s is None else t_s
-        return self._measure(plant, t, *[due(t) for due in self._dues])
+        enc, imu, pose = self._dues  # (the registry's order: `_measure`'s flags; a list
+        #                              comprehension here cost 1.3 us a sample)
+        return self._measure(plant, t, enc(t), imu(t), pose(t))
 
     def encoders(self, plant) -> np.ndarray:
         """[24] noisy [q_act, q̇_act] of the 12 actuated joints."""
