@@ -125,23 +125,21 @@ def test_dependencies_point_down_only(pkg):
 
 
 # STYLE.md convention 6 (issue 30): a node shell holds parameters, publishers, subscriptions,
-# conversions and one core call, about SHELL_LINES lines; its policy lives in pure modules
+# conversions and one core call, at most SHELL_LINES lines; its policy lives in pure modules
 # with their own tests (sim: runner.py, pacing.py, sim_messages.py; controller: supervised.py;
-# estimator: stream.py, status.py, estimate_messages.py; recorder: recorder.py's
-# ReceiveStalls, DrainWait; the tools' command lines: tripod_runtime's node_cli.py). The
-# shells still above it may not grow: the ratchet below only falls.
+# estimator: stream.py, inputs.py, status.py, estimate_messages.py; recorder: recorder.py's
+# ReceiveStalls, DrainWait, TruthGate, open_sink, finish_recording; the tools' command lines:
+# tripod_runtime's node_cli.py).
 SHELL_LINES = 150
-SHELL_LINES_NOW = {"estimator_node.py": 181}  # each +2 to +6 on the shells branch's counts: the
-# layered runtime's imports (tripod_runtime's modules by name) take more lines
 
 
 @pytest.mark.parametrize("pkg", PACKAGES)
 def test_node_shells_stay_within_their_line_budget(pkg):
     for f in (ROOT / "src" / pkg / pkg).rglob("*_node.py"):
         lines = len(f.read_text().splitlines())
-        budget = SHELL_LINES_NOW.get(f.name, SHELL_LINES)
-        assert lines <= budget, (f"{f.relative_to(ROOT)}: {lines} lines, budget {budget}: "
-                                 "move its policy into a pure module of its package")
+        assert lines <= SHELL_LINES, (f"{f.relative_to(ROOT)}: {lines} lines, budget "
+                                      f"{SHELL_LINES}: move its policy into a pure module of "
+                                      "its package")
 
 
 def test_the_policy_modules_of_the_shells_are_ros_free():
@@ -152,6 +150,7 @@ def test_the_policy_modules_of_the_shells_are_ros_free():
                 "tripod_estimator/tripod_estimator/estimate_messages.py",
                 "tripod_controller/tripod_controller/supervised.py",
                 "tripod_estimator/tripod_estimator/status.py",
+                "tripod_estimator/tripod_estimator/inputs.py",
                 "tripod_runtime/tripod_runtime/node_cli.py",
                 "tripod_runtime/tripod_runtime/sources.py",
                 "tripod_runtime/tripod_runtime/realtime.py"):

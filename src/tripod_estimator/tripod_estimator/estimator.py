@@ -53,7 +53,7 @@ from enum import IntEnum
 import numpy as np
 from scipy.special import chdtri
 
-from tripod_description import NQ, NU, RobotModel
+from tripod_description import ACTUATED, ARM, NQ, NU, RobotModel
 from tripod_description.stance import (
     StanceKinematics,
     base_pose_from_feet,
@@ -63,12 +63,12 @@ from tripod_description.stance import (
 from tripod_description.stance_dynamics import NX, NX_HEIGHTS, StanceDynamics
 from tripod_estimator import sigma_kernels as kernels
 from tripod_estimator import step_kernels as steps
-from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig
+from tripod_estimator.config import NOISE_PARAMETERS, EstimatorConfig, MeasurementNoise
 from tripod_estimator.robust import CholeskyPath, symmetrize
 from tripod_estimator.state_checks import all_finite, finite_with_positive_variances, standing_state
 from tripod_estimator.ukf import BatchedUKF, CovarianceFailure, RobustSigmaPoints
 from tripod_scenario import SensorSpec
-from tripod_scenario.sensors import UPDATE_ORDER
+from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU, UPDATE_ORDER
 
 
 class Sx(IntEnum):
@@ -85,6 +85,7 @@ class Sx(IntEnum):
 
 
 ACCELERATION = slice(Sx.ACCELERATION, Sx.FOOT_HEIGHTS)
+ARM_OF_ACTUATED = slice(ARM.start - ACTUATED.start, ARM.stop - ACTUATED.start)  # [9:12]
 
 
 # Bounds of `Estimator._plausible`: a leg reaches 0.33 m from the base centre (hip circle
@@ -257,13 +258,12 @@ class Estimator:
             "acceleration"))
         # χ² quantiles: chdtri(k, p) is what scipy.stats.chi2.isf(p, k) computes (scipy.stats
         # cost the estimator node a second of start-up to import)
-        self._gate = {"encoders": float(chdtri(2 * NU, cfg.gate_probability)),
-                      "imu": float(chdtri(6, cfg.gate_probability)),
-                      "base_pose": float(chdtri(6, cfg.gate_probability))}
+        self._gate = {name: float(chdtri(MeasurementNoise.dof(name), cfg.gate_probability))
+                      for name in SENSORS}
         # A consistent filter's encoder NIS averages its 24 dof; under the paper's shock it
         # reaches ~35 over 50 updates (the unmodelled acceleration is caught within a few
         # periods), a filter that lost track stays far above: a bound of 3 x 24 tells them apart
-        self._nis_bound = cfg.consistency_nis_factor * 2 * NU
+        self._nis_bound = cfg.consistency_nis_factor * MeasurementNoise.dof("encoders")
         self._nis: deque[float] = deque(maxlen=cfg.consistency_window)
         self._tau = np.zeros(NU)
         self._before: tuple | None = None  # the filter before the predictions made ahead
@@ -278,8 +278,7 @@ class Estimator:
         self.config = cfg
         self.noise = n = cfg.noise(self.sensors)
         self.ukf.Q = np.ascontiguousarray(cfg.Q(self.learns_foot_heights), dtype=np.float64)
-        self._R_enc = np.diag(np.repeat([n.encoder_position_rad, n.encoder_velocity_rad_s],
-                                        NU) ** 2)
+        self._R_enc = np.diag(n.std("encoders") ** 2)  # (the IMU's and pose's: per state)
 
     def retune_noise(self, cfg: EstimatorConfig) -> None:
         """Q and R of ``cfg`` from the next prediction and update on (a live change of the
@@ -686,7 +685,7 @@ class Estimator:
     def update_encoders(self, z) -> UpdateInfo:
         """z [24] = [q_act (12), q̇_act (12)]: the leg angles and rates through the stance
         kinematics (unscented), the arm directly. Feeds the consistency monitor."""
-        z = _check("encoders z", z, 2 * NU)
+        z = _check("encoders z", z, ENCODERS.size)
         if all_finite(z):
             self._last_encoders = z.copy()
         assumed = self._assumed_torque
@@ -747,6 +746,7 @@ class Estimator:
         starts again too (the first rejection of the new filter is an outlier, not "again": a
         re-initialized filter inflated P0 at its second sample and started over at once)."""
         self._settle()
+        angles, rates = ENCODERS.split(z_enc)  # [12] each, ACTUATED_JOINTS' order
         x = self.ukf.x.copy() if self._plausible(self.ukf.x) else self._x_good.copy()
         if self._pose_is_recent():
             # motion capture says where the base is: the feet go where the legs put them
@@ -755,14 +755,14 @@ class Estimator:
             x[Sx.BASE_X:Sx.ARM], _ = steps.base_pose_measurement(
                 x, self._last_pose, self.noise.base_position_m, self.noise.base_orientation_rad)
             q = np.zeros(NQ)
-            q[:6], q[6:] = x[Sx.BASE_X:Sx.ARM], z_enc[:NU]
+            q[:6], q[6:] = x[Sx.BASE_X:Sx.ARM], angles
             x[Sx.FEET:Sx.BASE_VX] = self.robot.feet_fk(q)[:, :2].reshape(6)
         else:
             feet = self.kinematics.foot_centres(self._stance_position(x))[0]
-            x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, z_enc[:NU])
-        x[Sx.ARM:Sx.FEET] = z_enc[9:12]
+            x[Sx.BASE_X:Sx.ARM] = base_pose_from_feet(self.robot, feet, angles)
+        x[Sx.ARM:Sx.FEET] = angles[ARM_OF_ACTUATED]
         x[Sx.BASE_VX:Sx.FOOT_HEIGHTS] = 0.0  # (the heights, when states, stay: landmarks)
-        x[Sx.ARM_RATE:Sx.ACCELERATION] = z_enc[21:24]
+        x[Sx.ARM_RATE:Sx.ACCELERATION] = rates[ARM_OF_ACTUATED]
         if not np.isfinite(x).all():
             x = self._x_good.copy()
         self.ukf.x, self.ukf.P = x, self._P0.copy()
@@ -784,7 +784,7 @@ class Estimator:
         an unscented update. The accelerometer is not used: it depends on q̈, which is not in
         the state, and the tilt it would tell is measured directly by the orientation.
         """
-        z = _check("imu z", z, 10)
+        z = _check("imu z", z, IMU.size)
         n = self.noise
         if not self.config.use_imu:
             return UpdateInfo("imu", False, False, float("nan"), float(self._gate["imu"]),
@@ -797,7 +797,7 @@ class Estimator:
 
     def update_base_pose(self, z) -> UpdateInfo:
         """z [7] = [position (3), quaternion w,x,y,z]: linear in x after quaternion -> rpy."""
-        z = _check("base_pose z", z, 7)
+        z = _check("base_pose z", z, BASE_POSE.size)
         n = self.noise
         if all_finite(z):
             self._last_pose, self._pose_age = z.copy(), 0

@@ -23,9 +23,39 @@ import mujoco
 import numpy as np
 
 from tripod_common.schedule import RateSchedule
-from tripod_description import NU, RobotModel
-from tripod_scenario.sensors import BASE_POSE, ENCODERS, IMU, SensorSpec
+from tripod_description import RobotModel
+from tripod_scenario.sensors import (
+    BASE_POSE,
+    ENCODERS,
+    IMU,
+    REGISTRY,
+    SensorDef,
+    SensorSpec,
+    noise_offsets,
+)
+from tripod_sim import kernels
 from tripod_sim.kernels import SEQUENTIAL_DOT, copy_state, noisy_samples, quat_times_exp
+
+# The compiled sampler (`kernels.noisy_samples`) is the per-sensor code of what each sensor
+# measures; its layout of the biases is a constant numba freezes at compile time (and caches),
+# so it is written there and checked against the registry's here.
+_KERNEL_LAYOUT = {("encoders", "position"): kernels.ENC,
+                  ("imu", "orientation"): kernels.IMU_ORIENTATION,
+                  ("imu", "angular_velocity"): kernels.IMU_RATES,
+                  ("base_pose", "position"): kernels.BASE_POSITION,
+                  ("base_pose", "orientation"): kernels.BASE_ORIENTATION}
+if any(noise_offsets()[k] != v for k, v in _KERNEL_LAYOUT.items()) \
+        or [s.name for s in REGISTRY] != ["encoders", "imu", "base_pose"]:
+    raise ImportError(f"tripod_sim.kernels' sensor layout {_KERNEL_LAYOUT} is not the "
+                      f"registry's {noise_offsets()}: write the new sensor's sampling there")
+
+
+def _draw_bias(sensor: SensorDef, spec: SensorSpec, rng: np.random.Generator) -> np.ndarray:
+    """[noise_size] the constant bias of ``sensor``: each field's ``rng.normal(0, bias_std)``
+    in turn (one call per field: the draws a seed has always given)."""
+    section = sensor.section(spec)
+    return np.concatenate([rng.normal(0.0, getattr(section, f.bias), f.noise_size)
+                           for f in sensor.fields])
 
 
 def _perturb_quat(quat, rotvec) -> np.ndarray:
@@ -63,9 +93,11 @@ class SensorSuite:
     """Samples encoders, IMU and (if enabled) base pose from a `Plant`, each at its rate.
 
     ``rng`` draws the constant biases at construction and the white noise at every sample,
-    so one seed reproduces a run. ``sample(plant)`` returns `Measurements` at ``plant.t_s``
-    (each sensor None unless due); ``encoders(plant)``, ``imu(plant)``, ``base_pose(plant)``
-    sample one sensor now, ignoring its rate.
+    so one seed reproduces a run: each in the sensor registry's order and noise layout
+    (tripod_scenario.sensors.REGISTRY, `noise_offsets`), its standard deviations the
+    specification's (`SensorDef.noise_std`, `bias_std`). ``sample(plant)`` returns
+    `Measurements` at ``plant.t_s`` (each sensor None unless due); ``encoders(plant)``,
+    ``imu(plant)``, ``base_pose(plant)`` sample one sensor now, ignoring its rate.
     """
 
     def __init__(self, robot: RobotModel, config: SensorSpec, rng: np.random.Generator):
@@ -80,45 +112,42 @@ class SensorSuite:
             np.arange(int(m.sensor(name).adr[0]), int(m.sensor(name).adr[0])
                       + int(m.sensor(name).dim[0]))
             for name in ("imu_orientation", "imu_gyro", "imu_accel")])
-        # [10] of sensordata: a slice where they are stored in this order (as in the MJCF)
-        start = int(imu_index[0])
-        self._imu_index = slice(start, start + 10) if np.array_equal(
-            imu_index, np.arange(start, start + 10)) else imu_index
-        e, i, b = config.encoders, config.imu, config.base_pose
-        self.encoder_bias = np.concatenate([rng.normal(0.0, e.position_bias_std_rad, NU),
-                                            rng.normal(0.0, e.velocity_bias_std_rad_s, NU)])
-        self.imu_orientation_bias = rng.normal(0.0, i.orientation_bias_std_rad, 3)
-        self.imu_rate_bias = np.concatenate([rng.normal(0.0, i.gyro_bias_std_rad_s, 3),
-                                             rng.normal(0.0, i.accel_bias_std_m_s2, 3)])
-        self.base_position_bias = rng.normal(0.0, b.position_bias_std_m, 3)
-        self.base_orientation_bias = rng.normal(0.0, b.orientation_bias_std_rad, 3)
-        # the white noise of each sensor, in the order drawn (encoders [24]; IMU orientation
-        # [3], rates [6]; base position [3], orientation [3]): one draw for the sensors due
-        stds = (np.repeat([e.position_std_rad, e.velocity_std_rad_s], NU),
-                np.repeat([i.orientation_std_rad, i.gyro_std_rad_s, i.accel_std_m_s2], 3),
-                np.repeat([b.position_std_m, b.orientation_std_rad], 3))
+        # [10] of sensordata (IMU.size): a slice where they are stored in this order (as in
+        # the MJCF)
+        start, n = int(imu_index[0]), IMU.size
+        self._imu_index = slice(start, start + n) if np.array_equal(
+            imu_index, np.arange(start, start + n)) else imu_index
+        # the constant biases, drawn once in the registry's order (each field's in turn)
+        self.bias = {sensor.name: _draw_bias(sensor, config, rng) for sensor in REGISTRY}
+        enc_bias, imu_bias, pose_bias = (self.bias[s.name] for s in (ENCODERS, IMU, BASE_POSE))
+        self.encoder_bias = enc_bias
+        self.imu_orientation_bias = imu_bias[IMU.noise_slice("orientation")]
+        self.imu_rate_bias = imu_bias[IMU.noise_slice("orientation").stop:]
+        self.base_position_bias = pose_bias[BASE_POSE.noise_slice("position")]
+        self.base_orientation_bias = pose_bias[BASE_POSE.noise_slice("orientation")]
+        # the white noise of the sensors due in a sample, one draw in the registry's order,
+        # by which are due (a flag per sensor of the registry)
+        stds = [sensor.noise_std(config) for sensor in REGISTRY]
         self._noise_std = {due: np.concatenate([std for d, std in zip(due, stds) if d])
-                           for due in itertools.product((False, True), repeat=3) if any(due)}
-        # every bias, in kernels' layout (ENC, IMU_ORIENTATION, ... : the drawing order)
-        self._bias = np.concatenate([self.encoder_bias, self.imu_orientation_bias,
-                                     self.imu_rate_bias, self.base_position_bias,
-                                     self.base_orientation_bias])
+                           for due in itertools.product((False, True), repeat=len(REGISTRY))
+                           if any(due)}
+        # every bias, in kernels' layout (the registry's: `noise_offsets`)
+        self._bias = np.concatenate([self.bias[sensor.name] for sensor in REGISTRY])
         self.reset()
 
     def reset(self) -> None:
         """Restart the rate schedules (biases stay: they belong to the hardware)."""
-        self._schedules = {"encoders": RateSchedule(self.config.encoders.rate_hz),
-                           "imu": RateSchedule(self.config.imu.rate_hz),
-                           "base_pose": RateSchedule(self.config.base_pose.rate_hz)}
+        # whether each sensor of the registry is due at t (a disabled one never: its schedule
+        # is not asked)
+        self._dues = tuple(RateSchedule(sensor.rate_hz(self.config)).due
+                           if sensor.enabled(self.config) else _never for sensor in REGISTRY)
 
     def sample(self, plant, t_s: float | None = None) -> Measurements:
         """The measurements due at ``t_s`` (default: the plant's time)."""
         t = plant.t_s if t_s is None else t_s
-        schedules = self._schedules
-        enc = schedules["encoders"].due(t)
-        imu = schedules["imu"].due(t)
-        pose = self.config.base_pose.enabled and schedules["base_pose"].due(t)
-        return self._measure(plant, t, enc, imu, pose)
+        enc, imu, pose = self._dues  # (the registry's order: `_measure`'s flags; a list
+        #                              comprehension here cost 1.3 us a sample)
+        return self._measure(plant, t, enc(t), imu(t), pose(t))
 
     def encoders(self, plant) -> np.ndarray:
         """[24] noisy [q_act, q̇_act] of the 12 actuated joints."""
@@ -176,6 +205,10 @@ class SensorSuite:
                 _normalize_hemisphere(z_pose[BASE_POSE.slice("orientation")])
         return Measurements(t_s=t_s, encoders=z_enc if enc else None,
                             imu=z_imu if imu else None, base_pose=z_pose if pose else None)
+
+
+def _never(t_s: float) -> bool:
+    return False
 
 
 _NOTHING = np.zeros(10)  # stands for the arrays of a sensor not due (never read or written)
