@@ -42,7 +42,8 @@ figure beside a baseline of the same run:
   record. Baselines: the unrecorded free run, at SCHED_FIFO and at normal priority.
 - multi-process lock-step: what `make demo` runs, ``tripod-launch --record`` (recorder
   included) at the demo's ``--rt-priority`` (`planning.unattended_priority`) as a
-  subprocess; RTF from /clock as above. Baselines: the in-process lock-step RTF with the
+  subprocess; RTF from the recording's /clock (a real-time run outruns a probe here).
+  Baselines: the in-process lock-step RTF with the
   UKF (the same work without the process hops), and the same run at normal priority
   (``--rt-priority 0``).
 - a paper-scenario cell of the sweep (`run_cell`, DHSMC + UKF, 7.3 s): its process CPU, as
@@ -442,14 +443,18 @@ def recorded_run(duration_s: float, *, free_run: bool, domain_id: int, log_dir: 
         raise SystemExit(f"recorded {tag} run failed (tripod-launch exit {code})")
     d = probe.diag
     periods = d.get("periods", 0)
+    recording = recording_timing(mcap)
+    # the RTF as the reviewer reads it, from the recording's /clock: a real-time lock-step
+    # run outruns this process's probe (normal priority), whose /clock comes in bursts
+    rtf = recording["rtf"] if math.isfinite(recording["rtf"]) else probe.real_time_factor
     return {"run": ("multi-process free run 1.0x, UKF, recorded" if free_run else
                     "multi-process lock-step, UKF, recorded (make demo)"),
-            "rtf": probe.real_time_factor, "periods": periods,
+            "rtf": rtf, "probe_rtf": probe.real_time_factor, "periods": periods,
             "late": 100.0 * d.get("late_commands", 0) / periods if free_run and periods
             else math.nan,
             "timeouts": d.get("lock_step_timeouts", 0),
             "p50": d.get("latency_p50_ms", math.nan), "p99": d.get("latency_p99_ms", math.nan),
-            "wall": wall, "recording": recording_timing(mcap),
+            "wall": wall, "recording": recording,
             "launcher_tail": [ln for ln in launcher.splitlines() if ln.strip()][-4:],
             "outcome": f"ran {probe.t_s:.2f} s, recording {mcap.stat().st_size / 1e6:.1f} MB"}
 
