@@ -47,8 +47,11 @@ def test_the_launcher_asks_for_it_in_a_paced_free_run_only():
     assert recorded["recorder_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY - 5)
     assert recorded["sim_node"][RT_PRIORITY_ENV] == str(DEFAULT_RT_PRIORITY)
     assert _env("--record", "/tmp/x.mcap")["recorder_node"][RT_PRIORITY_ENV] == "0"
-    assert _env("--rt-priority", "3", "--record", "/tmp/x.mcap")[
+    assert _env("--free-run", "--rt-priority", "3", "--record", "/tmp/x.mcap")[
         "recorder_node"][RT_PRIORITY_ENV] == "1"
+    # in lock-step (no period is late there) at the loop's own: it is never outrun
+    assert _env("--rt-priority", "3", "--record", "/tmp/x.mcap")[
+        "recorder_node"][RT_PRIORITY_ENV] == "3"
     for argv in ((), ("--free-run", "--real-time-factor", "0"),  # lock-step; never sleeps
                  ("--free-run", "--rt-priority", "0")):
         assert {e[RT_PRIORITY_ENV] for e in _env(*argv).values()} == {"0"}, argv

@@ -152,7 +152,7 @@ class LaunchPlan:
     own: dict[str, Path] = field(default_factory=dict)
 
 
-def recorder_priority(loop_priority: int) -> int:
+def recorder_priority(loop_priority: int, *, lock_step: bool = False) -> int:
     """The recorder's SCHED_FIFO priority beside a real-time loop: below it (the loop first),
     above every normal process. At normal priority it fell behind the real-time loop and lost
     13 % of a 1x free run's messages on this 2-core machine; here it lost none. Issue 24,
@@ -160,6 +160,10 @@ def recorder_priority(loop_priority: int) -> int:
     loop was late in 36-40 % of its periods, above it 78 %, here 18-24 %, and no run here
     lost a message (one above it lost 293). What a loop that takes every cycle of a core
     costs the recorder is counted, or said (`recording.RecorderAccount`)."""
+    if lock_step:  # no period can be late there: the recorder shares the loop's priority,
+        # so that a real-time lock-step run never outruns it (issue 24: 5 below, under other
+        # real-time work, it lost 290 messages of a demo run going at 1.7x)
+        return loop_priority
     return max(1, loop_priority - RECORDER_PRIORITY_BELOW) if loop_priority else 0
 
 
@@ -261,8 +265,8 @@ def plan(opts: argparse.Namespace) -> LaunchPlan:
             args += ["--params-file", str(f)]
         p.args[name] = args
         # the loop's processes real-time (`tripod_runtime.realtime.realtime_scheduling`), the
-        # recorder below them (`recorder_priority`)
+        # recorder below them in a free run (`recorder_priority`)
         prio = rt_priority(opts)
-        p.env[name] = {RT_PRIORITY_ENV: str(prio if name in LOOP_NODES else
-                                            recorder_priority(prio))}
+        p.env[name] = {RT_PRIORITY_ENV: str(prio if name in LOOP_NODES else recorder_priority(
+            prio, lock_step=not opts.free_run))}
     return p
