@@ -667,7 +667,7 @@ def results_name(slowdown: float) -> str:
 
 
 def figures(*, chain, chain_raw, slowed: bool, inproc, bare, multi, free, recorded, est, ctrl,
-            cell, load_average: float, wall_s: float) -> dict:
+            cell, load_average: float, wall_s: float, multi_normal=None) -> dict:
     """The figures docs/performance.md's table quotes, by the keys its markers name: the
     chain (CPU, or the callbacks' wall time on a slowed machine, and the critical path), the
     in-process, multi-process and recorded free runs, the UKF step, Controller.compute and a
@@ -701,6 +701,8 @@ def figures(*, chain, chain_raw, slowed: bool, inproc, bare, multi, free, record
            "mj_step_ms": ctrl["mj_step_ms"]}
     if slowed:
         out["chain.wall_ms"] = chain["total_wall"]
+    if multi_normal is not None:
+        out["multi_process.normal_priority_rtf"] = multi_normal["rtf"]
     for k, name in (((False, "0"), "normal_priority_late_pct"), ((True, "auto"), "raw_late_pct")):
         if k in free:
             out[f"free_run_1x.{name}"] = free[k]["late"]
@@ -907,7 +909,8 @@ def main(argv=None) -> int:
             results_name(opts.slowdown),
             figures(chain=chain, chain_raw=chain_raw, slowed=slowed, inproc=inproc, bare=bare,
                     multi=multi, free=free, recorded=recorded, est=est, ctrl=ctrl, cell=cell,
-                    load_average=load_at_start, wall_s=time.monotonic() - t_start),
+                    load_average=load_at_start, wall_s=time.monotonic() - t_start,
+                    multi_normal=multi_normal),
             command=".venv/bin/python bench/pipeline.py --write-results"
             + (f" --slowdown {opts.slowdown:g}" if slowed else ""),
             baseline={"chain.raw_cpu_ms": chain_raw["total"],
