@@ -210,7 +210,8 @@ def test_bench_pipeline_writes_every_figure_the_pages_quote(slowdown):
         bare={"rtf": 20.0}, multi={"rtf": 0.84, "p50": 1.05, "p99": 3.6}, free=free,
         recorded=recorded, est={"ours": {"cpu_median_ms": 0.26},
                                 "plain": {"cpu_median_ms": 5.2}},
-        ctrl=ctrl, cell={"cpu_s": 1.9, "first_cpu_s": 2.4}, load_average=1.3, wall_s=90.0)
+        ctrl=ctrl, cell={"cpu_s": 1.9, "first_cpu_s": 2.4}, load_average=1.3, wall_s=90.0,
+        multi_normal={"rtf": 0.9})
     name = pipeline.results_name(slowdown)
     assert name == ("pipeline" if slowdown == 1.0 else "pipeline_slowdown_1_5")
     assert _quoted(name) <= set(written), _quoted(name) - set(written)
