@@ -108,7 +108,12 @@ def test_in_process_lock_step_tracks(ros_context, controller, law):
     assert zmin > MIN_BASE_Z_M
 
 
-def test_lock_step_runs_are_bit_identical():
+@pytest.fixture(scope="module")
+def seed_3_runs():
+    """Two in-process DHSMC runs of seed 3, each in a fresh Context on a fresh domain: the true
+    state by stamp of each. The two tests below check different properties of the same pair
+    (one run made twice is bit-identical; the first is the `ClosedLoop` run), so the pair is
+    made once."""
     def run():
         ctx = rclpy.Context()
         domain = next_domain_id()
@@ -119,13 +124,17 @@ def test_lock_step_runs_are_bit_identical():
             rclpy.try_shutdown(context=ctx)
         return probe.truth
 
-    a, b = run(), run()
+    return run(), run()
+
+
+def test_lock_step_runs_are_bit_identical(seed_3_runs):
+    a, b = seed_3_runs
     assert sorted(a) == sorted(b) and len(a) >= DURATION_S * 500
     for t in a:
         assert np.array_equal(a[t], b[t]), f"ground truth differs at t = {t}"
 
 
-def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(ros_context):
+def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(seed_3_runs):
     """Issue 10: `ClosedLoop` runs the nodes' cores in their lock-step order, and every value
     crosses a topic unchanged (float64 arrays, whole-nanosecond stamps): with the same
     parameter files and seed the true trajectory is the same, bit for bit, period by
@@ -133,16 +142,16 @@ def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(ros_context)
     from tripod_estimator.config import EstimatorConfig
     from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
-    probe, _, _ = run_in_process(ros_context, "dhsmc", seed=3)
+    truth = seed_3_runs[0]  # the in-process ROS run (its repeat is the test above's)
     loop = ClosedLoop(load_scenario(CONFIG / "scenario.yaml"), controller="dhsmc",
                       law_params=CONFIG / "dhsmc.yaml", estimator="ukf",
                       estimator_config=EstimatorConfig.from_yaml(CONFIG / "estimator.yaml"),
                       sensors=SensorSpec.from_yaml(CONFIG / "noise.yaml"), seed=3)
     log = loop.run(DURATION_S)
-    assert len(log["t"]) == DURATION_S * 500 and sorted(probe.truth)[:len(log["t"])] == \
+    assert len(log["t"]) == DURATION_S * 500 and sorted(truth)[:len(log["t"])] == \
         list(log["t"])
     for k, t in enumerate(log["t"]):
-        assert np.array_equal(probe.truth[t], np.concatenate([log["q"][k], log["qd"][k]])), \
+        assert np.array_equal(truth[t], np.concatenate([log["q"][k], log["qd"][k]])), \
             f"the trajectories part at t = {t}"
 
 
