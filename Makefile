@@ -2,7 +2,9 @@
 # make readme: README.md's and docs/results.md's results from results/metrics.json
 #   (tools/readme_results.py; the metrics copied to docs/results/), then every figure the
 #   pages quote from its results file under docs/results/ (tools/doc_figures.py)
-# make test: the whole pytest suite
+# make test: the whole pytest suite, on TEST_WORKERS pytest-xdist workers (default 2: the
+#   machine's cores; 0 runs it in this process alone), each test module on one worker
+#   (--dist loadscope: a module's fixtures are made once)
 # make sweep: the robustness grid config/sweep.yaml on a LocalCluster, written to sweep/
 # make tune: every law tuned with the same budget (config/tune.yaml, Optuna on a LocalCluster),
 #   judged on held-out cells: tune/ (study.db, report.md) and the gains in config/tuned/
@@ -49,8 +51,9 @@ sweep: $(STAMP)
 tune: $(STAMP)
 	$(VENV)/bin/tripod-tune config/tune.yaml --out tune --tuned-dir config/tuned $(if $(TUNE_WORKERS),--workers $(TUNE_WORKERS)) $(if $(TUNE_TRIALS),--trials $(TUNE_TRIALS))
 
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest tests
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadscope tests
 
 # MUTATION_WORKERS: mutants tested at once (default 2); MODULES: a subset, e.g. tripod_estimator.ukf
 # (their rows of docs/results/mutation_report.md are replaced, the others kept)
