@@ -32,6 +32,13 @@ DURATION_S = 2.0
 XY_RMSE_BOUND_M = {"dhsmc": 0.8e-3, "ismc": 0.85e-3, "id": 4.0e-3}
 XY_PEAK_BOUND_M = {"dhsmc": 2.0e-3, "ismc": 2.1e-3, "id": 11e-3}
 MIN_BASE_Z_M = 0.09  # stance 0.11 m: a fall ends below
+# The in-process runs wait this long (wall) for each period's answer before the simulator
+# holds the last command (config's 1 s): on a loaded machine (make test's two workers beside
+# other work) one executor starved of the CPU for a second made a timeout once, and a held
+# command changes the trajectory the bit-for-bit tests compare. A command that never comes
+# still times out (counted, asserted zero below), and a run that stalls more than
+# run_nodes' 60 s deadline fails; the wait is only against a hang, as every wall limit here.
+LOCK_STEP_TIMEOUT = ("--set", "sim_node", "lock_step_timeout_s:=20.0")
 
 
 class Probe:
@@ -65,6 +72,11 @@ def launch_args(controller="dhsmc", *extra):
                        "--config-dir", str(CONFIG), *extra])
 
 
+def in_process_args(controller="dhsmc", *extra):
+    """`launch_args` for a lock-step run in this process (LOCK_STEP_TIMEOUT)."""
+    return launch_args(controller, *LOCK_STEP_TIMEOUT, *extra)
+
+
 def run_nodes(ctx, args, inspect):
     """The nodes of launch ``args`` in one process with a `Probe`, spun to the run's end;
     (probe, ``inspect(nodes)`` taken before they are destroyed, the Simulation)."""
@@ -91,7 +103,7 @@ def run_nodes(ctx, args, inspect):
 
 
 def run_in_process(ctx, controller="dhsmc", seed=0):
-    return run_nodes(ctx, launch_args(controller, "--seed", str(seed)),
+    return run_nodes(ctx, in_process_args(controller, "--seed", str(seed)),
                      lambda nodes: type(nodes["controller_node"].ctrl.law))
 
 
@@ -255,7 +267,7 @@ def test_on_rough_terrain_every_node_starts_where_the_plant_stands_and_the_run_i
     (config / "scenario.yaml").write_text(yaml.safe_dump(doc))
     seconds = 0.5
     args = parse_args(["--controller", "dhsmc", "--duration", str(seconds), "--config-dir",
-                       str(config), "--seed", "3"])
+                       str(config), "--seed", "3", *LOCK_STEP_TIMEOUT])
     probe, (starts, learns), _ = run_nodes(ros_context, args, lambda nodes: (
         {"sim": nodes["sim_node"].sim.q_start, "estimator": nodes["estimator_node"].stream.q0,
          "controller": nodes["controller_node"].ctrl.reference.q0},
