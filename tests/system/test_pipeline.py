@@ -32,6 +32,13 @@ DURATION_S = 2.0
 XY_RMSE_BOUND_M = {"dhsmc": 0.8e-3, "ismc": 0.85e-3, "id": 4.0e-3}
 XY_PEAK_BOUND_M = {"dhsmc": 2.0e-3, "ismc": 2.1e-3, "id": 11e-3}
 MIN_BASE_Z_M = 0.09  # stance 0.11 m: a fall ends below
+# The in-process runs wait this long (wall) for each period's answer before the simulator
+# holds the last command (config's 1 s): on a loaded machine (make test's two workers beside
+# other work) one executor starved of the CPU for a second made a timeout once, and a held
+# command changes the trajectory the bit-for-bit tests compare. A command that never comes
+# still times out (counted, asserted zero below), and a run that stalls more than
+# run_nodes' 60 s deadline fails; the wait is only against a hang, as every wall limit here.
+LOCK_STEP_TIMEOUT = ("--set", "sim_node", "lock_step_timeout_s:=20.0")
 
 
 class Probe:
@@ -65,6 +72,11 @@ def launch_args(controller="dhsmc", *extra):
                        "--config-dir", str(CONFIG), *extra])
 
 
+def in_process_args(controller="dhsmc", *extra):
+    """`launch_args` for a lock-step run in this process (LOCK_STEP_TIMEOUT)."""
+    return launch_args(controller, *LOCK_STEP_TIMEOUT, *extra)
+
+
 def run_nodes(ctx, args, inspect):
     """The nodes of launch ``args`` in one process with a `Probe`, spun to the run's end;
     (probe, ``inspect(nodes)`` taken before they are destroyed, the Simulation)."""
@@ -91,7 +103,7 @@ def run_nodes(ctx, args, inspect):
 
 
 def run_in_process(ctx, controller="dhsmc", seed=0):
-    return run_nodes(ctx, launch_args(controller, "--seed", str(seed)),
+    return run_nodes(ctx, in_process_args(controller, "--seed", str(seed)),
                      lambda nodes: type(nodes["controller_node"].ctrl.law))
 
 
@@ -108,7 +120,12 @@ def test_in_process_lock_step_tracks(ros_context, controller, law):
     assert zmin > MIN_BASE_Z_M
 
 
-def test_lock_step_runs_are_bit_identical():
+@pytest.fixture(scope="module")
+def seed_3_runs():
+    """Two in-process DHSMC runs of seed 3, each in a fresh Context on a fresh domain: the true
+    state by stamp of each. The two tests below check different properties of the same pair
+    (one run made twice is bit-identical; the first is the `ClosedLoop` run), so the pair is
+    made once."""
     def run():
         ctx = rclpy.Context()
         domain = next_domain_id()
@@ -119,13 +136,17 @@ def test_lock_step_runs_are_bit_identical():
             rclpy.try_shutdown(context=ctx)
         return probe.truth
 
-    a, b = run(), run()
+    return run(), run()
+
+
+def test_lock_step_runs_are_bit_identical(seed_3_runs):
+    a, b = seed_3_runs
     assert sorted(a) == sorted(b) and len(a) >= DURATION_S * 500
     for t in a:
         assert np.array_equal(a[t], b[t]), f"ground truth differs at t = {t}"
 
 
-def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(ros_context):
+def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(seed_3_runs):
     """Issue 10: `ClosedLoop` runs the nodes' cores in their lock-step order, and every value
     crosses a topic unchanged (float64 arrays, whole-nanosecond stamps): with the same
     parameter files and seed the true trajectory is the same, bit for bit, period by
@@ -133,16 +154,16 @@ def test_the_pure_closed_loop_is_the_in_process_ros_run_bit_for_bit(ros_context)
     from tripod_estimator.config import EstimatorConfig
     from tripod_loop.closed_loop import ClosedLoop
     from tripod_scenario import SensorSpec, load_scenario
-    probe, _, _ = run_in_process(ros_context, "dhsmc", seed=3)
+    truth = seed_3_runs[0]  # the in-process ROS run (its repeat is the test above's)
     loop = ClosedLoop(load_scenario(CONFIG / "scenario.yaml"), controller="dhsmc",
                       law_params=CONFIG / "dhsmc.yaml", estimator="ukf",
                       estimator_config=EstimatorConfig.from_yaml(CONFIG / "estimator.yaml"),
                       sensors=SensorSpec.from_yaml(CONFIG / "noise.yaml"), seed=3)
     log = loop.run(DURATION_S)
-    assert len(log["t"]) == DURATION_S * 500 and sorted(probe.truth)[:len(log["t"])] == \
+    assert len(log["t"]) == DURATION_S * 500 and sorted(truth)[:len(log["t"])] == \
         list(log["t"])
     for k, t in enumerate(log["t"]):
-        assert np.array_equal(probe.truth[t], np.concatenate([log["q"][k], log["qd"][k]])), \
+        assert np.array_equal(truth[t], np.concatenate([log["q"][k], log["qd"][k]])), \
             f"the trajectories part at t = {t}"
 
 
@@ -245,7 +266,7 @@ def test_on_rough_terrain_every_node_starts_where_the_plant_stands_and_the_run_i
     (config / "scenario.yaml").write_text(yaml.safe_dump(doc))
     seconds = 0.5
     args = parse_args(["--controller", "dhsmc", "--duration", str(seconds), "--config-dir",
-                       str(config), "--seed", "3"])
+                       str(config), "--seed", "3", *LOCK_STEP_TIMEOUT])
     probe, (starts, learns), _ = run_nodes(ros_context, args, lambda nodes: (
         {"sim": nodes["sim_node"].sim.q_start, "estimator": nodes["estimator_node"].stream.q0,
          "controller": nodes["controller_node"].ctrl.reference.q0},
