@@ -212,12 +212,11 @@ class RobotMarkers:
                                          out=self._msg, **extra)
         return self._msg
 
-
     def to_cdr(self, stamp: StampLike, q) -> bytes:
         """`to_msg` as CDR bytes, for ``Publisher.publish``: the same message, its poses and
         stamps written into the bytes of the first (`cdr.FixedLayoutWriter`) instead of
-        refilling ~30 rclpy Markers and serializing them (0.9 ms a MarkerArray, now a
-        twentieth of it; issue 24). The same checks: MessageError for NaN/Inf."""
+        refilling ~30 rclpy Markers and serializing them (0.9 ms a MarkerArray, now about a
+        seventh of it; issue 24). The same checks: MessageError for NaN/Inf."""
         if self._writer is None:
             msg = self.to_msg(stamp, q)  # the reference message: its layout, its checks
             for m in msg.markers:  # (they share one Time: a stamp of its own each)

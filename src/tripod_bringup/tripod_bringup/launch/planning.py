@@ -185,18 +185,17 @@ def rt_priority(opts: argparse.Namespace, cpus: int | None = None) -> int:
     2.3 s, the recorder stopped for 3.5 s), where the normal scheduler shares the core."""
     if opts.rt_priority != "auto":
         return int(opts.rt_priority)
-    if cpus is None:
-        cpus = len(os.sched_getaffinity(0))
     paced = opts.free_run and opts.real_time_factor > 0
-    return DEFAULT_RT_PRIORITY if paced and cpus >= 2 else 0
+    return unattended_priority(cpus) if paced else 0
 
 
 def unattended_priority(cpus: int | None = None) -> int:
-    """The SCHED_FIFO priority `tripod-demo` gives its recorded lock-step runs (on two CPUs or
-    more; 0 on one). A lock-step chain passes one message at a time, so it is at most one
-    core's worth of real-time work, and nothing but the recorder (real-time too) watches a
-    demo run; at normal priority each of its three hops waited behind the recorder and every
-    other process (issue 24: RTF 0.50-0.64 on this loaded 2-core machine, under SCHED_FIFO
+    """DEFAULT_RT_PRIORITY on two CPUs or more, 0 on one (`rt_priority`'s rule for a paced
+    free run): the SCHED_FIFO priority `tripod-demo` gives its recorded lock-step runs. A
+    lock-step chain passes one message at a time, so it is at most one core's worth of
+    real-time work, and nothing but the recorder (real-time too) watches a demo run; at
+    normal priority each of its three hops waited behind the recorder and every other
+    process (issue 24: RTF 0.50-0.64 on this loaded 2-core machine, under SCHED_FIFO
     1.01-1.12). Not the launcher's default: a lock-step run that goes as fast as a core
     allows starves an observer at normal priority (a viewer, a test's probe: one saw 19 of
     1000 periods)."""

@@ -129,8 +129,7 @@ def run_processes(p: LaunchPlan, opts, outcome: dict | None = None) -> int:
         # waits here for the recorder to start (issue 24: that wait was a second or two of
         # each recorded run, of `make demo`'s six)
         for name in sorted(p.args, key=lambda n: n != "recorder_node"):
-            if name not in procs:
-                start(name)
+            start(name)
         while not progress.done:
             executor.spin_once(timeout_sec=0.1)
             if progress.conflict:
