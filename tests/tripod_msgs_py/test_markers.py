@@ -198,3 +198,17 @@ def test_the_bytes_the_nodes_publish_are_the_message_to_msg_builds(robot, which)
     q[4] = np.nan
     with pytest.raises(MessageError, match="nonfinite"):
         fast.to_cdr(0.0, q)
+
+
+def test_many_writers_in_one_process_each_find_their_own_layout(robot):
+    """rclpy leaves a serialization's padding as its buffer held it, which may be an earlier
+    writer's sentinels (in a test worker that had made other writers one found 34 stamps of
+    25): writers of two layouts made one after the other each read back as `to_msg`."""
+    rng = np.random.default_rng(7)
+    for k in range(6):
+        for make in (lambda: truth_markers(robot, MarkersConfig(), square_xy=np.zeros((4, 2))),
+                     lambda: estimate_markers(robot, MarkersConfig())):
+            fast, reference = make(), make()
+            q, _ = _posed(robot, rng)
+            got = deserialize_message(fast.to_cdr(0.5 + k, q), MarkerArray)
+            assert got == reference.to_msg(0.5 + k, q), k

@@ -23,6 +23,7 @@ the nodes publish as bytes (issues 10 and 24).
 """
 from __future__ import annotations
 
+import itertools
 import struct
 from dataclasses import dataclass
 from typing import Sequence
@@ -422,25 +423,34 @@ class JointStateWriter:
 class FixedLayoutWriter:
     """The CDR of one message object whose layout never changes (the same strings and sequence
     lengths in every message: a MarkerArray of a fixed robot), rewriting only its stamps and a
-    fixed list of its float64 fields. rclpy serializes the message once, with a distinct
-    sentinel in each of those fields, to find where CDR puts them; `pack` writes a message's
-    values there with two numpy assignments (issue 24: rclpy's serializing of the robot's 32
-    markers cost 0.6 ms, which made a period late 30 times a second while recording).
+    fixed list of its float64 fields. rclpy serializes the message once, with a sentinel in
+    each of those fields, to find where CDR puts them; `pack` writes a message's values there
+    with two numpy assignments (issue 24: rclpy's serializing of the robot's 32 markers cost
+    0.6 ms, which made a period late 30 times a second while recording). The sentinels are
+    new to the process at every writer: rclpy leaves padding bytes as its buffer held them,
+    which may be an earlier writer's serialization (sentinels reused made 34 stamps of 25).
 
     ``doubles``: (object, attribute) of each float64 field, in the order `pack` takes their
     values; ``stamps``: the builtin_interfaces/Time objects every message stamps alike.
     """
 
+    _made = itertools.count()  # writers made in this process: their sentinels differ
+
     def __init__(self, msg, doubles: Sequence[tuple[object, str]], stamps: Sequence[object]):
         from rclpy.serialization import serialize_message  # (the one use: finding the layout)
 
+        if len(doubles) >= _FIELDS_MAX or len(stamps) >= _FIELDS_MAX:
+            raise ValueError(f"at most {_FIELDS_MAX - 1} fields and stamps, got "
+                             f"{len(doubles)} and {len(stamps)}")
+        first = (next(self._made) * _FIELDS_MAX) % _STAMP_SENTINELS
         saved = [getattr(o, a) for o, a in doubles], [(t.sec, t.nanosec) for t in stamps]
-        sentinels = [float(2.0 ** -1000 * (1 + k)) for k in range(len(doubles))]
+        sentinels = [float(2.0 ** -1000 * (1 + first + k)) for k in range(len(doubles))]
+        stamp_sentinels = [_STAMP_SENTINEL_BASE + first + k for k in range(len(stamps))]
         try:
-            for (o, a), s in zip(doubles, sentinels):
-                setattr(o, a, s)
-            for k, t in enumerate(stamps):
-                t.sec, t.nanosec = _STAMP_SENTINEL + k, 0
+            for (o, a), v in zip(doubles, sentinels):
+                setattr(o, a, v)
+            for t, sec in zip(stamps, stamp_sentinels):
+                t.sec, t.nanosec = sec, 0
             self._buf = bytearray(serialize_message(msg))
         finally:
             for (o, a), v in zip(doubles, saved[0]):
@@ -452,22 +462,11 @@ class FixedLayoutWriter:
         words = (len(self._buf) - 4) // 8
         self._f64 = np.frombuffer(self._buf, dtype="<f8", count=words, offset=4)
         self._u32 = np.frombuffer(self._buf, dtype="<u4", count=2 * words, offset=4)
-        self.double_index = self._find(self._f64, sentinels, "float64 field")
-        self.stamp_index = self._find(self._u32, [_STAMP_SENTINEL + k for k in
-                                                  range(len(stamps))], "stamp")
+        self.double_index = _positions(self._f64, sentinels, "float64 field")
+        self.stamp_index = _positions(self._u32, stamp_sentinels, "stamp")
         self._f64[self.double_index] = saved[0]  # the message as it was, until `pack`
         self._u32[self.stamp_index] = [sec for sec, _ in saved[1]]
         self._u32[self.stamp_index + 1] = [ns for _, ns in saved[1]]
-
-    @staticmethod
-    def _find(words, sentinels, what: str):
-        sentinels = np.asarray(sentinels, dtype=words.dtype)
-        hits = np.flatnonzero(np.isin(words, sentinels))
-        order = np.argsort(words[hits], kind="stable")
-        if len(hits) != len(sentinels) or not np.array_equal(words[hits][order], sentinels):
-            raise ValueError(f"every {what} must be found once in the serialized message "
-                             f"({len(sentinels)} asked, {len(hits)} found)")
-        return hits[order]
 
     def pack(self, sec: int, nanosec: int, values) -> bytes:
         """The message's bytes with every stamp (sec, nanosec) and these values [n] of the
@@ -478,4 +477,19 @@ class FixedLayoutWriter:
         return bytes(self._buf)
 
 
-_STAMP_SENTINEL = 0x5A5A0000  # + k: the k-th stamp's seconds while the layout is found
+def _positions(words, sentinels, what: str) -> np.ndarray:
+    """[k] the word index of sentinel k (ascending); ValueError unless each is found once."""
+    sentinels = np.asarray(sentinels, dtype=words.dtype)
+    hits = np.flatnonzero(np.isin(words, sentinels))
+    hits = hits[np.argsort(words[hits], kind="stable")]
+    if len(hits) != len(sentinels) or not np.array_equal(words[hits], sentinels):
+        raise ValueError(f"every {what} must be found once in the serialized message "
+                         f"({len(sentinels)} asked, {len(hits)} found)")
+    return hits
+
+
+_FIELDS_MAX = 1 << 12  # fields (and stamps) of one writer: each writer's sentinels a block
+_STAMP_SENTINEL_BASE = 0x40000000  # a stamp's seconds while the layout is found: base + ...
+_STAMP_SENTINELS = 1 << 29  # ... below 2**29 (a valid int32 second); blocks wrap after 2**17
+
+
