@@ -179,8 +179,12 @@ def test_multi_process_launch_tracks_and_exits_cleanly(ros_context, tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "tripod_bringup.launch.main", "--duration", str(DURATION_S),
          "--config-dir", str(CONFIG), "--quiet", "--namespace", "/tracked",
-         "--discovery-wait", "0", "--record", str(mcap)], env=env, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True)
+         "--discovery-wait", "0", "--record", str(mcap),
+         # t = 0 held for the probe too: the launcher starts every process at once and the
+         # start hold waits for the recorder only (under load a run began before the probe
+         # was matched, which then saw 354 of 1000 periods)
+         "--set", "sim_node", "start_wait_nodes:=[recorder_node, probe]"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 150.0
     while proc.poll() is None and time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
